@@ -1,0 +1,165 @@
+"""The Python API: load and render Mitsuba scenes with mirrorenv's plugins registered.
+
+>>> import mirrorenv
+>>> img = mirrorenv.render("scenes/demo.xml", spp=16, defines={"res": 128})
+>>> mirrorenv.write_image("demo.exr", img)
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import MirrorenvError
+from .imageio import read_image, write_image  # noqa: F401  (re-exported)
+
+
+def _scalar(value: str):
+    """Parse a ``-D name=value`` string the way Mitsuba's XML would read it: Mitsuba
+    substitutes ``$name`` textually, so the value is passed on as a string."""
+    return str(value)
+
+
+def load_scene(scene, defines: dict | None = None, variant: str | None = None):
+    """Load ``scene`` with mirrorenv's plugins registered.
+
+    ``scene``: a path to a Mitsuba XML file, an XML string (starting with ``<``), a
+    scene dictionary for ``mi.load_dict``, or an already loaded ``mi.Scene``
+    (returned as is). ``defines``: values for the XML's ``$name`` parameters
+    (Mitsuba's ``-D name=value``); a name the XML does not declare is an error.
+    """
+    from .registry import set_variant
+    set_variant(variant)
+    import mitsuba as mi
+    if isinstance(scene, mi.Scene):
+        if defines:
+            raise MirrorenvError("defines: cannot apply to an already loaded scene")
+        return scene
+    defines = {k: _scalar(v) for k, v in (defines or {}).items()}
+    if isinstance(scene, dict):
+        return _load(lambda: mi.load_dict(scene), "scene dictionary")
+    text = str(scene)
+    if text.lstrip().startswith("<"):
+        _check_defines(text, defines, "scene XML string")
+        return _load(lambda: mi.load_string(text, **defines), "scene XML string")
+    path = Path(text)
+    if not path.is_file():
+        raise MirrorenvError(f"scene '{path}': file not found")
+    try:
+        xml = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise MirrorenvError(f"scene '{path}': unreadable ({e})") from None
+    _check_defines(xml, defines, f"scene '{path}'")
+    return _load(lambda: mi.load_file(str(path), **defines), f"scene '{path}'")
+
+
+def _check_defines(xml: str, defines: dict, what: str) -> None:
+    # Mitsuba ignores a -D name the XML never declares (a typo would go unnoticed):
+    # every name must be a <default name="..."> or appear as $name.
+    import re
+    declared = set(re.findall(r'<default\s+name\s*=\s*"([^"]+)"', xml))
+    declared |= set(re.findall(r"\$([A-Za-z_][A-Za-z0-9_]*)", xml))
+    unknown = sorted(set(defines) - declared)
+    if unknown:
+        raise MirrorenvError(f"{what}: unknown parameter(s) {', '.join(unknown)} "
+                             f"(the scene declares: {', '.join(sorted(declared)) or 'none'})")
+
+
+def _load(fn, what: str):
+    try:
+        return fn()
+    except MirrorenvError:
+        raise
+    except Exception as e:
+        msg = " ".join(str(e).split())
+        raise MirrorenvError(f"{what}: {msg}") from None
+
+
+def make_integrator(type_name: str, **props):
+    """An integrator of plugin type ``type_name`` (stock or mirrorenv's)."""
+    import mitsuba as mi
+    try:
+        return mi.load_dict({"type": type_name, **props})
+    except Exception as e:
+        msg = " ".join(str(e).split())
+        raise MirrorenvError(f"integrator '{type_name}': {msg}") from None
+
+
+@dataclass
+class RenderStats:
+    """What :func:`render` measured: resolution ``(W, H)``, samples per pixel, seconds."""
+    resolution: tuple[int, int]
+    spp: int
+    seconds: float
+
+    def summary(self) -> str:
+        w, h = self.resolution
+        return f"rendered {w}x{h} at {self.spp} spp in {self.seconds:.2f} s"
+
+
+def render(scene, *, spp: int | None = None, seed: int = 0, integrator=None,
+           defines: dict | None = None, variant: str | None = None, sensor: int = 0,
+           params=None, numpy: bool = False, progress: bool = True, stats: list | None = None):
+    """Render ``scene`` and return the image, ``(H, W, C)`` linear radiance.
+
+    ``scene``: anything :func:`load_scene` takes. ``spp``: samples per pixel (default:
+    the sensor's sampler). ``integrator``: an ``mi.Integrator`` or a plugin type name
+    replacing the scene's. ``params``: passed to ``mi.render`` (differentiable renders).
+    ``numpy=True`` returns a NumPy array instead of an ``mi.TensorXf``. Renders of many
+    samples are split into passes of consecutive seeds with a tqdm progress bar (shown
+    only after a second). ``stats``: a list that receives a :class:`RenderStats`.
+    """
+    import drjit as dr
+    import mitsuba as mi
+    scene = load_scene(scene, defines, variant)
+    if isinstance(integrator, str):
+        integrator = make_integrator(integrator)
+    if integrator is None:
+        integrator = scene.integrator()
+        if integrator is None:
+            raise MirrorenvError("scene: has no integrator; add one or pass integrator=")
+    sensors = scene.sensors()
+    if not 0 <= sensor < len(sensors):
+        raise MirrorenvError(f"sensor: index {sensor} out of range (the scene has {len(sensors)})")
+    film = sensors[sensor].film()
+    w, h = (int(x) for x in film.crop_size())
+    if spp is None:
+        spp = int(sensors[sensor].sampler().sample_count())
+    if int(spp) != spp or spp < 1:
+        raise MirrorenvError(f"spp: must be a positive integer, got {spp}")
+    spp = int(spp)
+
+    t0 = time.perf_counter()
+    passes = _passes(spp, w * h, params is not None)
+    if passes == 1:
+        image = mi.render(scene, params=params, integrator=integrator, sensor=sensor,
+                          spp=spp, seed=seed)
+    else:
+        from tqdm.auto import tqdm
+        per = [spp // passes + (i < spp % passes) for i in range(passes)]
+        image = None
+        with tqdm(total=spp, unit="spp", desc="render", delay=1.0, disable=not progress,
+                  leave=False) as bar:
+            for i, n in enumerate(per):
+                img = mi.render(scene, integrator=integrator, sensor=sensor, spp=n,
+                                seed=seed * passes + i)
+                image = img * (n / spp) if image is None else image + img * (n / spp)
+                dr.eval(image)
+                bar.update(n)
+    dr.sync_thread()
+    if stats is not None:
+        stats.append(RenderStats((w, h), spp, time.perf_counter() - t0))
+    return np.array(image) if numpy else image
+
+
+def _passes(spp: int, pixels: int, differentiable: bool) -> int:
+    # One pass when the whole wavefront is small (a few M samples): splitting costs a
+    # re-trace per pass. Larger renders go in passes of ~4M samples, bounding memory
+    # and giving progress. Differentiable renders stay one pass (one AD graph).
+    if differentiable:
+        return 1
+    return max(1, min(spp, (spp * pixels) // (1 << 22)))

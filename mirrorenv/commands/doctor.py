@@ -1,0 +1,76 @@
+"""``mirrorenv doctor``: report what mirrorenv runs on, and whether it would work.
+
+Prints Python, mitsuba, drjit, the LLVM library Dr.Jit loads (version and path), the
+variant, the thread count and the kernel cache folder; then compiles one tiny kernel
+and registers the plugins. Exits non-zero when anything would fail, without letting
+an unusable LLVM abort the process (it is checked before any kernel is compiled).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+from pathlib import Path
+
+NAME = "doctor"
+ORDER = 90
+HELP = "print versions, LLVM, variant, threads and kernel cache; non-zero if something would fail"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("-m", "--variant", default=None, help="variant to check (default: llvm_ad_rgb)")
+
+
+def run(args) -> int:
+    problems: list[str] = []
+
+    def row(k, v):
+        print(f"{k:<14}{v}")
+
+    row("python", f"{platform.python_version()} ({sys.executable})")
+    try:
+        import drjit as dr
+        import mitsuba as mi
+        row("mitsuba", mi.__version__)
+        row("drjit", dr.__version__)
+    except Exception as e:  # pragma: no cover - broken installation
+        row("mitsuba", f"not importable: {e}")
+        return 1
+    from .. import __version__
+    from ..llvm import LLVMError, check_llvm, llvm_version, loaded_llvm_path
+    from ..registry import DEFAULT_VARIANT
+    row("mirrorenv", __version__)
+    v = llvm_version()
+    row("llvm", f"{'.'.join(map(str, v)) if v else 'not found'} ({loaded_llvm_path() or 'no library'})")
+    variant = args.variant or mi.variant() or DEFAULT_VARIANT
+    row("variant", variant)
+    row("threads", dr.thread_count())
+    cache = os.environ.get("DRJIT_CACHE_DIR") or str(Path.home() / ".drjit")
+    row("kernel cache", cache)
+    if variant.startswith("llvm"):
+        try:
+            check_llvm()
+        except LLVMError as e:
+            problems.append(str(e))
+    if variant.startswith("cuda") and not dr.has_backend(dr.JitBackend.CUDA):
+        problems.append(f"mirrorenv: variant {variant} needs a CUDA device; none was found")
+    if not problems:
+        try:
+            from ..registry import set_variant
+            names = set_variant(variant) and _plugin_names()
+            x = dr.arange(mi.Float, 8) * 2.0   # compile and run one kernel
+            dr.eval(x)
+            row("plugins", ", ".join(names) or "none")
+            row("kernel", "compiled and ran a test kernel")
+        except Exception as e:
+            problems.append(f"mirrorenv: {type(e).__name__}: {e}")
+    for p in problems:
+        print(f"mirrorenv doctor: error: {' '.join(p.split())}", file=sys.stderr)
+    print("status        " + ("FAIL" if problems else "ok"))
+    return 1 if problems else 0
+
+
+def _plugin_names() -> list[str]:
+    from ..registry import register
+    return [k.split("/", 1)[1] for k in register()]

@@ -1,0 +1,71 @@
+"""``mirrorenv render SCENE.xml -o OUT``: render a Mitsuba scene with mirrorenv's plugins.
+
+Follows the conventions of Mitsuba's own ``mitsuba`` command: ``-o`` output file,
+``-D name=value`` scene parameters, ``-t`` threads, ``-m`` variant.
+"""
+
+from __future__ import annotations
+
+NAME = "render"
+ORDER = 10
+HELP = "render a Mitsuba XML scene to .exr, .png or .npy"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("scene", help="Mitsuba XML scene file")
+    p.add_argument("-o", "--output", required=True,
+                   help="output image: .exr (linear float), .png/.jpg (sRGB), .npy")
+    p.add_argument("-D", dest="defines", action="append", default=[], metavar="NAME=VALUE",
+                   help="set the scene parameter $NAME (repeatable)")
+    p.add_argument("--spp", type=int, default=None, help="samples per pixel (default: the scene's)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("-m", "--variant", default=None,
+                   help="Mitsuba variant (default: llvm_ad_rgb)")
+    p.add_argument("-t", "--threads", type=int, default=None,
+                   help="worker threads (default: all cores)")
+    p.add_argument("--integrator", default=None, metavar="TYPE",
+                   help="replace the scene's integrator by a default-constructed TYPE")
+    p.add_argument("--sensor", type=int, default=0, help="sensor index (default 0)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
+
+
+def parse_defines(items: list[str]) -> dict[str, str]:
+    from ..errors import MirrorenvError
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise MirrorenvError(f"-D '{item}': expected NAME=VALUE")
+        out[name.strip()] = value
+    return out
+
+
+def apply_threads(threads: int | None) -> None:
+    if threads is None:
+        return
+    from ..errors import MirrorenvError
+    if threads < 1:
+        raise MirrorenvError(f"--threads: must be at least 1, got {threads}")
+    import drjit as dr
+    dr.set_thread_count(threads)
+
+
+def run(args) -> int:
+    from .. import api
+    from ..imageio import check_writable, write_image
+    from ..registry import set_variant
+    # Everything that can be checked before rendering is, so that bad input costs no
+    # render time and leaves no output file.
+    out = check_writable(args.output, "-o")
+    defines = parse_defines(args.defines)
+    set_variant(args.variant)
+    apply_threads(args.threads)
+    integrator = api.make_integrator(args.integrator) if args.integrator else None
+    stats = []
+    image = api.render(args.scene, spp=args.spp, seed=args.seed, integrator=integrator,
+                       defines=defines, sensor=args.sensor, numpy=True,
+                       progress=not args.quiet, stats=stats)
+    write_image(out, image)
+    if not args.quiet:
+        print(f"{stats[0].summary()} -> {out}")
+    return 0

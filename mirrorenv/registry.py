@@ -1,0 +1,86 @@
+"""Registration of the plugins under ``plugins/`` with Mitsuba.
+
+Plugin classes derive from variant-specific Mitsuba base classes (``mi.Emitter`` of
+``llvm_ad_rgb`` is not that of ``cuda_ad_rgb``), so each plugin file is imported once
+*per variant*, after that variant is set, under a module name that contains the
+variant. Every plugin file defines ``register()``, which calls
+``mi.register_emitter``/``register_integrator``/``register_bsdf`` for its classes.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+DEFAULT_VARIANT = "llvm_ad_rgb"
+KINDS = ("emitters", "bsdfs", "integrators")
+
+_registered: dict[str, dict[str, object]] = {}   # variant -> {plugin file stem: module}
+
+
+def plugins_dir() -> Path:
+    """Folder holding the plugin files (the repository's ``plugins/``)."""
+    import mirrorenv.plugins
+    return Path(next(iter(mirrorenv.plugins.__path__)))
+
+
+def plugin_files() -> list[Path]:
+    """Every plugin file, grouped by kind in the order emitters, bsdfs, integrators."""
+    root = plugins_dir()
+    return [p for kind in KINDS for p in sorted((root / kind).glob("*.py")) if p.name != "__init__.py"]
+
+
+def set_variant(variant: str | None = None) -> str:
+    """Set ``variant`` (default: keep the active one, else ``llvm_ad_rgb``) after the
+    LLVM check, and register the plugins for it. Returns the active variant."""
+    import mitsuba as mi
+    if variant is None:
+        variant = mi.variant() or DEFAULT_VARIANT
+    if variant not in mi.variants():
+        raise ValueError(f"mirrorenv: unknown Mitsuba variant {variant!r}; "
+                         f"available: {', '.join(mi.variants())}")
+    if variant.startswith("llvm"):
+        from .llvm import check_llvm
+        check_llvm()
+    if mi.variant() != variant:
+        mi.set_variant(variant)
+    register()
+    return variant
+
+
+def register() -> list[str]:
+    """Register every plugin for the active Mitsuba variant (idempotent).
+
+    Call again after switching variants with ``mi.set_variant``. Raises if no variant
+    is set: plugin files cannot be imported before one is.
+    """
+    import mitsuba as mi
+    variant = mi.variant()
+    if variant is None:
+        raise RuntimeError("mirrorenv.register(): no Mitsuba variant is set; "
+                           "call mirrorenv.set_variant() or mi.set_variant() first")
+    done = _registered.setdefault(variant, {})
+    for path in plugin_files():
+        key = f"{path.parent.name}/{path.stem}"
+        if key in done:
+            continue
+        name = f"mirrorenv.plugins._{variant}.{path.parent.name}.{path.stem}"
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        try:
+            spec.loader.exec_module(module)
+            module.register()
+        except Exception:
+            del sys.modules[name]
+            raise
+        done[key] = module
+    return sorted(done)
+
+
+def plugin_module(kind: str, stem: str):
+    """The module of plugin ``plugins/<kind>/<stem>.py`` imported for the active variant."""
+    import mitsuba as mi
+    register()
+    return _registered[mi.variant()][f"{kind}/{stem}"]

@@ -1,0 +1,82 @@
+"""Variant fixtures, as in Mitsuba's own test suite.
+
+``variant_llvm_ad_rgb`` always runs; ``variant_cuda_ad_rgb`` only where a CUDA device
+exists (skipped otherwise). ``variants_all_ad_rgb`` is parametrized over the variants
+available here. ``MIRRORENV_TEST_VARIANTS=cuda_ad_rgb`` (comma-separated) restricts the
+parametrized fixture, e.g. to run the whole suite on a GPU. Each fixture sets the
+variant, registers mirrorenv's plugins for it and, after the test, restores Dr.Jit's
+flags and releases cached memory so that tests do not leak state into each other.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SCENES = REPO / "scenes"
+DATA = REPO / "mirrorenv" / "data"
+
+
+def _available_variants() -> list[str]:
+    import drjit as dr
+    out = ["llvm_ad_rgb"]
+    try:
+        if dr.has_backend(dr.JitBackend.CUDA):
+            out.append("cuda_ad_rgb")
+    except Exception:
+        pass
+    wanted = os.environ.get("MIRRORENV_TEST_VARIANTS")
+    if wanted:
+        out = [v for v in out if v in wanted.split(",")]
+    return out
+
+
+def _use_variant(variant: str):
+    import drjit as dr
+    import mitsuba as mi
+    import mirrorenv
+    if variant.startswith("cuda") and not dr.has_backend(dr.JitBackend.CUDA):
+        pytest.skip("no CUDA device")
+    mirrorenv.set_variant(variant)
+    flags = dr.flags()
+    yield variant
+    dr.set_flags(flags)
+    gc.collect()
+    gc.collect()
+    dr.sync_thread()
+    dr.flush_malloc_cache()
+
+
+@pytest.fixture
+def variant_llvm_ad_rgb():
+    yield from _use_variant("llvm_ad_rgb")
+
+
+@pytest.fixture
+def variant_cuda_ad_rgb():
+    yield from _use_variant("cuda_ad_rgb")
+
+
+@pytest.fixture(params=_available_variants())
+def variants_all_ad_rgb(request):
+    yield from _use_variant(request.param)
+
+
+def run_cli(*args, cwd=None, env=None, timeout=600) -> subprocess.CompletedProcess:
+    """Run ``python -m mirrorenv ARGS`` as a subprocess; returns the completed process."""
+    e = dict(os.environ)
+    e.update(env or {})
+    return subprocess.run([sys.executable, "-m", "mirrorenv", *map(str, args)], cwd=cwd or REPO,
+                          env=e, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture
+def cli():
+    """The :func:`run_cli` helper as a fixture."""
+    return run_cli
