@@ -10,7 +10,9 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .llvm import LLVMError, check_llvm
+from .llvm import LLVMError, check_llvm, select_llvm
+
+select_llvm()  # before anything imports drjit
 from .registry import DEFAULT_VARIANT, register, set_variant
 from .errors import MirrorenvError
 from .api import load_scene, render, write_image, read_image

@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     from .llvm import LLVMError
     try:
         return int(args._run(args) or 0)
-    except (MirrorenvError, LLVMError, FileNotFoundError, PermissionError) as e:
+    except (MirrorenvError, LLVMError, OSError) as e:
         msg = " ".join(str(e).split())
         print(f"mirrorenv {args.command}: error: {msg}", file=sys.stderr)
         return 1

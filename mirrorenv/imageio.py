@@ -44,12 +44,19 @@ def check_writable(path: str | os.PathLike, param: str = "output") -> Path:
         raise MirrorenvError(f"{param} '{path}': cannot write '{ext or 'no extension'}' files; "
                              f"use one of {', '.join(WRITE_EXTENSIONS)}")
     folder = path.parent if str(path.parent) else Path(".")
+    if folder.exists() and not folder.is_dir():
+        raise MirrorenvError(f"{param} '{path}': '{folder}' is not a folder")
     if not folder.is_dir():
         raise MirrorenvError(f"{param} '{path}': folder '{folder}' does not exist")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise MirrorenvError(f"{param} '{path}': folder '{folder}' is not writable")
     if path.is_dir():
         raise MirrorenvError(f"{param} '{path}': is a folder")
+    # os.access() says yes to root on read-only mounts: try creating a file instead.
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".probe", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise MirrorenvError(f"{param} '{path}': folder '{folder}' is not writable ({e.strerror})") from None
     return path
 
 

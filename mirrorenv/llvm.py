@@ -15,10 +15,32 @@ import os
 BROKEN_MAJORS = (14, 15)
 #: The version the project installs and tests with (Debian's ``libllvm19``).
 RECOMMENDED_MAJOR = 19
-RECOMMENDED_PATH = "/usr/lib/x86_64-linux-gnu/libLLVM-19.so.1"
+RECOMMENDED_PATH = "/usr/lib/x86_64-linux-gnu/libLLVM-19.so"
 
 FIX = (f"Install LLVM {RECOMMENDED_MAJOR} (Debian/Ubuntu: `apt-get install -y libllvm{RECOMMENDED_MAJOR}`) "
        f"and point Dr.Jit at it: `export DRJIT_LIBLLVM_PATH={RECOMMENDED_PATH}`.")
+
+
+def select_llvm() -> str | None:
+    """Point Dr.Jit at a usable system LLVM before it is imported.
+
+    Dr.Jit picks the first ``libLLVM.so`` it finds, which on Debian 12 may be LLVM 14.
+    When ``DRJIT_LIBLLVM_PATH`` is unset and Dr.Jit is not imported yet, set it to the
+    newest installed LLVM 16-20 library. An explicit setting is always respected (and
+    checked by :func:`check_llvm`). Returns the path chosen, or ``None``.
+    """
+    import glob
+    import sys
+    if os.environ.get("DRJIT_LIBLLVM_PATH") or "drjit" in sys.modules:
+        return None
+    for major in (19, 20, 18, 17, 16):
+        for pattern in (f"/usr/lib/*/libLLVM-{major}.so*", f"/usr/lib/llvm-{major}/lib/libLLVM*.so*",
+                        f"/usr/lib64/libLLVM-{major}.so*"):
+            found = sorted(glob.glob(pattern))
+            if found:
+                os.environ["DRJIT_LIBLLVM_PATH"] = found[0]
+                return found[0]
+    return None
 
 
 class LLVMError(RuntimeError):
@@ -44,7 +66,10 @@ def llvm_version() -> tuple[int, int, int] | None:
         v = dr.detail.llvm_version()
     except Exception:  # Dr.Jit raises ImportError when libLLVM cannot be found
         return None
-    return tuple(v) if v else None
+    # (-1, -1, -1): a library was found but Dr.Jit shut the backend down (LLVM < 15).
+    if not v or v[0] < 0 or not dr.has_backend(dr.JitBackend.LLVM):
+        return None
+    return tuple(v)
 
 
 def check_llvm() -> tuple[int, int, int]:
@@ -61,5 +86,5 @@ def check_llvm() -> tuple[int, int, int]:
     if v[0] in BROKEN_MAJORS:
         raise LLVMError(
             f"mirrorenv: Dr.Jit loaded LLVM {'.'.join(map(str, v))} from {loaded_llvm_path()}, "
-            f"which aborts when Dr.Jit 1.5 compiles kernels (LLVM ERROR: Cannot select fminimum). {FIX}")
+            f"which makes Dr.Jit 1.5 abort when it compiles kernels (\"Cannot select ... fminimum\"). {FIX}")
     return v

@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import importlib.util
 import sys
+import warnings
 from pathlib import Path
 
 DEFAULT_VARIANT = "llvm_ad_rgb"
 KINDS = ("emitters", "bsdfs", "integrators")
 
-_registered: dict[str, dict[str, object]] = {}   # variant -> {plugin file stem: module}
+_registered: dict[str, dict[str, object]] = {}   # variant -> {"kind/stem": module}
+#: Plugin files that failed to import or register, per variant: {"kind/stem": error}.
+failed: dict[str, dict[str, str]] = {}
 
 
 def plugins_dir() -> Path:
@@ -61,6 +64,7 @@ def register() -> list[str]:
         raise RuntimeError("mirrorenv.register(): no Mitsuba variant is set; "
                            "call mirrorenv.set_variant() or mi.set_variant() first")
     done = _registered.setdefault(variant, {})
+    errors = failed.setdefault(variant, {})
     for path in plugin_files():
         key = f"{path.parent.name}/{path.stem}"
         if key in done:
@@ -72,9 +76,15 @@ def register() -> list[str]:
         try:
             spec.loader.exec_module(module)
             module.register()
-        except Exception:
+        except Exception as e:
+            # One broken plugin must not take the others down: it is reported here,
+            # by a warning and by `mirrorenv doctor` (which then fails).
             del sys.modules[name]
-            raise
+            errors[key] = f"{type(e).__name__}: {e}"
+            warnings.warn(f"mirrorenv: plugin {key} failed to register: {errors[key]}",
+                          RuntimeWarning, stacklevel=2)
+            continue
+        errors.pop(key, None)
         done[key] = module
     return sorted(done)
 

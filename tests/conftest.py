@@ -18,6 +18,8 @@ from pathlib import Path
 
 import pytest
 
+import mirrorenv  # noqa: F401  (selects a usable LLVM before drjit is imported)
+
 REPO = Path(__file__).resolve().parents[1]
 SCENES = REPO / "scenes"
 DATA = REPO / "mirrorenv" / "data"
@@ -44,9 +46,11 @@ def _use_variant(variant: str):
     if variant.startswith("cuda") and not dr.has_backend(dr.JitBackend.CUDA):
         pytest.skip("no CUDA device")
     mirrorenv.set_variant(variant)
-    flags = dr.flags()
+    flags = {f: dr.flag(f) for f in dr.JitFlag.__members__.values()}
     yield variant
-    dr.set_flags(flags)
+    for f, v in flags.items():
+        if dr.flag(f) != v:
+            dr.set_flag(f, v)
     gc.collect()
     gc.collect()
     dr.sync_thread()

@@ -57,12 +57,15 @@ def run(args) -> int:
         problems.append(f"mirrorenv: variant {variant} needs a CUDA device; none was found")
     if not problems:
         try:
-            from ..registry import set_variant
-            names = set_variant(variant) and _plugin_names()
+            from ..registry import failed, register, set_variant
+            set_variant(variant)
+            names = [k.split("/", 1)[1] for k in register()]
             x = dr.arange(mi.Float, 8) * 2.0   # compile and run one kernel
             dr.eval(x)
             row("plugins", ", ".join(names) or "none")
             row("kernel", "compiled and ran a test kernel")
+            for key, err in failed.get(variant, {}).items():
+                problems.append(f"mirrorenv: plugin {key} failed to register: {err}")
         except Exception as e:
             problems.append(f"mirrorenv: {type(e).__name__}: {e}")
     for p in problems:
@@ -70,7 +73,3 @@ def run(args) -> int:
     print("status        " + ("FAIL" if problems else "ok"))
     return 1 if problems else 0
 
-
-def _plugin_names() -> list[str]:
-    from ..registry import register
-    return [k.split("/", 1)[1] for k in register()]

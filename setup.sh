@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# mirrorenv set-up. One command installs everything and then:
+#   bash setup.sh demo    renders the demo scene to out/demo.png
+#   bash setup.sh test    runs the whole test suite (tests/ and every notebook)
+#   bash setup.sh         installs only
+# Idempotent: a second run installs nothing and starts at once.
+set -euo pipefail
+cd "$(dirname "$0")"
+
+LLVM_MAJOR=19        # Dr.Jit 1.5 aborts with LLVM 14/15 (see mirrorenv/llvm.py)
+PY=${PYTHON:-python3}
+
+have_llvm() { ls /usr/lib/*/libLLVM-${LLVM_MAJOR}.so* /usr/lib/llvm-${LLVM_MAJOR}/lib/libLLVM*.so* >/dev/null 2>&1; }
+
+if ! have_llvm; then
+    echo "setup: installing libllvm${LLVM_MAJOR} (apt)"
+    SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "libllvm${LLVM_MAJOR}" >/dev/null
+fi
+
+# The package and its test tools go into .venv; re-installed only when pyproject.toml changes.
+stamp=.venv/.mirrorenv-install
+want=$(sha1sum pyproject.toml | cut -d' ' -f1)
+if [ ! -x .venv/bin/python ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+    echo "setup: installing mirrorenv into .venv"
+    [ -x .venv/bin/python ] || "$PY" -m venv .venv
+    .venv/bin/python -m pip install -q --upgrade pip 2>&1 | grep -v "^WARNING: Location" || true
+    .venv/bin/python -m pip install -q -e ".[test]" 2>&1 | grep -v "^WARNING: Location" || true
+    .venv/bin/python -c "import mirrorenv" >/dev/null   # fails loudly if the install did not work
+    echo "$want" > "$stamp"
+fi
+
+case "${1:-install}" in
+    demo)
+        mkdir -p out
+        .venv/bin/mirrorenv render scenes/demo.xml -o out/demo.png
+        ;;
+    test)
+        shift
+        .venv/bin/python -m pytest tests notebooks --nbmake "$@"
+        ;;
+    install)
+        .venv/bin/mirrorenv doctor
+        ;;
+    *)
+        echo "usage: bash setup.sh [demo|test|install]" >&2
+        exit 2
+        ;;
+esac

@@ -1,0 +1,83 @@
+"""`mirrorenv render` as a subprocess: outputs by extension, and bad input."""
+
+import numpy as np
+import pytest
+
+from conftest import SCENES
+
+DEMO = SCENES / "demo.xml"
+
+
+@pytest.mark.parametrize("ext", [".exr", ".png", ".npy"])
+def test01_render_writes_each_format(cli, tmp_path, ext):
+    out = tmp_path / f"demo{ext}"
+    res = cli("render", DEMO, "-o", out, "-D", "res=24", "--spp", "2", "-t", "2")
+    assert res.returncode == 0, res.stderr
+    assert out.is_file()
+    assert "rendered 24x24 at 2 spp in" in res.stdout
+    from mirrorenv.imageio import read_image
+    img = read_image(out)
+    assert img.shape == (24, 24, 3)
+    assert np.all(np.isfinite(img)) and img.min() >= 0 and img.max() > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]   # no temporary left
+
+
+def test02_same_seed_same_image_other_seed_other_noise(cli, tmp_path):
+    a, b, c = (tmp_path / f"{n}.npy" for n in "abc")
+    for out, seed in ((a, 1), (b, 1), (c, 2)):
+        assert cli("render", DEMO, "-o", out, "-D", "res=16", "--spp", "1", "--seed", seed, "-q").returncode == 0
+    # Same seed, same samples; the film's filter splats into neighbouring pixels with
+    # atomic adds whose order varies between threads, so equal up to float rounding.
+    assert np.allclose(np.load(a), np.load(b), rtol=1e-5, atol=1e-6)
+    assert not np.array_equal(np.load(a), np.load(c))
+
+
+def test03_integrator_override(cli, tmp_path):
+    # A `depth` AOV-free check: stock `direct` sees no light through the mirror sphere's
+    # second bounce, so it must differ from the scene's `path` render.
+    p, d = tmp_path / "p.npy", tmp_path / "d.npy"
+    assert cli("render", DEMO, "-o", p, "-D", "res=16", "--spp", "4", "-q").returncode == 0
+    assert cli("render", DEMO, "-o", d, "-D", "res=16", "--spp", "4", "-q", "--integrator", "direct").returncode == 0
+    assert not np.allclose(np.load(p), np.load(d))
+
+
+BAD = [
+    (["render", "missing.xml", "-o", "{out}"], "mirrorenv render: error: scene 'missing.xml': file not found"),
+    (["render", "{bad_xml}", "-o", "{out}"], "mirrorenv render: error: scene '{bad_xml}':"),
+    (["render", DEMO, "-o", "{out}", "-D", "nosuch=3"], "unknown parameter(s) nosuch"),
+    (["render", DEMO, "-o", "{out}", "-D", "res"], "-D 'res': expected NAME=VALUE"),
+    (["render", DEMO, "-o", "{out}", "--integrator", "nosuch"], "integrator 'nosuch':"),
+    (["render", DEMO, "-o", "{tmp}/nodir/x.png"], "folder '{tmp}/nodir' does not exist"),
+    (["render", DEMO, "-o", "{tmp}/afile/x.png"], "'{tmp}/afile' is not a folder"),
+    (["render", DEMO, "-o", "{tmp}/out.bmp"], "cannot write '.bmp' files"),
+    (["render", DEMO, "-o", "{out}", "--spp", "0"], "spp: must be a positive integer, got 0"),
+    (["render", DEMO, "-o", "{out}", "-t", "0"], "--threads: must be at least 1, got 0"),
+]
+
+
+@pytest.mark.parametrize("args,message", BAD, ids=[m.split(":")[-1][:30] for _, m in BAD])
+def test04_bad_input(cli, tmp_path, args, message):
+    bad_xml = tmp_path / "bad.xml"
+    bad_xml.write_text("<scene version='3.0.0'><shape type='sphere'></scene>")
+    (tmp_path / "afile").write_text("")
+    subst = {"out": str(tmp_path / "out.png"), "bad_xml": str(bad_xml), "tmp": str(tmp_path)}
+    res = cli(*[str(a).format(**subst) for a in args])
+    assert res.returncode == 1, res.stdout + res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr          # one line, no traceback
+    assert message.format(**subst) in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "bad.xml"]
+
+
+def test05_usage_errors_exit_2(cli):
+    assert cli("render").returncode == 2
+    assert cli("render", DEMO).returncode == 2        # -o is required
+
+
+def test06_console_script(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+    exe = Path(sys.executable).parent / "mirrorenv"
+    res = subprocess.run([str(exe), "--version"], capture_output=True, text=True)
+    assert res.returncode == 0 and res.stdout.startswith("mirrorenv 0.")
