@@ -10,7 +10,7 @@ cd "$(dirname "$0")"
 LLVM_MAJOR=19        # Dr.Jit 1.5 aborts with LLVM 14/15 (see mirrorenv/llvm.py)
 PY=${PYTHON:-python3}
 
-have_llvm() { ls /usr/lib/*/libLLVM-${LLVM_MAJOR}.so* /usr/lib/llvm-${LLVM_MAJOR}/lib/libLLVM*.so* >/dev/null 2>&1; }
+have_llvm() { compgen -G "/usr/lib/*/libLLVM-${LLVM_MAJOR}.so*" >/dev/null || compgen -G "/usr/lib/llvm-${LLVM_MAJOR}/lib/libLLVM*.so*" >/dev/null; }
 
 if ! have_llvm; then
     echo "setup: installing libllvm${LLVM_MAJOR} (apt)"
@@ -25,9 +25,11 @@ want=$(sha1sum pyproject.toml | cut -d' ' -f1)
 if [ ! -x .venv/bin/python ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
     echo "setup: installing mirrorenv into .venv"
     [ -x .venv/bin/python ] || "$PY" -m venv .venv
-    .venv/bin/python -m pip install -q --upgrade pip 2>&1 | grep -v "^WARNING: Location" || true
-    .venv/bin/python -m pip install -q -e ".[test]" 2>&1 | grep -v "^WARNING: Location" || true
-    .venv/bin/python -c "import mirrorenv" >/dev/null   # fails loudly if the install did not work
+    log=$(mktemp)
+    if ! .venv/bin/python -m pip install -q -e ".[test]" >"$log" 2>&1; then
+        cat "$log" >&2; rm -f "$log"; echo "setup: pip install failed" >&2; exit 1
+    fi
+    rm -f "$log"
     echo "$want" > "$stamp"
 fi
 
