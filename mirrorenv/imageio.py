@@ -1,15 +1,36 @@
 """Reading and writing images: EXR (OpenEXR), Radiance HDR, PNG/JPEG, NumPy ``.npy``.
 
 Conventions: arrays are ``(H, W, C)`` float32 in *linear* radiance, row 0 at the top.
-PNG and JPEG are sRGB-encoded on disk: they are decoded to linear on reading and
-clipped to [0, 1] and sRGB-encoded on writing. Every write is atomic: the image goes to
-a temporary file in the destination folder that is renamed into place, so a failed
-write never leaves a partial file.
+
+=========  =========================================  ==========================================
+format     reading                                    writing
+=========  =========================================  ==========================================
+``.exr``   OpenEXR; half or float channels R,G,B[,A]  float32, ZIP; R,G,B[,A], Y for one channel,
+           or Y[,A] (one layer, e.g. ``diffuse.R``,   ``C0, C1, ...`` otherwise
+           if the file has no unnamed layer)
+``.hdr``   Radiance RGBE through ``mitsuba.Bitmap``   RGBE (8-bit mantissa, ~1% relative
+                                                      precision), 3 channels; one channel is
+                                                      stored grey; negative values clip to 0
+``.png``   8- or 16-bit, grey/grey+alpha/RGB/RGBA/    8-bit sRGB, values clipped to [0, 1];
+``.jpg``   palette, sRGB-decoded to linear (alpha     alpha stored linear (PNG)
+           kept linear)
+``.npy``   the stored array (2-D or 3-D, numeric)     the array as float32
+=========  =========================================  ==========================================
+
+Every write is atomic: the image goes to a temporary file in the destination folder that
+is renamed into place, so a failed write never leaves a partial file.
+
+Every reading error is a :class:`~mirrorenv.errors.MirrorenvError` with a one-line message
+that names the parameter and the file, e.g.
+``filename 'sky.png': unreadable image (libpng: bad header)``.
+:func:`validate_env` is the check every environment-map reader applies on top: channel
+count, NaN/Inf and negative texels, zero size.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -18,7 +39,7 @@ import numpy as np
 from .errors import MirrorenvError
 
 #: Extensions :func:`write_image` writes.
-WRITE_EXTENSIONS = (".exr", ".png", ".jpg", ".jpeg", ".npy")
+WRITE_EXTENSIONS = (".exr", ".hdr", ".png", ".jpg", ".jpeg", ".npy")
 #: Extensions :func:`read_image` reads.
 READ_EXTENSIONS = (".exr", ".hdr", ".png", ".jpg", ".jpeg", ".npy")
 
@@ -35,6 +56,15 @@ def linear_to_srgb(x: np.ndarray) -> np.ndarray:
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055).astype(np.float32)
 
 
+def _where(param: str, path) -> str:
+    """The subject of an error message: ``param 'path'`` or just ``param``."""
+    return f"{param} '{path}'" if path is not None else param
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split())
+
+
 def check_writable(path: str | os.PathLike, param: str = "output") -> Path:
     """Validate an output path before any work is done: known extension, existing and
     writable folder. Raises :class:`MirrorenvError` naming ``param`` and the path."""
@@ -44,28 +74,106 @@ def check_writable(path: str | os.PathLike, param: str = "output") -> Path:
         raise MirrorenvError(f"{param} '{path}': cannot write '{ext or 'no extension'}' files; "
                              f"use one of {', '.join(WRITE_EXTENSIONS)}")
     folder = path.parent if str(path.parent) else Path(".")
-    if folder.exists() and not folder.is_dir():
-        raise MirrorenvError(f"{param} '{path}': '{folder}' is not a folder")
     if not folder.is_dir():
         raise MirrorenvError(f"{param} '{path}': folder '{folder}' does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise MirrorenvError(f"{param} '{path}': folder '{folder}' is not writable")
     if path.is_dir():
         raise MirrorenvError(f"{param} '{path}': is a folder")
-    # os.access() says yes to root on read-only mounts: try creating a file instead.
-    try:
-        fd, probe = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".probe", dir=folder)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as e:
-        raise MirrorenvError(f"{param} '{path}': folder '{folder}' is not writable ({e.strerror})") from None
     return path
 
+
+# ------------------------------------------------------------------------------------
+# Validation
+# ------------------------------------------------------------------------------------
+
+def _count_phrase(channels) -> str:
+    channels = tuple(channels)
+    if len(channels) == 1:
+        return str(channels[0])
+    return ", ".join(map(str, channels[:-1])) + f" or {channels[-1]}"
+
+
+def check_finite(a: np.ndarray, param: str = "image", path=None) -> None:
+    """Raise :class:`MirrorenvError` if ``a`` (``(..., H, W, C)``) holds NaN or Inf,
+    naming how many texels and where the first one is."""
+    bad = ~np.isfinite(a)
+    if bad.any():
+        kinds = [k for k, m in (("NaN", np.isnan(a)), ("Inf", np.isinf(a))) if m.any()]
+        raise MirrorenvError(f"{_where(param, path)}: {_texels(bad)} with {'/'.join(kinds)} "
+                             f"values, first at {_index_phrase(np.argwhere(bad)[0], a.ndim)}")
+
+
+def _texels(mask: np.ndarray) -> str:
+    n = int(mask.any(axis=-1).sum()) if mask.ndim >= 3 else int(mask.sum())
+    return f"{n} texel{'s' if n != 1 else ''}"
+
+
+def _index_phrase(idx, ndim: int) -> str:
+    idx = [int(i) for i in idx]
+    if ndim == 4:
+        return f"face {idx[0]}, row {idx[1]}, column {idx[2]}"
+    if ndim >= 2:
+        return f"row {idx[0]}, column {idx[1]}"
+    return f"index {idx[0]}"
+
+
+#: Negative texels down to this fraction of an image's mean absolute value are the
+#: ringing that lossy HDR compression leaves (Poly Haven's HDRIs carry texels down to
+#: -1.4% of their mean): :func:`validate_env` clamps them to 0 instead of rejecting.
+NEGATIVE_TOLERANCE = 0.05
+
+
+def validate_env(a, param: str = "filename", path=None, channels=(1, 3, 4),
+                 negative_tolerance: float = NEGATIVE_TOLERANCE) -> np.ndarray:
+    """Check an environment-map array and return it as C-contiguous float32.
+
+    ``a``: ``(H, W)``, ``(H, W, C)`` or ``(..., H, W, C)`` (e.g. cube faces ``(6, N, N, C)``),
+    linear radiance. A 2-D array gets a channel axis. Raises :class:`MirrorenvError`,
+    naming ``param`` and ``path`` (when given), for: a zero-sized image, a channel count
+    not in ``channels`` (``None``: any), NaN/Inf values, negative values (radiance is
+    non-negative). Negative values no larger in magnitude than ``negative_tolerance``
+    times the mean absolute value (compression ringing, see
+    :data:`NEGATIVE_TOLERANCE`) are clamped to 0 instead; ``negative_tolerance=0``
+    rejects every negative value. Shapes and aspect ratios are the caller's to check.
+    """
+    where = _where(param, path)
+    try:
+        a = np.asarray(a, dtype=np.float32)
+    except (TypeError, ValueError) as e:
+        raise MirrorenvError(f"{where}: not a numeric image ({_one_line(e)})") from None
+    if a.ndim == 2:
+        a = a[..., None]
+    if a.ndim < 3:
+        raise MirrorenvError(f"{where}: expected an (H, W, C) image, got shape {a.shape}")
+    if a.size == 0:
+        raise MirrorenvError(f"{where}: zero-sized image (shape {a.shape})")
+    c = a.shape[-1]
+    if channels is not None and c not in tuple(channels):
+        raise MirrorenvError(f"{where}: wrong channel count {c} "
+                             f"(expected {_count_phrase(channels)})")
+    check_finite(a, param, path)
+    neg = a < 0
+    if neg.any():
+        lo = float(a.min())
+        if -lo > negative_tolerance * float(np.abs(a).mean()):
+            raise MirrorenvError(f"{where}: {_texels(neg)} with negative values (min {lo:.4g}), "
+                                 f"first at {_index_phrase(np.argwhere(neg)[0], a.ndim)}; "
+                                 f"radiance must be >= 0")
+        a = np.maximum(a, 0.0)
+    return np.ascontiguousarray(a)
+
+
+# ------------------------------------------------------------------------------------
+# Writing
+# ------------------------------------------------------------------------------------
 
 def _as_hwc(image) -> np.ndarray:
     a = np.asarray(image, dtype=np.float32)
     if a.ndim == 2:
         a = a[..., None]
-    if a.ndim != 3 or a.shape[0] == 0 or a.shape[1] == 0:
-        raise MirrorenvError(f"image: expected shape (H, W, C), got {a.shape}")
+    if a.ndim != 3 or a.shape[0] == 0 or a.shape[1] == 0 or a.shape[2] == 0:
+        raise MirrorenvError(f"image: expected shape (H, W, C) with H, W, C > 0, got {a.shape}")
     return a
 
 
@@ -83,11 +191,27 @@ def _write_exr(path: str, a: np.ndarray) -> None:
         f.write(path)
 
 
-def _write_ldr(path: str, a: np.ndarray) -> None:
+def _write_hdr(path: str, a: np.ndarray, final: Path) -> None:
+    import mitsuba as mi
+    c = a.shape[2]
+    if c == 1:
+        a = np.repeat(a, 3, axis=2)
+    elif c != 3:
+        raise MirrorenvError(f"image: cannot store {c} channels in '{final}' (Radiance HDR "
+                             f"holds RGB only); use .exr or .npy")
+    # RGBE has no sign bit: negative radiance cannot be represented.
+    rgb = np.ascontiguousarray(np.maximum(a, 0.0), dtype=np.float32)
+    mi.Bitmap(rgb, pixel_format=mi.Bitmap.PixelFormat.RGB).write(path)
+
+
+def _write_ldr(path: str, a: np.ndarray, final: Path) -> None:
     import mitsuba as mi
     c = a.shape[2]
     if c not in (1, 3, 4):
-        raise MirrorenvError(f"image: cannot store {c} channels in '{path}'; use .exr or .npy")
+        raise MirrorenvError(f"image: cannot store {c} channels in '{final}'; use .exr or .npy")
+    if c == 4 and final.suffix.lower() in (".jpg", ".jpeg"):
+        raise MirrorenvError(f"image: cannot store an alpha channel in '{final}'; "
+                             f"use .png, .exr or .npy")
     enc = linear_to_srgb(a)
     if c == 4:  # alpha is linear coverage, not sRGB-encoded
         enc[..., 3] = np.clip(a[..., 3], 0, 1)
@@ -97,27 +221,43 @@ def _write_ldr(path: str, a: np.ndarray) -> None:
     mi.Bitmap(u8, pixel_format=fmt).write(path)
 
 
+def _write_file(tmp: str, a: np.ndarray, final: Path) -> None:
+    """Write ``a`` to ``tmp`` in the format of ``final``'s extension (no renaming)."""
+    ext = final.suffix.lower()
+    if ext == ".exr":
+        _write_exr(tmp, a)
+    elif ext == ".hdr":
+        _write_hdr(tmp, a, final)
+    elif ext == ".npy":
+        with open(tmp, "wb") as f:
+            np.save(f, a)
+    else:
+        _write_ldr(tmp, a, final)
+
+
+def _temp_beside(path: Path) -> str:
+    """A fresh temporary file in ``path``'s folder with ``path``'s extension (so that
+    writers that pick the format from the name write the right one)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix,
+                               dir=str(path.parent) if str(path.parent) else ".")
+    os.close(fd)
+    return tmp
+
+
 def write_image(path: str | os.PathLike, image) -> Path:
     """Write ``image`` (``(H, W, C)`` or ``(H, W)``, linear, NumPy or Mitsuba tensor)
     to ``path``, the format chosen by the extension (:data:`WRITE_EXTENSIONS`).
 
-    ``.exr`` stores linear float32 (channels R,G,B[,A], Y for one channel); ``.png`` and
-    ``.jpg`` store the sRGB encoding clipped to [0, 1]; ``.npy`` stores the array.
+    ``.exr`` stores linear float32 (channels R,G,B[,A], Y for one channel); ``.hdr``
+    stores RGBE (one channel as grey, negatives clipped to 0); ``.png`` and ``.jpg``
+    store the sRGB encoding clipped to [0, 1]; ``.npy`` stores the array.
     The write is atomic. Returns the path.
     """
     path = check_writable(path)
     a = _as_hwc(image)
-    ext = path.suffix.lower()
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=ext, dir=path.parent or ".")
-    os.close(fd)
+    tmp = _temp_beside(path)
     try:
-        if ext == ".exr":
-            _write_exr(tmp, a)
-        elif ext == ".npy":
-            with open(tmp, "wb") as f:
-                np.save(f, a)
-        else:
-            _write_ldr(tmp, a)
+        _write_file(tmp, a, path)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -126,51 +266,110 @@ def write_image(path: str | os.PathLike, image) -> Path:
     return path
 
 
+# ------------------------------------------------------------------------------------
+# Reading
+# ------------------------------------------------------------------------------------
+
 def read_image(path: str | os.PathLike, param: str = "image") -> np.ndarray:
     """Read ``path`` as a linear float32 ``(H, W, C)`` array.
 
-    EXR through OpenEXR (R,G,B[,A] or Y channels), Radiance ``.hdr`` through Mitsuba,
-    PNG/JPEG decoded from sRGB to linear, ``.npy`` as stored. Raises
-    :class:`MirrorenvError` naming ``param`` and the file when it is missing, unreadable,
-    empty, or holds NaN/Inf.
+    EXR through OpenEXR (R,G,B[,A] or Y[,A] channels), Radiance ``.hdr`` through Mitsuba,
+    PNG/JPEG (8 or 16 bit) decoded from sRGB to linear, ``.npy`` as stored. Raises
+    :class:`MirrorenvError` naming ``param`` and the file when it is missing, not an
+    image format listed in :data:`READ_EXTENSIONS`, unreadable or corrupt, zero-sized,
+    or holds NaN/Inf. Channel counts and signs are not checked here: see
+    :func:`validate_env`.
     """
     path = Path(path)
     ext = path.suffix.lower()
+    where = _where(param, path)
+    if path.is_dir():
+        raise MirrorenvError(f"{where}: is a folder, not an image file")
     if not path.is_file():
-        raise MirrorenvError(f"{param} '{path}': file not found")
+        raise MirrorenvError(f"{where}: file not found")
     if ext not in READ_EXTENSIONS:
-        raise MirrorenvError(f"{param} '{path}': cannot read '{ext or 'no extension'}' files; "
+        raise MirrorenvError(f"{where}: cannot read '{ext or 'no extension'}' files; "
                              f"use one of {', '.join(READ_EXTENSIONS)}")
+    if not os.access(path, os.R_OK):
+        raise MirrorenvError(f"{where}: file is not readable (permission denied)")
+    if path.stat().st_size == 0:
+        raise MirrorenvError(f"{where}: unreadable image (the file is empty)")
     try:
         if ext == ".exr":
             a = _read_exr(path)
         elif ext == ".npy":
-            a = np.load(path, allow_pickle=False)
+            a = _read_npy(path)
         else:
             a = _read_bitmap(path, ext)
-    except MirrorenvError:
-        raise
+    except MirrorenvError as e:
+        raise MirrorenvError(f"{where}: {e}") from None
     except Exception as e:
-        raise MirrorenvError(f"{param} '{path}': unreadable image ({type(e).__name__}: {e})") from None
+        raise MirrorenvError(f"{where}: unreadable image ({_reason(e)})") from None
     a = np.asarray(a, dtype=np.float32)
     if a.ndim == 2:
         a = a[..., None]
-    if a.ndim != 3 or a.size == 0:
-        raise MirrorenvError(f"{param} '{path}': expected a non-empty (H, W, C) image, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise MirrorenvError(f"{param} '{path}': contains NaN or Inf values")
+    if a.ndim != 3:
+        raise MirrorenvError(f"{where}: expected an (H, W) or (H, W, C) image, got shape {a.shape}")
+    if a.size == 0:
+        raise MirrorenvError(f"{where}: zero-sized image (shape {a.shape})")
+    check_finite(a, param, path)
+    return np.ascontiguousarray(a)
+
+
+def _reason(e: BaseException) -> str:
+    """A short reason from a reader's exception: drop Mitsuba's ``[file.cpp:123]``
+    prefixes and the repeated file name."""
+    msg = _one_line(e)
+    msg = re.sub(r"\[[\w./]+:\d+\]\s*", "", msg)
+    msg = re.sub(r'"[^"]*"\s*:\s*', "", msg)
+    return msg or type(e).__name__
+
+
+def _read_npy(path: Path) -> np.ndarray:
+    a = np.load(path, allow_pickle=False)
+    if not isinstance(a, np.ndarray) or a.dtype.kind not in "biuf":
+        raise MirrorenvError(f"holds a {getattr(a, 'dtype', type(a))} array, not numbers")
     return a
+
+
+def _natural_key(name: str):
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name)]
 
 
 def _read_exr(path: Path) -> np.ndarray:
     import OpenEXR
     with OpenEXR.File(str(path), separate_channels=True) as f:
-        ch = {k: v.pixels for k, v in f.channels().items()}
-    for names in (["R", "G", "B", "A"], ["R", "G", "B"], ["Y"]):
-        if all(n in ch for n in names):
-            return np.stack([ch[n] for n in names], axis=-1).astype(np.float32)
-    keys = sorted(ch)
-    return np.stack([ch[k] for k in keys], axis=-1).astype(np.float32)
+        ch = {k: np.asarray(v.pixels) for k, v in f.channels().items()}
+    if not ch:
+        raise MirrorenvError("the EXR file has no channels")
+    # Layers: 'diffuse.R' is channel 'R' of layer 'diffuse'; '' is the unnamed layer.
+    layers: dict[str, dict[str, np.ndarray]] = {}
+    for name, px in ch.items():
+        layer, _, base = name.rpartition(".")
+        layers.setdefault(layer, {})[base] = px
+    sets = (["R", "G", "B", "A"], ["R", "G", "B"], ["Y", "A"], ["Y"])
+
+    def pick(chans):
+        for names in sets:
+            if all(n in chans for n in names):
+                return [chans[n] for n in names]
+        return None
+
+    planes = pick(layers.get("", {}))
+    if planes is None:
+        usable = {k: v for k, v in layers.items() if pick(v) is not None}
+        if len(usable) == 1:
+            planes = pick(next(iter(usable.values())))
+        elif len(usable) > 1:
+            raise MirrorenvError(f"ambiguous EXR layers {', '.join(sorted(usable))}; "
+                                 f"expected one image")
+        else:  # e.g. channels C0, C1, ... as write_image stores them
+            planes = [ch[k] for k in sorted(ch, key=_natural_key)]
+    shapes = {p.shape for p in planes}
+    if len(shapes) != 1:
+        raise MirrorenvError(f"EXR channels of different sizes {sorted(shapes)} "
+                             f"(subsampled channels are not supported)")
+    return np.stack(planes, axis=-1).astype(np.float32)
 
 
 def _read_bitmap(path: Path, ext: str) -> np.ndarray:
@@ -178,8 +377,16 @@ def _read_bitmap(path: Path, ext: str) -> np.ndarray:
     bmp = mi.Bitmap(str(path))
     if ext == ".hdr":
         return np.array(bmp.convert(component_format=mi.Struct.Type.Float32, srgb_gamma=False))
-    a = np.array(bmp).astype(np.float32)
-    a = a / (65535.0 if bmp.component_format() == mi.Struct.Type.UInt16 else 255.0)
+    a = np.array(bmp)
+    fmt = bmp.component_format()
+    if fmt == mi.Struct.Type.UInt8:
+        a = a.astype(np.float32) / 255.0
+    elif fmt == mi.Struct.Type.UInt16:
+        a = a.astype(np.float32) / 65535.0
+    else:
+        a = a.astype(np.float32)
+    if not bmp.srgb_gamma():   # the file says it is linear already
+        return a
     if a.ndim == 3 and a.shape[2] in (2, 4):   # keep alpha linear
         out = srgb_to_linear(a)
         out[..., -1] = a[..., -1]

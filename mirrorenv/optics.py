@@ -68,3 +68,101 @@ def refract(d, n, eta):
     t = eta_ti * d + (eta_ti * cos_i + cos_t) * n
     t = dr.select(valid, dr.normalize(t), reflect(d, n))
     return t, F, valid
+
+
+# ---------------------------------------------------------------------------------------
+# Local shading shared by the integrators
+# ---------------------------------------------------------------------------------------
+
+def mis_weight(pdf_a, pdf_b):
+    """Veach's power heuristic (beta = 2) for the strategy of density ``pdf_a`` against
+    ``pdf_b`` (``mi.Float``, solid-angle densities). Finite everywhere: 0 where both are 0."""
+    a2, b2 = dr.square(pdf_a), dr.square(pdf_b)
+    return dr.select(a2 > 0.0, a2 / (a2 + b2), 0.0)
+
+
+def smooth_context():
+    """A ``mi.BSDFContext`` (radiance transport) that enables only the smooth (diffuse
+    and glossy) lobes of a BSDF: the part shaded locally."""
+    return mi.BSDFContext(mi.TransportMode.Radiance, +mi.BSDFFlags.Smooth)
+
+
+def delta_context():
+    """A ``mi.BSDFContext`` (radiance transport) that enables only the Dirac lobes (delta
+    reflection, delta transmission, null): the part that mirror rays continue."""
+    return mi.BSDFContext(mi.TransportMode.Radiance, +mi.BSDFFlags.Delta)
+
+
+def prepare_environment(scene):
+    """Hand the scene's extent to a Python environment emitter that asks for it
+    (``set_scene_bounds``: ``cubemap``, ``spheremap``; Mitsuba never calls ``set_scene``
+    on Python emitters), so that its shadow-ray end points lie outside the scene.
+    Returns ``scene.environment()`` (or ``None``)."""
+    env = scene.environment()
+    if env is not None and hasattr(env, "set_scene_bounds"):
+        env.set_scene_bounds(scene)
+    return env
+
+
+def direct_lighting(scene, sampler, si, bsdf, active, occlusion=True):
+    """Direct illumination reflected by the smooth lobes of ``bsdf`` at ``si`` towards
+    ``si.wi``, the estimator of Mitsuba's stock ``direct`` integrator (one emitter sample
+    and one BSDF sample, combined by the power heuristic; Veach 1997, ch. 9).
+
+    ``scene``: ``mi.Scene``; ``sampler``: ``mi.Sampler`` (consumes 2 + 1 + 2 dimensions);
+    ``si``: ``mi.SurfaceInteraction3f`` of a valid hit; ``bsdf``: ``mi.BSDFPtr``;
+    ``active``: ``mi.Bool``, lanes to shade. Returns radiance, ``mi.Color3f``.
+
+    ``occlusion=True`` (exact): the emitter sample casts a shadow ray, the BSDF sample is
+    traced to find the emitter it hits (area light or the environment). ``occlusion=False``
+    (the real-time pipeline's unshadowed lighting, no ray at all): every emitter is taken
+    as visible, and the BSDF sample reads the environment directly. Area and point
+    emitters are then reached by emitter sampling only (MIS weight 1).
+    """
+    ctx = smooth_context()
+    active = mi.Bool(active)
+    env = scene.environment()
+
+    # ---------------- Emitter sampling ----------------
+    # Sampled detached (an emitter's sampling distribution is derived state whose AD
+    # edges live outside the render), then re-evaluated with derivatives, as in ``prb``.
+    with dr.suspend_grad():
+        ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), occlusion, active)
+    active_em = active & (ds.pdf != 0.0) & dr.any(em_weight != 0.0)
+    em_value = scene.eval_emitter_direction(si, ds, active_em & ~ds.delta)
+    em_weight = dr.select(ds.delta, em_weight,
+                          dr.replace_grad(em_weight, em_value / dr.select(active_em, ds.pdf, 1.0)))
+    f_em, pdf_bsdf_em = bsdf.eval_pdf(ctx, si, si.to_local(ds.d), active_em)
+    if occlusion or env is None:
+        counted_by_bsdf = ~ds.delta
+    else:
+        counted_by_bsdf = ~ds.delta & (ds.emitter == mi.EmitterPtr(env))
+    mis_em = dr.select(counted_by_bsdf, mis_weight(ds.pdf, pdf_bsdf_em), 1.0)
+    L = dr.select(active_em, f_em * em_weight * mis_em, 0.0)
+
+    # ---------------- BSDF sampling ----------------
+    bs, w_bsdf = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), active)
+    active_b = active & (bs.pdf > 0.0) & ~mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+    d_world = si.to_world(bs.wo)
+    # The density of the strategy that produced d_world is bsdf.pdf(), not bs.pdf: a
+    # blendbsdf reports the density of the child it picked (the two differ by the
+    # selection probability), and MIS needs the mixture density used on the emitter side.
+    with dr.suspend_grad():
+        pdf_bsdf = bsdf.pdf(ctx, si, bs.wo, active_b)
+    if occlusion:
+        si_b = scene.ray_intersect(si.spawn_ray(d_world), active_b)
+    elif env is not None:
+        si_b = dr.zeros(mi.SurfaceInteraction3f)
+        si_b.wi = -d_world
+        si_b.t = dr.inf
+    else:
+        return L
+    emitter_b = si_b.emitter(scene, active_b)
+    active_b &= emitter_b != None  # noqa: E711 (Dr.Jit pointer comparison)
+    ds_b = mi.DirectionSample3f(scene, si_b, si)
+    with dr.suspend_grad():
+        pdf_em_b = scene.pdf_emitter_direction(si, ds_b, active_b)
+    Le_b = emitter_b.eval(si_b, active_b)
+    L += dr.select(active_b, w_bsdf * Le_b * mis_weight(pdf_bsdf, pdf_em_b), 0.0)
+    return L
+

@@ -83,6 +83,10 @@ def write_ply(path: str | os.PathLike, mesh: TriangleMesh) -> Path:
             fh.write(("\n".join(header) + "\n").encode("ascii"))
             fh.write(vrec.tobytes())
             fh.write(frec.tobytes())
+        # mkstemp creates the file 0600; give it the permissions of a normal file.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -54,6 +54,8 @@ Flags are those of the stock ``dielectric``, so stock ``path`` treats it identic
 
 from __future__ import annotations
 
+import math
+
 import drjit as dr
 import mitsuba as mi
 
@@ -63,7 +65,7 @@ from mirrorenv.optics import fresnel, reflect, refract
 
 def _texture(props, name: str):
     """Texture property ``name`` (a float/rgb becomes a uniform/srgb texture), default 1."""
-    if props.has_property(name):
+    if name in props:
         return props.get_texture(name)
     return mi.load_dict({"type": "uniform", "value": 1.0})
 
@@ -81,14 +83,14 @@ class GlassBSDF(mi.BSDF):
 
         # Same flags as the stock `dielectric` (checked by the tests).
         common = mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide | mi.BSDFFlags.NonSymmetric
-        self.m_components = [mi.BSDFFlags.DeltaReflection | common,
+        self.m_components = [mi.BSDFFlags.DeltaReflection | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide,
                              mi.BSDFFlags.DeltaTransmission | common]
         self.m_flags = self.m_components[0] | self.m_components[1]
 
     def _rebuild(self):
         # Validation is done on the host value; eta stays a (differentiable) mi.Float.
         eta = dr.slice(dr.detach(self.eta)) if dr.width(self.eta) == 1 else None
-        if eta is None or not (eta > 0.0 and dr.isfinite(eta)):
+        if eta is None or not (eta > 0.0 and math.isfinite(eta)):
             raise MirrorenvError(f"glass: eta must be a finite number > 0, got {eta}")
 
     def parameters_changed(self, keys=[]):

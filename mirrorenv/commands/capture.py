@@ -1,0 +1,87 @@
+"""``mirrorenv capture PHOTO -o OUT``: a photograph of a mirror ball -> a sphere map.
+
+The ball's centre and radius (pixels; ``x`` right and ``y`` down from the photo's
+top-left corner) are detected unless given; the photo is cropped to the ball's bounding
+square, resampled (supersampled bilinear) to N x N, and masked to 0 outside the disk.
+The result assumes an orthographic view: see :mod:`mirrorenv.capture` for the error a
+camera at a finite distance makes. Everything is checked before any work; on an error
+nothing is written.
+"""
+
+from __future__ import annotations
+
+NAME = "capture"
+ORDER = 30
+HELP = "turn a photo of a mirror ball into a sphere map"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("photo", metavar="PHOTO",
+                   help="photo of the mirror ball (.exr/.hdr linear; .png/.jpg are "
+                        "sRGB-decoded)")
+    p.add_argument("-o", "--output", required=True, metavar="OUT",
+                   help="sphere map to write (.exr, .hdr, .png, .jpg, .npy)")
+    p.add_argument("--center", default=None, metavar="X,Y",
+                   help="ball centre in pixels, x right and y down from the photo's "
+                        "top-left corner (default: detected)")
+    p.add_argument("--radius", type=float, default=None, metavar="R",
+                   help="ball radius in pixels (default: detected)")
+    p.add_argument("--size", type=int, default=None, metavar="N",
+                   help="sphere-map size N (default: the ball's diameter in pixels)")
+    p.add_argument("--samples", type=int, default=None, metavar="S",
+                   help="S x S bilinear samples per texel (default: enough to cover "
+                        "a texel's footprint, at least 2)")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing")
+
+
+def parse_center(text: str | None):
+    """``"X,Y"`` -> ``(x, y)`` floats (``None`` passes through)."""
+    import math
+
+    from ..errors import MirrorenvError
+    if text is None:
+        return None
+    parts = text.replace(" ", "").split(",")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        x, y = float(parts[0]), float(parts[1])
+    except ValueError:
+        raise MirrorenvError(f"--center: expected X,Y in pixels, got '{text}'") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise MirrorenvError(f"--center: expected finite numbers, got '{text}'")
+    return x, y
+
+
+def run(args) -> int:
+    import math
+
+    from ..capture import capture
+    from ..cubeio import is_pattern
+    from ..errors import MirrorenvError
+    from ..imageio import check_writable, read_image, validate_env, write_image
+    # Validate everything before work: no output on any error.
+    if is_pattern(args.output):
+        raise MirrorenvError(f"-o '{args.output}': a sphere map is one image; {{face}} and * "
+                             f"name the files of a cube map")
+    out = check_writable(args.output, "-o")
+    center = parse_center(args.center)
+    if args.radius is not None and not (math.isfinite(args.radius) and args.radius > 0):
+        raise MirrorenvError(f"--radius: must be a positive number of pixels, got {args.radius:g}")
+    if args.size is not None and args.size < 1:
+        raise MirrorenvError(f"--size: must be at least 1, got {args.size}")
+    if args.samples is not None and args.samples < 1:
+        raise MirrorenvError(f"--samples: must be at least 1, got {args.samples}")
+    param = f"photo '{args.photo}'"
+    photo = validate_env(read_image(args.photo, "photo"), "photo", args.photo)
+    smap, info = capture(photo, center=center, radius=args.radius, size=args.size,
+                         samples=args.samples, param=param, progress=not args.quiet)
+    write_image(out, smap)
+    if not args.quiet:
+        (cx, cy), r = info["center"], info["radius"]
+        how = [k for k, v in info["detected"].items() if v]
+        note = (f"detected {' and '.join(how)}, rim score {info['score']:.2f}" if how
+                else "as given")
+        print(f"ball: centre {cx:.2f},{cy:.2f} px, radius {r:.2f} px ({note}) -> {out} "
+              f"({info['size']}x{info['size']} sphere map)")
+    return 0

@@ -1,0 +1,157 @@
+"""``mirrorenv convert IN -o OUT --to FORM``: resample an environment map between the
+lat-long, cube and sphere forms, and between cube layouts.
+
+The input form follows from the shape unless ``--from`` says it: 2:1 lat-long (Mitsuba
+``envmap``'s convention), 1:1 sphere map (GL_SPHERE_MAP), 4:3 / 3:4 / 6:1 / 1:6 cube
+layouts, a ``.npy`` holding ``(6, N, N, C)`` faces, or six files named by a pattern with
+``{face}`` or ``*`` (``px nx py ny pz nz``, ``posx negx ...`` or ``right left top bottom
+front back``; see :mod:`mirrorenv.cubeio`). A cube output is one image in ``--layout``
+(default ``cross_h``) or, when OUT contains ``{face}`` or ``*``, six files. Everything is
+checked before any work; on an error nothing is written.
+"""
+
+from __future__ import annotations
+
+NAME = "convert"
+ORDER = 20
+HELP = "convert an environment map between lat-long, cube and sphere maps"
+
+FORMS = ("latlong", "cube", "sphere")
+LAYOUTS = ("cross_h", "cross_v", "strip_h", "strip_v", "faces")
+
+
+def add_arguments(p) -> None:
+    p.add_argument("input", metavar="IN",
+                   help="environment map: .exr, .hdr, .png, .jpg or .npy; a cube map may "
+                        "also be six files named by a pattern with {face} or *")
+    p.add_argument("-o", "--output", required=True, metavar="OUT",
+                   help="output file (.exr, .hdr, .png, .jpg, .npy); for --to cube a "
+                        "pattern with {face} or * writes six files")
+    p.add_argument("--to", required=True, choices=FORMS, help="output form")
+    p.add_argument("--from", dest="src", choices=FORMS, default=None,
+                   help="input form (default: from the aspect ratio: 2:1 latlong, 1:1 "
+                        "sphere, 4:3/3:4/6:1/1:6 cube)")
+    p.add_argument("--size", type=int, default=None, metavar="N",
+                   help="output size: H for latlong (H x 2H), N for cube faces and sphere "
+                        "maps (default: comparable resolution)")
+    p.add_argument("--layout", choices=LAYOUTS, default=None,
+                   help="cube output layout (default cross_h; faces when OUT has {face})")
+    p.add_argument("--in-layout", choices=("auto",) + LAYOUTS, default="auto",
+                   help="cube input layout (default: from the aspect ratio or pattern)")
+    p.add_argument("--face-names", choices=("px", "posx", "right"), default="px",
+                   help="face names of six output files: px nx ..., posx negx ..., or "
+                        "right left top bottom front back (default px)")
+    p.add_argument("--samples", type=int, default=4, metavar="S",
+                   help="supersampling: S x S sub-texel samples per output texel (default 4)")
+    p.add_argument("--sphere-orientation", choices=("opengl", "blender"), default="opengl",
+                   help="world orientation of sphere maps: opengl (centre +Z, top +Y; "
+                        "default) or blender (Mirror Ball: centre -Y, top +Z)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
+
+
+def _output_plan(args):
+    """Validate OUT against --to/--layout: returns ``(layout, paths)``."""
+    from ..cubeio import face_paths, is_pattern
+    from ..errors import MirrorenvError
+    from ..imageio import check_writable
+    out = args.output
+    pattern = is_pattern(out)
+    if args.to == "cube":
+        layout = args.layout or ("faces" if pattern else "cross_h")
+        if layout == "faces" and not pattern:
+            raise MirrorenvError(f"-o '{out}': --layout faces writes six files: put {{face}} "
+                                 f"or * in the output name")
+        if pattern and layout != "faces":
+            raise MirrorenvError(f"-o '{out}': a name with {{face}} or * writes six files, "
+                                 f"but --layout {layout} is one image")
+        paths = face_paths(out, args.face_names) if pattern else [out]
+    else:
+        if pattern:
+            raise MirrorenvError(f"-o '{out}': {{face}} and * name the six files of a cube "
+                                 f"map, not a {args.to} map")
+        if args.layout is not None:
+            raise MirrorenvError(f"--layout: applies to --to cube only (got --to {args.to})")
+        layout, paths = None, [out]
+    return layout, [check_writable(p, "-o") for p in paths]
+
+
+def read_env(path: str, src: str | None, in_layout: str = "auto", param: str = "input"):
+    """Read an environment map of any form from disk: ``(form, array)``, validated
+    (channels 1, 3 or 4; no NaN/Inf or negative texels; the shape of its form)."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from ..cubeio import (aspect_ratio, detect_form, is_pattern, layout_of_shape,
+                          read_cube, read_npy_any, split_layout)
+    from ..errors import MirrorenvError
+    from ..imageio import read_image, validate_env
+    if is_pattern(path) or in_layout == "faces":
+        if src not in (None, "cube"):
+            raise MirrorenvError(f"{param} '{path}': a pattern names six cube faces, not a "
+                                 f"{src} map")
+        return "cube", read_cube(path, in_layout, param)
+    p = Path(path)
+    if p.suffix.lower() == ".npy" and p.is_file():
+        a = read_npy_any(p, param)
+        if a.ndim == 4:
+            if src not in (None, "cube"):
+                raise MirrorenvError(f"{param} '{path}': holds cube faces {a.shape}, not a "
+                                     f"{src} map")
+            return "cube", read_cube(path, "auto", param)
+    a = validate_env(read_image(path, param), param, path)
+    h, w = a.shape[:2]
+    form = src or detect_form(a.shape, param, path)
+    if form == "cube":
+        layout = in_layout if in_layout != "auto" else layout_of_shape(h, w)
+        if layout is None:
+            raise MirrorenvError(f"{param} '{path}': wrong aspect ratio {aspect_ratio(w, h)} "
+                                 f"({w}x{h}) for a cube map (expected 4:3, 3:4, 6:1 or 1:6)")
+        return form, np.ascontiguousarray(split_layout(a, layout, param, path))
+    if in_layout != "auto":
+        raise MirrorenvError(f"--in-layout: applies to cube input only ('{path}' is a "
+                             f"{form} map)")
+    if form == "latlong" and w != 2 * h:
+        raise MirrorenvError(f"{param} '{path}': wrong aspect ratio {aspect_ratio(w, h)} ({w}x{h}) "
+                             f"for a lat-long map (expected 2:1)")
+    if form == "sphere" and w != h:
+        raise MirrorenvError(f"{param} '{path}': non-square sphere map {w}x{h} (aspect ratio "
+                             f"{aspect_ratio(w, h)}; a sphere map is N x N)")
+    return form, a
+
+
+def _describe(form: str, a) -> str:
+    if form == "cube":
+        return f"cube, {a.shape[1]}x{a.shape[1]} faces"
+    return f"{form}, {a.shape[1]}x{a.shape[0]}"
+
+
+def run(args) -> int:
+    from ..cubeio import write_cube
+    from ..errors import MirrorenvError
+    from ..imageio import write_image
+    # Everything that can be checked before resampling is, so that bad input costs
+    # nothing and leaves no output file.
+    if args.samples < 1:
+        raise MirrorenvError(f"--samples: must be at least 1, got {args.samples}")
+    if args.size is not None and args.size < (2 if args.to == "latlong" else 1):
+        raise MirrorenvError(f"--size: must be at least {2 if args.to == 'latlong' else 1}, "
+                             f"got {args.size}")
+    layout, paths = _output_plan(args)
+    src, env = read_env(args.input, args.src, args.in_layout)
+    same_size = args.size is None or args.size == (env.shape[1] if src == "cube" else env.shape[0])
+    if src == args.to and same_size:
+        out = env                    # a change of layout or file format only
+    else:
+        from ..convert import convert
+        out = convert(env, src, args.to, size=args.size, samples=args.samples,
+                      sphere_orientation=args.sphere_orientation, progress=not args.quiet)
+    if args.to == "cube":
+        written = write_cube(args.output, out, layout, names=args.face_names)
+    else:
+        written = [write_image(paths[0], out)]
+    if not args.quiet:
+        where = str(written[0]) if len(written) == 1 else f"{len(written)} files {args.output}"
+        print(f"{args.input} ({_describe(src, env)}) -> {where} ({_describe(args.to, out)}"
+              f"{', ' + layout if layout and layout != 'faces' else ''})")
+    return 0

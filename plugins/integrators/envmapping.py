@@ -1,0 +1,210 @@
+"""
+Environment mapping: the primary-hit-only mirror shader (:monosp:`envmapping`)
+-------------------------------------------------------------------------------
+
+.. pluginparameters::
+
+ * - lookup
+   - |string|
+   - Where the reflection vector is computed: ``"fragment"`` (per pixel sample, the
+     correct method) or ``"vertex"`` (at the three vertices of the hit triangle, the
+     three environment colours interpolated with the hit's barycentric coordinates: the
+     lecture's rejected "solution 1", which shows the square-mirror artifact). Shapes
+     that are not triangle meshes (``sphere``, ``rectangle`` is a mesh) have no
+     vertices and fall back to ``"fragment"``. (Default: ``"fragment"``)
+ * - shadows
+   - |bool|
+   - Cast shadow rays (and trace the BSDF sample) when shading non-mirror surfaces
+     locally. |false| is the real-time pipeline's unshadowed local lighting: every
+     emitter is taken as visible and no ray besides the camera ray is cast.
+     (Default: |true|)
+ * - hide_emitters
+   - |bool|
+   - Hide directly visible emitters (the environment behind the objects, area lights).
+     (Default: |false|)
+
+The environment-mapping algorithm of Blinn and Newell (1976) as a Mitsuba integrator:
+only the camera ray is traced. At its hit the BSDF is split as in ``mirror``:
+
+* its delta lobes read the environment emitter ``E`` directly, *as if it were at
+  infinity and nothing occluded it*: a mirror returns ``R E(reflect(d, n))``; a smooth
+  dielectric returns ``F E(r) + (1 - F) E(t)`` with ``t`` the refraction at this single
+  interface (Snell's law, :func:`mirrorenv.optics.refract`), the way a real-time shader
+  fakes glass. The transmitted lobe is queried in importance transport mode, whose weight
+  is ``(1 - F) T`` without the ``1 / eta^2`` radiance compression of one interface: a ray
+  through a closed object crosses a second interface that undoes it, and a shader that
+  stops at the first interface should not darken the object;
+* its smooth lobes are shaded locally with direct lighting, as in ``mirror`` (emitter
+  sampling + BSDF sampling with MIS; ``shadows`` decides whether rays are cast).
+
+Light paths counted: ``E L`` and ``E S L_env`` for one delta bounce with the environment
+*assumed* unoccluded, plus ``E (D|G) L``. For a single convex mirror object in an
+environment the reflected ray can never hit the object again, so this equals
+``mirror``; with other objects nearby it differs wherever the reflected ray would hit
+them (the environment-at-infinity assumption breaks).
+
+A scene without an environment emitter is an error (there is nothing to look up).
+Differentiable like ``mirror`` (``mi.ad.common.ADIntegrator``; there is no loop).
+
+.. tabs::
+
+    .. code-tab:: xml
+
+        <integrator type="envmapping">
+            <string name="lookup" value="vertex"/>
+        </integrator>
+
+    .. code-tab:: python
+
+        {'type': 'envmapping', 'lookup': 'vertex', 'shadows': False}
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
+
+from mirrorenv.errors import MirrorenvError
+from mirrorenv.optics import direct_lighting, prepare_environment
+
+LOOKUPS = ("fragment", "vertex")
+
+
+def _bool(props, name, default):
+    value = props.get(name, default)
+    if not isinstance(value, bool):
+        raise MirrorenvError(f"{name}: must be a boolean, got {value!r}")
+    return value
+
+
+def _env_radiance(env, d_world, active):
+    """Radiance ``E(d)`` of the environment emitter ``env`` arriving from world
+    direction ``d_world`` (i.e. seen by a ray travelling along ``d_world``)."""
+    si = dr.zeros(mi.SurfaceInteraction3f)
+    si.wi = -d_world
+    si.t = dr.inf
+    return env.eval(si, active)
+
+
+def _delta_environment(env, bsdf, si, active):
+    """``sum over delta lobes of weight * E(direction)`` at ``si`` (``mi.Color3f``):
+    reflection weighted by its Fresnel-times-reflectance weight, transmission by
+    ``(1 - F) T`` (importance mode: no radiance compression, see the docstring)."""
+    L = mi.Color3f(0.0)
+    lobes = ((mi.TransportMode.Radiance, mi.BSDFFlags.DeltaReflection),
+             (mi.TransportMode.Importance, mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null))
+    for transport, lobe in lobes:
+        ctx = mi.BSDFContext(transport, +lobe)
+        # One lobe enabled: dielectric/conductor/plastic sample it deterministically.
+        bs, weight = bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5), active)
+        ok = active & (bs.pdf > 0.0) & ((bs.sampled_type & mi.UInt32(+lobe)) != 0)
+        L += dr.select(ok, weight * _env_radiance(env, si.to_world(bs.wo), ok), 0.0)
+    return L
+
+
+def _barycentrics(p, v0, v1, v2):
+    """Barycentric coordinates ``(b0, b1, b2)`` of ``p`` in triangle ``v0 v1 v2``
+    (``mi.Float`` each); a degenerate (zero-area) triangle gets ``(1/3, 1/3, 1/3)``."""
+    e1, e2, q = v1 - v0, v2 - v0, p - v0
+    d00, d01, d11 = dr.dot(e1, e1), dr.dot(e1, e2), dr.dot(e2, e2)
+    d20, d21 = dr.dot(q, e1), dr.dot(q, e2)
+    denom = d00 * d11 - d01 * d01
+    ok = denom > 1e-12 * dr.maximum(d00 * d11, 1e-30)
+    inv = dr.select(ok, dr.rcp(dr.select(ok, denom, 1.0)), 0.0)
+    b1 = dr.clip((d11 * d20 - d01 * d21) * inv, 0.0, 1.0)
+    b2 = dr.clip((d00 * d21 - d01 * d20) * inv, 0.0, 1.0)
+    third = 1.0 / 3.0
+    b1, b2 = dr.select(ok, b1, third), dr.select(ok, b2, third)
+    s = b1 + b2
+    b1, b2 = dr.select(s > 1.0, b1 / s, b1), dr.select(s > 1.0, b2 / s, b2)
+    return 1.0 - b1 - b2, b1, b2
+
+
+class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
+    def __init__(self, props):
+        lookup = props.get("lookup", "fragment")
+        if lookup not in LOOKUPS:
+            raise MirrorenvError(f"lookup: unknown value {lookup!r} "
+                                 f"(expected one of: {', '.join(LOOKUPS)})")
+        shadows = _bool(props, "shadows", True)
+        hide = _bool(props, "hide_emitters", False)
+        if "max_depth" in props:
+            raise MirrorenvError("max_depth: envmapping follows no ray beyond the primary "
+                                 "hit; use the mirror integrator for multiple bounces")
+        super().__init__(props)
+        self.lookup = lookup
+        self.shadows = shadows
+        self.hide_emitters = hide
+
+    def to_string(self):
+        return (f"EnvMappingIntegrator[lookup={self.lookup}, shadows={self.shadows}, "
+                f"hide_emitters={self.hide_emitters}]")
+
+    def sample(self, mode, scene, sampler, ray, δL=None, state_in=None, active=True, **kwargs):
+        L, valid, _ = self.shade(scene, sampler, ray, active)
+        return L, valid, [], None
+
+    def shade(self, scene, sampler, ray, active=True):
+        """Radiance along camera ray ``ray`` (``mi.Ray3f``): ``(L, valid, lookups)``,
+        ``mi.Color3f``, ``mi.Bool`` (the ray hit something) and ``mi.UInt32`` (1 where the
+        hit's delta lobes read the environment, else 0)."""
+        env = prepare_environment(scene)
+        if env is None:
+            raise MirrorenvError("scene: envmapping needs an environment emitter "
+                                 "(envmap, constant, cubemap or spheremap); the scene has none")
+        active = mi.Bool(active)
+
+        # ------------------------------ Primary hit ------------------------------
+        si = scene.ray_intersect(mi.Ray3f(ray), mi.RayFlags.All, True, active)
+        valid = active & si.is_valid()
+        if not self.hide_emitters:
+            L = si.emitter(scene, active).eval(si, active)
+        else:
+            L = mi.Color3f(0.0)
+
+        bsdf = si.bsdf()
+        flags = bsdf.flags()
+
+        # ---------------- Smooth lobes: local direct lighting --------------------
+        smooth = valid & mi.has_flag(flags, mi.BSDFFlags.Smooth)
+        L += direct_lighting(scene, sampler, si, bsdf, smooth, occlusion=self.shadows)
+
+        # -------------- Delta lobes: environment lookups, no rays ----------------
+        delta = valid & mi.has_flag(flags, mi.BSDFFlags.Delta)
+        if self.lookup == "fragment":
+            L += _delta_environment(env, bsdf, si, delta)
+        else:
+            L += self._vertex_lookup(env, bsdf, si, ray, delta)
+        return L, valid, dr.select(delta, mi.UInt32(1), mi.UInt32(0))
+
+    def _vertex_lookup(self, env, bsdf, si, ray, active):
+        """Gouraud-style environment mapping: the delta colour computed at each vertex
+        of the hit triangle (that vertex's position, normal and direction from the
+        camera), interpolated with the hit's barycentrics. Non-mesh shapes: fragment."""
+        is_mesh = active & si.shape.is_mesh()
+        mesh = mi.MeshPtr(si.shape)
+        face = mesh.face_indices(si.prim_index, is_mesh)
+        has_vn = mesh.has_vertex_normals()
+        p = [mesh.vertex_position(face[k], is_mesh) for k in range(3)]
+        face_n = dr.normalize(dr.cross(p[1] - p[0], p[2] - p[0]))
+        # Orient the face normal like the shading frame (the winding may be either way).
+        face_n = dr.select(dr.dot(face_n, si.n) < 0.0, -face_n, face_n)
+        b = _barycentrics(si.p, *p)
+        L_vertex = mi.Color3f(0.0)
+        for k in range(3):
+            n_k = dr.select(has_vn, dr.normalize(mesh.vertex_normal(face[k], is_mesh)), face_n)
+            n_k = dr.select(dr.all(dr.isfinite(n_k)), n_k, si.sh_frame.n)
+            d_k = dr.normalize(p[k] - ray.o)              # camera -> vertex
+            d_k = dr.select(dr.all(dr.isfinite(d_k)), d_k, ray.d)
+            si_k = mi.SurfaceInteraction3f(si)
+            si_k.p = p[k]
+            si_k.sh_frame = mi.Frame3f(n_k)
+            si_k.wi = si_k.to_local(-d_k)
+            L_vertex += b[k] * _delta_environment(env, bsdf, si_k, is_mesh)
+        L_fragment = _delta_environment(env, bsdf, si, active & ~is_mesh)
+        return dr.select(is_mesh, L_vertex, L_fragment)
+
+
+def register():
+    mi.register_integrator("envmapping", lambda props: EnvMappingIntegrator(props))

@@ -1,0 +1,169 @@
+"""
+Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
+-------------------------------------------------------------------
+
+.. pluginparameters::
+
+ * - max_depth
+   - |int|
+   - Largest number of *delta* bounces (mirror reflections, refractions through smooth
+     dielectrics, null-BSDF passes) followed along a camera ray. 0 shades the first hit
+     locally and follows no mirror ray. A ray still on a delta chain after
+     ``max_depth`` bounces is terminated and contributes nothing (two facing mirrors
+     therefore stop after ``max_depth`` reflections). Must be an integer >= 0.
+     (Default: 16)
+ * - hide_emitters
+   - |bool|
+   - Hide directly visible emitters (area lights and the environment seen by camera
+     rays; emitters seen in mirrors stay). (Default: |false|)
+
+The ray-tracing algorithm of Whitted (1980) restricted to the transport the lecture's
+ray tracer handles, as a differentiable Dr.Jit integrator:
+
+1. Cast the camera ray. An emitter it hits (area light, or the environment for an escaped
+   ray) contributes its radiance, weighted by the throughput of the delta chain so far.
+2. At a hit, the BSDF is split into its smooth part (diffuse/glossy lobes) and its delta
+   part. The smooth part is shaded *locally* with direct lighting from every emitter,
+   exactly as Mitsuba's stock ``direct`` integrator does: one emitter sample with a
+   shadow ray plus one BSDF sample, combined with the power heuristic (Veach 1997).
+   Its BSDF-sampled ray is traced only to find the emitter it hits; no further bounce.
+3. The delta part is continued: the ray follows the reflected (or refracted) direction
+   with the throughput multiplied by the lobe's weight (Fresnel times the specular
+   reflectance). A BSDF without a delta part ends the path here.
+
+So a mixed material (``plastic``, a ``blendbsdf`` of a diffuse and a conductor BSDF)
+gets both its local shading and the continued mirror ray, weighted by its specular
+weight (*splitting* of the smooth/delta decision, no noise from it). Between the two
+delta lobes of a smooth dielectric (reflection and refraction) one is *chosen
+stochastically* with the Fresnel reflectance as probability (the sample weight is
+``F / F``), as in stock ``path``: splitting both would need a tree of rays (2^depth) and
+a stack per lane, while the wavefront here carries one ray per lane. The noise this adds
+is measured by ``bench/bench_integrators.py`` (``fresnel choice noise``).
+
+Counted light paths, in Heckbert's notation: ``E S* L`` (emitters seen directly or
+through mirrors/dielectrics) and ``E S* (D|G) L`` (direct lighting at the first
+non-delta surface after a chain of delta bounces). Hence in a scene of only mirrors and
+dielectrics it equals stock ``path`` (same paths), and in a scene without delta BSDFs it
+equals stock ``direct``.
+
+Differentiable: the integrator derives from ``mi.ad.common.ADIntegrator`` and runs its
+loop as one symbolic ``dr.while_loop`` (bounded by ``max_depth + 1`` iterations) that
+Dr.Jit differentiates in forward and reverse mode: gradients reach environment texels,
+BSDF parameters (``specular_reflectance`` of a conductor, ``eta`` of ``glass``, which
+moves the refracted rays) and emitters. Visibility discontinuities (silhouettes) are not
+handled, as in ``prb``.
+
+.. tabs::
+
+    .. code-tab:: xml
+
+        <integrator type="mirror">
+            <integer name="max_depth" value="16"/>
+        </integrator>
+
+    .. code-tab:: python
+
+        {'type': 'mirror', 'max_depth': 16}
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
+
+from mirrorenv.errors import MirrorenvError
+from mirrorenv.optics import delta_context, direct_lighting, prepare_environment
+
+DEFAULT_MAX_DEPTH = 16
+
+
+def _read_max_depth(props, default):
+    if "max_depth" not in props:
+        return default
+    value = props.get("max_depth")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
+        raise MirrorenvError(f"max_depth: must be an integer >= 0, got {value!r}")
+    if value < 0:
+        raise MirrorenvError(f"max_depth: must be an integer >= 0, got {int(value)} "
+                             "(an unbounded depth is not supported: mirror loops must end)")
+    del props["max_depth"]   # the base class reads its own max_depth otherwise
+    return int(value)
+
+
+class MirrorIntegrator(mi.ad.common.ADIntegrator):
+    def __init__(self, props):
+        max_depth = _read_max_depth(props, DEFAULT_MAX_DEPTH)
+        hide = props.get("hide_emitters", False)
+        if not isinstance(hide, bool):
+            raise MirrorenvError(f"hide_emitters: must be a boolean, got {hide!r}")
+        super().__init__(props)
+        self.max_depth = max_depth
+        self.hide_emitters = hide
+
+    def to_string(self):
+        return f"MirrorIntegrator[max_depth={self.max_depth}, hide_emitters={self.hide_emitters}]"
+
+    def sample(self, mode, scene, sampler, ray, δL=None, state_in=None, active=True, **kwargs):
+        # Forward-mode AD runs the loop in evaluated mode: in symbolic mode Dr.Jit 1.5
+        # refused to forward-propagate environment-texel derivatives read by the local
+        # shading ("... edge ... lies outside of the current dr.isolate_grad() scope").
+        loop_mode = "evaluated" if mode == dr.ADMode.Forward else "symbolic"
+        L, valid, _ = self.trace(scene, sampler, ray, active, loop_mode)
+        return L, valid, [], None
+
+    def trace(self, scene, sampler, ray, active=True, loop_mode="symbolic"):
+        """Radiance along ``ray`` (``mi.Ray3f``, world space): returns ``(L, valid,
+        bounces)``, ``mi.Color3f`` radiance, ``mi.Bool`` camera ray hit something, and
+        ``mi.UInt32`` number of delta bounces followed. ``loop_mode``: Dr.Jit loop mode."""
+        prepare_environment(scene)
+        ctx = delta_context()
+        max_depth = self.max_depth
+        hide = self.hide_emitters
+
+        # ------------------------------ Loop state ------------------------------
+        # Masks are UInt32: a Bool in a symbolic loop aborts reverse-mode AD (Dr.Jit 1.5).
+        state = (sampler, mi.Ray3f(ray), mi.Color3f(1.0), mi.Color3f(0.0), mi.UInt32(0),
+                 dr.select(mi.Bool(active), mi.UInt32(1), mi.UInt32(0)), mi.UInt32(0))
+
+        def cond(sampler, ray, beta, L, depth, alive, hit0):
+            return alive != 0
+
+        def body(sampler, ray, beta, L, depth, alive, hit0):
+            active = alive != 0
+            si = scene.ray_intersect(ray, mi.RayFlags.All, depth == 0, active)
+
+            # ----------- Emitters hit by a camera ray or a delta chain -----------
+            # The previous vertex (if any) was a Dirac lobe: no MIS, weight 1.
+            show = active & ~(depth == 0) if hide else active
+            L = L + beta * si.emitter(scene, show).eval(si, show)
+            hit0 = dr.select(active & (depth == 0) & si.is_valid(), mi.UInt32(1), hit0)
+
+            active &= si.is_valid()
+            bsdf = si.bsdf()
+            flags = bsdf.flags()
+
+            # ------------- Local shading of the smooth part of the BSDF ----------
+            smooth = active & mi.has_flag(flags, mi.BSDFFlags.Smooth)
+            L = L + beta * direct_lighting(scene, sampler, si, bsdf, smooth)
+
+            # ----------------- Continue along the delta lobe(s) ------------------
+            cont = active & mi.has_flag(flags, mi.BSDFFlags.Delta) & (depth < max_depth)
+            bs, weight = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), cont)
+            cont &= (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+            beta = dr.select(cont, beta * weight, beta)
+            cont &= dr.any(beta != 0.0)
+            ray = dr.select(cont, si.spawn_ray(si.to_world(bs.wo)), ray)
+            depth = dr.select(cont, depth + 1, depth)
+            return (sampler, ray, beta, L, depth,
+                    dr.select(cont, mi.UInt32(1), mi.UInt32(0)), hit0)
+
+        sampler, ray, beta, L, depth, alive, hit0 = dr.while_loop(
+            state, cond, body,
+            labels=("sampler", "ray", "beta", "L", "depth", "alive", "hit0"),
+            label="mirror", mode=loop_mode, max_iterations=max_depth + 1)
+        return L, hit0 != 0, depth
+
+
+def register():
+    mi.register_integrator("mirror", lambda props: MirrorIntegrator(props))

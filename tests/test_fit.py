@@ -1,0 +1,412 @@
+"""Inverse environment-map fitting (:mod:`mirrorenv.fit`, ``mirrorenv fit``).
+
+Small truth tests: a known map renders the references, the fit starts from a constant
+and must recover it where the views see it, and mark the rest. Views are 32x32 of a
+mirror sphere (radius 1) seen from distance 4 with a 20 degree field of view, so the
+sphere fills the frame and about half of the directions (those behind the sphere) are
+seen only through its rim or not at all.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+
+RES = 32
+
+
+def _sensor(origin, res=RES, fov=20.0):
+    import mitsuba as mi
+    return {"type": "perspective", "fov": fov,
+            "to_world": mi.ScalarTransform4f().look_at(origin=origin, target=[0, 0, 0],
+                                                       up=[0, 1, 0]),
+            "film": {"type": "hdrfilm", "width": res, "height": res,
+                     "rfilter": {"type": "box"}},
+            "sampler": {"type": "independent", "sample_count": 4}}
+
+
+def _scene(origins, bsdf=None):
+    d = {"type": "scene"}
+    for i, o in enumerate(origins):
+        d[f"view{i}"] = _sensor(o)
+    d["ball"] = {"type": "sphere", "bsdf": bsdf or {"type": "conductor", "material": "none"}}
+    return d
+
+
+def _truth(parameterization, res, seed=1):
+    """A smooth-ish random positive map: log-normal texels, sigma 0.5 (a factor 1.6)."""
+    from mirrorenv import fit
+    lay = fit.layout(parameterization, res)
+    rng = np.random.default_rng(seed)
+    t = np.exp(rng.normal(0.0, 0.5, lay.grid + (3,))).astype(np.float32)
+    return t * lay.valid()[..., None] + (~lay.valid())[..., None] * 1.0
+
+
+def _references(scene_dict, parameterization, truth, spp=64, integrator="prb"):
+    import mitsuba as mi
+    import mirrorenv
+    from mirrorenv import fit
+    base = mirrorenv.load_scene(scene_dict)
+    lay = fit.layout(parameterization, fit._resolution_of(parameterization, truth.shape))
+    sc = fit.build_fit_scene(base, lay.emitter_dict(truth))
+    integ = mi.load_dict({"type": integrator})
+    return [np.array(mi.render(sc, integrator=integ, sensor=k, spp=spp, seed=7))
+            for k in range(len(sc.sensors()))]
+
+
+XML = """<scene version="3.0.0">
+    {sensors}
+    <shape type="sphere">
+        <bsdf type="conductor"><string name="material" value="none"/></bsdf>
+    </shape>
+</scene>"""
+
+SENSOR_XML = """<sensor type="perspective">
+        <float name="fov" value="20"/>
+        <transform name="to_world"><lookat origin="{o}" target="0, 0, 0" up="0, 1, 0"/></transform>
+        <film type="hdrfilm"><integer name="width" value="{w}"/><integer name="height" value="{w}"/>
+            <rfilter type="box"/></film>
+    </sensor>"""
+
+
+def _xml(origins, w=RES):
+    return XML.format(sensors="\n    ".join(
+        SENSOR_XML.format(o=", ".join(map(str, o)), w=w) for o in origins))
+
+
+# ------------------------------------------------------------------------------------
+
+def test01_layouts(variant_llvm_ad_rgb):
+    """Texel solid angles tile the sphere; neighbours are adjacent on the sphere."""
+    from mirrorenv import fit
+    for param, res in (("latlong", 6), ("cube", 4), ("sphere", 8)):
+        lay = fit.layout(param, res)
+        omega = lay.solid_angles()
+        assert omega.shape == lay.grid
+        assert abs(omega.sum() - 4 * math.pi) < 1e-9
+        p = lay.neighbours()
+        d = lay.directions().reshape(-1, 3)
+        assert np.allclose(np.linalg.norm(d[lay.valid().ravel()], axis=1), 1, atol=1e-5)
+        ang = np.arccos(np.clip((d[p[:, 0]] * d[p[:, 1]]).sum(1), -1, 1))
+        # Neighbouring texel centres are about one texel apart: at most twice the
+        # largest texel's angular size (lat-long pole rows are half-height bands whose
+        # texels all touch the pole, so their neighbours are closer, never farther).
+        step = {"latlong": math.pi / (res - 1), "cube": (math.pi / 2) / res * 1.5,
+                "sphere": 2 * math.pi / res * 2}[param]
+        assert ang.max() < 2 * step, (param, ang.max(), step)
+    # Lat-long: 2N x N texels, each row periodic (2N pairs) and N-1 row pairs per column.
+    assert fit.layout("latlong", 6).neighbours().shape == (6 * 12 + 5 * 12, 2)
+    # Cube: every texel has exactly 4 neighbours, across the 12 edges too.
+    p = fit.layout("cube", 3).neighbours()
+    assert np.bincount(p.ravel(), minlength=54).tolist() == [4] * 54
+
+
+def test02_metrics_known_answers(variant_llvm_ad_rgb):
+    from mirrorenv import fit
+    t = np.ones((4, 8, 3))
+    e = t * 1.1                       # error 0.1 everywhere, peak 1: PSNR = 20 dB
+    assert fit.psnr(e, t) == pytest.approx(20.0)
+    m = np.zeros((4, 8), bool)
+    m[0, 0] = True
+    e2 = t.copy()
+    e2[1:] = 5.0                      # wrong only where masked out
+    assert fit.psnr(e2, t, mask=m) == math.inf
+    assert fit.relative_rmse(e, t) == pytest.approx(0.1)
+    with pytest.raises(fit.MirrorenvError, match="empty mask"):
+        fit.psnr(e, t, mask=np.zeros((4, 8), bool))
+    # A map evaluated through its emitter at its own texel centres returns the texels
+    # (envmap: bilinear lookup exactly at texel centres).
+    truth = _truth("latlong", 6)
+    lay = fit.layout("latlong", 6)
+    v = fit.evaluate_environment("latlong", truth, lay.directions()[1:-1])
+    assert np.allclose(v, truth[1:-1], rtol=1e-4)
+
+
+def test03_fit_latlong_converges_and_marks_unobserved(variant_llvm_ad_rgb, tmp_path):
+    """One view, stock `prb` and `envmap`: the loss falls >= 10x, well-observed texels
+    approach the truth, directions behind the ball are marked unobserved."""
+    from mirrorenv import fit, read_image
+    scene = _scene([[0, 0, 4]])
+    truth = _truth("latlong", 8)
+    refs = _references(scene, "latlong", truth)
+    r = fit.fit_environment(scene, refs, parameterization="latlong", resolution=8,
+                            iterations=60, lr=0.08, spp=4, integrator="prb", progress=False)
+    assert r.texels.shape == (8, 16, 3) and np.all(r.texels > 0)
+    assert r.losses[0] / r.losses[-1] >= 10.0, r.losses[::10]
+    # Well-observed texels (footprint >= 8 pixels): the references carry 64 spp of
+    # sub-pixel noise and the fit 4 spp per step with Adam steps of 8 % (lr 0.08 in log
+    # space), so texels settle within a few percent; 10 % mean and 35 % worst case
+    # leave room for the bilinear coupling with weakly seen neighbours.
+    well = r.footprint >= 8.0
+    assert well.sum() >= 30
+    rel = np.abs(r.texels - truth)[well] / truth[well]
+    assert rel.mean() < 0.10 and rel.max() < 0.35, (rel.mean(), rel.max())
+    # The view never sees directions around -Z (u = 0: the first and last columns at
+    # mid latitudes are behind the ball, reflected by no part of it).
+    assert not r.observed.all() and r.observed.any()
+    assert not r.observed[3:5, 0].any() and not r.observed[3:5, -1].any()
+    assert np.array_equal(r.observed, (r.footprint >= 0.5))
+    assert 0.3 < r.observed_fraction < 0.95
+    # Output: RGBA, A = observed, RGB 0 where unobserved (never presented as recovered).
+    out = r.save(tmp_path / "env.exr")
+    img = read_image(out)
+    assert img.shape == (8, 16, 4)
+    assert np.array_equal(img[..., 3] > 0.5, r.observed)
+    assert np.all(img[~r.observed][:, :3] == 0)
+    assert np.allclose(img[r.observed][:, :3], r.texels[r.observed], rtol=1e-6)
+    png = r.save_loss_plot(tmp_path / "loss.png")
+    assert png.stat().st_size > 1000
+
+
+def test04_checkpoint_resume_is_exact(variant_llvm_ad_rgb, tmp_path):
+    """6 iterations in one go = 3, checkpoint, resume to 6 (seeds are per iteration and
+    Adam's moments are restored, so the two runs do the same arithmetic)."""
+    from mirrorenv import fit
+    scene = _scene([[0, 0, 4]])
+    truth = _truth("latlong", 4)
+    refs = _references(scene, "latlong", truth, spp=16)
+    kw = dict(parameterization="latlong", resolution=4, spp=2, integrator="prb",
+              progress=False, lr=0.1)
+    full = fit.fit_environment(scene, refs, iterations=6, **kw)
+    ck = tmp_path / "ck.npz"
+    fit.fit_environment(scene, refs, iterations=3, checkpoint=ck, **kw)
+    with np.load(ck) as f:
+        assert int(f["iteration"]) == 3 and f["latent"].shape == (4, 8, 3)
+        assert int(f["adam_t"]) == 3
+    resumed = fit.fit_environment(scene, refs, iterations=6, checkpoint=ck, resume=True, **kw)
+    assert len(resumed.losses) == 6
+    assert np.allclose(resumed.losses, full.losses, rtol=1e-4)
+    assert np.allclose(resumed.texels, full.texels, rtol=1e-4)
+    # A checkpoint of another problem is refused.
+    with pytest.raises(fit.MirrorenvError, match="checkpoint .*written for"):
+        fit.fit_environment(scene, refs, iterations=6, checkpoint=ck, resume=True,
+                            **dict(kw, resolution=5))
+
+
+def test05_bad_input_library(variant_llvm_ad_rgb, tmp_path):
+    from mirrorenv import fit, write_image
+    scene = _scene([[0, 0, 4], [4, 0, 0]])
+    good = np.ones((RES, RES, 3), np.float32)
+    kw = dict(parameterization="latlong", resolution=4, iterations=1, integrator="prb",
+              progress=False)
+    E = fit.MirrorenvError
+    with pytest.raises(E, match=r"references: got 1 image\(s\) but the scene has 2 sensor"):
+        fit.fit_environment(scene, [good], **kw)
+    with pytest.raises(E, match=r"references\[1\]: size 16x32 but sensor 1 renders 32x32"):
+        fit.fit_environment(scene, [good, good[:, :16]], **kw)
+    nan = good.copy()
+    nan[3, 5, 1] = np.nan
+    with pytest.raises(E, match=r"references\[0\]: .*NaN.*row 3, column 5"):
+        fit.fit_environment(scene, [nan, good], **kw)
+    path = tmp_path / "nan.exr"
+    write_image(path, nan)
+    with pytest.raises(E, match=r"references\[0\] '.*nan.exr': .*NaN"):
+        fit.fit_environment(scene, [str(path), good], **kw)
+    with pytest.raises(E, match="fit_ior: the scene has no differentiable 'eta' parameter"):
+        fit.fit_environment(scene, [good, good], fit_ior=1.4, **kw)
+    with pytest.raises(E, match="ior_key: the scene has no parameter 'ball.bsdf.eta'"):
+        fit.fit_environment(scene, [good, good], fit_ior=1.4, ior_key="ball.bsdf.eta", **kw)
+    with pytest.raises(E, match="parameterization: unknown 'octahedral'"):
+        fit.fit_environment(scene, [good, good], **dict(kw, parameterization="octahedral"))
+    with pytest.raises(E, match="lr: must be > 0"):
+        fit.fit_environment(scene, [good, good], **dict(kw, lr=-1))
+    with pytest.raises(E, match="checkpoint '.*x.npz': file not found"):
+        fit.fit_environment(scene, [good, good], checkpoint=tmp_path / "x.npz", resume=True, **kw)
+    with pytest.raises(E, match="integrator 'nosuch'"):
+        fit.fit_environment(scene, [good, good], **dict(kw, integrator="nosuch"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["nan.exr"]
+
+
+def test06_cli_fit(variant_llvm_ad_rgb, cli, tmp_path):
+    from mirrorenv import read_image, write_image
+    origins = [[0, 0, 4], [0, 4, 0.01]]
+    (tmp_path / "scene.xml").write_text(_xml(origins))
+    refs = _references(_scene(origins), "latlong", _truth("latlong", 4), spp=16)
+    names = []
+    for i, r in enumerate(refs):
+        names.append(str(write_image(tmp_path / f"ref{i}.exr", r)))
+    out = tmp_path / "env.exr"
+    res = cli("fit", tmp_path / "scene.xml", "--refs", *names, "-o", out, "--param", "latlong",
+              "--res", "4", "--iters", "8", "--spp", "2", "--integrator", "prb",
+              "--checkpoint", tmp_path / "ck.npz", "--smoothness", "0.01", "-t", "2")
+    assert res.returncode == 0, res.stderr
+    assert "fitted latlong 4x8 (prb, cached transport) in 8 iterations" in res.stdout
+    img = read_image(out)
+    assert img.shape == (4, 8, 4) and set(np.unique(img[..., 3])) <= {0.0, 1.0}
+    assert (tmp_path / "env_loss.png").is_file() and (tmp_path / "ck.npz").is_file()
+    # resume to 10 iterations
+    res = cli("fit", tmp_path / "scene.xml", "--refs", *names, "-o", out, "--param", "latlong",
+              "--res", "4", "--iters", "10", "--spp", "2", "--integrator", "prb",
+              "--checkpoint", tmp_path / "ck.npz", "--resume", "--smoothness", "0.01", "-q")
+    assert res.returncode == 0, res.stderr
+    with np.load(tmp_path / "ck.npz") as f:
+        assert int(f["iteration"]) == 10 and len(f["losses"]) == 10
+
+
+BAD = [
+    (["--refs", "{r0}"], "references: got 1 image(s) but the scene has 2 sensor(s)"),
+    (["--refs", "{r0}", "{small}"], "references[1] '{small}': size 16x16 but sensor 1 renders 32x32"),
+    # (the NaN message's wording is imageio.check_finite's; its subject and place are ours)
+    (["--refs", "{r0}", "{nan}"], "references[1] '{nan}': "),
+    (["--refs", "{r0}", "{nan}"], "row 2, column 3"),
+    (["--refs", "{r0}", "{r0}", "--fit-ior", "1.5"],
+     "fit_ior: the scene has no differentiable 'eta' parameter"),
+    (["--refs", "{r0}", "{r0}", "--ior-key", "ball.eta", "--fit-ior", "1.5"],
+     "ior_key: the scene has no parameter 'ball.eta'"),
+    (["--refs", "{r0}", "{r0}", "--iters", "-1"], "iterations: must be an integer >= 0, got -1"),
+    (["--refs", "{r0}", "{missing}"], "references[1] '{missing}': file not found"),
+    (["--refs", "{r0}", "{r0}", "--checkpoint", "{tmp}/ck.txt"], "checkpoint '{tmp}/ck.txt': must be a .npz"),
+]
+
+
+@pytest.mark.parametrize("args,message", BAD, ids=[m.split(":")[0][:24] + m.split(":")[-1][:20]
+                                                   for _, m in BAD])
+def test07_cli_bad_input(cli, tmp_path, args, message):
+    from mirrorenv import write_image
+    (tmp_path / "scene.xml").write_text(_xml([[0, 0, 4], [4, 0, 0]]))
+    ok = np.ones((RES, RES, 3), np.float32)
+    nan = ok.copy()
+    nan[2, 3, 0] = np.nan
+    subst = {"r0": str(write_image(tmp_path / "r0.exr", ok)),
+             "small": str(write_image(tmp_path / "small.exr", ok[:16, :16])),
+             "nan": str(write_image(tmp_path / "nan.exr", nan)),
+             "missing": str(tmp_path / "missing.exr"), "tmp": str(tmp_path)}
+    before = sorted(p.name for p in tmp_path.iterdir())
+    out = tmp_path / "env.exr"
+    # (the case's own arguments last: argparse keeps the last of a repeated option)
+    res = cli("fit", tmp_path / "scene.xml", "-o", out, "--param", "latlong", "--res", "4",
+              "--iters", "2", "--integrator", "prb", *[a.format(**subst) for a in args])
+    assert res.returncode == 1, res.stdout + res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert lines[0].startswith("mirrorenv fit: error: ")
+    assert message.format(**subst) in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == before     # nothing written
+
+
+def test08_fit_cube_mirror_integrator(variant_llvm_ad_rgb, tmp_path):
+    """`cubemap` + `mirror` (rendered every iteration): converges, marks the unseen -Z
+    face, saves a cube map whose alpha is the mask, re-renders a new view well."""
+    from mirrorenv import cubeio, fit
+    scene = _scene([[0, 0, 4]])
+    truth = _truth("cube", 4)
+    refs = _references(scene, "cube", truth, integrator="mirror")
+    r = fit.fit_environment(scene, refs, parameterization="cube", resolution=4, iterations=60,
+                            lr=0.08, spp=4, integrator="mirror", transport="render",
+                            progress=False)
+    assert r.transport == "render"
+    assert r.losses[0] / r.losses[-1] >= 10.0
+    well = r.footprint >= 8.0
+    rel = np.abs(r.texels - truth)[well] / truth[well]
+    assert well.sum() >= 30 and rel.mean() < 0.10 and rel.max() < 0.35, (rel.mean(), rel.max())
+    # The centre of the -Z face (index 5) is straight behind the ball: no view sees it.
+    assert not r.observed[5, 1:3, 1:3].any()
+    assert r.observed[4].all()                       # +Z, towards the camera, is seen
+    faces = cubeio.read_cube(str(r.save(tmp_path / "env.exr")))
+    assert faces.shape == (6, 4, 4, 4)
+    assert np.array_equal(faces[..., 3] > 0.5, r.observed)
+    assert np.all(faces[~r.observed][:, :3] == 0)
+    # Common-domain comparison and re-rendering (the seen directions only).
+    cmp = fit.compare_maps(r, "cube", truth, height=16)
+    assert cmp["psnr"] > 20 and 0.3 < cmp["observed_fraction"] < 0.9, cmp
+    new = _sensor([0.8, 0.5, 3.9])
+    rr = fit.rerender_error(r, "cube", truth, [new], spp=16)
+    # re-render noise: both images share samples (same seed), so only the maps differ
+    assert rr["observed_pixel_fraction"] > 0.5 and rr["rel_rmse_observed"] < 0.1, rr
+
+
+def test09_fit_sphere_map(variant_llvm_ad_rgb, tmp_path):
+    """`spheremap`: texels outside the disk are never observed, alpha 0 there."""
+    from mirrorenv import fit, read_image
+    scene = _scene([[0, 0, 4]])
+    truth = _truth("sphere", 8)
+    refs = _references(scene, "sphere", truth, integrator="mirror")
+    r = fit.fit_environment(scene, refs, parameterization="sphere", resolution=8,
+                            iterations=40, lr=0.08, spp=4, integrator="mirror", progress=False)
+    assert r.losses[0] / r.losses[-1] >= 10.0
+    assert not r.observed[~r.valid].any()
+    well = r.footprint >= 8.0
+    rel = np.abs(r.texels - truth)[well] / truth[well]
+    assert well.sum() >= 12 and rel.mean() < 0.10, rel.mean()
+    img = read_image(r.save(tmp_path / "env.exr"))
+    assert img.shape == (8, 8, 4) and np.array_equal(img[..., 3] > 0.5, r.observed)
+
+
+def test10_smoothness_prior_across_cube_edges(variant_llvm_ad_rgb):
+    """The prior is mean (z_a - z_b)^2 over adjacent pairs: with z = 1 on face +X and 0
+    elsewhere only the 4 N pairs across that face's edges differ (by 1)."""
+    import mitsuba as mi
+    from mirrorenv import fit
+    n = 3
+    lay = fit.layout("cube", n)
+    pairs = lay.neighbours()
+    z = np.zeros(lay.grid + (3,), np.float32)
+    z[0] = 1.0
+    problem = type("P", (), {"layout": lay})()
+    value = fit.FitProblem._prior(problem, mi.TensorXf(z))
+    assert float(value[0]) == pytest.approx(4 * n / len(pairs), rel=1e-6)
+
+
+def test11_fit_ior_of_glass(variant_llvm_ad_rgb):
+    """Environment and IOR together: two views of a glass ball (and the background
+    they see directly) pin the IOR down; it moves from 1.3 to the true 1.5."""
+    from mirrorenv import fit
+    glass = {"type": "glass", "eta": 1.5}
+    scene = _scene([[0, 0, 4], [4, 0, 0]], bsdf=glass)
+    for k in ("view0", "view1"):
+        scene[k]["fov"] = 30.0                       # leave background around the ball
+    truth = _truth("cube", 3)
+    refs = _references(scene, "cube", truth, spp=128, integrator="mirror")
+    scene["ball"]["bsdf"] = dict(glass, eta=1.3)
+    r = fit.fit_environment(scene, refs, parameterization="cube", resolution=3, iterations=50,
+                            lr=0.05, spp=4, integrator="mirror", fit_ior=1.3, progress=False)
+    # IOR noise: the Fresnel choice is stochastic at 4 spp; Adam steps on log(eta - 1)
+    # of 5 % move eta by ~0.025 per step near 1.5; 0.03 is about one step.
+    assert abs(r.eta - 1.5) < 0.03, r.eta_history[::5]
+    assert len(r.eta_history) == 50 and r.eta_history[0] < 1.35
+
+
+@pytest.mark.parametrize("bsdf", ["conductor", "glass"])
+def test12_transport_cache_matches_the_integrator(variant_llvm_ad_rgb, bsdf):
+    """The cached delta chains render what `mirror` renders: their difference from a
+    `mirror` image is no larger than that of two independent `mirror` images (same
+    spp), i.e. Monte Carlo noise only (the glass ball's Fresnel choice included)."""
+    import mitsuba as mi
+    import mirrorenv
+    from mirrorenv import fit
+    b = {"type": "conductor", "material": "none"} if bsdf == "conductor" else {"type": "glass"}
+    scene = _scene([[0, 0, 4]], bsdf=b)
+    scene["view0"]["fov"] = 30.0
+    scene["view0"]["film"]["rfilter"] = {"type": "gaussian"}     # splatting as the film does
+    lay = fit.layout("cube", 4)
+    sc = fit.build_fit_scene(mirrorenv.load_scene(scene), lay.emitter_dict(_truth("cube", 4)))
+    integ = mi.load_dict({"type": "mirror"})
+    a1, a2 = (np.array(mi.render(sc, integrator=integ, spp=64, seed=s)) for s in (1, 2))
+    c = np.array(fit.TransportCache(sc, sc.sensors()[0], 64, 3).render(sc.environment()))
+    noise = np.abs(a1 - a2).mean()
+    assert c.shape == a1.shape
+    # |c - a1| and |a2 - a1| are both differences of two independent 64 spp estimates of
+    # the same image: equal in expectation; 1.3x allows their own sampling spread.
+    assert np.abs(c - a1).mean() < 1.3 * noise, (np.abs(c - a1).mean(), noise)
+    assert abs(c.mean() / a1.mean() - 1) < 0.01
+
+
+def test13_transport_choice(variant_llvm_ad_rgb):
+    from mirrorenv import fit
+    good = [np.ones((RES, RES, 3), np.float32)]
+    kw = dict(parameterization="latlong", resolution=4, iterations=2, integrator="prb",
+              progress=False)
+    # A diffuse ball: `auto` falls back to rendering, `cached` refuses.
+    diffuse = _scene([[0, 0, 4]], bsdf={"type": "diffuse"})
+    assert fit.fit_environment(diffuse, good, **kw).transport == "render"
+    with pytest.raises(fit.MirrorenvError, match="transport 'cached': the camera rays meet a "
+                                                 "surface that is not a perfect mirror"):
+        fit.fit_environment(diffuse, good, transport="cached", **kw)
+    glass = _scene([[0, 0, 4]], bsdf={"type": "glass"})
+    with pytest.raises(fit.MirrorenvError, match="transport 'cached': not possible here: "
+                                                 "fit_ior moves the refracted rays"):
+        fit.fit_environment(glass, good, transport="cached", fit_ior=1.4, **kw)
+    with pytest.raises(fit.MirrorenvError, match="transport: unknown 'fast'"):
+        fit.fit_environment(glass, good, transport="fast", **kw)

@@ -1,0 +1,414 @@
+"""Tests of the ``mirror`` integrator (plugins/integrators/mirror.py).
+
+Agreement tests compare Monte Carlo estimates of the *same* quantity: each integrator is
+rendered with K independent seeds; per 4x4-pixel block the difference of the two means
+is divided by its standard error estimated from the spread over the seeds (a Student t
+with K-1 dof per integrator). With K = 12 and fixed seeds a correct integrator gives
+|z| < 5 in every block (P(|t_11| > 5) ~ 4e-4 per block: ~3% over 64 blocks, and the
+seeds are fixed, so the test is deterministic); a systematic difference of a few
+standard errors in a region fails. A relative floor of 1e-3 covers float rounding.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import DATA
+
+HDRI = str(DATA / "hdri" / "courtyard.exr")
+
+
+def _sensor(res=32, origin=(0, 1.0, 5.0), target=(0, 0.5, 0), fov=40):
+    import mitsuba as mi
+    return {"type": "perspective", "fov": fov,
+            "to_world": mi.ScalarTransform4f().look_at(list(origin), list(target), [0, 1, 0]),
+            "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"}},
+            "sampler": {"type": "independent"}}
+
+
+def _scene(shapes, env=None, res=32, integrator="mirror", **kw):
+    import mitsuba as mi
+    d = {"type": "scene", "sensor": _sensor(res, **kw), "integrator": {"type": integrator}}
+    d["env"] = env if env is not None else {"type": "envmap", "filename": HDRI}
+    d.update(shapes)
+    return mi.load_dict(d)
+
+
+def _sphere(center, radius, bsdf):
+    return {"type": "sphere", "center": list(center), "radius": radius, "bsdf": bsdf}
+
+
+MIRROR = {"type": "conductor", "material": "none"}
+GLASS = {"type": "glass", "eta": 1.5}
+
+
+def _plane(y=0.0, scale=3.0, bsdf=None):
+    import mitsuba as mi
+    return {"type": "rectangle",
+            "to_world": mi.ScalarTransform4f().translate([0, y, 0]).rotate([1, 0, 0], -90).scale(scale),
+            "bsdf": bsdf or {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.6, 0.5, 0.4]}}}
+
+
+def _renders(scene, integrator, k=12, spp=8, seed0=0):
+    import mitsuba as mi
+    return np.stack([np.array(mi.render(scene, integrator=integrator, spp=spp, seed=seed0 + i))
+                     for i in range(k)]).astype(np.float64)
+
+
+def _block_z(a, b, block=4):
+    """Per-block z-scores of mean(a) - mean(b) for stacks (K, H, W, C)."""
+    def blocks(x):
+        k, h, w, c = x.shape
+        return x.reshape(k, h // block, block, w // block, block, c).mean(axis=(2, 4))
+    A, B = blocks(a), blocks(b)
+    diff = A.mean(0) - B.mean(0)
+    se = np.sqrt(A.var(0, ddof=1) / len(A) + B.var(0, ddof=1) / len(B))
+    floor = 1e-3 * np.maximum(np.abs(A.mean(0)), np.abs(B.mean(0))) + 1e-6
+    return np.abs(diff) / (se + floor)
+
+
+def _integrator(t, **props):
+    import mitsuba as mi
+    return mi.load_dict({"type": t, **props})
+
+
+def test01_create(variant_llvm_ad_rgb):
+    import mitsuba as mi
+    integ = mi.load_dict({"type": "mirror"})
+    assert integ.max_depth == 16 and integ.hide_emitters is False
+    assert "MirrorIntegrator" in str(integ)
+    integ = mi.load_string('<integrator version="3.0.0" type="mirror">'
+                           '<integer name="max_depth" value="3"/>'
+                           '<boolean name="hide_emitters" value="true"/></integrator>')
+    assert integ.max_depth == 3 and integ.hide_emitters is True
+    assert isinstance(integ, mi.ad.common.ADIntegrator)
+
+
+@pytest.mark.parametrize("value, match", [(-1, "max_depth: must be an integer >= 0, got -1"),
+                                          (2.5, "max_depth: must be an integer >= 0, got 2.5"),
+                                          ("deep", "max_depth: must be an integer")])
+def test02_bad_max_depth(variant_llvm_ad_rgb, value, match):
+    import mitsuba as mi
+    with pytest.raises(Exception, match=match):
+        mi.load_dict({"type": "mirror", "max_depth": value})
+
+
+def test03_bad_hide_emitters(variant_llvm_ad_rgb):
+    import mitsuba as mi
+    with pytest.raises(Exception, match="hide_emitters: must be a boolean"):
+        mi.load_dict({"type": "mirror", "hide_emitters": 1})
+
+
+def test04_equals_path_mirrors_and_glass(variant_llvm_ad_rgb):
+    # Light paths: with only delta BSDFs (mirror, glass) in an environment, stock path
+    # counts E S* L_env (its emitter sampling is skipped at delta vertices), mirror
+    # counts the same E S* L_env: both pick reflection or refraction at the glass with
+    # probability F and weight 1, so they estimate the same expectation. max_depth 64
+    # for both: the paths cut off deeper carry (mean F of glass)^64 ~ 0 energy.
+    scene = _scene({"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR),
+                    "g": _sphere((0.7, 0.6, 0), 0.6, GLASS),
+                    "g2": _sphere((0.0, 1.4, -1.0), 0.4, GLASS)})
+    a = _renders(scene, _integrator("mirror", max_depth=64))
+    b = _renders(scene, _integrator("path", max_depth=65), seed0=100)
+    z = _block_z(a, b)
+    assert z.max() < 5.0, f"max block z = {z.max():.2f}"
+
+
+def test05_equals_direct_without_mirrors(variant_llvm_ad_rgb):
+    # Light paths: without delta BSDFs mirror stops at the first hit and counts E L and
+    # E (D|G) L with one emitter sample + one BSDF sample under MIS, exactly stock
+    # direct's estimator (both emitters and shadows): the expectations are equal.
+    import mitsuba as mi
+    shapes = {"plane": _plane(),
+              "d": _sphere((-0.7, 0.6, 0), 0.6, {"type": "blinnphong", "kd": 0.4, "ks": 0.5,
+                                                   "shininess": 40.0}),
+              "r": _sphere((0.7, 0.6, 0), 0.6, {"type": "roughconductor", "alpha": 0.2}),
+              "light": {"type": "rectangle",
+                        "to_world": mi.ScalarTransform4f().translate([0, 3, 1]).rotate([1, 0, 0], 90),
+                        "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 4.0}}},
+              "point": {"type": "point", "position": [2, 2, 2], "intensity": {"type": "rgb", "value": 5.0}}}
+    scene = _scene(shapes)
+    a = _renders(scene, _integrator("mirror"))
+    b = _renders(scene, _integrator("direct"), seed0=100)
+    z = _block_z(a, b)
+    assert z.max() < 5.0, f"max block z = {z.max():.2f}"
+
+
+def test06_mixed_bsdfs_equal_path(variant_llvm_ad_rgb):
+    # A single convex object in an environment: a ray leaving its surface never hits it
+    # again, so stock path counts E (S|D) L_env, one bounce. mirror counts the same: the
+    # smooth part by direct lighting (env emitter sampling + BSDF sampling, MIS) and the
+    # delta part by the continued mirror ray, weighted by the specular weight.
+    for bsdf in ({"type": "plastic", "diffuse_reflectance": {"type": "rgb", "value": [0.3, 0.5, 0.2]}},
+                 {"type": "blendbsdf", "weight": 0.4,
+                  "a": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.8, 0.2, 0.2]}},
+                  "b": MIRROR}):
+        scene = _scene({"s": _sphere((0, 0.6, 0), 0.9, bsdf)})
+        a = _renders(scene, _integrator("mirror"))
+        b = _renders(scene, _integrator("path", max_depth=8), seed0=100)
+        z = _block_z(a, b)
+        assert z.max() < 5.0, f"{bsdf['type']}: max block z = {z.max():.2f}"
+
+
+def test07_hide_emitters(variant_llvm_ad_rgb):
+    import mitsuba as mi
+    scene = _scene({"m": _sphere((0, 0.5, 0), 0.6, MIRROR)})
+    shown = np.array(mi.render(scene, integrator=_integrator("mirror"), spp=4))
+    hidden = np.array(mi.render(scene, integrator=_integrator("mirror", hide_emitters=True), spp=4))
+    corner = (slice(0, 4), slice(0, 4))            # background: the environment
+    centre = (slice(14, 18), slice(14, 18))        # the mirror: env seen in a mirror stays
+    assert shown[corner].min() > 0 and np.all(hidden[corner] == 0)
+    assert np.allclose(hidden[centre], shown[centre])
+
+
+def test08_max_depth_counts_delta_bounces(variant_llvm_ad_rgb):
+    # A camera ray that hits a mirror sphere: max_depth 0 follows no mirror ray (the
+    # conductor has no smooth part: black), max_depth 1 sees the environment in it.
+    import mitsuba as mi
+    scene = _scene({"m": _sphere((0, 0.5, 0), 0.6, MIRROR)})
+    centre = (slice(14, 18), slice(14, 18))
+    d0 = np.array(mi.render(scene, integrator=_integrator("mirror", max_depth=0), spp=2))
+    d1 = np.array(mi.render(scene, integrator=_integrator("mirror", max_depth=1), spp=2))
+    assert np.all(d0[centre] == 0) and d1[centre].min() > 0
+
+
+def test09_facing_mirrors_terminate(variant_llvm_ad_rgb):
+    # Two parallel mirrors and a ray between them perpendicular to both: it bounces
+    # forever; the loop must stop at max_depth with zero radiance (nothing escapes).
+    import mitsuba as mi
+    from mirrorenv.tracing import trace
+    t = mi.ScalarTransform4f()
+    scene = {"type": "scene", "env": {"type": "constant"},
+             "a": {"type": "rectangle", "to_world": t.translate([0, 0, -1]), "bsdf": MIRROR},
+             "b": {"type": "rectangle", "to_world": t.translate([0, 0, 1]).rotate([1, 0, 0], 180),
+                   "bsdf": MIRROR}}
+    for depth in (0, 7, 200):
+        L, bounces = trace(scene, [[0, 0, 0]], [[0, 0, 1]], max_depth=depth)
+        assert bounces[0] == depth and np.all(L == 0)
+
+
+def _fd_scene(env=None):
+    return _scene({"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR),
+                   "g": _sphere((0.7, 0.6, 0), 0.6, GLASS)}, env=env, res=24)
+
+
+def _ad_vs_fd(scene, key, index, h, mode, spp=16, seed=7):
+    """(AD, FD) derivative of the image sum w.r.t. element ``index`` of parameter
+    ``key`` with matched seeds: the AD pass uses seed_grad=seed, the finite-difference
+    renders use seed, so both see the same samples."""
+    import drjit as dr
+    import mitsuba as mi
+    params = mi.traverse(scene)
+    v0 = np.array(params[key])
+    value = type(params[key])(params[key])
+    dr.enable_grad(value)
+    params[key] = value
+    params.update()
+    img = mi.render(scene, params, spp=spp, seed=seed + 1, seed_grad=seed)
+    one_hot = np.zeros(v0.shape, np.float32)
+    one_hot[index] = 1.0
+    if mode == "reverse":
+        dr.backward(dr.sum(img, axis=None))
+        ad = float(np.array(dr.grad(value))[index])
+    else:
+        dr.set_grad(value, type(value)(one_hot))
+        dr.enqueue(dr.ADMode.Forward, value)
+        dr.traverse(dr.ADMode.Forward)
+        ad = float(np.array(dr.grad(img), dtype=np.float64).sum())
+    out = []
+    for sign in (1, -1):
+        v = v0.copy()
+        v[index] += sign * h
+        params[key] = type(value)(v)
+        params.update()
+        out.append(np.array(mi.render(scene, spp=spp, seed=seed), dtype=np.float64).sum())
+    params[key] = type(value)(v0)
+    params.update()
+    return ad, (out[0] - out[1]) / (2 * h)
+
+
+def _visible_texel(scene, key="env.data", spp=16, seed=7):
+    """Index of the environment texel with the largest reverse-mode gradient, for the
+    samples that :func:`_ad_vs_fd` uses (same spp and gradient seed)."""
+    import drjit as dr
+    import mitsuba as mi
+    params = mi.traverse(scene)
+    value = type(params[key])(params[key])
+    dr.enable_grad(value)
+    params[key] = value
+    params.update()
+    dr.backward(dr.sum(mi.render(scene, params, spp=spp, seed=seed + 1, seed_grad=seed), axis=None))
+    g = np.array(dr.grad(value))
+    params[key] = dr.detach(value)
+    params.update()
+    return np.unravel_index(np.argmax(g[..., 0]), g[..., 0].shape) + (0,)
+
+
+@pytest.mark.parametrize("mode", ["reverse", "forward"])
+def test10_grad_envmap_texel(variant_llvm_ad_rgb, mode):
+    # The image is linear in each texel (bilinear lookups of escaped mirror/glass rays;
+    # no emitter sampling in this scene), so central differences are exact up to float
+    # rounding: 1e-3 relative.
+    scene = _fd_scene()
+    index = _visible_texel(scene)
+    ad, fd = _ad_vs_fd(_fd_scene(), "env.data", index, h=0.5, mode=mode)
+    assert abs(ad) > 0 and ad == pytest.approx(fd, rel=1e-3)
+
+
+@pytest.mark.parametrize("mode", ["reverse", "forward"])
+def test11_grad_mirror_reflectance(variant_llvm_ad_rgb, mode):
+    # Linear in the conductor's specular_reflectance: exact up to rounding.
+    ad, fd = _ad_vs_fd(_fd_scene(), "m.bsdf.specular_reflectance.value", 0, h=0.05, mode=mode)
+    assert abs(ad) > 0 and ad == pytest.approx(fd, rel=1e-3)
+
+
+def _split_radiance(scene, o, d, eta, depth):
+    """Reference for a scene of glass spheres (relative IOR ``eta``) in an environment:
+    Whitted's recursion with *both* branches at every interface (F E(r) + (1 - F) E(t)),
+    a deterministic expectation over the Fresnel choices, with up to ``depth`` delta
+    bounces. The eta^2 radiance factors are omitted: every escaping path crosses the
+    surface an even number of times, in and out, and they cancel."""
+    import drjit as dr
+    import mitsuba as mi
+    from mirrorenv.optics import reflect, refract
+    si = scene.ray_intersect(mi.Ray3f(o, d))
+    L = scene.environment().eval(si, ~si.is_valid())
+    if depth == 0 or not dr.any(si.is_valid()):
+        return L
+    n = si.sh_frame.n
+    t, F, valid_t = refract(d, n, eta)
+    F = dr.select(valid_t, F, 1.0)
+    r = reflect(d, n)
+    hit = si.is_valid()
+    L_r = _split_radiance(scene, si.spawn_ray(r).o, r, eta, depth - 1)
+    L_t = _split_radiance(scene, si.spawn_ray(t).o, t, eta, depth - 1)
+    return dr.select(hit, L + F * L_r + dr.select(valid_t, (1.0 - F) * L_t, 0.0), L)
+
+
+def _eta_rays():
+    """A fan of 48 rays through a glass sphere of radius 0.6 at the origin, avoiding the
+    silhouette (where visibility, not eta, decides) and the exact centre."""
+    x = np.linspace(-0.5, 0.5, 48)
+    o = np.stack([x, 0.13 * np.ones_like(x), np.full_like(x, 3.0)], 1)
+    d = np.tile([0.0, 0.0, -1.0], (len(x), 1))
+    return o, d
+
+
+@pytest.mark.parametrize("mode", ["reverse", "forward"])
+def test12_grad_glass_eta(variant_llvm_ad_rgb, mode):
+    # d/deta of the mean radiance of a fan of rays through a glass sphere. Reference:
+    # central differences of the split (deterministic) recursion, h = 1e-3 (second-order
+    # error ~1e-6 relative). mirror's AD estimate is stochastic (Fresnel choice, weight
+    # F / detach(F)): K = 8 independent batches of 512 samples per ray give its
+    # standard error; |AD - FD| < 4 SE + 1% is required.
+    import drjit as dr
+    import mitsuba as mi
+    depth = 6
+    scene = _scene({"g": _sphere((0, 0, 0), 0.6, GLASS)}, res=8)
+    o, d = _eta_rays()
+    n, spp = len(o), 512
+    ray_o = mi.Point3f(*[mi.Float(np.repeat(o[:, i], spp)) for i in range(3)])
+    ray_d = mi.Vector3f(*[mi.Float(np.repeat(d[:, i], spp)) for i in range(3)])
+    fd_o = mi.Point3f(*[mi.Float(o[:, i]) for i in range(3)])
+    fd_d = mi.Vector3f(*[mi.Float(d[:, i]) for i in range(3)])
+
+    def split_mean(eta):
+        L = _split_radiance(scene, fd_o, fd_d, mi.Float(eta), depth)
+        return float(dr.sum(L.x + L.y + L.z).array[0]) / n
+
+    h = 1e-3
+    fd = (split_mean(1.5 + h) - split_mean(1.5 - h)) / (2 * h)
+
+    integ = mi.load_dict({"type": "mirror", "max_depth": depth})
+    params = mi.traverse(scene)
+    estimates = []
+    for seed in range(8):
+        eta = mi.Float(1.5)
+        dr.enable_grad(eta)
+        params["g.bsdf.eta"] = eta
+        params.update()
+        sampler = mi.load_dict({"type": "independent"})
+        sampler.seed(seed, n * spp)
+        L, _, _ = integ.trace(scene, sampler, mi.Ray3f(ray_o, ray_d),
+                              loop_mode="evaluated" if mode == "forward" else "symbolic")
+        total = dr.sum(L.x + L.y + L.z) / (n * spp)
+        if mode == "reverse":
+            dr.backward(total)
+            estimates.append(float(dr.grad(eta).array[0]))
+        else:
+            dr.forward(eta)
+            estimates.append(float(dr.grad(total).array[0]))
+    ad, se = np.mean(estimates), np.std(estimates, ddof=1) / np.sqrt(len(estimates))
+    assert abs(fd) > 0.05
+    assert abs(ad - fd) < 4 * se + 0.01 * abs(fd), f"AD {ad:.4f} +- {se:.4f}, FD {fd:.4f}"
+
+
+def test13_grad_glass_eta_through_render(variant_llvm_ad_rgb):
+    # mi.render's reverse and forward passes with the same gradient seed trace the same
+    # samples, so they estimate d(sum of pixels)/deta identically (float rounding).
+    import drjit as dr
+    import mitsuba as mi
+    out = []
+    for mode in ("reverse", "forward"):
+        scene = _fd_scene()
+        params = mi.traverse(scene)
+        eta = mi.Float(1.5)
+        dr.enable_grad(eta)
+        params["g.bsdf.eta"] = eta
+        params.update()
+        img = mi.render(scene, params, spp=8, seed=3, seed_grad=4)
+        if mode == "reverse":
+            dr.backward(dr.sum(img, axis=None))
+            out.append(float(dr.grad(eta).array[0]))
+        else:
+            dr.forward(eta)
+            out.append(float(dr.sum(dr.grad(img), axis=None).array[0]))
+    assert abs(out[0]) > 0 and out[0] == pytest.approx(out[1], rel=1e-3)
+
+
+@pytest.mark.parametrize("emitter", ["cubemap", "spheremap"])
+def test14_grad_project_environments(variant_llvm_ad_rgb, emitter):
+    # Same linearity argument as test10 for the project's cube and sphere maps.
+    import mirrorenv
+    try:
+        mirrorenv.registry.plugin_module("emitters", emitter)
+    except KeyError:
+        pytest.skip(f"{emitter} plugin not present")
+    import mitsuba as mi
+    rng = np.random.default_rng(3)
+    shape = (6, 8, 8, 3) if emitter == "cubemap" else (16, 16, 3)
+    env = {"type": emitter, "data": mi.TensorXf(rng.random(shape).astype(np.float32) + 0.1)}
+    scene = _fd_scene(env)
+    index = _visible_texel(scene)
+    for mode in ("reverse", "forward"):
+        ad, fd = _ad_vs_fd(_fd_scene(env), "env.data", index, h=0.05, mode=mode)
+        assert abs(ad) > 0 and ad == pytest.approx(fd, rel=1e-3), mode
+
+
+def test15_finite_at_grazing_angles_and_edges(variant_llvm_ad_rgb):
+    # Rays grazing a sphere, exactly along a cube's edges and faces, and through a mesh
+    # with zero-area triangles: every radiance value must be finite.
+    import mitsuba as mi
+    from mirrorenv.tracing import trace
+    mesh = mi.Mesh("degenerate", 5, 3)
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = mi.Float([0, 0, 0, 1, 0, 0, 0, 1, 0, 1, 0, 0, 2, 0, 0])
+    params["faces"] = mi.UInt32([0, 1, 2, 0, 0, 0, 0, 1, 3])   # one good, two degenerate
+    params.update()
+    scene = {"type": "scene", "env": {"type": "envmap", "filename": HDRI},
+             "cube": {"type": "cube", "bsdf": GLASS},
+             "ball": {"type": "sphere", "center": [3, 0, 0], "radius": 1.0, "bsdf": MIRROR},
+             "mesh": mesh,
+             "plane": _plane(y=-2.0, scale=10.0)}
+    n = 400
+    t = np.linspace(-1.2, 1.2, n)
+    origins = np.concatenate([
+        np.stack([t, np.full(n, 1.0), np.full(n, 5.0)], 1),           # along the top edge
+        np.stack([np.full(n, 1.0), t, np.full(n, 5.0)], 1),           # along a side face
+        np.stack([np.full(n, 3.0) + t, np.full(n, 1.0), np.full(n, 5.0)], 1),   # grazing the ball
+        np.stack([t * 0.5 + 0.5, np.full(n, 0.0), np.full(n, 5.0)], 1)])        # mesh edge y = 0
+    directions = np.tile([[0.0, 0.0, -1.0]], (len(origins), 1))
+    for integrator in ("mirror", "envmapping"):
+        L, bounces = trace(scene, origins, directions, integrator=integrator, spp=4)
+        assert np.all(np.isfinite(L)), integrator
