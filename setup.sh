@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # mirrorenv set-up. One command installs everything and then:
-#   bash setup.sh demo    renders the demo scene to out/demo.png
+#   bash setup.sh demo    renders the flagship scene (the Utah teapot in a real HDRI) to out/teapot.png
 #   bash setup.sh test    runs the whole test suite (tests/ and every notebook)
 #   bash setup.sh         installs only
 # Idempotent: a second run installs nothing and starts at once.
@@ -36,7 +36,7 @@ fi
 case "${1:-install}" in
     demo)
         mkdir -p out
-        .venv/bin/mirrorenv render scenes/demo.xml -o out/demo.png
+        .venv/bin/mirrorenv render scenes/teapot.xml -o out/teapot.png -D res=400 -D height=300 -D spp=64
         ;;
     test)
         shift

@@ -76,6 +76,8 @@ def main() -> int:
     ap.add_argument("--iters", type=int, default=None)
     ap.add_argument("--hdri", default="courtyard")
     ap.add_argument("--lr", type=float, default=0.05)
+    ap.add_argument("--lr-final", type=float, default=0.005)
+    ap.add_argument("--resample-every", type=int, default=10)
     ap.add_argument("--spp", type=int, default=4)
     ap.add_argument("--transport", default="cached", choices=("cached", "render"),
                     help="transport of our fit (default cached)")
@@ -97,7 +99,7 @@ def main() -> int:
     truth = convert.latlong_to_cube(hdri[..., :3], size=n).astype(np.float32)
     scene, name = make_scene(mi, views, res)
     print(f"problem: mirror {name}, {views} views of {res}x{res}, truth '{args.hdri}' as "
-          f"{n}x{n}-per-face cube map; {iters} iterations, lr {args.lr}, {args.spp} spp; "
+          f"{n}x{n}-per-face cube map; {iters} iterations, lr {args.lr} -> {args.lr_final}, {args.spp} spp; "
           f"variant {mi.variant()}", flush=True)
 
     # References: the truth map through the same mirror integrator, 64 spp.
@@ -112,7 +114,8 @@ def main() -> int:
     # ---- ours: cubemap + mirror, the full fit ------------------------------------------
     r = fit.fit_environment(scene, refs, parameterization="cube", resolution=n,
                             iterations=iters, lr=args.lr, spp=args.spp, integrator="mirror",
-                            transport=args.transport, progress=True)
+                            transport=args.transport, lr_final=args.lr_final,
+                            resample_every=args.resample_every, progress=True)
     print(r.summary(), flush=True)
     omega = r.solid_angle
     init = np.broadcast_to(np.mean([x.reshape(-1, 3).mean(0) for x in refs], 0), truth.shape)
@@ -140,7 +143,8 @@ def main() -> int:
     def timed(param, resol, integrator, transport):
         q = fit.fit_environment(scene, refs, parameterization=param, resolution=resol,
                                 iterations=t_iters, lr=args.lr, spp=args.spp,
-                                integrator=integrator, transport=transport, progress=False)
+                                integrator=integrator, transport=transport,
+                                resample_every=args.resample_every, progress=False)
         return q.seconds_per_iteration, float(np.max(q.iteration_peak_bytes[1:] or q.iteration_peak_bytes))
 
     t_base, m_base = timed("latlong", ll_rows, "prb", "render")

@@ -38,14 +38,14 @@ def load_scene(scene, defines: dict | None = None, variant: str | None = None):
     if isinstance(scene, mi.Scene):
         if defines:
             raise MirrorenvError("defines: cannot apply to an already loaded scene")
-        return scene
+        return attach_scene_bounds(scene)
     defines = {k: _scalar(v) for k, v in (defines or {}).items()}
     if isinstance(scene, dict):
-        return _load(lambda: mi.load_dict(scene), "scene dictionary")
+        return attach_scene_bounds(_load(lambda: mi.load_dict(scene), "scene dictionary"))
     text = str(scene)
     if text.lstrip().startswith("<"):
         _check_defines(text, defines, "scene XML string")
-        return _load(lambda: mi.load_string(text, **defines), "scene XML string")
+        return attach_scene_bounds(_load(lambda: mi.load_string(text, **defines), "scene XML string"))
     path = Path(text)
     if not path.is_file():
         raise MirrorenvError(f"scene '{path}': file not found")
@@ -54,7 +54,22 @@ def load_scene(scene, defines: dict | None = None, variant: str | None = None):
     except (OSError, UnicodeDecodeError) as e:
         raise MirrorenvError(f"scene '{path}': unreadable ({e})") from None
     _check_defines(xml, defines, f"scene '{path}'")
-    return _load(lambda: mi.load_file(str(path), **defines), f"scene '{path}'")
+    return attach_scene_bounds(_load(lambda: mi.load_file(str(path), **defines), f"scene '{path}'"))
+
+
+def attach_scene_bounds(scene):
+    """Hand the scene's bounds to mirrorenv's environment emitters; returns ``scene``.
+
+    Mitsuba calls ``set_scene`` only on C++ emitters, so Python environment emitters
+    cannot learn the scene's bounding sphere by themselves (they need it to place
+    shadow-ray end points and ``sample_ray`` origins). Every scene loaded through
+    mirrorenv gets this call; call it again after moving geometry. Scenes loaded with
+    ``mi.load_*`` directly fall back to a sphere of radius 1e5 around the origin.
+    """
+    for emitter in scene.emitters():
+        if hasattr(emitter, "set_scene_bounds"):
+            emitter.set_scene_bounds(scene)
+    return scene
 
 
 def _check_defines(xml: str, defines: dict, what: str) -> None:

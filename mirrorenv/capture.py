@@ -3,7 +3,8 @@
 "Any image of a mirror sphere is an environment map": a small mirror ball photographed
 from far away shows, at each point of its disk, the environment in the direction the
 viewing ray is reflected to, which is exactly OpenGL's GL_SPHERE_MAP indexing
-(``../shared/reference/environment-maps.md``; :func:`mirrorenv.mapping.sphere_map_st`).
+(texture-coordinate generation of the compatibility profile;
+:func:`mirrorenv.mapping.sphere_map_st`).
 :func:`capture` finds the ball (or takes its centre and radius), crops the photo to the
 ball's bounding square and resamples it to an ``N x N`` sphere map.
 
@@ -57,8 +58,10 @@ luminance (a ratio of radiances is a step of fixed height, whatever the brightne
 proposes circles by gradient-direction voting over centre and radius on a reduced
 image (a Hough transform whose votes are standardized per radius, so that small and
 large circles compete fairly), refines each at full resolution by fitting a circle,
-with outliers trimmed, to the *outermost* strong radial step along 360 rays, and keeps
-the circle on which the most rays find their rim point. It fails with a clear error
+with outliers trimmed, to the *outermost* strong radial step along 360 rays (located to
+a fraction of a pixel where the linear luminance crosses half-way between its levels on
+either side: a step blurred by pixel coverage is symmetric in linear, not log, units),
+and keeps the circle on which the most rays find their rim point. It fails with a clear error
 when no circle scores :data:`MIN_SCORE` (a ball smaller than a few percent of the
 photo, a textured background as sharp as the ball, an ideal mirror in a render whose
 rim matches its background): give ``center`` and/or ``radius`` then (either restricts
@@ -133,8 +136,11 @@ def _box_reduce(a: np.ndarray, k: int) -> np.ndarray:
 def _gradient(g: np.ndarray):
     """Sobel gradient (per pixel, /8 so that a unit ramp has slope 1)."""
     p = np.pad(g, 1, mode="edge")
-    gx = ((p[:-2, 2:] + 2 * p[1:-1, 2:] + p[2:, 2:]) - (p[:-2, :-2] + 2 * p[1:-1, :-2] + p[2:, :-2])) / 8
-    gy = ((p[2:, :-2] + 2 * p[2:, 1:-1] + p[2:, 2:]) - (p[:-2, :-2] + 2 * p[:-2, 1:-1] + p[:-2, 2:])) / 8
+    right = p[:-2, 2:] + 2 * p[1:-1, 2:] + p[2:, 2:]
+    left = p[:-2, :-2] + 2 * p[1:-1, :-2] + p[2:, :-2]
+    below = p[2:, :-2] + 2 * p[2:, 1:-1] + p[2:, 2:]
+    above = p[:-2, :-2] + 2 * p[:-2, 1:-1] + p[:-2, 2:]
+    gx, gy = (right - left) / 8, (below - above) / 8
     return gx, gy
 
 
@@ -461,7 +467,8 @@ def capture(photo: np.ndarray, center=None, radius=None, size=None, samples=None
         det = {"center": center, "radius": radius, "score": None}
     else:
         if center is not None and not (0 <= center[0] <= w and 0 <= center[1] <= h):
-            raise MirrorenvError(f"center: {center[0]:g},{center[1]:g} is outside the {w}x{h} photo")
+            raise MirrorenvError(f"center: {center[0]:g},{center[1]:g} is outside the "
+                                 f"{w}x{h} photo")
         det = detect_ball(a, center, radius, param)
         _check_circle(a.shape, det["center"], det["radius"], param)
     (cx, cy), r = det["center"], det["radius"]

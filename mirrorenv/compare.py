@@ -175,18 +175,18 @@ def side_by_side(path, a, b, stats: dict, label_a: str = "a", label_b: str = "b"
     heat = stats["abs_diff"]
     vmax = float(np.percentile(heat, 99.5)) or float(heat.max()) or 1.0
     h, w = A.shape[:2]
-    fig, axes = plt.subplots(1, 3, figsize=(3 * 3.2, 3.2 * h / w + 0.6), dpi=100,
-                             gridspec_kw={"wspace": 0.05})
+    fig, axes = plt.subplots(1, 3, figsize=(3 * 3.2 + 0.6, 3.2 * h / w + 0.7), dpi=100,
+                             layout="constrained")
     for ax, img, title in ((axes[0], show(A), label_a), (axes[1], show(B), label_b)):
         ax.imshow(img, interpolation="nearest")
-        ax.set_title(title, fontsize=10)
+        ax.set_title(title, fontsize=9)
     im = axes[2].imshow(heat, cmap="inferno", vmin=0, vmax=vmax, interpolation="nearest")
-    axes[2].set_title(f"|{label_a} - {label_b}|: {100 * stats['frac_beyond_noise']:.1f} % "
+    axes[2].set_title(f"|a - b|, {100 * stats['frac_beyond_noise']:.1f} % of pixels\n"
                       f"beyond noise", fontsize=9)
     for ax in axes:
         ax.set_xticks([])
         ax.set_yticks([])
-    fig.colorbar(im, ax=axes[2], fraction=0.046, pad=0.03)
+    fig.colorbar(im, ax=axes[2], fraction=0.046, pad=0.02, label="radiance")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent or ".")
     os.close(fd)
     try:

@@ -4,7 +4,7 @@ In memory a cube map is an array ``faces`` of shape ``(6, N, N, C)``, float32, l
 faces in OpenGL's order ``+x, -x, +y, -y, +z, -z`` (index 0..5), each face in OpenGL's
 orientation: ``faces[f, i, j]`` is the texel at ``t = (i + 0.5)/N`` (row ``i``) and
 ``s = (j + 0.5)/N`` (column ``j``) of the face's ``(s, t)`` from OpenGL's table
-(GL 4.5 core, table 8.19; ``../shared/reference/environment-maps.md``):
+(GL 4.5 core profile, table 8.19; Green 1986):
 
 =====  =====  =====  ====
 face   sc     tc     ma
@@ -341,9 +341,10 @@ def write_cube(path_or_pattern: str, faces: np.ndarray, layout: str = "cross_h",
     A ``path_or_pattern`` with ``{face}`` or ``*`` writes six files (face names from set
     ``names``: ``px``, ``posx`` or ``right``); then ``layout`` must be ``faces`` or the
     default. Otherwise one image in ``layout`` (``cross_h``, ``cross_v``, ``strip_h``,
-    ``strip_v``; a ``.npy`` stores that image too). The format follows the extension (:func:`~mirrorenv.imageio.write_image`). All-or-nothing: every file is
-    written to a temporary name first and renamed into place only when all succeeded;
-    if a rename fails, the files already replaced are restored.
+    ``strip_v``; a ``.npy`` stores that image too). The format follows the extension
+    (:func:`~mirrorenv.imageio.write_image`). All-or-nothing: every file is written to
+    a temporary name first and renamed into place only when all succeeded; if a rename
+    fails, the files already replaced are restored.
     """
     _check_layout(layout)
     faces = validate_faces(faces, "faces", channels=None, check_values=False)

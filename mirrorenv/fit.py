@@ -704,13 +704,37 @@ class TransportCache:
         return d, beta, escaped
 
     def render(self, emitter):
-        """The view's image ``(H, W, C)`` with environment ``emitter`` (``mi.TensorXf``,
-        differentiable with respect to the emitter's texels)."""
+        """The view's image ``(H, W, C)`` (``mi.TensorXf``) with environment ``emitter``
+        (any emitter: its own ``eval``), differentiable with respect to its texels."""
         import drjit as dr
         import mitsuba as mi
         si = dr.zeros(mi.SurfaceInteraction3f, dr.width(self.d))
         si.wi = -self.d
-        value = emitter.eval(si, self.escaped) * self.beta
+        return self._splat(emitter.eval(si, self.escaped) * self.beta)
+
+    def prepare_lookup(self, parameterization: str, grid) -> None:
+        """Precompute the bilinear taps of every cached direction in a map of
+        ``parameterization`` and texel ``grid`` (:func:`mirrorenv.convert.lookup_taps`:
+        the lookup the emitters themselves use, with an identity ``to_world``), for
+        :meth:`render_texels`."""
+        import drjit as dr
+        from .convert import lookup_taps
+        with dr.suspend_grad():
+            taps = lookup_taps(parameterization, self.d, grid)
+            self.taps = [(i, dr.select(self.escaped, w, 0.0)) for i, w in taps]
+            dr.eval(self.taps)
+
+    def render_texels(self, texels):
+        """The view's image with the map's ``texels`` (``mi.TensorXf``, grid + (3,))
+        looked up through the precomputed taps (:meth:`prepare_lookup`): what
+        :meth:`render` gives with that map's emitter, without tracing or rebuilding it;
+        differentiable with respect to ``texels``."""
+        import mitsuba as mi
+        from .mapping import gather_taps
+        return self._splat(gather_taps(mi.Color3f, texels.array, self.taps) * self.beta)
+
+    def _splat(self, value):
+        import mitsuba as mi
         self.film.prepare([])
         block = self.film.create_block()
         mi.ad.common.ADIntegrator._splat_to_block(
@@ -730,7 +754,8 @@ class FitProblem:
                  iterations=200, lr=0.05, spp=4, integrator="mirror", smoothness=0.0,
                  fit_ior=None, ior_key=None, init=None, checkpoint=None, resume=False,
                  checkpoint_every=25, observed_min=0.5, mask_spp=None, seed=0,
-                 transport="auto", resample_every=10, defines=None, variant=None):
+                 transport="auto", resample_every=10, lr_final=None, defines=None,
+                 variant=None):
         import drjit as dr
         import mitsuba as mi
         from .api import load_scene, make_integrator
@@ -739,6 +764,7 @@ class FitProblem:
         self.resolution = int(resolution)
         self.iterations = _positive_int(iterations, "iterations", 0)
         self.lr = _positive_float(lr, "lr")
+        self.lr_final = self.lr if lr_final is None else _positive_float(lr_final, "lr_final")
         self.spp = _positive_int(spp, "spp")
         self.mask_spp = _positive_int(mask_spp if mask_spp is not None else max(self.spp, 16),
                                       "mask_spp")
@@ -873,7 +899,7 @@ class FitProblem:
             self.params[self.key] = self.layout.to_data(t)
             self.params.update()
             if caches is not None:
-                img = caches[k].render(self.scene.environment())
+                img = caches[k].render_texels(t)
             else:
                 s0, s1 = self._seed(10**6, k)
                 img = mi.render(self.scene, self.params, integrator=self.integrator, sensor=k,
@@ -884,12 +910,22 @@ class FitProblem:
             dr.disable_grad(t)
         return np.stack(out)
 
+    def _lr(self, it: int) -> float:
+        # Exponential decay from lr to lr_final over the iterations: late steps average
+        # over many Monte Carlo sample sets instead of chasing the last one.
+        if self.lr_final == self.lr or self.iterations <= 1:
+            return self.lr
+        return self.lr * (self.lr_final / self.lr) ** (it / (self.iterations - 1))
+
     def _trace_caches(self, it: int, spp: int | None = None) -> list:
         # A fresh sample set: the seed of the iteration that draws it (resumes agree).
         sensors = self.scene.sensors()
         try:
-            return [TransportCache(self.scene, sensors[k], spp or self.spp, self._seed(it, k)[0])
-                    for k in range(len(sensors))]
+            caches = [TransportCache(self.scene, sensors[k], spp or self.spp, self._seed(it, k)[0])
+                      for k in range(len(sensors))]
+            for c in caches:
+                c.prepare_lookup(self.parameterization, self.layout.grid)
+            return caches
         except MirrorenvError:
             if self.transport_requested == "cached":
                 raise
@@ -954,7 +990,7 @@ class FitProblem:
         K = len(self.references)
         it_times, it_peaks = [], []
         backend = dr.backend_v(mi.Float)
-        caches, emitter = None, self.scene.environment()
+        caches = None
         t_start = time.perf_counter()
         bar = tqdm(total=self.iterations, initial=min(start, self.iterations), desc="fit",
                    unit="it", disable=not progress, dynamic_ncols=True, leave=False)
@@ -963,17 +999,21 @@ class FitProblem:
                 dr.sync_thread()
                 dr.detail.malloc_clear_statistics()
                 t0 = time.perf_counter()
+                opt.set_learning_rate(self._lr(it))
                 z = opt["latent"]
                 w = opt["eta"] if self.eta_key is not None else None
-                self._apply(z, w)
                 if self.transport == "cached" and (caches is None
                                                    or it % self.resample_every == 0):
                     caches = self._trace_caches(it - it % self.resample_every)
+                if self.transport == "cached":
+                    texels = dr.exp(z)         # no emitter update: the taps are cached
+                else:
+                    self._apply(z, w)
                 data = mi.Float(0.0)
                 for k in range(K):
                     s0, s1 = self._seed(it, k)
                     if self.transport == "cached":
-                        img = caches[k].render(emitter)
+                        img = caches[k].render_texels(texels)
                     else:
                         img = mi.render(self.scene, self.params, integrator=self.integrator,
                                         sensor=k, spp=self.spp, seed=s0, seed_grad=s1)
@@ -1139,7 +1179,8 @@ def fit_environment(scene, references, parameterization: str = "cube", resolutio
     image paths, in sensor order, each of its sensor's film size (linear radiance).
     ``parameterization``: ``cube`` | ``sphere`` | ``latlong``, with ``resolution`` (cube:
     texels per face edge; sphere: image side; latlong: rows, ``2 x`` columns).
-    ``iterations`` Adam steps of learning rate ``lr`` on ``log E``; ``spp`` samples per
+    ``iterations`` Adam steps of learning rate ``lr`` on ``log E`` (decaying
+    exponentially to ``lr_final`` at the last step when given); ``spp`` samples per
     pixel per view and iteration; ``integrator``: a plugin name (``mirror``,
     ``envmapping``, stock ``prb`` ...), an ``mi.Integrator``, or ``None`` for the
     scene's. ``smoothness``: weight of the log-texel Laplacian prior. ``fit_ior``: an

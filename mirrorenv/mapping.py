@@ -201,15 +201,13 @@ def cube_face_uv(d_cube):
     x, y, z = d_cube.x, d_cube.y, d_cube.z
     ax, ay, az = dr.abs(x), dr.abs(y), dr.abs(z)
     is_x = (ax >= ay) & (ax >= az)
-    is_y = ~is_x & (ay >= az)
-    is_z = ~is_x & ~is_y
+    is_y = ~is_x & (ay >= az)             # otherwise z
     ma = dr.select(is_x, x, dr.select(is_y, y, z))
     pos = ma >= 0
     face = dr.select(is_x, 0, dr.select(is_y, 2, 4)) + dr.select(pos, 0, 1)
     sc = dr.select(is_x, dr.select(pos, -z, z), dr.select(is_y, x, dr.select(pos, x, -x)))
     tc = dr.select(is_y, dr.select(pos, z, -z), -y)
-    inv = 1.0 / dr.maximum(dr.abs(ma), 1e-30)
-    _ = is_z
+    inv = 1.0 / dr.maximum(dr.abs(ma), 1e-30)      # d = 0 (degenerate) -> the centre
     return mi.UInt32(face), mi.Point2f(0.5 * (sc * inv + 1.0), 0.5 * (tc * inv + 1.0))
 
 

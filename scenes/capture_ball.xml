@@ -3,11 +3,12 @@
      lat-long environment (Poly Haven "city", CC0). The ball fills the central 80 %
      of the square image; every pixel on it shows the environment in the reflected
      direction r = 2 (n . v) n - v, v = +Z: the image is an OpenGL sphere map
-     (centre: +Z, rim: -Z). `mirrorenv capture` crops the ball out of the photograph;
-     scenes/capture_relight.xml lights a teapot with the result:
-         mirrorenv render scenes/capture_ball.xml -o ball.exr -D res=256 -D spp=64
-         mirrorenv capture ball.exr -o scenes/envmaps/city_sphere.exr
-     (scenes/README.md has the exact command used for the committed file.)
+     (centre: +Z, rim: -Z). scenes/make_envmaps.py renders it at 320 x 320 and cuts
+     the ball out with mirrorenv capture (centre 160,160, radius 128 pixels) into
+     scenes/envmaps/city_sphere.exr; scenes/capture_relight.xml lights a teapot with
+     the result.
+         mirrorenv render scenes/capture_ball.xml -o ball.exr -D res=320 -D spp=64
+         mirrorenv capture ball.exr -o city_sphere.exr (options in make_envmaps.py)
      Parameters: res (width = height), spp, integrator, envmap. -->
 <scene version="3.0.0">
     <default name="spp" value="16"/>

@@ -1,10 +1,10 @@
 <!-- Capture, step 2: the sphere map captured from the rendered mirror-ball
      photograph of scenes/capture_ball.xml (scenes/envmaps/city_sphere.exr, made
-     with mirrorenv capture; scenes/README.md) lights new objects through the
+     with mirrorenv capture by scenes/make_envmaps.py) lights new objects through the
      project's `spheremap` emitter: a diffuse teapot and a small mirror sphere that
      shows the captured environment again. The sphere map's rim (the directions
      behind the ball, -Z) is its least resolved part: it faces the camera here.
-         mirrorenv render scenes/capture_relight.xml -o relight.png
+         cd scenes; mirrorenv render capture_relight.xml -o relight.png
      Parameters: res (width = height), spp, integrator (default path), spheremap. -->
 <scene version="3.0.0">
     <default name="spp" value="32"/>

@@ -1,13 +1,13 @@
 <!-- Green (1986), "Environment mapping and other applications of world
      projections": mirror objects in a cube-mapped environment. The environment is
      a real HDRI (Poly Haven "courtyard", CC0) converted from lat-long to a cube map
-     of six 128 x 128 faces in the horizontal-cross layout (scenes/envmaps/,
-     made with mirrorenv convert; see scenes/README.md) and shown by the project's
+     of six 96 x 96 faces in the horizontal-cross layout (scenes/envmaps/, made
+     with mirrorenv convert by scenes/make_envmaps.py) and shown by the project's
      `cubemap` emitter. Three mirror spheres and a mirror teapot: the default
      integrator `mirror` shows them in each other (interreflections), the
      environment-mapped render (integrator envmapping) shows each reflecting the
      cube map only.
-         mirrorenv render scenes/cubemap.xml -o cubemap.png
+         cd scenes; mirrorenv render cubemap.xml -o cubemap.png
      Parameters: res (width = height), spp, integrator, cubemap (file). -->
 <scene version="3.0.0">
     <default name="spp" value="16"/>

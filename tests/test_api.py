@@ -89,3 +89,23 @@ def test07_write_image_round_trip_and_atomicity(variant_llvm_ad_rgb, tmp_path):
     with pytest.raises(mirrorenv.MirrorenvError, match="cannot store 5 channels"):
         mirrorenv.write_image(tmp_path / "b.png", np.zeros((2, 2, 5)))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.exr", "a.png"]
+
+
+def test08_load_scene_hands_bounds_to_python_environment_emitters(variant_llvm_ad_rgb):
+    # Python emitters get no set_scene(): load_scene must give them the scene's bounding
+    # sphere, or shadow rays towards the environment end at the 1e5 fallback radius.
+    import drjit as dr
+    import mitsuba as mi
+    import mirrorenv
+    faces = mi.TensorXf(np.ones((6, 4, 4, 3), dtype=np.float32))
+    d = {"type": "scene",
+         "env": {"type": "cubemap", "data": faces},
+         "ball": {"type": "sphere", "center": [10, 0, 0], "radius": 1.0}}
+    scene = mirrorenv.load_scene(d)
+    it = dr.zeros(mi.Interaction3f)
+    it.p = mi.Point3f(10, 0, 0)
+    ds, _ = scene.environment().sample_direction(it, mi.Point2f(0.3, 0.6), True)
+    radius = scene.bbox().bounding_sphere().radius
+    # The end point lies beyond the bounding sphere, at about twice its radius (the
+    # emitter uses 2 r from the reference point), not 1e5 away.
+    assert radius < dr.slice(ds.dist) < 4 * radius

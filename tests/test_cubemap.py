@@ -83,6 +83,12 @@ def test01_create(variants_all_ad_rgb, tmp_path):
     assert hasattr(env, "set_scene_bounds")
     np.testing.assert_allclose(np.array(mi.traverse(env)["data"]), faces, rtol=1e-6)
     assert _eval(env, [0, 0, 1])[0, 0] == pytest.approx(2 * faces[4, 1:3, 1:3, 0].mean(), rel=1e-5)
+    # a file name relative to the XML file, as for stock plugins (cwd elsewhere)
+    (tmp_path / "scene.xml").write_text(
+        '<scene version="3.0.0"><emitter type="cubemap">'
+        '<string name="filename" value="cross.exr"/></emitter></scene>')
+    scene = mi.load_file(str(tmp_path / "scene.xml"))
+    np.testing.assert_allclose(np.array(mi.traverse(scene.environment())["data"]), faces, rtol=1e-6)
     # one grey channel is broadcast to RGB
     em3 = _emitter(faces[..., :1])
     assert mi.traverse(em3)["data"].shape == (6, 4, 4, 3)
@@ -280,7 +286,7 @@ def test09_traverse_update_rebuilds(variant_llvm_ad_rgb):
     from mirrorenv.errors import MirrorenvError
     em = _emitter(np.ones((6, 4, 4, 3), np.float32))
     params = mi.traverse(em)
-    assert set(params.keys()) >= {"data", "scale"}
+    assert set(params.keys()) >= {"data", "scale", "to_world"}
     hot = np.zeros((6, 4, 4, 3), np.float32)
     hot[0, 1, 1] = 5
     params["data"] = mi.TensorXf(hot)
@@ -289,6 +295,11 @@ def test09_traverse_update_rebuilds(variant_llvm_ad_rgb):
     ds, w = em.sample_direction(dr.zeros(mi.Interaction3f), mi.Point2f(np.linspace(0.01, 0.99, 50), 0.3))
     face = np.argmax(np.abs(np.array(ds.d)), axis=0)
     assert np.all(face == 0)                 # all samples now go to the hot +x texel (world -X)
+    # to_world: 180 degrees about +Y moves the hot texel from world -X to +X
+    params["to_world"] = mi.Transform4f().rotate([0, 1, 0], 180)
+    params.update()
+    ds, w = em.sample_direction(dr.zeros(mi.Interaction3f), mi.Point2f(0.5, 0.5))
+    assert np.array(ds.d)[0, 0] > 0.5
     params["data"] = mi.TensorXf(-hot)
     with pytest.raises(MirrorenvError, match="data: contains negative texels"):
         params.update()
@@ -348,3 +359,24 @@ def test11_shadow_rays_reach_occluders(variant_llvm_ad_rgb):
     assert ref < 0.02
     assert abs(fallback - ref) < 0.01 and abs(bounded - ref) < 0.01
     assert leaky > 0.4            # the unoccluded floor: albedo 0.5 x radiance 1
+
+
+def test12_gradient_through_light_sampling(variant_llvm_ad_rgb):
+    """With light sampling and MIS (diffuse objects, prb): the render is linear in
+    the texels given the (detached) sampling distribution, so by Euler's theorem
+    sum(grad * texels) equals the render itself; prb's adjoint pass replays the paths
+    of seed_grad, so it equals the primal rendered with that seed to float precision."""
+    import drjit as dr
+    import mitsuba as mi
+    faces = (np.random.default_rng(0).random((6, 4, 4, 3)) ** 4 * 10).astype(np.float32)
+    scene = _scene({"type": "cubemap", "data": mi.TensorXf(faces)}, "prb", res=16)
+    params = mi.traverse(scene)
+    x = mi.TensorXf(params["emitter.data"])
+    dr.enable_grad(x)
+    params["emitter.data"] = x
+    params.update()
+    img = mi.render(scene, params, spp=16, seed=1, seed_grad=2)
+    dr.backward(dr.sum(img, axis=None))
+    euler = float(np.sum(np.array(dr.grad(x)) * faces))
+    ref = float(np.array(mi.render(scene, spp=16, seed=2)).sum())
+    assert euler == pytest.approx(ref, rel=1e-4)

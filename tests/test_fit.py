@@ -410,3 +410,22 @@ def test13_transport_choice(variant_llvm_ad_rgb):
         fit.fit_environment(glass, good, transport="cached", fit_ior=1.4, **kw)
     with pytest.raises(fit.MirrorenvError, match="transport: unknown 'fast'"):
         fit.fit_environment(glass, good, transport="fast", **kw)
+
+
+@pytest.mark.parametrize("param,res", [("latlong", 6), ("cube", 4), ("sphere", 10)])
+def test14_cached_taps_equal_the_emitter(variant_llvm_ad_rgb, param, res):
+    """The fit's cached lookup (mapping taps of each cached direction) returns what the
+    emitter plugin's own `eval` returns on the same chains (float rounding only)."""
+    import mitsuba as mi
+    import mirrorenv
+    from mirrorenv import fit
+    scene = _scene([[0, 0, 4]], bsdf={"type": "glass"})
+    scene["view0"]["fov"] = 30.0
+    lay = fit.layout(param, res)
+    truth = _truth(param, res)
+    sc = fit.build_fit_scene(mirrorenv.load_scene(scene), lay.emitter_dict(truth))
+    c = fit.TransportCache(sc, sc.sensors()[0], 4, 3)
+    c.prepare_lookup(param, lay.grid)
+    a = np.array(c.render(sc.environment()))
+    b = np.array(c.render_texels(mi.TensorXf(truth)))
+    assert np.allclose(a, b, rtol=1e-4, atol=1e-5), np.abs(a - b).max()

@@ -189,3 +189,12 @@ def test11_write_errors_leave_nothing(tmp_path):
     (tmp_path / "d.exr").mkdir()
     with pytest.raises(MirrorenvError, match=r"'.*d\.exr': is a folder"):
         check_writable(tmp_path / "d.exr")
+
+
+def test12_project_hdris_are_valid_environments():
+    # The shipped HDRIs hold the ringing of lossy HDR compression (down to -1.4% of the
+    # mean): they must load as valid environments, clamped to >= 0.
+    from conftest import DATA
+    for path in sorted((DATA / "hdri").glob("*.exr")):
+        a = validate_env(read_image(path, "filename"), "filename", path, channels=(3,))
+        assert a.shape == (512, 1024, 3) and a.min() >= 0

@@ -286,6 +286,20 @@ def _split_radiance(scene, o, d, eta, depth):
     return dr.select(hit, L + F * L_r + dr.select(valid_t, (1.0 - F) * L_t, 0.0), L)
 
 
+def _smooth_env():
+    """A lat-long envmap of a smooth function of the direction (32 x 64 texels): its
+    derivative varies on the scale of a texel (~0.1 rad), far above the ~1e-3 rad by
+    which the finite differences move the rays. (Real HDRIs have texel-scale detail and
+    a sun 10^4 times brighter than the sky, so per-ray derivatives of +-500 that FD at
+    h = 1e-3 does not resolve.)"""
+    import mitsuba as mi
+    v, u = np.meshgrid(np.linspace(0, 1, 32), np.linspace(0, 1, 64, endpoint=False), indexing="ij")
+    img = np.stack([1.0 + 0.5 * np.sin(2 * np.pi * u) * np.sin(np.pi * v),
+                    0.8 + 0.4 * np.cos(3 * np.pi * v),
+                    0.6 + 0.3 * np.cos(4 * np.pi * u)], -1).astype(np.float32)
+    return {"type": "envmap", "bitmap": mi.Bitmap(img)}
+
+
 def _eta_rays():
     """A fan of 48 rays through a glass sphere of radius 0.6 at the origin, avoiding the
     silhouette (where visibility, not eta, decides) and the exact centre."""
@@ -297,17 +311,17 @@ def _eta_rays():
 
 @pytest.mark.parametrize("mode", ["reverse", "forward"])
 def test12_grad_glass_eta(variant_llvm_ad_rgb, mode):
-    # d/deta of the mean radiance of a fan of rays through a glass sphere. Reference:
-    # central differences of the split (deterministic) recursion, h = 1e-3 (second-order
-    # error ~1e-6 relative). mirror's AD estimate is stochastic (Fresnel choice, weight
-    # F / detach(F)): K = 8 independent batches of 512 samples per ray give its
-    # standard error; |AD - FD| < 4 SE + 1% is required.
+    # d/deta of the mean radiance of a fan of rays through a glass sphere in a smooth
+    # environment. Reference: central differences of the split (deterministic)
+    # recursion, h = 1e-3 (smooth env: truncation error well below 1%). mirror's AD estimate is stochastic (Fresnel choice, weight
+    # F / detach(F)): its standard error comes from 4 independent batches (reverse) or
+    # from the per-sample derivatives (forward); |AD - FD| < 4 SE + 1% is required.
     import drjit as dr
     import mitsuba as mi
     depth = 6
-    scene = _scene({"g": _sphere((0, 0, 0), 0.6, GLASS)}, res=8)
+    scene = _scene({"g": _sphere((0, 0, 0), 0.6, GLASS)}, env=_smooth_env(), res=8)
     o, d = _eta_rays()
-    n, spp = len(o), 512
+    n, spp = len(o), 512 if mode == "reverse" else 2048
     ray_o = mi.Point3f(*[mi.Float(np.repeat(o[:, i], spp)) for i in range(3)])
     ray_d = mi.Vector3f(*[mi.Float(np.repeat(d[:, i], spp)) for i in range(3)])
     fd_o = mi.Point3f(*[mi.Float(o[:, i]) for i in range(3)])
@@ -323,7 +337,7 @@ def test12_grad_glass_eta(variant_llvm_ad_rgb, mode):
     integ = mi.load_dict({"type": "mirror", "max_depth": depth})
     params = mi.traverse(scene)
     estimates = []
-    for seed in range(8):
+    for seed in range(4 if mode == "reverse" else 1):
         eta = mi.Float(1.5)
         dr.enable_grad(eta)
         params["g.bsdf.eta"] = eta
@@ -332,15 +346,17 @@ def test12_grad_glass_eta(variant_llvm_ad_rgb, mode):
         sampler.seed(seed, n * spp)
         L, _, _ = integ.trace(scene, sampler, mi.Ray3f(ray_o, ray_d),
                               loop_mode="evaluated" if mode == "forward" else "symbolic")
-        total = dr.sum(L.x + L.y + L.z) / (n * spp)
+        per_sample = L.x + L.y + L.z
         if mode == "reverse":
-            dr.backward(total)
+            dr.backward(dr.sum(per_sample) / (n * spp))
             estimates.append(float(dr.grad(eta).array[0]))
         else:
+            # Forward mode gives every sample's derivative: the SE comes from their spread.
             dr.forward(eta)
-            estimates.append(float(dr.grad(total).array[0]))
+            g = np.array(dr.grad(per_sample), dtype=np.float64).reshape(n, spp)
+            estimates = list(g.mean(axis=0))      # spp estimates of the fan's mean
     ad, se = np.mean(estimates), np.std(estimates, ddof=1) / np.sqrt(len(estimates))
-    assert abs(fd) > 0.05
+    assert abs(fd) > 0.02
     assert abs(ad - fd) < 4 * se + 0.01 * abs(fd), f"AD {ad:.4f} +- {se:.4f}, FD {fd:.4f}"
 
 

@@ -51,7 +51,7 @@ def test01_scene_list():
 
 
 @pytest.mark.parametrize("name", ALL_SCENES)
-def test02_renders(variant_llvm_ad_rgb, in_scenes, name):
+def test02_renders(variants_all_ad_rgb, in_scenes, name):
     d = defines_for(name)
     img = mirrorenv.render(name, defines=d, numpy=True, progress=False)
     assert img.shape[:2] == (int(d.get("height", d["res"])), int(d["res"]))
@@ -141,7 +141,7 @@ def interior(mask):
 
 @pytest.mark.parametrize("name", sorted(MIRRORS))
 @pytest.mark.parametrize("integrator", ["mirror", "envmapping"])
-def test04_mirrors_show_the_environment(variant_llvm_ad_rgb, in_scenes, name, integrator):
+def test04_mirrors_show_the_environment(variants_all_ad_rgb, in_scenes, name, integrator):
     # Where the reflected ray escapes, both algorithms show E(r), the environment in
     # the reflected direction: a perfect mirror has reflectance 1 and nothing else
     # contributes. The reference is traced here (pixel filter included, see
@@ -155,8 +155,8 @@ def test04_mirrors_show_the_environment(variant_llvm_ad_rgb, in_scenes, name, in
     # Each pixel averages 32 jittered samples of an environment that varies inside its
     # footprint (up to a few percent noise on smooth parts, more on edges and on the
     # sun): the median ratio is 1 within 5 %, and most pixels within 20 %. A mirror
-    # showing the wrong direction fails both (a reference shifted by a few pixels puts
-    # only 5-25 % of the pixels within 20 %).
+    # showing the wrong direction fails the second (a reference shifted by 5 mirror
+    # pixels puts only 10-30 % of them within 20 %).
     assert np.median(ratio) == pytest.approx(1.0, abs=0.05)
     assert (np.abs(ratio - 1) < 0.2).mean() > 0.75
 
@@ -197,3 +197,13 @@ def test06_meshes_are_current(tmp_path):
         assert path.read_bytes() == fresh.read_bytes(), f"{name}: rerun scenes/make_meshes.py"
         total += path.stat().st_size
     assert total < 2 * 1024 * 1024
+
+
+def test07_flagship_from_the_cli(cli, tmp_path):
+    """The README's first command (at a tiny size): the teapot renders from the CLI."""
+    out = tmp_path / "teapot.png"
+    r = cli("render", SCENES / "teapot.xml", "-o", out, "-D", "res=16", "-D", "height=12",
+            "-D", "spp=2", "-q")
+    assert r.returncode == 0, r.stderr
+    img = mirrorenv.read_image(out)
+    assert img.shape == (12, 16, 3) and img.mean() > 0.01

@@ -55,7 +55,9 @@ def _scene(emitter, integrator="path", res=24, camera_z=-5.0, **integ):
                    "bsdf": {"type": "conductor", "material": "none"}},
         "floor": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(3),
                   "bsdf": {"type": "diffuse"}}})
-    scene.environment().set_scene_bounds(scene.bbox()) if hasattr(scene.environment(), "set_scene_bounds") else None
+    env = scene.environment()
+    if hasattr(env, "set_scene_bounds"):        # stock envmap gets set_scene instead
+        env.set_scene_bounds(scene.bbox())
     return scene
 
 
@@ -70,6 +72,11 @@ def test01_create(variants_all_ad_rgb, tmp_path):
     write_image(tmp_path / "ball.exr", img)
     em2 = mi.load_dict({"type": "spheremap", "filename": str(tmp_path / "ball.exr")})
     np.testing.assert_allclose(np.array(mi.traverse(em2)["data"]), img, rtol=1e-6)
+    (tmp_path / "scene.xml").write_text(     # a file name relative to the XML file
+        '<scene version="3.0.0"><emitter type="spheremap">'
+        '<string name="filename" value="ball.exr"/></emitter></scene>')
+    env = mi.load_file(str(tmp_path / "scene.xml")).environment()
+    np.testing.assert_allclose(np.array(mi.traverse(env)["data"]), img, rtol=1e-6)
     em3 = mi.load_dict({"type": "spheremap", "data": mi.Bitmap(img)})     # a Bitmap works too
     np.testing.assert_allclose(np.array(mi.traverse(em3)["data"]), img, rtol=1e-6)
 
@@ -311,3 +318,23 @@ def test10_traverse_and_bounds(variant_llvm_ad_rgb):
     em.set_scene_bounds(mi.ScalarBoundingBox3f([-1, -1, -1], [1, 1, 1]))
     ds, _ = em.sample_direction(it, mi.Point2f(0.2, 0.7))
     assert ds.dist[0] == pytest.approx(2 * np.sqrt(3), rel=1e-3)
+
+
+def test11_gradient_through_light_sampling(variant_llvm_ad_rgb):
+    """Euler's theorem as in test_cubemap.test12: with light sampling and MIS, the
+    render is linear in the texels (sampling detached), so sum(grad * texels) equals
+    the primal rendered with prb's seed_grad."""
+    import drjit as dr
+    import mitsuba as mi
+    img0 = ((np.random.default_rng(0).random((8, 8, 3)) ** 4 * 10) * _disk(8)[..., None]).astype(np.float32)
+    scene = _scene({"type": "spheremap", "data": mi.TensorXf(img0)}, "prb", res=16)
+    params = mi.traverse(scene)
+    x = mi.TensorXf(params["emitter.data"])
+    dr.enable_grad(x)
+    params["emitter.data"] = x
+    params.update()
+    out = mi.render(scene, params, spp=16, seed=1, seed_grad=2)
+    dr.backward(dr.sum(out, axis=None))
+    euler = float(np.sum(np.array(dr.grad(x)) * img0))
+    ref = float(np.array(mi.render(scene, spp=16, seed=2)).sum())
+    assert euler == pytest.approx(ref, rel=1e-4)

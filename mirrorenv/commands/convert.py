@@ -23,7 +23,8 @@ LAYOUTS = ("cross_h", "cross_v", "strip_h", "strip_v", "faces")
 def add_arguments(p) -> None:
     p.add_argument("input", metavar="IN",
                    help="environment map: .exr, .hdr, .png, .jpg or .npy; a cube map may "
-                        "also be six files named by a pattern with {face} or *")
+                        "also be six files named by a pattern with {face} or * (quote it "
+                        "so that the shell does not expand it)")
     p.add_argument("-o", "--output", required=True, metavar="OUT",
                    help="output file (.exr, .hdr, .png, .jpg, .npy); for --to cube a "
                         "pattern with {face} or * writes six files")

@@ -29,6 +29,8 @@ def add_arguments(p) -> None:
     p.add_argument("--iters", type=int, default=200, help="Adam iterations (default 200)")
     p.add_argument("--lr", type=float, default=0.05,
                    help="learning rate on log texels (default 0.05)")
+    p.add_argument("--lr-final", type=float, default=None, metavar="LR",
+                   help="decay the learning rate exponentially to LR at the last iteration")
     p.add_argument("--spp", type=int, default=4, help="samples per pixel per view (default 4)")
     p.add_argument("--integrator", default="mirror", metavar="TYPE",
                    help="differentiable integrator: mirror, envmapping, or a stock one "
@@ -90,7 +92,8 @@ def run(args) -> int:
                              ior_key=args.ior_key, checkpoint=args.checkpoint,
                              resume=args.resume, checkpoint_every=args.checkpoint_every,
                              seed=args.seed, transport=args.transport,
-                             resample_every=args.resample_every, defines=defines)
+                             resample_every=args.resample_every, lr_final=args.lr_final,
+                             defines=defines)
     result = problem.run(progress=not args.quiet)
     result.save(out)
     result.save_loss_plot(plot)

@@ -141,9 +141,11 @@ class GlassBSDF(mi.BSDF):
         if ctx.mode == mi.TransportMode.Radiance:
             # Radiance compression across the interface (pbrt eq. 9.15).
             scale = dr.select(selected_r, scale, scale * dr.square(eta_ti))
-        valid = mi.Bool(active) & (selected_r | valid_t)
-        bs.pdf = dr.select(valid, bs.pdf, 0.0)
-        return bs, dr.select(valid, weight * scale, 0.0)
+        # (Under total internal reflection a transmission-only context gets weight
+        # 1 - F = 0 with pdf 1, as the stock plugin returns.)
+        active = mi.Bool(active)
+        bs.pdf = dr.select(active, bs.pdf, 0.0)
+        return bs, dr.select(active, weight * scale, 0.0)
 
     # Dirac lobes: nothing to evaluate for a given pair of directions.
     def eval(self, ctx, si, wo, active=True):

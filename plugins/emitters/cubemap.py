@@ -11,7 +11,8 @@ Cube-map environment emitter (:monosp:`cubemap`)
    - One image holding the six faces in ``layout``, or a pattern naming six files
      (``{face}`` or ``*`` replaced by ``px nx py ny pz nz``, ``posx negx ...`` or
      ``right left top bottom front back``; see :mod:`mirrorenv.cubeio`). EXR,
-     Radiance HDR, PNG/JPEG (sRGB decoded to linear). Exclusive with ``data``.
+     Radiance HDR, PNG/JPEG (sRGB decoded to linear). Relative names are looked up
+     like stock plugins' files (the XML file's folder first). Exclusive with ``data``.
  * - layout
    - |string|
    - With ``filename``: ``auto`` (default: from the aspect ratio, or ``faces`` for a
@@ -33,6 +34,7 @@ Cube-map environment emitter (:monosp:`cubemap`)
    - |transform|
    - Emitter-to-world rotation (default: identity). Translation is ignored; a
      scale, shear or mirror is an error (it would break the pdf).
+   - |exposed|
 
 The environment as Green's cube map [Green 1986]: the direction ``r`` is projected
 onto the unit cube, the axis of largest magnitude ``ma`` selects one of six 90-degree
@@ -85,6 +87,8 @@ far enough for any reasonable scene, but ``ptracer`` wastes most of its light pa
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import drjit as dr
 import mitsuba as mi
 import numpy as np
@@ -95,6 +99,25 @@ from mirrorenv.errors import MirrorenvError
 
 #: Bounding sphere assumed before :meth:`CubeMapEmitter.set_scene_bounds` is called.
 FALLBACK_RADIUS = 1e5
+
+
+def _resolve(filename: str) -> str:
+    """``filename`` looked up like stock plugins' files: through Mitsuba's file
+    resolver, whose first search path is the XML file's folder while a scene is
+    parsed. Six-file patterns (``{face}``, ``*``) resolve by their folder. Returns the
+    name unchanged when nothing matches (the reader then reports it missing)."""
+    p = Path(filename)
+    if p.is_absolute():
+        return filename
+    fr = mi.file_resolver()
+    for i in range(len(fr)):
+        cand = Path(str(fr[i])) / p
+        if "{face}" in cand.name or "*" in cand.name:
+            if cand.parent.is_dir() and any(cand.parent.glob(cand.name.replace("{face}", "*"))):
+                return str(cand)
+        elif cand.is_file():
+            return str(cand)
+    return filename
 
 
 def _read_scale(value, param="scale"):
@@ -147,7 +170,8 @@ class CubeMapEmitter(mi.Emitter):
         if has_file:
             from mirrorenv import cubeio
             layout = props.get("layout", "auto")
-            faces = cubeio.read_cube(props.get("filename"), layout=layout, param="filename")
+            faces = cubeio.read_cube(_resolve(props.get("filename")), layout=layout,
+                                     param="filename")
             param = f"filename '{props.get('filename')}'"
         else:
             if "layout" in props:
@@ -158,7 +182,6 @@ class CubeMapEmitter(mi.Emitter):
         self.data = mi.TensorXf(faces)
         self.scale = mi.Float(_read_scale(props.get("scale", 1.0)))
         self.to_world = self.world_transform()
-        _check_rotation(self.to_world)
         self._center = mi.ScalarPoint3f(0.0)
         self._radius = FALLBACK_RADIUS
         self._bounds_set = False
@@ -167,7 +190,7 @@ class CubeMapEmitter(mi.Emitter):
     # ---------------------------------------------------------------- set-up
 
     def _rebuild(self):
-        """Validate ``data``/``scale`` and rebuild the derived state: resolution,
+        """Validate ``data``/``scale``/``to_world`` and rebuild the derived state: resolution,
         frames and the texel sampling distribution (no gradients)."""
         shape = tuple(self.data.shape)
         if len(shape) != 4 or shape[0] != 6 or shape[1] != shape[2] or shape[3] != 3 \
@@ -176,6 +199,7 @@ class CubeMapEmitter(mi.Emitter):
         check_env(np.array(dr.detach(self.data)), "cube", "data", channels=(3,))
         _read_scale(dr.slice(self.scale) if dr.width(self.scale) == 1 else float("nan"))
         n = self.n = shape[1]
+        _check_rotation(self.to_world)
         self._to_local = self.to_world.inverse()
         # Texel weight: mean of the bilinear lookup over the texel (4 points at
         # +-1/4 texel, exact for a bilinear patch) times its exact solid angle.
@@ -214,6 +238,7 @@ class CubeMapEmitter(mi.Emitter):
     def traverse(self, callback):
         callback.put("data", self.data, mi.ParamFlags.Differentiable)
         callback.put("scale", self.scale, mi.ParamFlags.NonDifferentiable)
+        callback.put("to_world", self.to_world, mi.ParamFlags.NonDifferentiable)
 
     def parameters_changed(self, keys):
         self._rebuild()

@@ -9,7 +9,8 @@ Sphere-map environment emitter (:monosp:`spheremap`)
  * - filename
    - |string|
    - A square image holding the mirror ball as its inscribed disk (EXR, Radiance HDR,
-     PNG/JPEG decoded from sRGB). Exclusive with ``data``.
+     PNG/JPEG decoded from sRGB). Relative names are looked up like stock plugins'
+     files (the XML file's folder first). Exclusive with ``data``.
  * - data
    - |tensor|
    - From Python: an ``mi.TensorXf`` (or ``mi.Bitmap``) of shape ``(N, N, C)``, C in
@@ -27,6 +28,7 @@ Sphere-map environment emitter (:monosp:`spheremap`)
    - |transform|
    - Emitter-to-world rotation (default: identity). Translation is ignored; a
      scale, shear or mirror is an error (it would break the pdf).
+   - |exposed|
 
 The environment as the reflection of the scene in a small mirror sphere seen by an
 orthographic viewer (the sphere map of OpenGL's GL_SPHERE_MAP; "any image of a mirror
@@ -76,6 +78,8 @@ assumed.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import drjit as dr
 import mitsuba as mi
 import numpy as np
@@ -86,6 +90,25 @@ from mirrorenv.errors import MirrorenvError
 
 #: Bounding sphere assumed before :meth:`SphereMapEmitter.set_scene_bounds` is called.
 FALLBACK_RADIUS = 1e5
+
+
+def _resolve(filename: str) -> str:
+    """``filename`` looked up like stock plugins' files: through Mitsuba's file
+    resolver, whose first search path is the XML file's folder while a scene is
+    parsed. Six-file patterns (``{face}``, ``*``) resolve by their folder. Returns the
+    name unchanged when nothing matches (the reader then reports it missing)."""
+    p = Path(filename)
+    if p.is_absolute():
+        return filename
+    fr = mi.file_resolver()
+    for i in range(len(fr)):
+        cand = Path(str(fr[i])) / p
+        if "{face}" in cand.name or "*" in cand.name:
+            if cand.parent.is_dir() and any(cand.parent.glob(cand.name.replace("{face}", "*"))):
+                return str(cand)
+        elif cand.is_file():
+            return str(cand)
+    return filename
 
 
 def _read_scale(value, param="scale"):
@@ -138,7 +161,7 @@ class SphereMapEmitter(mi.Emitter):
             raise MirrorenvError("spheremap: give exactly one of 'filename' or 'data'")
         if has_file:
             from mirrorenv import cubeio
-            img = cubeio.read_sphere_map(props.get("filename"), param="filename")
+            img = cubeio.read_sphere_map(_resolve(props.get("filename")), param="filename")
             param = f"filename '{props.get('filename')}'"
         else:
             img = _tensor_array(props.get("data"), "data")
@@ -148,7 +171,6 @@ class SphereMapEmitter(mi.Emitter):
         self.data = mi.TensorXf(img)
         self.scale = mi.Float(_read_scale(props.get("scale", 1.0)))
         self.to_world = self.world_transform()
-        _check_rotation(self.to_world)
         self._center = mi.ScalarPoint3f(0.0)
         self._radius = FALLBACK_RADIUS
         self._bounds_set = False
@@ -157,7 +179,7 @@ class SphereMapEmitter(mi.Emitter):
     # ---------------------------------------------------------------- set-up
 
     def _rebuild(self):
-        """Validate ``data``/``scale`` and rebuild the derived state: resolution,
+        """Validate ``data``/``scale``/``to_world`` and rebuild the derived state: resolution,
         frames and the cell sampling distribution (no gradients)."""
         shape = tuple(self.data.shape)
         if len(shape) != 3 or shape[0] != shape[1] or shape[2] != 3 or shape[0] == 0:
@@ -165,6 +187,7 @@ class SphereMapEmitter(mi.Emitter):
         check_env(np.array(dr.detach(self.data)), "sphere", "data", channels=(3,))
         _read_scale(dr.slice(self.scale) if dr.width(self.scale) == 1 else float("nan"))
         n = self.n = shape[0]
+        _check_rotation(self.to_world)
         self._to_local = self.to_world.inverse()
         with dr.suspend_grad():
             cell = dr.arange(mi.UInt32, n * n)
@@ -203,6 +226,7 @@ class SphereMapEmitter(mi.Emitter):
     def traverse(self, callback):
         callback.put("data", self.data, mi.ParamFlags.Differentiable)
         callback.put("scale", self.scale, mi.ParamFlags.NonDifferentiable)
+        callback.put("to_world", self.to_world, mi.ParamFlags.NonDifferentiable)
 
     def parameters_changed(self, keys):
         self._rebuild()

@@ -1,0 +1,285 @@
+"""Tests of the ``envmapping`` integrator (plugins/integrators/envmapping.py).
+
+Light paths: envmapping counts E L, E (D|G) L (local direct lighting) and E S L_env with
+the reflected/refracted direction looked up in the environment *as if nothing occluded
+it*; mirror counts E S* L with the reflected ray actually traced. They agree exactly
+where the traced reflected ray escapes (same random numbers: both shade the first hit
+with the same direct-lighting code, then read the same environment texel), and differ
+where it hits another object.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import DATA
+
+HDRI = str(DATA / "hdri" / "courtyard.exr")
+MIRROR = {"type": "conductor", "material": "none"}
+
+
+def _scene(shapes, env="envmap", res=32):
+    import mitsuba as mi
+    d = {"type": "scene", "integrator": {"type": "envmapping"},
+         "sensor": {"type": "perspective", "fov": 40,
+                    "to_world": mi.ScalarTransform4f().look_at([0, 1, 5], [0, 0.5, 0], [0, 1, 0]),
+                    "film": {"type": "hdrfilm", "width": res, "height": res,
+                             "rfilter": {"type": "box"}}}}
+    if env == "envmap":
+        d["env"] = {"type": "envmap", "filename": HDRI}
+    elif env is not None:
+        d["env"] = env
+    d.update(shapes)
+    return mi.load_dict(d)
+
+
+def _sphere(center, radius, bsdf):
+    return {"type": "sphere", "center": list(center), "radius": radius, "bsdf": bsdf}
+
+
+def _camera_rays(n=40):
+    """A grid of n x n rays from the camera position through the scene's middle."""
+    x, y = np.meshgrid(np.linspace(-1.3, 1.3, n), np.linspace(-0.2, 1.4, n))
+    target = np.stack([x.ravel(), y.ravel(), np.zeros(n * n)], 1)
+    o = np.tile([0.0, 1.0, 5.0], (n * n, 1))
+    return o, target - o
+
+
+def test01_create(variant_llvm_ad_rgb):
+    import mitsuba as mi
+    integ = mi.load_dict({"type": "envmapping"})
+    assert integ.lookup == "fragment" and integ.shadows is True and integ.hide_emitters is False
+    integ = mi.load_string('<integrator version="3.0.0" type="envmapping">'
+                           '<string name="lookup" value="vertex"/>'
+                           '<boolean name="shadows" value="false"/></integrator>')
+    assert integ.lookup == "vertex" and integ.shadows is False
+    assert isinstance(integ, mi.ad.common.ADIntegrator)
+
+
+def test02_bad_input(variant_llvm_ad_rgb):
+    import mitsuba as mi
+    with pytest.raises(Exception, match="lookup: unknown value 'pixel' "
+                                        r"\(expected one of: fragment, vertex\)"):
+        mi.load_dict({"type": "envmapping", "lookup": "pixel"})
+    with pytest.raises(Exception, match="shadows: must be a boolean"):
+        mi.load_dict({"type": "envmapping", "shadows": "yes"})
+    with pytest.raises(Exception, match="max_depth: envmapping follows no ray"):
+        mi.load_dict({"type": "envmapping", "max_depth": 3})
+
+
+def test03_needs_an_environment(variant_llvm_ad_rgb):
+    import mitsuba as mi
+    scene = _scene({"m": _sphere((0, 0.5, 0), 0.6, MIRROR),
+                    "light": {"type": "point", "position": [0, 3, 3]}}, env=None)
+    with pytest.raises(Exception, match="scene: envmapping needs an environment emitter"):
+        mi.render(scene, spp=1)
+
+
+@pytest.mark.parametrize("env", ["envmap", "constant", "cubemap", "spheremap"])
+def test04_single_convex_mirror_equals_mirror(variant_llvm_ad_rgb, env):
+    # A single convex mirror: the reflected ray can never hit the object again, so the
+    # traced ray of mirror escapes and reads the same environment value envmapping looks
+    # up: equal up to float rounding (same seeds, same camera rays).
+    import mitsuba as mi
+    import mirrorenv
+    spec = {"envmap": "envmap", "constant": {"type": "constant"}}.get(env)
+    if spec is None:
+        try:
+            mirrorenv.registry.plugin_module("emitters", env)
+        except KeyError:
+            pytest.skip(f"{env} plugin not present")
+        rng = np.random.default_rng(0)
+        shape = (6, 8, 8, 3) if env == "cubemap" else (16, 16, 3)
+        spec = {"type": env, "data": mi.TensorXf(rng.random(shape).astype(np.float32))}
+    scene = _scene({"m": _sphere((0, 0.5, 0), 0.8, MIRROR)}, env=spec)
+    a = np.array(mi.render(scene, spp=4, seed=3))
+    b = np.array(mi.render(scene, integrator=mi.load_dict({"type": "mirror"}), spp=4, seed=3))
+    assert a.max() > 0 and np.allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test05_nearby_objects_break_the_assumption(variant_llvm_ad_rgb):
+    # A mirror sphere beside a diffuse sphere. Per camera ray, geometry decides which
+    # reflected rays hit the diffuse sphere (ray-traced object id). There the two
+    # integrators must differ (envmapping shows the sky, mirror the red sphere); on
+    # every other ray they must agree exactly (same random numbers, see the module
+    # docstring): rays on the diffuse sphere, rays that escape, mirror rays that escape.
+    import drjit as dr
+    import mitsuba as mi
+    from mirrorenv.tracing import trace
+    diffuse = {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.9, 0.1, 0.1]}}
+    shapes = {"m": _sphere((-0.5, 0.5, 0), 0.6, MIRROR), "d": _sphere((0.7, 0.5, 0.3), 0.5, diffuse)}
+    scene = _scene(shapes)
+    o, d = _camera_rays()
+    La, _ = trace(scene, o, d, integrator="envmapping", seed=5)
+    Lb, _ = trace(scene, o, d, integrator="mirror", seed=5)
+
+    # Object id of the reflected ray, by ray tracing.
+    ray = mi.Ray3f(mi.Point3f(*[mi.Float(o[:, i].astype(np.float32)) for i in range(3)]),
+                   dr.normalize(mi.Vector3f(*[mi.Float(d[:, i].astype(np.float32)) for i in range(3)])))
+    si = scene.ray_intersect(ray)
+    on_mirror = si.is_valid() & (si.shape == scene.shapes()[0])
+    si2 = scene.ray_intersect(si.spawn_ray(mi.reflect(ray.d, si.sh_frame.n)), on_mirror)
+    broken = np.array(on_mirror & si2.is_valid())
+    assert broken.sum() > 20 and (~broken).sum() > 500
+    diff = np.abs(La - Lb).max(axis=1)
+    scale = np.abs(Lb).max(axis=1) + 1e-3
+    assert np.all(diff[~broken] <= 1e-4 * scale[~broken])
+    assert np.median(diff[broken] / scale[broken]) > 0.2
+
+
+def test06_glass_single_interface(variant_llvm_ad_rgb):
+    # A glass sphere in a constant environment E: F E + (1 - F) E = E exactly (the
+    # transmitted lobe carries no 1/eta^2: importance mode), whatever the angle.
+    import mitsuba as mi
+    scene = _scene({"g": _sphere((0, 0.5, 0), 0.8, {"type": "glass", "eta": 1.7})},
+                   env={"type": "constant", "radiance": {"type": "rgb", "value": [0.25, 0.5, 1.0]}})
+    img = np.array(mi.render(scene, spp=2))
+    assert np.allclose(img, [0.25, 0.5, 1.0], rtol=1e-5)
+
+
+def test07_glass_matches_optics(variant_llvm_ad_rgb):
+    # Against the formula written out with mirrorenv.optics: L = F E(reflect(d, n)) +
+    # (1 - F) E(refract(d, n, eta)) at the hit of each ray on a glass sphere.
+    import drjit as dr
+    import mitsuba as mi
+    from mirrorenv.optics import reflect, refract
+    from mirrorenv.tracing import trace
+    scene = _scene({"g": _sphere((0, 0.5, 0), 0.8, {"type": "glass", "eta": 1.33})})
+    o, d = _camera_rays(16)
+    L, lookups = trace(scene, o, d, integrator="envmapping")
+    ray = mi.Ray3f(mi.Point3f(*[mi.Float(o[:, i].astype(np.float32)) for i in range(3)]),
+                   dr.normalize(mi.Vector3f(*[mi.Float(d[:, i].astype(np.float32)) for i in range(3)])))
+    si = scene.ray_intersect(ray)
+    n = si.sh_frame.n
+    t, F, ok = refract(ray.d, n, 1.33)
+    env = scene.environment()
+
+    def E(w):
+        s = dr.zeros(mi.SurfaceInteraction3f)
+        s.wi, s.t = -w, dr.inf
+        return env.eval(s)
+    ref = dr.select(si.is_valid(), F * E(reflect(ray.d, n)) + dr.select(ok, (1 - F) * E(t), 0.0),
+                    env.eval(si))
+    ref = np.array(ref).T
+    assert np.array_equal(lookups, np.array(si.is_valid()).astype(np.int64))
+    assert np.allclose(L, ref, rtol=1e-4, atol=1e-5)
+
+
+def _square_mirror_scene(lookup):
+    import mitsuba as mi
+    scene = _scene({"sq": {"type": "rectangle", "bsdf": MIRROR,
+                           "to_world": mi.ScalarTransform4f().translate([0, 0.5, 0]).scale(0.8)}})
+    return scene, mi.load_dict({"type": "envmapping", "lookup": lookup})
+
+
+def test08_vertex_lookup(variant_llvm_ad_rgb):
+    # The lecture's square mirror: with lookup="vertex" the colour of a pixel is the
+    # barycentric blend of the four corners' E(r) (two triangles), so at a corner it
+    # equals the fragment lookup, in the middle of the square it differs (a whole
+    # environment is squeezed into bilinear-ish interpolation of 4 colours), and off the
+    # mirror both are the same background.
+    from mirrorenv.tracing import trace
+    scene, _ = _square_mirror_scene("vertex")
+    corners = np.array([[-0.8, -0.3, 0.0], [0.8, -0.3, 0.0], [0.8, 1.3, 0.0], [-0.8, 1.3, 0.0]])
+    inner = corners * 0.999 + np.array([0, 0.5, 0]) * 0.001        # just inside
+    centre = np.array([[0.05, 0.55, 0.0], [-0.3, 0.2, 0.0], [0.4, 0.9, 0.0]])
+    outside = np.array([[1.2, 0.5, 0.0], [0.0, 1.5, 0.0]])
+    pts = np.concatenate([inner, centre, outside])
+    o = np.tile([0.0, 1.0, 5.0], (len(pts), 1))
+    Lv, _ = trace(scene, o, pts - o, integrator="envmapping", lookup="vertex")
+    Lf, _ = trace(scene, o, pts - o, integrator="envmapping", lookup="fragment")
+    rel = np.abs(Lv - Lf).max(axis=1) / (np.abs(Lf).max(axis=1) + 1e-3)
+    assert np.all(rel[:4] < 0.05)           # corners (within 0.1% of the corner)
+    assert np.all(rel[4:7] > 0.05)          # interior: interpolation != lookup
+    assert np.all(rel[7:] == 0)             # background
+
+
+def test09_vertex_falls_back_for_spheres(variant_llvm_ad_rgb):
+    # A sphere is not a triangle mesh: lookup="vertex" shades it like "fragment".
+    import mitsuba as mi
+    scene = _scene({"m": _sphere((0, 0.5, 0), 0.8, MIRROR)})
+    a = np.array(mi.render(scene, integrator=mi.load_dict({"type": "envmapping", "lookup": "vertex"}),
+                           spp=2, seed=1))
+    b = np.array(mi.render(scene, spp=2, seed=1))
+    assert np.array_equal(a, b)
+
+
+def test10_shadows_option(variant_llvm_ad_rgb):
+    # shadows=False ignores occluders: a diffuse floor under a blocker is lit as if the
+    # blocker were not there (compare with a scene without the blocker seen from below
+    # it, where the blocker is not visible); shadows=True darkens it.
+    import mitsuba as mi
+    from mirrorenv.tracing import trace
+    floor = {"type": "rectangle", "bsdf": {"type": "diffuse"},
+             "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], -90).scale(4)}
+    blocker = {"type": "rectangle", "bsdf": {"type": "diffuse"},
+               "to_world": mi.ScalarTransform4f().translate([0, 0.3, 0]).rotate([1, 0, 0], 90).scale(0.5)}
+    light = {"type": "point", "position": [0, 3, 0], "intensity": {"type": "rgb", "value": 10.0}}
+    env = {"type": "constant", "radiance": {"type": "rgb", "value": 1e-3}}
+    o, d = np.array([[0.1, 0.1, 0.0]]), np.array([[0.0, -1.0, 0.0]])   # below the blocker
+    with_b = _scene({"floor": floor, "blocker": blocker, "light": light}, env=env)
+    without = _scene({"floor": floor, "light": light}, env=env)
+    L_shadow, _ = trace(with_b, o, d, integrator="envmapping", spp=64)
+    L_noshadow, _ = trace(with_b, o, d, integrator="envmapping", spp=64, shadows=False)
+    L_free, _ = trace(without, o, d, integrator="envmapping", spp=64, shadows=False)
+    assert L_shadow.max() < 0.01 * L_free.max()
+    # The point light dominates (1e-3 ambient) and is sampled deterministically.
+    assert np.allclose(L_noshadow, L_free, rtol=0.02)
+
+
+def test11_hide_emitters(variant_llvm_ad_rgb):
+    import mitsuba as mi
+    scene = _scene({"m": _sphere((0, 0.5, 0), 0.6, MIRROR)})
+    img = np.array(mi.render(scene, integrator=mi.load_dict({"type": "envmapping",
+                                                             "hide_emitters": True}), spp=2))
+    assert np.all(img[:4, :4] == 0) and img[14:18, 14:18].min() > 0
+
+
+@pytest.mark.parametrize("mode", ["reverse", "forward"])
+def test12_gradients(variant_llvm_ad_rgb, mode):
+    # Environment texel (linear: exact) and glass eta. envmapping is deterministic in
+    # eta (F E(r) + (1 - F) E(t), no random choice), so with the same camera-ray seed
+    # central differences (h = 1e-3, a smooth 32 x 64 environment) match AD to ~1%.
+    import drjit as dr
+    import mitsuba as mi
+    v, u = np.meshgrid(np.linspace(0, 1, 32), np.linspace(0, 1, 64, endpoint=False), indexing="ij")
+    img = np.stack([1 + 0.5 * np.sin(2 * np.pi * u) * np.sin(np.pi * v),
+                    0.8 + 0.4 * np.cos(3 * np.pi * v), 0.6 + 0 * u], -1).astype(np.float32)
+    shapes = {"m": _sphere((-0.7, 0.5, 0), 0.6, MIRROR),
+              "g": _sphere((0.7, 0.5, 0), 0.6, {"type": "glass", "eta": 1.5})}
+    env = {"type": "envmap", "bitmap": mi.Bitmap(img)}
+    for key, index, h, rel in (("g.bsdf.eta", 0, 1e-3, 0.02), ("env.data", None, 0.05, 1e-3)):
+        scene = _scene(shapes, env=env, res=16)
+        params = mi.traverse(scene)
+        v0 = np.array(params[key])
+        value = type(params[key])(params[key])
+        dr.enable_grad(value)
+        params[key] = value
+        params.update()
+        image = mi.render(scene, params, spp=4, seed=2, seed_grad=1)
+        if index is None:       # the texel with the largest gradient
+            dr.backward(dr.sum(image, axis=None))
+            g = np.array(dr.grad(value))
+            index = np.unravel_index(np.argmax(g[..., 0]), g[..., 0].shape) + (0,)
+            dr.set_grad(value, 0)
+            image = mi.render(scene, params, spp=4, seed=2, seed_grad=1)
+        if mode == "reverse":
+            dr.backward(dr.sum(image, axis=None))
+            ad = float(np.array(dr.grad(value))[index])
+        else:
+            one_hot = np.zeros(v0.shape, np.float32)
+            one_hot[index] = 1
+            dr.set_grad(value, type(value)(one_hot))
+            dr.enqueue(dr.ADMode.Forward, value)
+            dr.traverse(dr.ADMode.Forward)
+            ad = float(np.array(dr.grad(image), dtype=np.float64).sum())
+        sums = []
+        for sign in (1, -1):
+            vv = v0.copy()
+            vv[index] += sign * h
+            params[key] = type(value)(vv)
+            params.update()
+            sums.append(np.array(mi.render(scene, spp=4, seed=1), dtype=np.float64).sum())
+        fd = (sums[0] - sums[1]) / (2 * h)
+        assert abs(ad) > 0 and ad == pytest.approx(fd, rel=rel), key
