@@ -23,7 +23,9 @@ Printed:
   change one component at a time (``mirror`` rendering every iteration; ``envmap``
   with the cached transport).
 * ``fit peak memory per iteration``: Dr.Jit's ``malloc_watermark`` during one
-  iteration (host memory on LLVM).
+  iteration, the allocation cache flushed before it (host memory on LLVM); the
+  cached transport keeps its chains (direction, throughput, taps) between
+  iterations, which counts.
 
 ``--quick``: 2 views of 48x48, 8x8 faces, 20 iterations (a smoke test, < 1 min).
 """
@@ -89,9 +91,11 @@ def main() -> int:
     from mirrorenv import convert, fit, read_image
 
     if args.quick:
-        views, res, n, iters, t_iters = 2, 48, 8, 20, 6
+        views, res, n, iters = 2, 48, 8, 20
     else:
-        views, res, n, iters, t_iters = 4, 256, 64, 300, 8
+        views, res, n, iters = 4, 256, 64, 300
+    # timed runs: two re-tracings of the cached transport in the mean, as in the fit
+    t_iters = 2 * args.resample_every + 1
     iters = args.iters or iters
     ll_rows = max(2, round(math.sqrt(3) * n))        # 2 r^2 ~ 6 n^2 texels
 
@@ -145,11 +149,11 @@ def main() -> int:
                                 iterations=t_iters, lr=args.lr, spp=args.spp,
                                 integrator=integrator, transport=transport,
                                 resample_every=args.resample_every, progress=False)
-        return q.seconds_per_iteration, float(np.max(q.iteration_peak_bytes[1:] or q.iteration_peak_bytes))
+        return q.seconds_per_iteration, float(q.peak_bytes)
 
     t_base, m_base = timed("latlong", ll_rows, "prb", "render")
     t_ours = r.seconds_per_iteration
-    m_ours = float(np.max(r.iteration_peak_bytes[1:] or r.iteration_peak_bytes))
+    m_ours = float(r.peak_bytes)
     report(f"fit time per iteration (cubemap+mirror {r.transport} vs envmap "
            f"{ll_rows}x{2 * ll_rows}+prb rendered)", t_ours, t_base, target="<= 0.5")
     report("fit peak memory per iteration", m_ours / 2**20, m_base / 2**20, unit="MiB")

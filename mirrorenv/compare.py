@@ -159,15 +159,13 @@ def side_by_side(path, a, b, stats: dict, label_a: str = "a", label_b: str = "b"
     are shown sRGB-encoded (clipped after ``exposure``); the heat map is the mean over
     channels of ``|a - b|`` on a linear scale up to its 99.5th percentile. The write is
     atomic (temporary file in the destination folder, then renamed)."""
-    import os
-    import tempfile
     from pathlib import Path
 
     import matplotlib
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from .imageio import linear_to_srgb
+    from .imageio import atomic_output, linear_to_srgb
     path = Path(path)
     A, B = _as_image(a, "a"), _as_image(b, "b")
     show = lambda x: linear_to_srgb(exposure * x[..., :3] if x.shape[2] >= 3  # noqa: E731
@@ -187,17 +185,8 @@ def side_by_side(path, a, b, stats: dict, label_a: str = "a", label_b: str = "b"
         ax.set_xticks([])
         ax.set_yticks([])
     fig.colorbar(im, ax=axes[2], fraction=0.046, pad=0.02, label="radiance")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent or ".")
-    os.close(fd)
     try:
-        fig.savefig(tmp, format="png", bbox_inches="tight")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        with atomic_output(path) as tmp:
+            fig.savefig(tmp, format="png", bbox_inches="tight")
     finally:
         plt.close(fig)

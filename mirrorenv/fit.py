@@ -26,6 +26,17 @@ texels receive no data gradient; the result marks them (alpha 0 in the saved map
 ``FitResult.observed``) and the saved RGB there is 0: they are never presented as
 recovered, whatever the prior filled in.
 
+Two ways to evaluate ``I_k(E)`` (``transport``). ``render``: the integrator renders
+every iteration (fresh samples; any scene, any differentiable integrator, and the IOR
+fit). ``cached``: in a scene of mirrors and smooth dielectrics lit only by the
+environment, every sample's delta chain (camera ray, reflections and refractions, the
+direction ``d`` where it escapes, its throughput ``beta``) does not depend on ``E``;
+the chains are traced once per ``resample_every`` iterations, the bilinear taps of
+each ``d`` precomputed (the emitters' own lookup, :func:`mirrorenv.convert.lookup_taps`),
+and an iteration is a gather, a splat into the film and its adjoint
+(:class:`TransportCache`). Same estimator as ``mirror``'s ``E S* L`` paths, several
+times cheaper per iteration.
+
 Mitsuba 2's envmap-optimization tutorial optimized the texels themselves: it ended with
 negative texels and left unobserved texels at their initial white. Here neither happens.
 
@@ -410,10 +421,10 @@ class FitResult:
     ``observed``: ``grid`` bool, the texels the views constrain; ``footprint``: ``grid``,
     their summed footprint in pixels; ``solid_angle``: ``grid``, sr per texel;
     ``losses``: the data term per iteration (relative squared error, see
-    :mod:`mirrorenv.fit`); ``iteration_seconds`` and ``iteration_peak_bytes``: wall
-    time and Dr.Jit's peak memory (``malloc_watermark`` of the backend: host memory on
-    LLVM, device memory on CUDA) of each iteration; ``eta``: the fitted IOR (``None``
-    unless ``fit_ior``).
+    :mod:`mirrorenv.fit`); ``iteration_seconds``: wall time of each iteration;
+    ``peak_bytes``: Dr.Jit's peak memory during one iteration (the second;
+    ``malloc_watermark`` of the backend: host memory on LLVM, device memory on CUDA);
+    ``eta``: the fitted IOR (``None`` unless ``fit_ior``).
     """
     parameterization: str
     resolution: int
@@ -430,7 +441,7 @@ class FitResult:
     integrator: str
     view_observed_fraction: list
     transport: str = "render"
-    iteration_peak_bytes: list = field(default_factory=list)
+    peak_bytes: int | None = None
     eta: float | None = None
     eta_history: list = field(default_factory=list)
     scene: object = None
@@ -646,9 +657,12 @@ class TransportCache:
     For a scene of delta BSDFs (mirrors, smooth dielectrics) lit by the environment
     only, a pixel is a linear function of the environment,
     ``I = sum_s w(pos_s) beta_s E(d_s) / sum_s w(pos_s)`` (``w`` the film's filter), and
-    the chains do not depend on ``E``. So an iteration of the fit needs only the
-    emitter's ``eval`` at the cached directions and a splat, instead of tracing rays;
-    the same samples are reused until the fit draws a new set (``resample_every``).
+    the chains do not depend on ``E``. So an iteration of the fit needs only a lookup
+    of ``E`` at the cached directions (:meth:`render` through the emitter's ``eval``,
+    or :meth:`render_texels` through precomputed taps) and a splat, instead of tracing
+    rays; the same samples are reused until the fit draws a new set
+    (``resample_every``). Memory: per sample 3 + 3 floats (``d``, ``beta``), its film
+    position and four (index, weight) taps.
     ``beta`` includes the stochastic choice between reflection and refraction of a
     dielectric (weight ``F / F``), exactly as ``mirror`` and ``path`` sample it.
 
@@ -988,7 +1002,7 @@ class FitProblem:
                            / omega.sum()) for f in foot_views]
 
         K = len(self.references)
-        it_times, it_peaks = [], []
+        it_times, peak = [], None
         backend = dr.backend_v(mi.Float)
         caches = None
         t_start = time.perf_counter()
@@ -996,8 +1010,14 @@ class FitProblem:
                    unit="it", disable=not progress, dynamic_ncols=True, leave=False)
         try:
             for it in range(start, self.iterations):
+                # Peak memory of one iteration (the second: the first compiles): the
+                # allocation cache is flushed so that the watermark starts from what
+                # is live.
+                probe = it == min(start + 1, self.iterations - 1)
                 dr.sync_thread()
-                dr.detail.malloc_clear_statistics()
+                if probe:
+                    dr.flush_malloc_cache()
+                    dr.detail.malloc_clear_statistics()
                 t0 = time.perf_counter()
                 opt.set_learning_rate(self._lr(it))
                 z = opt["latent"]
@@ -1031,7 +1051,9 @@ class FitProblem:
                 if w is not None:
                     eta_hist.append(1.0 + math.exp(float(opt["eta"][0])))
                 it_times.append(time.perf_counter() - t0)
-                it_peaks.append(int(dr.detail.malloc_watermark(backend)))
+                if probe:
+                    dr.sync_thread()
+                    peak = int(dr.detail.malloc_watermark(backend))
                 bar.update(1)
                 bar.set_postfix(loss=f"{l_data:.3e}", refresh=False)
                 if self.checkpoint is not None and ((it + 1) % self.checkpoint_every == 0
@@ -1059,7 +1081,7 @@ class FitProblem:
                          solid_angle=omega, valid=valid, losses=losses, total_losses=totals,
                          iterations=max(self.iterations, start),
                          seconds=time.perf_counter() - t_start, iteration_seconds=it_times,
-                         iteration_peak_bytes=it_peaks,
+                         peak_bytes=peak,
                          integrator=self.integrator_name, view_observed_fraction=view_frac,
                          transport=self.transport,
                          eta=eta, eta_history=eta_hist, scene=self.scene, key=self.key)

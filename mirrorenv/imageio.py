@@ -32,6 +32,8 @@ from __future__ import annotations
 import os
 import re
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -74,12 +76,20 @@ def check_writable(path: str | os.PathLike, param: str = "output") -> Path:
         raise MirrorenvError(f"{param} '{path}': cannot write '{ext or 'no extension'}' files; "
                              f"use one of {', '.join(WRITE_EXTENSIONS)}")
     folder = path.parent if str(path.parent) else Path(".")
+    if folder.exists() and not folder.is_dir():
+        raise MirrorenvError(f"{param} '{path}': '{folder}' is not a folder")
     if not folder.is_dir():
         raise MirrorenvError(f"{param} '{path}': folder '{folder}' does not exist")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise MirrorenvError(f"{param} '{path}': folder '{folder}' is not writable")
     if path.is_dir():
         raise MirrorenvError(f"{param} '{path}': is a folder")
+    # os.access() says yes to root on read-only mounts: try creating a file instead.
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".probe", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise MirrorenvError(f"{param} '{path}': folder '{folder}' is not writable "
+                             f"({e.strerror})") from None
     return path
 
 
@@ -237,11 +247,31 @@ def _write_file(tmp: str, a: np.ndarray, final: Path) -> None:
 
 def _temp_beside(path: Path) -> str:
     """A fresh temporary file in ``path``'s folder with ``path``'s extension (so that
-    writers that pick the format from the name write the right one)."""
+    writers that pick the format from the name write the right one), with the
+    permissions of a newly created file (mkstemp's are 0600)."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix,
                                dir=str(path.parent) if str(path.parent) else ".")
     os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
     return tmp
+
+
+@contextmanager
+def atomic_output(path: str | os.PathLike) -> Iterator[str]:
+    """Write a file atomically: yields a temporary name beside ``path`` (same
+    extension) to write to; renamed onto ``path`` when the block succeeds, removed
+    when it raises, so a failed write never leaves a partial file."""
+    path = Path(path)
+    tmp = _temp_beside(path)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
 
 
 def write_image(path: str | os.PathLike, image) -> Path:
@@ -255,14 +285,8 @@ def write_image(path: str | os.PathLike, image) -> Path:
     """
     path = check_writable(path)
     a = _as_hwc(image)
-    tmp = _temp_beside(path)
-    try:
+    with atomic_output(path) as tmp:
         _write_file(tmp, a, path)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 

@@ -104,6 +104,19 @@ def prepare_environment(scene):
     return env
 
 
+def scene_bsdf_flags(scene) -> int:
+    """Union of the flags of every shape's BSDF (host side, ``int``): lets an
+    integrator leave out, at trace time, code no lane can need (masked-off code in a
+    Dr.Jit kernel still costs its arithmetic). Shapes without a BSDF of their own
+    (instances of shape groups) count as having every flag."""
+    import mitsuba as mi
+    flags = 0
+    for shape in scene.shapes():
+        bsdf = shape.bsdf()
+        flags |= int(bsdf.flags()) if bsdf is not None else int(mi.BSDFFlags.All)
+    return flags
+
+
 def direct_lighting(scene, sampler, si, bsdf, active, occlusion=True):
     """Direct illumination reflected by the smooth lobes of ``bsdf`` at ``si`` towards
     ``si.wi``, the estimator of Mitsuba's stock ``direct`` integrator (one emitter sample

@@ -10,11 +10,12 @@ geometric normal ``(p1 - p0) x (p2 - p0)`` agrees with the vertex normals).
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+
+from .imageio import atomic_output
 
 
 class TriangleMesh(NamedTuple):
@@ -77,21 +78,10 @@ def write_ply(path: str | os.PathLike, mesh: TriangleMesh) -> Path:
               f"element vertex {len(v)}"]
     header += [f"property float {name}" for name, _ in cols]
     header += [f"element face {len(f)}", "property list uchar int vertex_indices", "end_header"]
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".ply", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(("\n".join(header) + "\n").encode("ascii"))
-            fh.write(vrec.tobytes())
-            fh.write(frec.tobytes())
-        # mkstemp creates the file 0600; give it the permissions of a normal file.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_output(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(("\n".join(header) + "\n").encode("ascii"))
+        fh.write(vrec.tobytes())
+        fh.write(frec.tobytes())
     return path
 
 

@@ -89,7 +89,7 @@ def trace(scene, origins, directions, max_depth: int | None = None,
                    dr.gather(mi.Vector3f, mi.Vector3f(d[:, 0], d[:, 1], d[:, 2]), idx))
     with dr.suspend_grad():
         if integrator == "mirror":
-            L, _, bounces = integ.trace(scene, sampler, ray)
+            L, _, bounces = integ.trace(scene, sampler, ray, primal=True)
         else:
             L, _, bounces = integ.shade(scene, sampler, ray)
         L_sum = dr.zeros(mi.Color3f, n)

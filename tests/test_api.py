@@ -81,6 +81,11 @@ def test07_write_image_round_trip_and_atomicity(variant_llvm_ad_rgb, tmp_path):
     img = rng.uniform(0, 4, (6, 7, 3)).astype(np.float32)
     mirrorenv.write_image(tmp_path / "a.exr", img)
     assert np.array_equal(mirrorenv.read_image(tmp_path / "a.exr"), img)   # EXR is lossless float32
+    # The temporary file's 0600 must not survive the rename: a normal new file's mode.
+    import os
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (tmp_path / "a.exr").stat().st_mode & 0o777 == 0o666 & ~umask
     mirrorenv.write_image(tmp_path / "a.png", img)
     back = mirrorenv.read_image(tmp_path / "a.png")
     # 8-bit sRGB: one code value is at most ~1/255 * d(linear)/d(srgb) <= 0.013 in linear.

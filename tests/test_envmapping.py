@@ -72,8 +72,14 @@ def test03_needs_an_environment(variant_llvm_ad_rgb):
     import mitsuba as mi
     scene = _scene({"m": _sphere((0, 0.5, 0), 0.6, MIRROR),
                     "light": {"type": "point", "position": [0, 3, 3]}}, env=None)
-    with pytest.raises(Exception, match="scene: envmapping needs an environment emitter"):
+    with pytest.raises(Exception) as info:
         mi.render(scene, spp=1)
+    # mi.render wraps the integrator's exception: look along the chain of causes.
+    e, messages = info.value, []
+    while e is not None:
+        messages.append(str(e))
+        e = e.__cause__
+    assert any("scene: envmapping needs an environment emitter" in m for m in messages)
 
 
 @pytest.mark.parametrize("env", ["envmap", "constant", "cubemap", "spheremap"])
@@ -106,6 +112,7 @@ def test05_nearby_objects_break_the_assumption(variant_llvm_ad_rgb):
     # docstring): rays on the diffuse sphere, rays that escape, mirror rays that escape.
     import drjit as dr
     import mitsuba as mi
+    from mirrorenv.optics import reflect
     from mirrorenv.tracing import trace
     diffuse = {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.9, 0.1, 0.1]}}
     shapes = {"m": _sphere((-0.5, 0.5, 0), 0.6, MIRROR), "d": _sphere((0.7, 0.5, 0.3), 0.5, diffuse)}
@@ -118,8 +125,9 @@ def test05_nearby_objects_break_the_assumption(variant_llvm_ad_rgb):
     ray = mi.Ray3f(mi.Point3f(*[mi.Float(o[:, i].astype(np.float32)) for i in range(3)]),
                    dr.normalize(mi.Vector3f(*[mi.Float(d[:, i].astype(np.float32)) for i in range(3)])))
     si = scene.ray_intersect(ray)
-    on_mirror = si.is_valid() & (si.shape == scene.shapes()[0])
-    si2 = scene.ray_intersect(si.spawn_ray(mi.reflect(ray.d, si.sh_frame.n)), on_mirror)
+    mirror_shape = next(s for s in scene.shapes() if s.id() == "m")
+    on_mirror = si.is_valid() & (si.shape == mi.ShapePtr(mirror_shape))
+    si2 = scene.ray_intersect(si.spawn_ray(reflect(ray.d, si.sh_frame.n)), on_mirror)
     broken = np.array(on_mirror & si2.is_valid())
     assert broken.sum() > 20 and (~broken).sum() > 500
     diff = np.abs(La - Lb).max(axis=1)
@@ -262,7 +270,10 @@ def test12_gradients(variant_llvm_ad_rgb, mode):
             dr.backward(dr.sum(image, axis=None))
             g = np.array(dr.grad(value))
             index = np.unravel_index(np.argmax(g[..., 0]), g[..., 0].shape) + (0,)
-            dr.set_grad(value, 0)
+            value = type(value)(dr.detach(value))   # fresh AD edges for the second pass
+            dr.enable_grad(value)
+            params[key] = value
+            params.update()
             image = mi.render(scene, params, spp=4, seed=2, seed_grad=1)
         if mode == "reverse":
             dr.backward(dr.sum(image, axis=None))

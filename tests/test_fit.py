@@ -318,13 +318,17 @@ def test08_fit_cube_mirror_integrator(variant_llvm_ad_rgb, tmp_path):
 
 
 def test09_fit_sphere_map(variant_llvm_ad_rgb, tmp_path):
-    """`spheremap`: texels outside the disk are never observed, alpha 0 there."""
+    """`spheremap`, fitted through `envmapping` (a convex mirror reflects nothing of
+    itself, so environment mapping is exact here and matches the `mirror` references):
+    texels outside the disk are never observed, alpha 0 there."""
     from mirrorenv import fit, read_image
     scene = _scene([[0, 0, 4]])
     truth = _truth("sphere", 8)
     refs = _references(scene, "sphere", truth, integrator="mirror")
     r = fit.fit_environment(scene, refs, parameterization="sphere", resolution=8,
-                            iterations=40, lr=0.08, spp=4, integrator="mirror", progress=False)
+                            iterations=40, lr=0.08, spp=4, integrator="envmapping",
+                            progress=False)
+    assert r.transport == "render"
     assert r.losses[0] / r.losses[-1] >= 10.0
     assert not r.observed[~r.valid].any()
     well = r.footprint >= 8.0

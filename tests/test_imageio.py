@@ -189,6 +189,10 @@ def test11_write_errors_leave_nothing(tmp_path):
     (tmp_path / "d.exr").mkdir()
     with pytest.raises(MirrorenvError, match=r"'.*d\.exr': is a folder"):
         check_writable(tmp_path / "d.exr")
+    (tmp_path / "afile").write_text("")
+    with pytest.raises(MirrorenvError, match=r"'.*afile' is not a folder"):
+        check_writable(tmp_path / "afile" / "a.exr")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "d.exr"]   # probe removed
 
 
 def test12_project_hdris_are_valid_environments():

@@ -59,14 +59,12 @@ def _check_output_dir(out):
 
 def run(args) -> int:
     import json
-    import os
-    import tempfile
     from pathlib import Path
 
     from .. import api
     from .. import compare as cmp
     from ..errors import MirrorenvError
-    from ..imageio import write_image
+    from ..imageio import atomic_output, write_image
     from ..registry import set_variant
     from .render import apply_threads, parse_defines
 
@@ -109,11 +107,8 @@ def run(args) -> int:
     record = {k_: v for k_, v in stats.items() if k_ not in ("beyond_noise", "abs_diff")}
     record.update(scene=str(scene_path), a=args.a, b=args.b, spp_per_render=spp,
                   renders_per_integrator=2, seconds={"a": seconds["a"], "b": seconds["b"]})
-    fd, tmp = tempfile.mkstemp(prefix=".compare.", suffix=".json", dir=out)
-    with os.fdopen(fd, "w") as f:
+    with atomic_output(out / "compare.json") as tmp, open(tmp, "w") as f:
         json.dump(record, f, indent=2)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, out / "compare.json")
 
     h, w = stats["shape"][:2]
     print(f"{scene_path}: {w}x{h}, 2 x {spp} spp per integrator; "

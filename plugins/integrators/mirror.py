@@ -73,7 +73,7 @@ import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.errors import MirrorenvError
-from mirrorenv.optics import delta_context, direct_lighting, prepare_environment
+from mirrorenv.optics import delta_context, direct_lighting, prepare_environment, scene_bsdf_flags
 
 DEFAULT_MAX_DEPTH = 16
 
@@ -109,60 +109,87 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         # refused to forward-propagate environment-texel derivatives read by the local
         # shading ("... edge ... lies outside of the current dr.isolate_grad() scope").
         loop_mode = "evaluated" if mode == dr.ADMode.Forward else "symbolic"
-        L, valid, _ = self.trace(scene, sampler, ray, active, loop_mode)
+        L, valid, _ = self.trace(scene, sampler, ray, active, loop_mode,
+                                 primal=mode == dr.ADMode.Primal)
         return L, valid, [], None
 
-    def trace(self, scene, sampler, ray, active=True, loop_mode="symbolic"):
+    def trace(self, scene, sampler, ray, active=True, loop_mode="symbolic", primal=False):
         """Radiance along ``ray`` (``mi.Ray3f``, world space): returns ``(L, valid,
         bounces)``, ``mi.Color3f`` radiance, ``mi.Bool`` camera ray hit something, and
-        ``mi.UInt32`` number of delta bounces followed. ``loop_mode``: Dr.Jit loop mode."""
-        prepare_environment(scene)
+        ``mi.UInt32`` number of delta bounces followed. ``loop_mode``: Dr.Jit loop mode.
+        ``primal=True`` (no derivatives wanted) reads the environment once after the
+        loop for the rays that escaped, instead of inside every iteration: faster, but
+        Dr.Jit 1.5 failed to differentiate it in reverse mode ("jit_var_schedule(): not
+        permitted") when a loop output other than ``L`` carries derivatives."""
+        env = prepare_environment(scene)
+        area_emitters = any(shape.is_emitter() for shape in scene.shapes())
         ctx = delta_context()
-        max_depth = self.max_depth
+        # Leave out the stages no BSDF of the scene can need (masked code still runs).
+        scene_flags = scene_bsdf_flags(scene)
+        any_smooth = bool(scene_flags & int(mi.BSDFFlags.Smooth))
+        max_depth = self.max_depth if scene_flags & int(mi.BSDFFlags.Delta) else 0
         hide = self.hide_emitters
 
         # ------------------------------ Loop state ------------------------------
-        # Masks are UInt32: a Bool in a symbolic loop aborts reverse-mode AD (Dr.Jit 1.5).
+        # ``alive``: 1 tracing, 0 done, 2 escaped to the environment (with ``primal``
+        # its radiance is read once, after the loop). Masks are UInt32: a Bool in a
+        # symbolic loop aborts reverse-mode AD (Dr.Jit 1.5).
+        env_after_loop = primal and env is not None
+        env_in_loop = not primal and env is not None
         state = (sampler, mi.Ray3f(ray), mi.Color3f(1.0), mi.Color3f(0.0), mi.UInt32(0),
-                 dr.select(mi.Bool(active), mi.UInt32(1), mi.UInt32(0)), mi.UInt32(0))
+                 dr.select(mi.Bool(active), mi.UInt32(1), mi.UInt32(0)))
 
-        def cond(sampler, ray, beta, L, depth, alive, hit0):
-            return alive != 0
+        def cond(sampler, ray, beta, L, depth, alive):
+            return alive == 1
 
-        def body(sampler, ray, beta, L, depth, alive, hit0):
-            active = alive != 0
+        def body(sampler, ray, beta, L, depth, alive):
+            active = alive == 1
             si = scene.ray_intersect(ray, mi.RayFlags.All, depth == 0, active)
-
-            # ----------- Emitters hit by a camera ray or a delta chain -----------
-            # The previous vertex (if any) was a Dirac lobe: no MIS, weight 1.
-            show = active & ~(depth == 0) if hide else active
-            L = L + beta * si.emitter(scene, show).eval(si, show)
-            hit0 = dr.select(active & (depth == 0) & si.is_valid(), mi.UInt32(1), hit0)
-
+            escaped = active & ~si.is_valid()
+            if env_in_loop:
+                show = escaped & (depth > 0) if hide else escaped
+                L = L + beta * env.eval(si, show)
             active &= si.is_valid()
+
+            # -------------- Area emitters hit by a camera ray or a chain ---------
+            # The previous vertex (if any) was a Dirac lobe: no MIS, weight 1.
+            if area_emitters:
+                show = active & (depth > 0) if hide else active
+                L = L + beta * si.emitter(scene, show).eval(si, show)
+
             bsdf = si.bsdf()
-            flags = bsdf.flags()
 
             # ------------- Local shading of the smooth part of the BSDF ----------
-            smooth = active & mi.has_flag(flags, mi.BSDFFlags.Smooth)
-            L = L + beta * direct_lighting(scene, sampler, si, bsdf, smooth)
+            if any_smooth:
+                smooth = active & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+                L = L + beta * direct_lighting(scene, sampler, si, bsdf, smooth)
 
             # ----------------- Continue along the delta lobe(s) ------------------
-            cont = active & mi.has_flag(flags, mi.BSDFFlags.Delta) & (depth < max_depth)
+            # (A BSDF without delta lobes returns an invalid sample in this context.)
+            cont = active & (depth < max_depth)
             bs, weight = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), cont)
             cont &= (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
             beta = dr.select(cont, beta * weight, beta)
             cont &= dr.any(beta != 0.0)
             ray = dr.select(cont, si.spawn_ray(si.to_world(bs.wo)), ray)
             depth = dr.select(cont, depth + 1, depth)
-            return (sampler, ray, beta, L, depth,
-                    dr.select(cont, mi.UInt32(1), mi.UInt32(0)), hit0)
+            alive = dr.select(cont, mi.UInt32(1), dr.select(escaped, mi.UInt32(2), mi.UInt32(0)))
+            return sampler, ray, beta, L, depth, alive
 
-        sampler, ray, beta, L, depth, alive, hit0 = dr.while_loop(
-            state, cond, body,
-            labels=("sampler", "ray", "beta", "L", "depth", "alive", "hit0"),
+        sampler, ray, beta, L, depth, alive = dr.while_loop(
+            state, cond, body, labels=("sampler", "ray", "beta", "L", "depth", "alive"),
             label="mirror", mode=loop_mode, max_iterations=max_depth + 1)
-        return L, hit0 != 0, depth
+
+        # -------------------- Escaped rays: the environment --------------------
+        escaped = alive == 2
+        if env_after_loop:
+            show = escaped & (depth > 0) if hide else escaped
+            si_env = dr.zeros(mi.SurfaceInteraction3f)
+            si_env.wi = -ray.d
+            si_env.t = dr.inf
+            L = L + dr.select(show, beta * env.eval(si_env, show), 0.0)
+        valid = mi.Bool(active) & ~(escaped & (depth == 0))
+        return L, valid, depth
 
 
 def register():

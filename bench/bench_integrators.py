@@ -1,0 +1,330 @@
+"""Benchmark: the ``mirror`` and ``envmapping`` integrators against raw ray casting and
+stock ``path``, all baselines measured in the same run.
+
+* ``mirror ray rate``: a mirrors-only scene (four mirror spheres over a mirror floor in
+  a lat-long ``envmap``). The bounce chain is deterministic, so the very ray batches the
+  integrator traces are recorded first (camera rays, then each bounce's surviving rays,
+  compacted). Baseline: ``scene.ray_intersect`` of those batches (the interaction's
+  ``t``, ``p`` and ``n`` evaluated, one kernel per batch). Ours: ``mirror`` tracing the
+  same camera rays (one kernel, the whole loop). Ratio = our rays/s over raw rays/s
+  (target >= 0.8).
+* ``fresnel choice noise``: ``mirror`` picks reflection or refraction at glass with
+  probability F. Fixed rays through a glass ball (no pixel jitter, no diffuse surface:
+  the choice is the only randomness) give the standard deviation of one sample
+  relative to the mean, and the samples needed for 1% error (the noise splitting would
+  remove at 2^depth times the rays).
+* ``mirror vs path, time to equal error``: a mirror ball and a glass ball over a diffuse
+  floor. Each integrator's error at ``spp`` is the RMS difference to its own
+  high-spp reference; the time to reach an error e is ``t(spp) (rmse(spp) / e)^2``, so
+  the ratio of times to equal error is ``t_path rmse_path^2 / (t_mirror rmse_mirror^2)``
+  (target >= 3: how much faster mirror converges to its answer).
+* ``envmapping vs raw primary rays``: the same camera rays, ``envmapping.shade`` against
+  ``scene.ray_intersect`` (target <= 1.2), on mirrors-and-glass (pure environment
+  lookups), and, for information, with a diffuse floor lit unshadowed and shadowed.
+* ``peak memory``: Dr.Jit's allocation watermark, each case in a fresh process: primal
+  render, reverse mode (``dr.backward`` to the environment texels) and forward mode, for
+  both integrators; baselines stock ``path`` (primal) and ``prb`` (all three).
+
+    .venv/bin/python bench/bench_integrators.py [--quick]
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from common import REPO, best_of, report
+
+
+def best_of_interleaved(fns, repeat=7):
+    """Smallest wall time of each function, calls interleaved (ours, raw, ours, ...), so
+    that load from other processes on a shared machine hits both alike."""
+    times = [[] for _ in fns]
+    for _ in range(repeat):
+        for t, fn in zip(times, fns):
+            t0 = time.perf_counter()
+            fn()
+            t.append(time.perf_counter() - t0)
+    return [min(t) for t in times]
+
+HDRI = str(REPO / "mirrorenv" / "data" / "hdri" / "courtyard.exr")
+QUICK = "--quick" in sys.argv
+RES = 64 if QUICK else 256
+SPP = 2 if QUICK else 16
+
+
+def _setup():
+    import mirrorenv  # noqa: F401  (variant + plugins)
+
+
+def _scene(shapes, res=RES, integrator="mirror"):
+    import mitsuba as mi
+    d = {"type": "scene", "integrator": {"type": integrator},
+         "sensor": {"type": "perspective", "fov": 40,
+                    "to_world": mi.ScalarTransform4f().look_at([0, 1.2, 5], [0, 0.5, 0], [0, 1, 0]),
+                    "film": {"type": "hdrfilm", "width": res, "height": res,
+                             "rfilter": {"type": "box"}},
+                    "sampler": {"type": "independent"}},
+         "env": {"type": "envmap", "filename": HDRI}}
+    d.update(shapes)
+    return mi.load_dict(d)
+
+
+MIRROR = {"type": "conductor", "material": "none"}
+GLASS = {"type": "glass", "eta": 1.5}
+
+
+def _sphere(c, r, bsdf):
+    return {"type": "sphere", "center": list(c), "radius": r, "bsdf": bsdf}
+
+
+def _floor(bsdf):
+    import mitsuba as mi
+    return {"type": "rectangle", "bsdf": bsdf,
+            "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], -90).scale(4)}
+
+
+def _camera_rays(scene, spp, seed=0):
+    """Camera rays of every pixel sample (the sensor's sampling, box filter)."""
+    import drjit as dr
+    import mitsuba as mi
+    sensor = scene.sensors()[0]
+    w, h = sensor.film().crop_size()
+    n = w * h * spp
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(seed, n)
+    idx = dr.arange(mi.UInt32, n) // spp
+    pos = mi.Point2f(mi.Float(idx % w), mi.Float(idx // w)) + sampler.next_2d()
+    ray, _ = sensor.sample_ray(0.0, 0.5, pos / mi.ScalarPoint2f(w, h), mi.Point2f(0.5))
+    dr.eval(ray)
+    return ray, sampler
+
+
+def bench_ray_rate():
+    import drjit as dr
+    import mitsuba as mi
+    from mirrorenv.optics import reflect
+    shapes = {f"m{i}": _sphere(c, 0.5, MIRROR) for i, c in
+              enumerate([(-0.6, 0.5, -0.6), (0.6, 0.5, -0.6), (-0.6, 0.5, 0.6), (0.6, 0.5, 0.6)])}
+    shapes["floor"] = _floor(MIRROR)
+    scene = _scene(shapes)
+    max_depth = 8
+    integ = mi.load_dict({"type": "mirror", "max_depth": max_depth})
+    ray0, _ = _camera_rays(scene, SPP)
+
+    # Record the batches: compacted surviving rays of each bounce.
+    batches, ray = [], mi.Ray3f(ray0)
+    for _ in range(max_depth + 1):
+        dr.eval(ray)
+        batches.append(ray)
+        si = scene.ray_intersect(ray)
+        alive = si.is_valid()
+        idx = dr.compress(alive)
+        if dr.width(idx) == 0:
+            break
+        nxt = si.spawn_ray(reflect(ray.d, si.sh_frame.n))
+        ray = mi.Ray3f(dr.gather(mi.Point3f, nxt.o, idx), dr.gather(mi.Vector3f, nxt.d, idx))
+    n_rays = sum(dr.width(b.o) for b in batches)
+
+    def raw():
+        for b in batches:
+            si = scene.ray_intersect(b)
+            dr.eval(si.t, si.p, si.n)
+        dr.sync_thread()
+
+    def ours():
+        sampler = mi.load_dict({"type": "independent"})
+        sampler.seed(0, dr.width(ray0.o))
+        L, _, bounces = integ.trace(scene, sampler, ray0, primal=True)
+        dr.eval(L, bounces)
+        dr.sync_thread()
+        return bounces
+
+    raw()
+    bounces = ours()
+    # Same chains up to rounding (a few rays graze a sphere differently): within 0.1%.
+    n_loop = int(dr.sum(bounces + 1).array[0])
+    assert abs(n_loop - n_rays) <= 1e-3 * n_rays, f"recorded {n_rays} rays, the loop {n_loop}"
+    t_ours, t_raw = best_of_interleaved([ours, raw])
+    print(f"mirror ray rate: {n_rays / 1e6:.2f} M rays in {len(batches)} batches; "
+          f"ours {n_rays / t_ours / 1e6:.1f} M rays/s, raw {n_rays / t_raw / 1e6:.1f} M rays/s")
+    report("mirror ray rate (rays/s ours / raw)", n_rays / t_ours, n_rays / t_raw, unit="rays/s",
+           target=">= 0.8")
+
+
+def _split(scene, o, d, eta, depth):
+    import drjit as dr
+    import mitsuba as mi
+    from mirrorenv.optics import reflect, refract
+    si = scene.ray_intersect(mi.Ray3f(o, d))
+    L = scene.environment().eval(si, ~si.is_valid())
+    if depth == 0 or not dr.any(si.is_valid()):
+        return L
+    n = si.sh_frame.n
+    t, F, ok = refract(d, n, eta)
+    F = dr.select(ok, F, 1.0)
+    r = reflect(d, n)
+    Lr = _split(scene, si.spawn_ray(r).o, r, eta, depth - 1)
+    Lt = _split(scene, si.spawn_ray(t).o, t, eta, depth - 1)
+    return dr.select(si.is_valid(), L + F * Lr + dr.select(ok, (1 - F) * Lt, 0.0), L)
+
+
+def bench_fresnel_noise():
+    import drjit as dr
+    import mitsuba as mi
+    scene = _scene({"g": _sphere((0, 0, 0), 0.8, GLASS)}, res=8)
+    depth, n, spp = 8, 64, (256 if QUICK else 4096)
+    x = np.linspace(-0.75, 0.75, n).astype(np.float32)
+    o = mi.Point3f(mi.Float(np.repeat(x, spp)), 0.05, 4.0)
+    d = mi.Vector3f(0.0, 0.0, -1.0)
+    integ = mi.load_dict({"type": "mirror", "max_depth": depth})
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(0, n * spp)
+    L, _, _ = integ.trace(scene, sampler, mi.Ray3f(o, d), primal=True)
+    y = np.array(mi.luminance(L)).reshape(n, spp)
+    mean, std = y.mean(1), y.std(1)
+    ref = np.array(mi.luminance(_split(scene, mi.Point3f(mi.Float(x), 0.05, 4.0), d, mi.Float(1.5), depth)))
+    rel = std / np.maximum(mean, 1e-6)
+    bias = np.abs(mean - ref) / np.maximum(ref, 1e-6)
+    print(f"fresnel choice noise: glass ball, {n} fixed rays x {spp} samples, depth {depth}: "
+          f"one-sample relative std median {np.median(rel):.3f} (90th pct {np.percentile(rel, 90):.3f}); "
+          f"samples for 1% error: median {np.median((rel / 0.01) ** 2):.0f}; "
+          f"mean vs split reference: median rel. diff {np.median(bias):.4f} "
+          f"(expected ~ std/sqrt(spp) = {np.median(rel) / np.sqrt(spp):.4f})")
+
+
+def bench_time_to_error():
+    import drjit as dr
+    import mitsuba as mi
+    shapes = {"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR), "g": _sphere((0.7, 0.6, 0), 0.6, GLASS),
+              "floor": _floor({"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.6, 0.5, 0.4]}})}
+    res = 48 if QUICK else 128
+    spp, ref_spp = (4, 64) if QUICK else (16, 1024)
+    scene = _scene(shapes, res=res)
+    out = {}
+    for name, integ in (("mirror", mi.load_dict({"type": "mirror", "max_depth": 16})),
+                        ("path", mi.load_dict({"type": "path", "max_depth": 16}))):
+        def render(s=spp, seed=1):
+            img = mi.render(scene, integrator=integ, spp=s, seed=seed)
+            dr.eval(img)
+            dr.sync_thread()
+            return np.array(img)
+        render()
+        t = best_of(lambda: render(), 3)
+        ref = np.mean([render(ref_spp // 4, seed=100 + i) for i in range(4)], axis=0)
+        errs = [np.sqrt(np.mean((render(spp, seed=10 + i) - ref) ** 2)) for i in range(4)]
+        out[name] = (t, float(np.mean(errs)))
+    (tm, em), (tp, ep) = out["mirror"], out["path"]
+    print(f"mirror vs path at {res}x{res}, {spp} spp: mirror {tm:.3f} s RMSE {em:.4f}; "
+          f"path {tp:.3f} s RMSE {ep:.4f} (each against its own {ref_spp}-spp reference)")
+    # Times to an equal error e: t (rmse / e)^2. Report path / mirror: a speed-up.
+    report("mirror vs path, time to equal error (path time / mirror time)",
+           tp * ep ** 2, tm * em ** 2, unit="s*err^2", target=">= 3")
+
+
+def bench_envmapping():
+    import drjit as dr
+    import mitsuba as mi
+    cases = [("mirrors and glass", {"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR),
+                                    "g": _sphere((0.7, 0.6, 0), 0.6, GLASS)}, {}),
+             ("+ diffuse floor, shadows=False",
+              {"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR), "g": _sphere((0.7, 0.6, 0), 0.6, GLASS),
+               "floor": _floor({"type": "diffuse"})}, {"shadows": False}),
+             ("+ diffuse floor, shadows=True",
+              {"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR), "g": _sphere((0.7, 0.6, 0), 0.6, GLASS),
+               "floor": _floor({"type": "diffuse"})}, {})]
+    for label, shapes, props in cases:
+        scene = _scene(shapes, integrator="envmapping")
+        integ = mi.load_dict({"type": "envmapping", **props})
+        ray, _ = _camera_rays(scene, SPP)
+
+        def raw():
+            si = scene.ray_intersect(ray)
+            dr.eval(si.t, si.p, si.n)
+            dr.sync_thread()
+
+        def ours():
+            sampler = mi.load_dict({"type": "independent"})
+            sampler.seed(0, dr.width(ray.o))
+            L, valid, _ = integ.shade(scene, sampler, ray)
+            dr.eval(L, valid)
+            dr.sync_thread()
+        raw(), ours()
+        target = "<= 1.2" if not props and "floor" not in shapes else "info"
+        report(f"envmapping vs raw primary rays ({label})", *best_of_interleaved([ours, raw]),
+               target=target)
+
+
+MEMORY_CHILD = r"""
+import json, sys
+import drjit as dr, mitsuba as mi
+import mirrorenv
+sys.path.insert(0, sys.argv[1])
+from bench_integrators import _scene, _sphere, _floor, MIRROR, GLASS
+integrator, mode, res, spp = sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
+shapes = {"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR), "g": _sphere((0.7, 0.6, 0), 0.6, GLASS),
+          "floor": _floor({"type": "diffuse"})}
+scene = _scene(shapes, res=res, integrator=integrator)
+params = mi.traverse(scene)
+backend = dr.JitBackend.CUDA if mi.variant().startswith("cuda") else dr.JitBackend.LLVM
+dr.eval(); dr.sync_thread()
+dr.detail.malloc_clear_statistics()
+if mode == "primal":
+    img = mi.render(scene, spp=spp); dr.eval(img)
+elif mode != "scene":
+    v = mi.TensorXf(params["env.data"]); dr.enable_grad(v); params["env.data"] = v; params.update()
+    img = mi.render(scene, params, spp=spp, seed=0, seed_grad=1)
+    if mode == "backward":
+        dr.backward(dr.sum(img, axis=None)); dr.eval(dr.grad(v))
+    else:
+        dr.set_grad(v, 1.0); dr.enqueue(dr.ADMode.Forward, v); dr.traverse(dr.ADMode.Forward)
+        dr.eval(dr.grad(img))
+dr.sync_thread()
+print(json.dumps(dr.detail.malloc_watermark(backend) / 2**20))
+"""
+
+
+def bench_memory():
+    # Dr.Jit's allocation watermark (peak bytes allocated by the JIT backend, scene data
+    # included: the "scene" row is the loaded scene alone), each case in a fresh process.
+    res, spp = (64, 2) if QUICK else (256, 16)
+    rows = {}
+    cases = [("-", "scene")] + [(i, m) for i in ("mirror", "envmapping", "prb")
+                                for m in ("primal", "backward", "forward")] + [("path", "primal")]
+    for integrator, mode in cases:
+        r = subprocess.run([sys.executable, "-c", MEMORY_CHILD, str(REPO / "bench"),
+                            integrator if integrator != "-" else "mirror", mode, str(res), str(spp)],
+                           cwd=REPO, capture_output=True, text=True)
+        if r.returncode:
+            print(f"peak memory {integrator} {mode}: failed: {r.stderr.strip().splitlines()[-1]}")
+            continue
+        rows[integrator, mode] = json.loads(r.stdout.strip().splitlines()[-1])
+    print(f"peak Dr.Jit memory, {res}x{res} x {spp} spp (MiB, malloc watermark):")
+    for (integrator, mode), mib in rows.items():
+        print(f"  {integrator:10s} {mode:8s} {mib:8.1f}")
+    for integrator in ("mirror", "envmapping"):
+        for mode, base in (("primal", ("path", "primal")), ("backward", ("prb", "backward")),
+                           ("forward", ("prb", "forward"))):
+            if (integrator, mode) in rows and base in rows:
+                report(f"peak memory {integrator} {mode} vs {base[0]} {base[1]}",
+                       rows[integrator, mode], rows[base], unit="MiB")
+
+
+def main():
+    _setup()
+    t0 = time.perf_counter()
+    print(f"{'quick' if QUICK else 'full'} run: {RES}x{RES}, {SPP} spp")
+    bench_ray_rate()
+    bench_fresnel_noise()
+    bench_time_to_error()
+    bench_envmapping()
+    bench_memory()
+    print(f"total {time.perf_counter() - t0:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
