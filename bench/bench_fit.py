@@ -85,7 +85,6 @@ def main() -> int:
                     help="transport of our fit (default cached)")
     args = ap.parse_args()
 
-    import drjit as dr
     import mitsuba as mi
     import mirrorenv
     from mirrorenv import convert, fit, read_image

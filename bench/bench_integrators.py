@@ -13,11 +13,14 @@ stock ``path``, all baselines measured in the same run.
   the choice is the only randomness) give the standard deviation of one sample
   relative to the mean, and the samples needed for 1% error (the noise splitting would
   remove at 2^depth times the rays).
-* ``mirror vs path, time to equal error``: a mirror ball and a glass ball over a diffuse
-  floor. Each integrator's error at ``spp`` is the RMS difference to its own
-  high-spp reference; the time to reach an error e is ``t(spp) (rmse(spp) / e)^2``, so
-  the ratio of times to equal error is ``t_path rmse_path^2 / (t_mirror rmse_mirror^2)``
-  (target >= 3: how much faster mirror converges to its answer).
+* ``mirror vs path, time to equal error``: a mirror ball and two glass balls over a
+  mirror floor (mirrors and glass only: both integrators count the same paths, so this
+  compares cost per sample and noise), and, for information, over a diffuse floor (path
+  adds global illumination). Each integrator's error at ``spp`` is the RMS difference
+  to its own high-spp reference; the time to reach an error e is
+  ``t(spp) (rmse(spp) / e)^2``, so the ratio of times to equal error is
+  ``t_path rmse_path^2 / (t_mirror rmse_mirror^2)``; printed as the two times to
+  mirror's error, ratio mirror / path (target <= 1/3, i.e. 3x faster).
 * ``envmapping vs raw primary rays``: the same camera rays, ``envmapping.shade`` against
   ``scene.ray_intersect`` (target <= 1.2), on mirrors-and-glass (pure environment
   lookups), and, for information, with a diffuse floor lit unshadowed and shadowed.
@@ -200,51 +203,72 @@ def bench_fresnel_noise():
 def bench_time_to_error():
     import drjit as dr
     import mitsuba as mi
-    shapes = {"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR), "g": _sphere((0.7, 0.6, 0), 0.6, GLASS),
-              "floor": _floor({"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.6, 0.5, 0.4]}})}
     res = 48 if QUICK else 128
     spp, ref_spp = (4, 64) if QUICK else (16, 1024)
-    scene = _scene(shapes, res=res)
-    out = {}
-    for name, integ in (("mirror", mi.load_dict({"type": "mirror", "max_depth": 16})),
-                        ("path", mi.load_dict({"type": "path", "max_depth": 16}))):
-        def render(s=spp, seed=1):
-            img = mi.render(scene, integrator=integ, spp=s, seed=seed)
+    balls = {"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR), "g": _sphere((0.7, 0.6, 0), 0.6, GLASS),
+             "g2": _sphere((0.0, 0.35, 1.0), 0.35, GLASS)}
+    cases = [("mirrors and glass", {**balls, "floor": _floor(MIRROR)}, "<= 0.33, i.e. 3x faster"),
+             ("+ diffuse floor", {**balls, "floor": _floor({"type": "diffuse", "reflectance":
+                                                            {"type": "rgb", "value": [0.6, 0.5, 0.4]}})},
+              "info")]
+    for label, shapes, target in cases:
+        scene = _scene(shapes, res=res)
+        integrators = {"mirror": mi.load_dict({"type": "mirror", "max_depth": 16}),
+                       "path": mi.load_dict({"type": "path", "max_depth": 17})}
+
+        def render(name, s=spp, seed=1):
+            img = mi.render(scene, integrator=integrators[name], spp=s, seed=seed)
             dr.eval(img)
             dr.sync_thread()
             return np.array(img)
-        render()
-        t = best_of(lambda: render(), 3)
-        ref = np.mean([render(ref_spp // 4, seed=100 + i) for i in range(4)], axis=0)
-        errs = [np.sqrt(np.mean((render(spp, seed=10 + i) - ref) ** 2)) for i in range(4)]
-        out[name] = (t, float(np.mean(errs)))
-    (tm, em), (tp, ep) = out["mirror"], out["path"]
-    print(f"mirror vs path at {res}x{res}, {spp} spp: mirror {tm:.3f} s RMSE {em:.4f}; "
-          f"path {tp:.3f} s RMSE {ep:.4f} (each against its own {ref_spp}-spp reference)")
-    # Times to an equal error e: t (rmse / e)^2. Report path / mirror: a speed-up.
-    report("mirror vs path, time to equal error (path time / mirror time)",
-           tp * ep ** 2, tm * em ** 2, unit="s*err^2", target=">= 3")
+        render("mirror"), render("path")
+        t_m, t_p = best_of_interleaved([lambda: render("mirror"), lambda: render("path")], 5)
+        out = {}
+        for name, t in (("mirror", t_m), ("path", t_p)):
+            ref = np.mean([render(name, ref_spp // 4, seed=100 + i) for i in range(4)], axis=0)
+            errs = [np.sqrt(np.mean((render(name, spp, seed=10 + i) - ref) ** 2)) for i in range(4)]
+            out[name] = (t, float(np.mean(errs)))
+        (tm, em), (tp, ep) = out["mirror"], out["path"]
+        print(f"mirror vs path ({label}) at {res}x{res}, {spp} spp: mirror {tm:.3f} s RMSE {em:.4f}; "
+              f"path {tp:.3f} s RMSE {ep:.4f} (each against its own {ref_spp}-spp reference)")
+        # Time to reach mirror's error em: mirror tm, path tp (ep / em)^2.
+        report(f"mirror vs path, time to equal error (RMSE {em:.3f}), {label}",
+               tm, tp * (ep / em) ** 2, target=target)
+
+
+def _teapot(bsdf, n=16):
+    """The Newell teapot as a triangle mesh (mirrorenv.teapot), ~1.6 units wide."""
+    import mitsuba as mi
+    from mirrorenv import shapes, teapot
+    m = teapot.tessellate(n)
+    m = m._replace(vertices=m.vertices * 0.5 + np.array([-0.6, 0.0, 0.0]))
+    return shapes.to_mitsuba_mesh(m, "teapot", bsdf=bsdf)
 
 
 def bench_envmapping():
     import drjit as dr
     import mitsuba as mi
-    cases = [("mirrors and glass", {"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR),
-                                    "g": _sphere((0.7, 0.6, 0), 0.6, GLASS)}, {}),
-             ("+ diffuse floor, shadows=False",
-              {"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR), "g": _sphere((0.7, 0.6, 0), 0.6, GLASS),
-               "floor": _floor({"type": "diffuse"})}, {"shadows": False}),
-             ("+ diffuse floor, shadows=True",
-              {"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR), "g": _sphere((0.7, 0.6, 0), 0.6, GLASS),
-               "floor": _floor({"type": "diffuse"})}, {})]
+    spheres = {"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR), "g": _sphere((0.7, 0.6, 0), 0.6, GLASS)}
+    floor = {"floor": _floor({"type": "diffuse"})}
+    cases = [("mirrors and glass", spheres, {}),
+             ("mirror teapot mesh and glass", {"teapot": _teapot(MIRROR), "g": spheres["g"]}, {}),
+             ("+ diffuse floor, shadows=False", {**spheres, **floor}, {"shadows": False}),
+             ("+ diffuse floor, shadows=True", {**spheres, **floor}, {})]
     for label, shapes, props in cases:
         scene = _scene(shapes, integrator="envmapping")
         integ = mi.load_dict({"type": "envmapping", **props})
         ray, _ = _camera_rays(scene, SPP)
+        env = scene.environment()
 
         def raw():
             si = scene.ray_intersect(ray)
             dr.eval(si.t, si.p, si.n)
+            dr.sync_thread()
+
+        def raw_one_lookup():
+            # The floor of any environment-map shader: one lookup per ray.
+            si = scene.ray_intersect(ray)
+            dr.eval(env.eval(si))
             dr.sync_thread()
 
         def ours():
@@ -253,10 +277,11 @@ def bench_envmapping():
             L, valid, _ = integ.shade(scene, sampler, ray)
             dr.eval(L, valid)
             dr.sync_thread()
-        raw(), ours()
-        target = "<= 1.2" if not props and "floor" not in shapes else "info"
-        report(f"envmapping vs raw primary rays ({label})", *best_of_interleaved([ours, raw]),
-               target=target)
+        raw(), raw_one_lookup(), ours()
+        t_ours, t_raw, t_one = best_of_interleaved([ours, raw, raw_one_lookup])
+        target = "<= 1.2" if "floor" not in label else "info"
+        report(f"envmapping vs raw primary rays ({label})", t_ours, t_raw, target=target)
+        report(f"  raw rays + one envmap lookup per ray ({label})", t_one, t_raw, target="info")
 
 
 MEMORY_CHILD = r"""

@@ -8,13 +8,15 @@ difference from noise, each image is rendered twice with different seeds, ``x1``
 ``x2``, and used as their average ``x = (x1 + x2) / 2``. If one render's per-pixel
 standard deviation is ``s``, then ``E[(x1 - x2)^2] = 2 s^2`` and the average's variance
 is ``s^2 / 2 = E[(x1 - x2)^2] / 4``. One pixel's ``(x1 - x2)^2`` is a one-sample
-estimate (very noisy), so :func:`noise_from_pair` pools it over the channels and a
-``(2 radius + 1)^2`` pixel window (27 samples for ``radius = 1``, RGB):
+estimate (very noisy), so :func:`noise_from_pair` pools it, per channel, over a
+``(2 radius + 1)^2`` pixel window (25 samples for the default ``radius = 2``). Channels
+are not pooled: in a tinted image their noise differs severalfold, and a pooled
+estimate under-states the brightest channel's.
 
-    sigma^2(p) = mean over window(p) and channels of (x1 - x2)^2 / 4.
+    sigma_c^2(p) = mean over window(p) of (x1_c - x2_c)^2 / 4.
 
 A pixel of ``a - b`` *differs beyond noise* when, in some channel,
-``|a - b| > k sqrt(sigma_a^2 + sigma_b^2) + atol`` (``k = 4`` by default: with 27
+``|a - b| > k sqrt(sigma_a^2 + sigma_b^2) + atol`` (``k = 4`` by default: with 25
 pooled samples the statistic has Student-t tails, about 5e-4 per channel beyond 4, so
 two renders of the same expectation give ~0.15 % such pixels). ``atol`` (a tiny
 multiple of the images' mean level) keeps noise-free images from counting float
@@ -30,7 +32,7 @@ from .errors import MirrorenvError
 #: Default threshold, in noise standard deviations (see the module docstring).
 DEFAULT_K = 4.0
 
-NOISE_RULE = ("sigma^2 = window mean of (x1 - x2)^2 / 4 over 3x3 pixels and the channels "
+NOISE_RULE = ("sigma^2 = window mean of (x1 - x2)^2 / 4 over 5x5 pixels, per channel "
               "(two renders per image, different seeds); a pixel differs beyond noise if "
               "|a - b| > k sqrt(sigma_a^2 + sigma_b^2) in some channel")
 
@@ -70,16 +72,16 @@ def box_mean(x: np.ndarray, radius: int = 1) -> np.ndarray:
     return window(cs) / cnt.reshape(cnt.shape + (1,) * (x.ndim - 2))
 
 
-def noise_from_pair(x1, x2, radius: int = 1) -> tuple[np.ndarray, np.ndarray]:
+def noise_from_pair(x1, x2, radius: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Average of two renders of one image with different seeds and the standard
     deviation of that average per pixel (the module docstring's rule).
 
-    Returns ``(mean (H, W, C), sigma (H, W, 1))``.
+    Returns ``(mean (H, W, C), sigma (H, W, C))``.
     """
     a1, a2 = _as_image(x1, "x1"), _as_image(x2, "x2")
     if a1.shape != a2.shape:
         raise MirrorenvError(f"x2: shape {a2.shape} differs from x1's {a1.shape}")
-    d2 = ((a1 - a2) ** 2).mean(axis=2, keepdims=True) / 4.0
+    d2 = (a1 - a2) ** 2 / 4.0
     # The summed-area table leaves round-off of either sign where d2 is 0.
     return 0.5 * (a1 + a2), np.sqrt(np.maximum(box_mean(d2, radius), 0.0))
 

@@ -40,16 +40,18 @@ times cheaper per iteration.
 Mitsuba 2's envmap-optimization tutorial optimized the texels themselves: it ended with
 negative texels and left unobserved texels at their initial white. Here neither happens.
 
->>> res = fit_environment("scene.xml", ["v0.exr", "v1.exr"], parameterization="cube",
-...                       resolution=16, iterations=200)
->>> res.save("env.exr"); res.save_loss_plot("loss.png")
+Example (``mirrorenv fit`` is the command-line front end)::
+
+    res = fit_environment("scene.xml", ["v0.exr", "v1.exr"], parameterization="cube",
+                          resolution=16, iterations=200)
+    res.save("env.exr")              # RGBA cross, A = observed
+    res.save_loss_plot("loss.png")
 """
 
 from __future__ import annotations
 
 import math
 import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -467,14 +469,16 @@ class FitResult:
 
     def save(self, path) -> Path:
         """Write the map (RGBA, A = observed) as EXR in the parameterization's on-disk
-        layout: lat-long ``(N, 2N)``; sphere ``(N, N)``; cube through
-        :func:`mirrorenv.cubeio.write_cube` (else a 6:1 strip +x,-x,+y,-y,+z,-z)."""
+        layout: lat-long ``(N, 2N)`` (``envmap``'s); sphere ``(N, N)``; cube a
+        horizontal cross (:func:`mirrorenv.cubeio.write_cube`, ``cross_h``), which
+        ``cubemap``'s ``filename`` reads back."""
         return layout(self.parameterization, self.resolution).write(path, self.rgba())
 
     def save_loss_plot(self, path) -> Path:
         """Write the loss curve (log scale) as a PNG, atomically."""
         return plot_losses(path, self.losses, self.total_losses,
-                           title=f"{self.parameterization} {self.resolution}, {self.integrator}")
+                           title=f"{self.parameterization} {self.resolution}, {self.integrator} "
+                                 f"({self.transport} transport)")
 
     def summary(self) -> str:
         l0, l1 = (self.losses[0], self.losses[-1]) if self.losses else (float("nan"),) * 2
@@ -507,15 +511,10 @@ def plot_losses(path, losses, total_losses=None, title="") -> Path:
     ax.set_title(title, fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent or ".")
-    os.close(fd)
+    from .imageio import atomic_output
     try:
-        fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        with atomic_output(path) as tmp:
+            fig.savefig(tmp, format="png")
     finally:
         plt.close(fig)
     return path
@@ -770,7 +769,6 @@ class FitProblem:
                  checkpoint_every=25, observed_min=0.5, mask_spp=None, seed=0,
                  transport="auto", resample_every=10, lr_final=None, defines=None,
                  variant=None):
-        import drjit as dr
         import mitsuba as mi
         from .api import load_scene, make_integrator
         self.layout = layout(parameterization, resolution)
@@ -948,7 +946,6 @@ class FitProblem:
 
     def _apply(self, z, eta_latent=None):
         import drjit as dr
-        import mitsuba as mi
         self.params[self.key] = self.layout.to_data(dr.exp(z))
         if eta_latent is not None:
             # eta = 1 + exp(w): an IOR above 1 by construction
@@ -1119,16 +1116,10 @@ def save_checkpoint(path, problem: FitProblem, opt, iteration, losses, totals, e
         se = _adam_state(opt, "eta")
         if se is not None:
             arrays.update(eta_adam_t=np.int64(se[0]), eta_adam_m=se[1], eta_adam_v=se[2])
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npz", dir=path.parent or ".")
-    os.close(fd)
-    try:
+    from .imageio import atomic_output
+    with atomic_output(path) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 

@@ -1,4 +1,6 @@
-"""Geometric optics shared by the ``mirror``/``envmapping`` integrators and the ``glass`` BSDF.
+"""Geometric optics shared by the ``mirror``/``envmapping`` integrators and the ``glass``
+BSDF (:func:`reflect`, :func:`refract`, :func:`fresnel`), and the local shading both
+integrators apply to non-mirror surfaces (:func:`direct_lighting` and its helpers).
 
 Conventions (the same in every function):
 
@@ -109,7 +111,6 @@ def scene_bsdf_flags(scene) -> int:
     integrator leave out, at trace time, code no lane can need (masked-off code in a
     Dr.Jit kernel still costs its arithmetic). Shapes without a BSDF of their own
     (instances of shape groups) count as having every flag."""
-    import mitsuba as mi
     flags = 0
     for shape in scene.shapes():
         bsdf = shape.bsdf()
@@ -135,6 +136,12 @@ def direct_lighting(scene, sampler, si, bsdf, active, occlusion=True):
     ctx = smooth_context()
     active = mi.Bool(active)
     env = scene.environment()
+    # The environment is called directly rather than through a virtual call on the
+    # emitter pointer when it is the only emitter (cheaper, and Dr.Jit 1.5 could then
+    # forward-differentiate its texels inside a symbolic loop); area lights, if any,
+    # through the shape's emitter.
+    only_env = env is not None and len(scene.emitters()) == 1
+    area_emitters = any(shape.is_emitter() for shape in scene.shapes())
 
     # ---------------- Emitter sampling ----------------
     # Sampled detached (an emitter's sampling distribution is derived state whose AD
@@ -142,7 +149,10 @@ def direct_lighting(scene, sampler, si, bsdf, active, occlusion=True):
     with dr.suspend_grad():
         ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), occlusion, active)
     active_em = active & (ds.pdf != 0.0) & dr.any(em_weight != 0.0)
-    em_value = scene.eval_emitter_direction(si, ds, active_em & ~ds.delta)
+    if only_env:
+        em_value = env.eval_direction(si, ds, active_em)
+    else:
+        em_value = scene.eval_emitter_direction(si, ds, active_em & ~ds.delta)
     em_weight = dr.select(ds.delta, em_weight,
                           dr.replace_grad(em_weight, em_value / dr.select(active_em, ds.pdf, 1.0)))
     f_em, pdf_bsdf_em = bsdf.eval_pdf(ctx, si, si.to_local(ds.d), active_em)
@@ -170,12 +180,17 @@ def direct_lighting(scene, sampler, si, bsdf, active, occlusion=True):
         si_b.t = dr.inf
     else:
         return L
-    emitter_b = si_b.emitter(scene, active_b)
-    active_b &= emitter_b != None  # noqa: E711 (Dr.Jit pointer comparison)
+    escaped = active_b & ~si_b.is_valid()
+    Le_b = env.eval(si_b, escaped) if env is not None else mi.Color3f(0.0)
+    if area_emitters:
+        hit = active_b & si_b.is_valid()
+        Le_b = dr.select(hit, si_b.emitter(scene, hit).eval(si_b, hit), Le_b)
+        active_b &= escaped | (si_b.emitter(scene, hit) != None)  # noqa: E711
+    else:
+        active_b = escaped
     ds_b = mi.DirectionSample3f(scene, si_b, si)
     with dr.suspend_grad():
         pdf_em_b = scene.pdf_emitter_direction(si, ds_b, active_b)
-    Le_b = emitter_b.eval(si_b, active_b)
     L += dr.select(active_b, w_bsdf * Le_b * mis_weight(pdf_bsdf, pdf_em_b), 0.0)
     return L
 

@@ -6,8 +6,23 @@
 - ``01_raytracing_vs_envmapping.ipynb``: ray tracing versus environment mapping on the
   quiz scene: side by side, difference heat map, the quiz answered from per-pixel shape
   ids, timings.
+- ``02_cube_vs_sphere_maps.ipynb``: the cube-map and sphere-map indexings drawn on a
+  direction-coded test function and checked against OpenGL's table, solid angle per
+  texel, the sphere map's resolution against the angle from its centre (measured and
+  analytic), lat-long -> cube / sphere -> lat-long round trips of a real HDRI.
+- ``03_refraction.ipynb``: Snell's law, total internal reflection and the Fresnel curves
+  (critical angle, the ``glass`` BSDF's sampling), a glass sphere against its closed-form
+  light paths, ray-traced versus environment-mapped refraction on the sphere and on
+  ``scenes/refraction.xml``.
 - ``04_vertex_vs_fragment.ipynb``: per-vertex versus per-fragment environment lookups on
   a square mirror and on a coarse sphere.
+- ``05_cross_check.ipynb``: ``mirror`` against stock ``path`` on a mirrors-and-glass
+  scene (error against spp, slope -1/2, a truncated ``path`` as negative control, mean
+  difference within Monte Carlo error) and ``envmapping`` against ``path`` on a single
+  mirror sphere.
+
+Each notebook has a ``QUALITY`` parameter in its first code cell (0, the default, is
+what CI runs: well under a minute on 2 cores).
 """
 
 from __future__ import annotations
@@ -956,7 +971,9 @@ for (name, eta), col in zip(ETAS.items(), ("tab:blue", "tab:green")):
     ax[0].plot(theta, c["F_enter"], color=col, label=f"{name}: air -> {name}")
     ax[0].plot(theta, c["F_exit"], color=col, ls="--", label=f"{name}: {name} -> air")
     ax[0].axvline(crit[name][1], color=col, lw=0.6, ls=":")
-    ax[1].plot(theta, c["theta_t"], color=col, label=f"air -> {name}: asin(sin θ / {eta})")
+    ax[1].plot(theta, c["theta_t"], color=col, label=f"air -> {name}: refract()")
+    ax[1].plot(theta, np.degrees(np.arcsin(np.sin(np.radians(theta)) / eta)), color="k", lw=0.8,
+               ls=":", label=f"asin(sin θ / {eta})")
 ax[0].set_xlabel("angle of incidence θ (degrees)"); ax[0].set_ylabel("Fresnel reflectance F")
 ax[0].set_title("F; dotted: critical angles asin(1/η)"); ax[0].legend(fontsize=8)
 ax[1].plot(theta, theta, color="grey", lw=0.6, label="no refraction")
@@ -1040,6 +1057,14 @@ def env_radiance(scene, d, active=True):
     e.t = dr.inf
     return scene.environment().eval(e, active)
 
+def noise_ratio(a, sigma_a, b, sigma_b, mask):
+    # Region test: mean squared difference over the mean noise variance of the
+    # difference. Two renders of the same expectation give 1 (up to the scatter of the
+    # estimates); a real difference gives more. Less sensitive than the per-pixel rule
+    # to a few noisy pixels.
+    return float(((a - b) ** 2).mean(-1)[mask].mean()
+                 / (sigma_a ** 2 + sigma_b ** 2).mean(-1)[mask].mean())
+
 ray = pixel_rays(ball)
 si = ball.ray_intersect(ray)
 hit = np.array(si.is_valid()).reshape(RES, RES)
@@ -1104,8 +1129,10 @@ near_axis = inside & (dev < 3.0)
 off_axis = inside & (dev > 20.0)
 rim = inside & (F_map > 0.2)
 centre = inside & (F_map < 0.05)
+ball_ratio = {k: noise_ratio(rt, rt_sigma, em, em_sigma, m) for k, m in (("sphere", inside), ("background", bg))}
 print(f"pixels beyond noise: inside the silhouette {100 * ball_stats['beyond_noise'][inside].mean():.1f} %, "
       f"background {100 * ball_stats['beyond_noise'][bg].mean():.2f} %")
+print("mean squared difference / noise variance:", {k: round(v, 3) for k, v in ball_ratio.items()})
 print(f"median relative |difference|: deviation < 3 deg {np.median(rel[near_axis]):.3f} "
       f"({near_axis.sum()} px), > 20 deg {np.median(rel[off_axis]):.3f} ({off_axis.sum()} px)")
 print(f"Fresnel F: {np.nanmean(F_map[centre]):.3f} at the centre, {np.nanmean(F_map[rim]):.3f} on the "
@@ -1180,8 +1207,10 @@ for a_ in ax: a_.axis("off")
 plt.show()
 region = {k: interior(cls == k) for k in ("glass", "board", "environment")}
 beyond = {k: float(gl_stats["beyond_noise"][m].mean()) for k, m in region.items()}
+gl_ratio = {k: noise_ratio(grt, grt_sigma, gem, gem_sigma, m) for k, m in region.items()}
 print("pixels beyond noise:", {k: f"{100 * v:.1f} %" for k, v in beyond.items()},
       "(interiors of each region)")
+print("mean squared difference / noise variance:", {k: round(v, 3) for k, v in gl_ratio.items()})
 print(cmp.summary(gl_stats, "ray traced", "env. mapped"))
 """),
 ("md", r"""
@@ -1206,23 +1235,30 @@ assert all(z < 4.0 for *_, z in bsdf_check)
 # The glass sphere: no total internal reflection ever; the renders are the closed-form
 # light paths (median ratio within 3 %: a pixel averages its footprint, the closed
 # form takes its centre).
-assert tir_inside.sum() == 0 and max_cos_gap < 1e-4
+# (The cosine of every internal chord equals that of the refracted ray up to float32
+# round-off of hit points accumulated over up to 15 chords: 5e-3, i.e. 0.4 degree.)
+assert tir_inside.sum() == 0 and max_cos_gap < 5e-3
 assert all(abs(v - 1) < 0.03 for v in ratio.values())
 # Fresnel: about F(0) = 0.04 at the centre, several times more at the rim.
 assert abs(np.nanmean(F_map[centre]) - ((ETA - 1) / (ETA + 1)) ** 2) < 0.01 and rim.sum() > 0
 # Ray-traced and environment-mapped refraction differ inside the silhouette (most
-# pixels beyond noise), agree on the background (the same camera ray, k = 4 noise
-# rule: ~0.2 % false positives), and differ more where t1 is farther from the true
+# pixels beyond noise; the squared difference many times the noise variance), agree
+# on the background (the same camera ray; k = 4 noise rule: ~0.2 % false positives; a
+# noise ratio of about 1 or less), and differ more where t1 is farther from the true
 # exit direction.
-assert ball_stats["beyond_noise"][inside].mean() > 0.5
-assert ball_stats["beyond_noise"][bg].mean() < 0.01
+assert ball_stats["beyond_noise"][inside].mean() > 0.5 and ball_ratio["sphere"] > 10
+assert ball_stats["beyond_noise"][bg].mean() < 0.01 and ball_ratio["background"] < 1.5
 assert np.median(rel[off_axis]) > 3 * np.median(rel[near_axis])
 # The glasses: total internal reflection happens, rays through the glass reach the
-# board, the two algorithms differ on the glass and agree on the board and the
-# background.
+# board, the two algorithms differ on the glass (the per-pixel rule flags fewer pixels
+# than on the sphere: four interfaces of stochastic Fresnel choices make the
+# ray-traced glass noisy, and a dark board square seen through it is about as dark as
+# the environment-mapped lookup; the region test is clear) and agree on the board
+# and the background.
 assert tir[is_glass].mean() > 0.01 and seen_board[is_glass].mean() > 0.2
-assert beyond["glass"] > 0.5
+assert beyond["glass"] > 0.25 and gl_ratio["glass"] > 4
 assert beyond["board"] < 0.02 and beyond["environment"] < 0.02
+assert gl_ratio["board"] < 1.5 and gl_ratio["environment"] < 1.5
 for name in ETAS:
     print(f"{name}: critical angle {crit[name][0]:.2f} deg = asin(1/{ETAS[name]}) "
           f"({crit[name][1]:.2f}); F(0) = {curve[name]['F_enter'][0]:.3f}")
@@ -1232,8 +1268,269 @@ print(f"glass sphere: no TIR; renders = closed form to {max(abs(v - 1) for v in 
       f"off by > 20 deg than where it is within 3 deg")
 print(f"glasses: TIR on {100 * tir[is_glass].mean():.0f} % of the glass pixels, the board seen "
       f"through {100 * seen_board[is_glass].mean():.0f} %; differ on {100 * beyond['glass']:.0f} % "
-      f"of the glass, {100 * beyond['board']:.1f} % of the board, "
-      f"{100 * beyond['environment']:.1f} % of the background")
+      f"of the glass (squared difference {gl_ratio['glass']:.0f} x the noise), "
+      f"{100 * beyond['board']:.1f} % of the board, {100 * beyond['environment']:.1f} % of the background")
+"""),
+]
+
+
+NB05 = [
+("md", r"""
+# Cross-check: our integrators against stock `path`
+
+In a scene made only of mirrors and glass lit by an environment, the light paths the
+project's `mirror` integrator follows (`E S* L`: camera, a chain of specular
+reflections and refractions, the environment) are *all* the paths there are, and
+Mitsuba's stock `path` integrator follows exactly the same ones: a delta BSDF gets no
+emitter sampling, so there is nothing to weight by MIS. With the same depth limit
+(`mirror`'s `max_depth` bounces = `path`'s `max_depth + 1` vertices) and no Russian
+roulette, both are unbiased estimators of the same image. This notebook checks that:
+
+1. the error of `mirror` against a high-sample `path` reference falls as
+   `spp^(-1/2)` (slope -1/2 on a log-log plot) down to the smallest error measured,
+   as it must if it converges to the same image: a bias would flatten the curve (a
+   truncated `path` is shown as the negative control);
+2. at high spp the mean difference of the two images is within its Monte Carlo error;
+3. `envmapping`, exact for a single convex mirror in an environment (its reflected ray
+   can hit nothing else), agrees with `path` there too.
+
+`QUALITY` sets the image size and samples (0 for CI).
+"""),
+("code", r"""
+QUALITY = 0          # 0: CI (64 px, up to 128 spp, reference 2 x 1024); 1: 128 px, 2 x 4096
+RES = [64, 128][QUALITY]
+SPPS = [1, 2, 4, 8, 16, 32, 64, 128]   # the convergence sweep
+SEEDS = [4, 8][QUALITY]                # independent renders per spp
+SPP_REF = [1024, 4096][QUALITY]        # per half of the reference (two halves)
+MAX_DEPTH = 16
+HDRI = "../mirrorenv/data/hdri/courtyard.exr"   # the HDRI with the lowest peak (sun ~50)
+EXPOSURE = 0.5                                  # display only
+"""),
+("code", r"""
+import time
+import numpy as np
+import matplotlib.pyplot as plt
+import drjit as dr
+import mitsuba as mi
+import mirrorenv
+from mirrorenv import compare as cmp
+from mirrorenv.imageio import linear_to_srgb
+
+MIRROR = {"type": "conductor", "material": "none"}
+T = mi.ScalarTransform4f
+def sensor(origin, target, fov):
+    return {"type": "perspective", "fov": fov,
+            "to_world": T().look_at(origin=origin, target=target, up=[0, 1, 0]),
+            "sampler": {"type": "independent", "sample_count": 1},
+            # box filter: every sample lands in one pixel, so pixels are independent
+            "film": {"type": "hdrfilm", "width": RES, "height": RES, "rfilter": {"type": "box"}}}
+scene = mirrorenv.load_scene({
+    "type": "scene", "sensor": sensor([0, 1.5, 5], [0, 0, 0], 40),
+    "env": {"type": "envmap", "filename": HDRI},
+    "mirror_ball": {"type": "sphere", "center": [-1.1, 0, 0], "radius": 0.9, "bsdf": MIRROR},
+    "glass_ball": {"type": "sphere", "center": [1.0, 0, 0.3], "radius": 0.8,
+                   "bsdf": {"type": "glass", "eta": 1.5}},
+    "mirror_cube": {"type": "cube", "bsdf": MIRROR,
+                    "to_world": T().translate([0, -0.2, -1.6]).rotate([0, 1, 0], 30).scale(0.6)},
+    "gold_floor": {"type": "rectangle", "bsdf": {"type": "conductor", "material": "Au"},
+                   "to_world": T().translate([0, -0.9, 0]).rotate([1, 0, 0], -90).scale(3)},
+})
+ours = mi.load_dict({"type": "mirror", "max_depth": MAX_DEPTH})
+stock = mi.load_dict({"type": "path", "max_depth": MAX_DEPTH + 1, "rr_depth": 10 * MAX_DEPTH})
+control = mi.load_dict({"type": "path", "max_depth": 3, "rr_depth": 10 * MAX_DEPTH})  # biased
+
+CHUNK = 256
+def render(sc, integrator, spp, seed):
+    # mi.render in chunks of at most CHUNK spp; chunk c of seed s uses seed 1000 s + c,
+    # so distinct seeds never share a random stream (same-seed renders of two
+    # integrators would share their camera samples and be correlated)
+    img, done, c = 0.0, 0, 0
+    while done < spp:
+        n = min(CHUNK, spp - done)
+        img = img + np.array(mi.render(sc, integrator=integrator, spp=n, seed=1000 * seed + c)) * (n / spp)
+        done, c = done + n, c + 1
+    return img
+def noise_pair(x1, x2):
+    # Average of two renders and its per-pixel, per-channel noise sigma (5 x 5 window):
+    # the channels of this orange-lit image differ 3x in noise.
+    return cmp.noise_from_pair(x1, x2)
+print(mi.variant(), [s.id() for s in scene.shapes()])
+"""),
+("md", r"""
+## 1. The two images at high spp
+
+Each is rendered twice with different seeds (`SPP_REF` spp each): the average is the
+image and the difference its per-pixel noise (the rule of `mirrorenv.compare`, per
+channel: `noise_pair` above).
+"""),
+("code", r"""
+t0 = time.perf_counter()
+ref_pair = [render(scene, stock, SPP_REF, s) for s in (1, 2)]
+t_stock = time.perf_counter() - t0
+t0 = time.perf_counter()
+ours_pair = [render(scene, ours, SPP_REF, s) for s in (3, 4)]
+t_ours = time.perf_counter() - t0
+ref, ref_sigma = noise_pair(*ref_pair)
+hi, hi_sigma = noise_pair(*ours_pair)
+stats = cmp.compare_images(hi, ref, hi_sigma, ref_sigma)
+# The null case: a second stock render against the reference. The per-pixel rule's
+# false-positive rate depends on the image (noise that changes from pixel to pixel,
+# e.g. at sun glints, fools the pooled estimate), so we measure it here.
+null = noise_pair(*[render(scene, stock, SPP_REF, s) for s in (9, 10)])
+null_stats = cmp.compare_images(null[0], ref, null[1], ref_sigma)
+print(f"{RES}x{RES}, 2 x {SPP_REF} spp: stock path {t_stock:.2f} s, mirror {t_ours:.2f} s")
+print(cmp.summary(stats, "mirror", "path"))
+print(f"null case, path vs path: {100 * null_stats['frac_beyond_noise']:.2f} % of pixels beyond noise")
+fig, ax = plt.subplots(1, 3, figsize=(12, 4.2))
+ax[0].imshow(linear_to_srgb(EXPOSURE * hi)); ax[0].set_title("mirror (ours)")
+ax[1].imshow(linear_to_srgb(EXPOSURE * ref)); ax[1].set_title("path (stock)")
+h = ax[2].imshow(((hi - ref) / np.sqrt(hi_sigma ** 2 + ref_sigma ** 2)).mean(-1),
+                 cmap="coolwarm", vmin=-4, vmax=4)
+ax[2].set_title("(mirror - path) / noise σ, channel mean"); fig.colorbar(h, ax=ax[2], fraction=0.046)
+for a in ax: a.axis("off")
+plt.show()
+
+# Mean difference over the image, per channel, against its Monte Carlo error: pixels
+# are independent (box filter, distinct seeds), so the variance of the mean is the
+# sum of the per-pixel variances over P^2.
+P = RES * RES
+mean_diff = (hi - ref).mean((0, 1))
+mean_se = np.sqrt((hi_sigma ** 2 + ref_sigma ** 2).sum((0, 1))) / P
+level = ref.mean((0, 1))
+print("mean difference per channel:", np.round(mean_diff, 5), "± (1 sigma)", np.round(mean_se, 5),
+      "; image mean", np.round(level, 4))
+"""),
+("md", r"""
+## 2. Error against samples per pixel
+
+For each `spp` in `SPPS`, `SEEDS` independent `mirror` renders are compared with the
+`path` reference `R`. If `mirror` converges to the same image `mu`, the expected mean
+squared error over pixels is
+
+    E[(m_spp - R)^2] = V / spp + E[(R - mu)^2],
+
+the first term `mirror`'s variance, the second the reference's own noise, which is
+estimated from its two halves (the mean of `ref_sigma^2`) and subtracted. What is
+left falls as `1/spp`, its square root (the RMSE) as `spp^(-1/2)`. A bias `b` would add
+`b^2` and flatten the curve at high spp. We fit the slope of `log RMSE` against
+`log spp` by weighted least squares, with each point's standard error from the scatter
+of its squared errors over the `RES^2 x SEEDS` pixels, and propagate those to the
+slope's standard error.
+
+The same sweep is run for the stock `path` itself (new seeds; the reference is
+independent of it) and, as a negative control, for `path` truncated at 2 bounces
+(`max_depth = 3`), which misses the longer chains and so converges to another image.
+"""),
+("code", r"""
+ref_var = float((ref_sigma ** 2).mean())          # E[(R - mu)^2], per channel and pixel
+
+def sweep(integrator, seed0):
+    mse, se = [], []
+    for i, spp in enumerate(SPPS):
+        e2 = np.stack([(render(scene, integrator, spp, seed0 + 100 * i + k) - ref) ** 2
+                       for k in range(SEEDS)]).mean(-1)      # (SEEDS, H, W), channel mean
+        mse.append(e2.mean() - ref_var)
+        se.append(e2.std() / np.sqrt(e2.size))
+    return np.array(mse), np.array(se)
+
+def fit_slope(mse, se):
+    # weighted least squares of y = log RMSE = log(mse)/2 against x = log spp;
+    # sigma_y = se / (2 mse) (first order)
+    x = np.log(SPPS)
+    y = 0.5 * np.log(np.maximum(mse, 1e-30))
+    w = (2 * mse / se) ** 2
+    X = np.stack([np.ones_like(x), x], -1)
+    cov = np.linalg.inv(X.T @ (w[:, None] * X))
+    beta = cov @ X.T @ (w * y)
+    return beta[1], np.sqrt(cov[1, 1]), beta[0]
+
+t0 = time.perf_counter()
+curves = {"mirror (ours)": sweep(ours, 10_000), "path (stock)": sweep(stock, 20_000),
+          "path, max_depth 3 (control)": sweep(control, 30_000)}
+print(f"sweep: {time.perf_counter() - t0:.1f} s")
+fits = {k: fit_slope(*v) for k, v in curves.items()}
+fig, ax = plt.subplots(1, 1, figsize=(6.5, 4.6))
+for (k, (mse, se)), col in zip(curves.items(), ("tab:blue", "tab:green", "tab:red")):
+    slope, sd, icpt = fits[k]
+    rmse = np.sqrt(np.maximum(mse, 1e-30))
+    ax.errorbar(SPPS, rmse, yerr=0.5 * se / np.sqrt(np.maximum(mse, 1e-30)), fmt="o", color=col,
+                ms=4, label=f"{k}: slope {slope:.3f} ± {sd:.3f}")
+    ax.plot(SPPS, np.exp(icpt) * np.array(SPPS, float) ** slope, color=col, lw=0.8)
+rm0 = np.sqrt(curves["mirror (ours)"][0][0])
+ax.plot(SPPS, rm0 * np.array(SPPS, float) ** -0.5, "k--", lw=0.8, label="slope -1/2")
+ax.set_xscale("log"); ax.set_yscale("log")
+ax.set_xlabel("samples per pixel"); ax.set_ylabel("RMSE against the path reference")
+ax.legend(fontsize=8); plt.show()
+for k, (slope, sd, _) in fits.items():
+    print(f"{k:28s} slope {slope:+.4f} ± {sd:.4f}")
+"""),
+("md", r"""
+## 3. `envmapping` on a single mirror sphere
+
+One mirror sphere in the environment: its reflected rays escape, so looking `E(r)` up
+(environment mapping) is exact and `envmapping` must agree with `path` up to noise.
+"""),
+("code", r"""
+single = mirrorenv.load_scene({"type": "scene", "sensor": sensor([0, 0, 4], [0, 0, 0], 36),
+                               "env": {"type": "envmap", "filename": HDRI},
+                               "ball": {"type": "sphere", "bsdf": MIRROR}})
+em_integrator = mi.load_dict({"type": "envmapping"})
+SPP_EM = SPP_REF // 4
+em, em_sigma = noise_pair(*[render(single, em_integrator, SPP_EM, s) for s in (5, 6)])
+pt, pt_sigma = noise_pair(*[render(single, stock, SPP_EM, s) for s in (7, 8)])
+em_stats = cmp.compare_images(em, pt, em_sigma, pt_sigma)
+pt2 = noise_pair(*[render(single, stock, SPP_EM, s) for s in (11, 12)])
+em_null = cmp.compare_images(pt2[0], pt, pt2[1], pt_sigma)
+em_mean_diff = (em - pt).mean((0, 1))
+em_mean_se = np.sqrt((em_sigma ** 2 + pt_sigma ** 2).sum((0, 1))) / P
+print(cmp.summary(em_stats, "envmapping", "path"))
+print("mean difference per channel:", np.round(em_mean_diff, 5), "± (1 sigma)", np.round(em_mean_se, 5))
+print(f"null case, path vs path: {100 * em_null['frac_beyond_noise']:.2f} % of pixels beyond noise")
+"""),
+("md", r"""
+## Conclusions
+
+The tolerances:
+
+* the slope: the fitted slope of `mirror` must be within 4 standard errors of -1/2
+  (its standard error comes from the scatter of the squared errors, above), and that
+  standard error must be small (< 0.02) for the test to mean something. The reference
+  noise left after the subtraction is ~`sqrt(2 / (RES^2 SEEDS))` of `ref_var`, itself
+  `max(SPPS) / (2 SPP_REF)` = 6 % of the last point's MSE: far below its error bar;
+* the mean difference: within 4 standard errors per channel (a false alarm
+  probability of ~2e-4 for each of three channels);
+* the per-pixel rule (`mirrorenv.compare`, k = 4, here with 25 pooled samples per
+  channel) would flag ~0.15 % of the pixels of two renders of the same image if the
+  noise were the same over each 5 x 5 window; where it is not (glints of the sun) it
+  flags more. So the fraction is compared with the null case measured above (a second
+  `path` render against the reference): at most twice it, plus 0.5 % (about 20 pixels
+  at 64 x 64, the scatter of such a count).
+"""),
+("code", r"""
+slope, sd, _ = fits["mirror (ours)"]
+assert sd < 0.02 and abs(slope + 0.5) < 4 * sd, (slope, sd)
+# The stock path converges at the same rate; the truncated path does not (it converges
+# to another image: its error stops falling), so the test can tell.
+p_slope, p_sd, _ = fits["path (stock)"]
+assert abs(p_slope + 0.5) < 4 * p_sd
+c_slope, c_sd, _ = fits["path, max_depth 3 (control)"]
+assert c_slope > -0.5 + 10 * sd, c_slope
+# At high spp the two images agree: mean difference within Monte Carlo error, and
+# almost no pixel beyond noise.
+assert np.all(np.abs(mean_diff) < 4 * mean_se), (mean_diff, mean_se)
+assert stats["frac_beyond_noise"] < 2 * null_stats["frac_beyond_noise"] + 0.005
+# envmapping on one mirror sphere is the same image as path.
+assert np.all(np.abs(em_mean_diff) < 4 * em_mean_se)
+assert em_stats["frac_beyond_noise"] < 2 * em_null["frac_beyond_noise"] + 0.005
+print(f"mirror vs path: error slope {slope:.3f} ± {sd:.3f} (expected -0.5; the truncated control "
+      f"{c_slope:.3f}); mean difference {np.abs(mean_diff / level).max():.2%} of the image mean, "
+      f"{np.abs(mean_diff / mean_se).max():.1f} sigma at most; "
+      f"{100 * stats['frac_beyond_noise']:.2f} % of pixels beyond noise (path vs path: "
+      f"{100 * null_stats['frac_beyond_noise']:.2f} %)")
+print(f"envmapping vs path on a single mirror sphere: {np.abs(em_mean_diff / em_mean_se).max():.1f} sigma "
+      f"at most, {100 * em_stats['frac_beyond_noise']:.2f} % of pixels beyond noise (path vs path: "
+      f"{100 * em_null['frac_beyond_noise']:.2f} %)")
+print(f"time at 2 x {SPP_REF} spp, {RES}x{RES}: mirror {t_ours:.2f} s, path {t_stock:.2f} s")
 """),
 ]
 
@@ -1242,7 +1539,8 @@ def main() -> None:
     for name, cells in (("01_raytracing_vs_envmapping.ipynb", NB01),
                         ("02_cube_vs_sphere_maps.ipynb", NB02),
                         ("03_refraction.ipynb", NB03),
-                        ("04_vertex_vs_fragment.ipynb", NB04)):
+                        ("04_vertex_vs_fragment.ipynb", NB04),
+                        ("05_cross_check.ipynb", NB05)):
         path = HERE / name
         nbformat.write(notebook(cells), str(path))
         print(f"notebooks/{name}: {len(cells)} cells")

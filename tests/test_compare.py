@@ -83,9 +83,9 @@ def test04_noise_rule_is_calibrated():
 
     a, sa = cmp.noise_from_pair(*render_pair())
     b, sb = cmp.noise_from_pair(*render_pair())
-    # sigma^2 is unbiased for s^2 / 2: 27 pooled samples per pixel, 9216 pixels, so
-    # the mean ratio is 1 to ~1 % (the window also mixes slightly different s).
-    assert (sa ** 2 / (s[..., :1] ** 2 / 2)).mean() == pytest.approx(1.0, abs=0.05)
+    # sigma^2 is unbiased for s^2 / 2: 25 pooled samples per pixel and channel, 27648
+    # estimates, so the mean ratio is 1 to ~1 % (the window also mixes slightly different s).
+    assert (sa ** 2 / (s ** 2 / 2)).mean() == pytest.approx(1.0, abs=0.05)
     # Same expectation: only the Student-t tail beyond k = 4 (~0.15 %) differs.
     same = cmp.compare_images(a, b, sa, sb)
     assert same["frac_beyond_noise"] < 0.01

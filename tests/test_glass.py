@@ -161,3 +161,35 @@ def test09_stochastic_choice_keeps_fresnel_derivative(variant_llvm_ad_rgb):
     (wr, gr), (wt, gt) = out[+mi.BSDFFlags.DeltaReflection], out[+mi.BSDFFlags.DeltaTransmission]
     assert wr == pytest.approx(1.0) and wt == pytest.approx(1.0)
     assert F * gr + (1 - F) * gt == pytest.approx(0.0, abs=1e-5) and gr > 0
+
+
+def test10_optics_reflect_refract(variant_llvm_ad_rgb):
+    # mirrorenv.optics, which glass and both integrators use: Snell's law
+    # sin_t = sin_i / eta on both sides of the interface, the transmitted direction on
+    # the far side and coplanar with d and n, total internal reflection exactly where
+    # sin_i > 1 / eta from inside, and reflect(d, n) = d - 2 (n.d) n.
+    import drjit as dr
+    import mitsuba as mi
+    from mirrorenv.optics import reflect, refract
+    rng = np.random.default_rng(0)
+    n_np = rng.normal(size=(200, 3))
+    n_np /= np.linalg.norm(n_np, axis=1, keepdims=True)
+    d_np = rng.normal(size=(200, 3))
+    d_np /= np.linalg.norm(d_np, axis=1, keepdims=True)
+    V = lambda a: mi.Vector3f(*[mi.Float(a[:, i].astype(np.float32)) for i in range(3)])
+    d, n = V(d_np), V(n_np)
+    eta = 1.5
+    t, F, ok = refract(d, n, eta)
+    t, F, ok = np.array(t).T, np.array(F), np.array(ok)
+    cos_i = -(d_np * n_np).sum(1)
+    sin_i = np.sqrt(np.maximum(0, 1 - cos_i ** 2))
+    rel = np.where(cos_i > 0, 1 / eta, eta)               # eta_i / eta_t along travel
+    assert np.array_equal(ok, rel * sin_i < 1)
+    cos_t = (t * n_np).sum(1)
+    sin_t = np.sqrt(np.maximum(0, 1 - cos_t ** 2))
+    assert np.allclose(sin_t[ok], (rel * sin_i)[ok], atol=1e-5)
+    assert np.all(np.sign(cos_t[ok]) == -np.sign(cos_i[ok]))      # far side
+    assert np.allclose(np.einsum("ij,ij->i", np.cross(d_np, n_np), t)[ok], 0, atol=1e-5)
+    assert np.all(F[~ok] == 1) and np.all((F >= 0) & (F <= 1))
+    r = np.array(reflect(d, n)).T
+    assert np.allclose(r, d_np - 2 * (d_np * n_np).sum(1, keepdims=True) * n_np, atol=1e-6)

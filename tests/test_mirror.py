@@ -383,8 +383,41 @@ def test13_grad_glass_eta_through_render(variant_llvm_ad_rgb):
     assert abs(out[0]) > 0 and out[0] == pytest.approx(out[1], rel=1e-3)
 
 
+@pytest.mark.parametrize("integrator", ["mirror", "envmapping"])
+def test14_forward_equals_reverse_with_several_emitters(variant_llvm_ad_rgb, integrator):
+    # Environment + a point light + a diffuse floor (local shading reads the texels
+    # through emitter sampling): forward and reverse mode, same gradient seed, must give
+    # the same derivative of the image sum for a texel (mirror's forward pass then runs
+    # its loop in evaluated mode, see MirrorIntegrator.sample).
+    import drjit as dr
+    import mitsuba as mi
+    shapes = {"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR), "floor": _plane(),
+              "light": {"type": "point", "position": [0, 3, 2]}}
+    index = _visible_texel(_scene(shapes, res=16, integrator=integrator), spp=4)
+    out = []
+    for mode in ("reverse", "forward"):
+        scene = _scene(shapes, res=16, integrator=integrator)
+        params = mi.traverse(scene)
+        value = mi.TensorXf(params["env.data"])
+        dr.enable_grad(value)
+        params["env.data"] = value
+        params.update()
+        img = mi.render(scene, params, spp=4, seed=8, seed_grad=7)
+        if mode == "reverse":
+            dr.backward(dr.sum(img, axis=None))
+            out.append(float(np.array(dr.grad(value))[index]))
+        else:
+            one_hot = np.zeros(value.shape, np.float32)
+            one_hot[index] = 1
+            dr.set_grad(value, mi.TensorXf(one_hot))
+            dr.enqueue(dr.ADMode.Forward, value)
+            dr.traverse(dr.ADMode.Forward)
+            out.append(float(np.array(dr.grad(img), dtype=np.float64).sum()))
+    assert abs(out[0]) > 0 and out[0] == pytest.approx(out[1], rel=1e-3)
+
+
 @pytest.mark.parametrize("emitter", ["cubemap", "spheremap"])
-def test14_grad_project_environments(variant_llvm_ad_rgb, emitter):
+def test15_grad_project_environments(variant_llvm_ad_rgb, emitter):
     # Same linearity argument as test10 for the project's cube and sphere maps.
     import mirrorenv
     try:
@@ -402,12 +435,15 @@ def test14_grad_project_environments(variant_llvm_ad_rgb, emitter):
         assert abs(ad) > 0 and ad == pytest.approx(fd, rel=1e-3), mode
 
 
-def test15_finite_at_grazing_angles_and_edges(variant_llvm_ad_rgb):
-    # Rays grazing a sphere, exactly along a cube's edges and faces, and through a mesh
-    # with zero-area triangles: every radiance value must be finite.
+def test16_finite_at_grazing_angles_and_edges(variant_llvm_ad_rgb):
+    # Rays grazing a sphere, exactly along a cube's edges and faces, and through a mirror
+    # mesh with zero-area triangles (also with envmapping's per-vertex lookup, which
+    # needs the triangle's normal and barycentrics): every radiance value is finite.
     import mitsuba as mi
     from mirrorenv.tracing import trace
-    mesh = mi.Mesh("degenerate", 5, 3)
+    mesh_props = mi.Properties()
+    mesh_props["bsdf"] = mi.load_dict(MIRROR)
+    mesh = mi.Mesh("degenerate", 5, 3, mesh_props)
     params = mi.traverse(mesh)
     params["vertex_positions"] = mi.Float([0, 0, 0, 1, 0, 0, 0, 1, 0, 1, 0, 0, 2, 0, 0])
     params["faces"] = mi.UInt32([0, 1, 2, 0, 0, 0, 0, 1, 3])   # one good, two degenerate
@@ -425,6 +461,7 @@ def test15_finite_at_grazing_angles_and_edges(variant_llvm_ad_rgb):
         np.stack([np.full(n, 3.0) + t, np.full(n, 1.0), np.full(n, 5.0)], 1),   # grazing the ball
         np.stack([t * 0.5 + 0.5, np.full(n, 0.0), np.full(n, 5.0)], 1)])        # mesh edge y = 0
     directions = np.tile([[0.0, 0.0, -1.0]], (len(origins), 1))
-    for integrator in ("mirror", "envmapping"):
-        L, bounces = trace(scene, origins, directions, integrator=integrator, spp=4)
-        assert np.all(np.isfinite(L)), integrator
+    for integrator, props in (("mirror", {}), ("envmapping", {}),
+                              ("envmapping", {"lookup": "vertex"})):
+        L, bounces = trace(scene, origins, directions, integrator=integrator, spp=4, **props)
+        assert np.all(np.isfinite(L)), (integrator, props)

@@ -43,8 +43,20 @@ environment the reflected ray can never hit the object again, so this equals
 ``mirror``; with other objects nearby it differs wherever the reflected ray would hit
 them (the environment-at-infinity assumption breaks).
 
+With ``lookup="vertex"`` only the delta lobes are computed per vertex (the vertex's
+position and normal, the direction from the camera to it, the BSDF's weights there);
+local shading of smooth lobes stays per fragment. Degenerate (zero-area) triangles and
+missing vertex normals fall back to the face or shading normal, never to NaN.
+
 A scene without an environment emitter is an error (there is nothing to look up).
 Differentiable like ``mirror`` (``mi.ad.common.ADIntegrator``; there is no loop).
+
+Performance: the kernel is specialized on the scene at trace time (masked-off code
+still costs its arithmetic): direct lighting only if some BSDF has a smooth lobe, the
+transmitted lookup only if some BSDF transmits, area emitters only if present; the
+background and the reflected direction share one environment lookup (a lane needs one
+of them). On a mirror-teapot-and-glass scene the shader costs ~1.05x the bare primary
+ray casting of the same rays (``bench/bench_integrators.py``).
 
 .. tabs::
 
@@ -66,7 +78,7 @@ import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.errors import MirrorenvError
-from mirrorenv.optics import direct_lighting, prepare_environment
+from mirrorenv.optics import direct_lighting, prepare_environment, scene_bsdf_flags
 
 LOOKUPS = ("fragment", "vertex")
 
@@ -87,19 +99,31 @@ def _env_radiance(env, d_world, active):
     return env.eval(si, active)
 
 
-def _delta_environment(env, bsdf, si, active):
-    """``sum over delta lobes of weight * E(direction)`` at ``si`` (``mi.Color3f``):
-    reflection weighted by its Fresnel-times-reflectance weight, transmission by
-    ``(1 - F) T`` (importance mode: no radiance compression, see the docstring)."""
-    L = mi.Color3f(0.0)
+def _delta_lobes(bsdf, si, active, scene_flags=None):
+    """The delta lobes at ``si`` as ``[(weight, d_world, ok), ...]`` (reflection first,
+    then transmission/null): the Fresnel-times-reflectance weight of the reflected
+    direction, and ``(1 - F) T`` of the transmitted one (importance mode: no radiance
+    compression, see the module docstring). Lobes no BSDF of the scene has
+    (``scene_flags``) are left out."""
+    out = []
     lobes = ((mi.TransportMode.Radiance, mi.BSDFFlags.DeltaReflection),
              (mi.TransportMode.Importance, mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null))
     for transport, lobe in lobes:
+        if scene_flags is not None and not scene_flags & int(lobe):
+            continue
         ctx = mi.BSDFContext(transport, +lobe)
         # One lobe enabled: dielectric/conductor/plastic sample it deterministically.
         bs, weight = bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5), active)
         ok = active & (bs.pdf > 0.0) & ((bs.sampled_type & mi.UInt32(+lobe)) != 0)
-        L += dr.select(ok, weight * _env_radiance(env, si.to_world(bs.wo), ok), 0.0)
+        out.append((weight, si.to_world(bs.wo), ok))
+    return out
+
+
+def _delta_environment(env, bsdf, si, active, scene_flags=None):
+    """``sum over delta lobes of weight * E(direction)`` at ``si`` (``mi.Color3f``)."""
+    L = mi.Color3f(0.0)
+    for weight, d, ok in _delta_lobes(bsdf, si, active, scene_flags):
+        L += dr.select(ok, weight * _env_radiance(env, d, ok), 0.0)
     return L
 
 
@@ -154,31 +178,51 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
             raise MirrorenvError("scene: envmapping needs an environment emitter "
                                  "(envmap, constant, cubemap or spheremap); the scene has none")
         active = mi.Bool(active)
+        # Stages no BSDF of the scene needs are left out (masked code still runs).
+        scene_flags = scene_bsdf_flags(scene)
+        area_emitters = any(shape.is_emitter() for shape in scene.shapes())
 
         # ------------------------------ Primary hit ------------------------------
-        si = scene.ray_intersect(mi.Ray3f(ray), mi.RayFlags.All, True, active)
+        ray = mi.Ray3f(ray)
+        si = scene.ray_intersect(ray, mi.RayFlags.All, True, active)
         valid = active & si.is_valid()
-        if not self.hide_emitters:
-            L = si.emitter(scene, active).eval(si, active)
-        else:
-            L = mi.Color3f(0.0)
+        background = active & ~si.is_valid() & (not self.hide_emitters)
+        L = mi.Color3f(0.0)
+        if area_emitters and not self.hide_emitters:
+            L += si.emitter(scene, valid).eval(si, valid)
 
         bsdf = si.bsdf()
-        flags = bsdf.flags()
 
         # ---------------- Smooth lobes: local direct lighting --------------------
-        smooth = valid & mi.has_flag(flags, mi.BSDFFlags.Smooth)
-        L += direct_lighting(scene, sampler, si, bsdf, smooth, occlusion=self.shadows)
+        if scene_flags & int(mi.BSDFFlags.Smooth):
+            smooth = valid & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+            L += direct_lighting(scene, sampler, si, bsdf, smooth, occlusion=self.shadows)
 
         # -------------- Delta lobes: environment lookups, no rays ----------------
-        delta = valid & mi.has_flag(flags, mi.BSDFFlags.Delta)
-        if self.lookup == "fragment":
-            L += _delta_environment(env, bsdf, si, delta)
+        has_delta = bool(scene_flags & int(mi.BSDFFlags.Delta))
+        if self.lookup == "vertex" and has_delta:
+            delta = valid & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Delta)
+            L += env.eval(si, background)
+            L += self._vertex_lookup(env, bsdf, si, ray, delta, scene_flags)
         else:
-            L += self._vertex_lookup(env, bsdf, si, ray, delta)
+            # One environment lookup serves the background and the reflected ray (a
+            # lane needs one of them), a second the transmitted ray if any BSDF has it.
+            # (A BSDF without delta lobes returns invalid samples in these contexts.)
+            lobes = _delta_lobes(bsdf, si, valid, scene_flags) if has_delta else []
+            delta = mi.Bool(False)
+            for _, _, ok in lobes:
+                delta |= ok
+            w_1, d_1, ok_1 = mi.Color3f(1.0), ray.d, background
+            if lobes and scene_flags & int(mi.BSDFFlags.DeltaReflection):
+                w_r, d_r, ok_r = lobes.pop(0)
+                w_1, d_1, ok_1 = (dr.select(ok_r, w_r, w_1), dr.select(ok_r, d_r, d_1),
+                                  ok_1 | ok_r)
+            L += dr.select(ok_1, w_1 * _env_radiance(env, d_1, ok_1), 0.0)
+            for weight, d, ok in lobes:
+                L += dr.select(ok, weight * _env_radiance(env, d, ok), 0.0)
         return L, valid, dr.select(delta, mi.UInt32(1), mi.UInt32(0))
 
-    def _vertex_lookup(self, env, bsdf, si, ray, active):
+    def _vertex_lookup(self, env, bsdf, si, ray, active, scene_flags):
         """Gouraud-style environment mapping: the delta colour computed at each vertex
         of the hit triangle (that vertex's position, normal and direction from the
         camera), interpolated with the hit's barycentrics. Non-mesh shapes: fragment."""
@@ -201,8 +245,8 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
             si_k.p = p[k]
             si_k.sh_frame = mi.Frame3f(n_k)
             si_k.wi = si_k.to_local(-d_k)
-            L_vertex += b[k] * _delta_environment(env, bsdf, si_k, is_mesh)
-        L_fragment = _delta_environment(env, bsdf, si, active & ~is_mesh)
+            L_vertex += b[k] * _delta_environment(env, bsdf, si_k, is_mesh, scene_flags)
+        L_fragment = _delta_environment(env, bsdf, si, active & ~is_mesh, scene_flags)
         return dr.select(is_mesh, L_vertex, L_fragment)
 
 

@@ -38,20 +38,37 @@ delta lobes of a smooth dielectric (reflection and refraction) one is *chosen
 stochastically* with the Fresnel reflectance as probability (the sample weight is
 ``F / F``), as in stock ``path``: splitting both would need a tree of rays (2^depth) and
 a stack per lane, while the wavefront here carries one ray per lane. The noise this adds
-is measured by ``bench/bench_integrators.py`` (``fresnel choice noise``).
+is measured by ``bench/bench_integrators.py`` (``fresnel choice noise``: on fixed rays
+through a glass ball, where the choice is the only randomness, one sample has a relative
+standard deviation of ~0.28 (median over the rays), i.e. ~800 samples for 1% error;
+splitting would remove it at up to 2^max_depth rays per camera ray).
 
-Counted light paths, in Heckbert's notation: ``E S* L`` (emitters seen directly or
-through mirrors/dielectrics) and ``E S* (D|G) L`` (direct lighting at the first
-non-delta surface after a chain of delta bounces). Hence in a scene of only mirrors and
-dielectrics it equals stock ``path`` (same paths), and in a scene without delta BSDFs it
-equals stock ``direct``.
+Counted light paths, in Heckbert's notation with ``S`` any delta lobe (also the delta
+lobe of a mixed BSDF): ``E S* L`` (emitters seen directly or through mirrors and
+dielectrics) and ``E S* (D|G) L`` (direct lighting at every smooth vertex reached by a
+chain of delta bounces). Hence in a scene of only mirrors and dielectrics it equals
+stock ``path`` (same paths), and in a scene without delta BSDFs it equals stock
+``direct``.
 
 Differentiable: the integrator derives from ``mi.ad.common.ADIntegrator`` and runs its
-loop as one symbolic ``dr.while_loop`` (bounded by ``max_depth + 1`` iterations) that
-Dr.Jit differentiates in forward and reverse mode: gradients reach environment texels,
-BSDF parameters (``specular_reflectance`` of a conductor, ``eta`` of ``glass``, which
-moves the refracted rays) and emitters. Visibility discontinuities (silhouettes) are not
-handled, as in ``prb``.
+loop as one symbolic ``dr.while_loop`` with ``max_iterations = max_depth + 1`` (the
+exact bound: Dr.Jit's reverse mode needs a hint that bounds the loop); masks in the loop
+state are ``UInt32``. Gradients reach environment texels (``envmap``, ``cubemap``,
+``spheremap`` ``data``), BSDF parameters (``specular_reflectance`` of a conductor,
+``eta`` of ``glass``, which moves the refracted rays) and emitters. Visibility
+discontinuities (silhouettes) are not handled, as in ``prb``. Forward mode in a scene
+with an environment *and* other emitters runs the loop in evaluated mode (Dr.Jit 1.5
+would not forward-propagate texel derivatives read through the virtual call of
+emitter sampling inside a symbolic loop); it is correct but uses ~10x the memory.
+
+Performance (the kernel is specialized on the scene at trace time, because masked-off
+code in a Dr.Jit kernel still costs its arithmetic): direct lighting is left out when no
+BSDF of the scene has a smooth lobe, the loop is one iteration when none has a delta
+lobe, area emitters are evaluated only if the scene has some, and in primal renders the
+environment is read once after the loop for the rays that escaped. The loop state is
+the sampler, the ray, the throughput, the radiance, the depth and one ``UInt32`` state
+(1 tracing, 0 done, 2 escaped). :func:`mirrorenv.tracing.trace` traces arbitrary ray
+batches with it.
 
 .. tabs::
 
@@ -105,10 +122,13 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         return f"MirrorIntegrator[max_depth={self.max_depth}, hide_emitters={self.hide_emitters}]"
 
     def sample(self, mode, scene, sampler, ray, δL=None, state_in=None, active=True, **kwargs):
-        # Forward-mode AD runs the loop in evaluated mode: in symbolic mode Dr.Jit 1.5
-        # refused to forward-propagate environment-texel derivatives read by the local
-        # shading ("... edge ... lies outside of the current dr.isolate_grad() scope").
-        loop_mode = "evaluated" if mode == dr.ADMode.Forward else "symbolic"
+        # Forward-mode AD with an environment *and* other emitters runs the loop in
+        # evaluated mode (more memory): in symbolic mode Dr.Jit 1.5 refused to
+        # forward-propagate environment-texel derivatives read through the virtual call
+        # of scene.eval_emitter_direction ("... edge ... lies outside of the current
+        # dr.isolate_grad() scope"). With the environment alone it is called directly.
+        mixed_lights = scene.environment() is not None and len(scene.emitters()) > 1
+        loop_mode = "evaluated" if mode == dr.ADMode.Forward and mixed_lights else "symbolic"
         L, valid, _ = self.trace(scene, sampler, ray, active, loop_mode,
                                  primal=mode == dr.ADMode.Primal)
         return L, valid, [], None
