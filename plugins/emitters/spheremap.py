@@ -78,74 +78,13 @@ assumed.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from mirrorenv import mapping
+from mirrorenv import envemitter, mapping
 from mirrorenv.convert import check_env
 from mirrorenv.errors import MirrorenvError
-
-#: Bounding sphere assumed before :meth:`SphereMapEmitter.set_scene_bounds` is called.
-FALLBACK_RADIUS = 1e5
-
-
-def _resolve(filename: str) -> str:
-    """``filename`` looked up like stock plugins' files: through Mitsuba's file
-    resolver, whose first search path is the XML file's folder while a scene is
-    parsed. Six-file patterns (``{face}``, ``*``) resolve by their folder. Returns the
-    name unchanged when nothing matches (the reader then reports it missing)."""
-    p = Path(filename)
-    if p.is_absolute():
-        return filename
-    fr = mi.file_resolver()
-    for i in range(len(fr)):
-        cand = Path(str(fr[i])) / p
-        if "{face}" in cand.name or "*" in cand.name:
-            if cand.parent.is_dir() and any(cand.parent.glob(cand.name.replace("{face}", "*"))):
-                return str(cand)
-        elif cand.is_file():
-            return str(cand)
-    return filename
-
-
-def _read_scale(value, param="scale"):
-    try:
-        s = float(value)
-    except (TypeError, ValueError):
-        raise MirrorenvError(f"{param}: must be a number, got {value!r}") from None
-    if not np.isfinite(s) or s <= 0:
-        raise MirrorenvError(f"{param}: must be positive and finite, got {s:g}")
-    return s
-
-
-def _tensor_array(value, param):
-    """A tensor or bitmap given as a property, as float32 NumPy (channels last)."""
-    if isinstance(value, mi.Bitmap):
-        return np.array(value.convert(component_format=mi.Struct.Type.Float32,
-                                      srgb_gamma=False), dtype=np.float32)
-    if isinstance(value, dr.ArrayBase) and dr.is_tensor_v(value):
-        return np.array(dr.detach(value), dtype=np.float32)
-    raise MirrorenvError(f"{param}: expected an mi.TensorXf or mi.Bitmap, "
-                         f"got {type(value).__name__}")
-
-
-def _check_rotation(transform, param="to_world"):
-    """Environment maps turn with the world but have no position or size: only a
-    rotation keeps the map's solid angles (and so its pdf) intact."""
-    m = np.array(transform.matrix, dtype=np.float64).reshape(4, 4)[:3, :3]
-    if not np.allclose(m @ m.T, np.eye(3), atol=1e-4) or np.linalg.det(m) < 0:
-        raise MirrorenvError(f"{param}: must be a rotation (orthonormal, determinant +1); "
-                             f"got the linear part {np.round(m, 4).tolist()}")
-
-
-def _as_rgb(a):
-    """(..., C) with C in {1, 3, 4} -> (..., 3): grey broadcast, alpha dropped."""
-    if a.shape[-1] == 1:
-        return np.repeat(a, 3, axis=-1)
-    return np.ascontiguousarray(a[..., :3])
 
 
 class SphereMapEmitter(mi.Emitter):
@@ -161,18 +100,18 @@ class SphereMapEmitter(mi.Emitter):
             raise MirrorenvError("spheremap: give exactly one of 'filename' or 'data'")
         if has_file:
             from mirrorenv import cubeio
-            img = cubeio.read_sphere_map(_resolve(props.get("filename")), param="filename")
+            img = cubeio.read_sphere_map(envemitter.resolve_filename(props.get("filename")), param="filename")
             param = f"filename '{props.get('filename')}'"
         else:
-            img = _tensor_array(props.get("data"), "data")
+            img = envemitter.tensor_array(props.get("data"), "data")
             param = "data"
-        img = _as_rgb(check_env(img, "sphere", param))
+        img = envemitter.as_rgb(check_env(img, "sphere", param))
         self.orientation = mapping.check_sphere_orientation(props.get("orientation", "opengl"))
         self.data = mi.TensorXf(img)
-        self.scale = mi.Float(_read_scale(props.get("scale", 1.0)))
+        self.scale = mi.Float(envemitter.read_scale(props.get("scale", 1.0)))
         self.to_world = self.world_transform()
         self._center = mi.ScalarPoint3f(0.0)
-        self._radius = FALLBACK_RADIUS
+        self._radius = envemitter.FALLBACK_RADIUS
         self._bounds_set = False
         self._rebuild()
 
@@ -185,9 +124,9 @@ class SphereMapEmitter(mi.Emitter):
         if len(shape) != 3 or shape[0] != shape[1] or shape[2] != 3 or shape[0] == 0:
             raise MirrorenvError(f"data: a sphere map must have shape (N, N, 3), got {shape}")
         check_env(np.array(dr.detach(self.data)), "sphere", "data", channels=(3,))
-        _read_scale(dr.slice(self.scale) if dr.width(self.scale) == 1 else float("nan"))
+        envemitter.read_scale(dr.slice(self.scale) if dr.width(self.scale) == 1 else float("nan"))
         n = self.n = shape[0]
-        _check_rotation(self.to_world)
+        envemitter.check_rotation(self.to_world)
         self._to_local = self.to_world.inverse()
         with dr.suspend_grad():
             cell = dr.arange(mi.UInt32, n * n)
@@ -211,16 +150,7 @@ class SphereMapEmitter(mi.Emitter):
         """Tell the emitter the scene's extent (``mi.Scene``, ``ScalarBoundingBox3f``
         or ``ScalarBoundingSphere3f``), as Mitsuba's ``set_scene`` does for C++
         emitters: shadow rays end and ``sample_ray`` starts outside this sphere."""
-        if isinstance(bounds, mi.Scene):
-            bounds = bounds.bbox()
-        if hasattr(bounds, "bounding_sphere"):
-            bounds = bounds.bounding_sphere() if bounds.valid() else None
-        if bounds is None:
-            center, radius = mi.ScalarPoint3f(0.0), 1.0
-        else:
-            center, radius = mi.ScalarPoint3f(bounds.center), float(bounds.radius)
-        self._center = center
-        self._radius = max(float(dr.epsilon(mi.Float)) * 1e3, radius * (1 + 1e-4))
+        self._center, self._radius = envemitter.bounding_sphere(bounds)
         self._bounds_set = True
 
     def traverse(self, callback):
@@ -277,34 +207,13 @@ class SphereMapEmitter(mi.Emitter):
 
     def sample_direction(self, it, sample, active=True):
         d, value, pdf, active, st = self._sample_world(sample, active)
-        radius = dr.maximum(self._radius, dr.norm(it.p - self._center))
-        dist = 2.0 * radius
-        ds = dr.zeros(mi.DirectionSample3f)
-        ds.p = dr.fma(d, dist, it.p)
-        ds.n = -d
-        ds.uv = st
-        ds.time = it.time
-        ds.pdf = pdf
-        ds.delta = False
-        ds.emitter = mi.EmitterPtr(self)
-        ds.d = d
-        ds.dist = dist
-        return ds, dr.select(active, value / dr.maximum(pdf, 1e-30), 0.0)
+        return envemitter.direction_sample(self, it, d, value, pdf, st, active)
 
     def pdf_direction(self, it, ds, active=True):
         return self._pdf_world(ds.d, active)
 
     def sample_ray(self, time, sample1, sample2, sample3, active=True):
-        # Direction from the cell distribution (sample3); origin uniform on the disk
-        # of the bounding sphere's radius facing it (sample2), as stock envmap does.
-        d, value, pdf, active, _ = self._sample_world(sample3, active)
-        offset = mi.warp.square_to_uniform_disk_concentric(sample2)
-        d_in = -d
-        frame = mi.Frame3f(d_in)
-        origin = self._center + (frame.to_world(mi.Vector3f(offset.x, offset.y, 0.0)) - d_in) * self._radius
-        area = dr.pi * self._radius * self._radius
-        weight = dr.select(active, value * area / dr.maximum(pdf, 1e-30), 0.0)
-        return mi.Ray3f(origin, d_in, time, dr.zeros(mi.Color0f)), weight
+        return envemitter.sample_ray(self, time, sample2, sample3, active)
 
     def sample_wavelengths(self, si, sample, active=True):
         # RGB: no wavelengths; the weight is the radiance arriving along -si.wi.
