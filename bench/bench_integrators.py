@@ -316,7 +316,7 @@ print(json.dumps(dr.detail.malloc_watermark(backend) / 2**20))
 def bench_memory():
     # Dr.Jit's allocation watermark (peak bytes allocated by the JIT backend, scene data
     # included: the "scene" row is the loaded scene alone), each case in a fresh process.
-    res, spp = (64, 2) if QUICK else (256, 16)
+    res, spp = (64, 2) if QUICK else (512, 32)
     rows = {}
     cases = [("-", "scene")] + [(i, m) for i in ("mirror", "envmapping", "prb")
                                 for m in ("primal", "backward", "forward")] + [("path", "primal")]

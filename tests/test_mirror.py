@@ -104,8 +104,9 @@ def test04_equals_path_mirrors_and_glass(variant_llvm_ad_rgb):
     # Light paths: with only delta BSDFs (mirror, glass) in an environment, stock path
     # counts E S* L_env (its emitter sampling is skipped at delta vertices), mirror
     # counts the same E S* L_env: both pick reflection or refraction at the glass with
-    # probability F and weight 1, so they estimate the same expectation. max_depth 64
-    # for both: the paths cut off deeper carry (mean F of glass)^64 ~ 0 energy.
+    # probability F and weight 1, so they estimate the same expectation. They also cut
+    # the same paths: mirror's max_depth 64 counts delta bounces, path's 65 counts
+    # segments (64 bounces + the escaping one); path's Russian roulette is unbiased.
     scene = _scene({"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR),
                     "g": _sphere((0.7, 0.6, 0), 0.6, GLASS),
                     "g2": _sphere((0.0, 1.4, -1.0), 0.4, GLASS)})

@@ -203,7 +203,8 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
         if self.lookup == "vertex" and has_delta:
             delta = valid & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Delta)
             L += env.eval(si, background)
-            L += self._vertex_lookup(env, bsdf, si, ray, delta, scene_flags)
+            meshes = [m for m in scene.shapes() if m.is_mesh()]
+            L += self._vertex_lookup(env, bsdf, si, ray, delta, scene_flags, meshes)
         else:
             # One environment lookup serves the background and the reflected ray (a
             # lane needs one of them), a second the transmitted ray if any BSDF has it.
@@ -222,22 +223,29 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
                 L += dr.select(ok, weight * _env_radiance(env, d, ok), 0.0)
         return L, valid, dr.select(delta, mi.UInt32(1), mi.UInt32(0))
 
-    def _vertex_lookup(self, env, bsdf, si, ray, active, scene_flags):
+    def _vertex_lookup(self, env, bsdf, si, ray, active, scene_flags, scene_meshes):
         """Gouraud-style environment mapping: the delta colour computed at each vertex
         of the hit triangle (that vertex's position, normal and direction from the
         camera), interpolated with the hit's barycentrics. Non-mesh shapes: fragment."""
         is_mesh = active & si.shape.is_mesh()
         mesh = mi.MeshPtr(si.shape)
         face = mesh.face_indices(si.prim_index, is_mesh)
-        has_vn = mesh.has_vertex_normals()
         p = [mesh.vertex_position(face[k], is_mesh) for k in range(3)]
+        # Vertex normals are read from each mesh's own buffer (host-side loop): the
+        # virtual vertex_normal() would gather from the empty buffer of a mesh that has
+        # none. Meshes without vertex normals use the face normal.
+        with_normals = [m for m in scene_meshes if m.has_vertex_normals()]
         face_n = dr.normalize(dr.cross(p[1] - p[0], p[2] - p[0]))
         # Orient the face normal like the shading frame (the winding may be either way).
         face_n = dr.select(dr.dot(face_n, si.n) < 0.0, -face_n, face_n)
         b = _barycentrics(si.p, *p)
         L_vertex = mi.Color3f(0.0)
         for k in range(3):
-            n_k = dr.select(has_vn, dr.normalize(mesh.vertex_normal(face[k], is_mesh)), face_n)
+            n_k = face_n
+            for m in with_normals:
+                sel = is_mesh & (si.shape == mi.ShapePtr(m))
+                n_m = dr.gather(mi.Vector3f, m.vertex_normals_buffer(), face[k], sel)
+                n_k = dr.select(sel, dr.normalize(n_m), n_k)
             n_k = dr.select(dr.all(dr.isfinite(n_k)), n_k, si.sh_frame.n)
             d_k = dr.normalize(p[k] - ray.o)              # camera -> vertex
             d_k = dr.select(dr.all(dr.isfinite(d_k)), d_k, ray.d)
