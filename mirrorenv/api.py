@@ -90,8 +90,21 @@ def _load(fn, what: str):
     except MirrorenvError:
         raise
     except Exception as e:
+        _reraise_input_error(e)
         msg = " ".join(str(e).split())
         raise MirrorenvError(f"{what}: {msg}") from None
+
+
+def _reraise_input_error(e: BaseException) -> None:
+    """Mitsuba and Dr.Jit wrap exceptions raised inside plugins (``drjit.custom(...):
+    error ...``); re-raise the plugin's own :class:`MirrorenvError`, if that is the
+    cause, so that the user sees its message naming the parameter."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if isinstance(e, MirrorenvError):
+            raise e from None
+        e = e.__cause__ or e.__context__
 
 
 def make_integrator(type_name: str, **props):
@@ -149,7 +162,23 @@ def render(scene, *, spp: int | None = None, seed: int = 0, integrator=None,
     spp = int(spp)
 
     t0 = time.perf_counter()
-    passes = _passes(spp, w * h, params is not None)
+    try:
+        image = _render_passes(scene, integrator, sensor, spp, seed, params, w * h, progress)
+    except MirrorenvError:
+        raise
+    except Exception as e:
+        _reraise_input_error(e)
+        raise
+    dr.sync_thread()
+    if stats is not None:
+        stats.append(RenderStats((w, h), spp, time.perf_counter() - t0))
+    return np.array(image) if numpy else image
+
+
+def _render_passes(scene, integrator, sensor, spp, seed, params, pixels, progress):
+    import drjit as dr
+    import mitsuba as mi
+    passes = _passes(spp, pixels, params is not None)
     if passes == 1:
         image = mi.render(scene, params=params, integrator=integrator, sensor=sensor,
                           spp=spp, seed=seed)
@@ -165,10 +194,7 @@ def render(scene, *, spp: int | None = None, seed: int = 0, integrator=None,
                 image = img * (n / spp) if image is None else image + img * (n / spp)
                 dr.eval(image)
                 bar.update(n)
-    dr.sync_thread()
-    if stats is not None:
-        stats.append(RenderStats((w, h), spp, time.perf_counter() - t0))
-    return np.array(image) if numpy else image
+    return image
 
 
 def _passes(spp: int, pixels: int, differentiable: bool) -> int:

@@ -81,3 +81,22 @@ def test06_console_script(tmp_path):
     exe = Path(sys.executable).parent / "mirrorenv"
     res = subprocess.run([str(exe), "--version"], capture_output=True, text=True)
     assert res.returncode == 0 and res.stdout.startswith("mirrorenv 0.")
+
+
+def test07_plugin_errors_reach_the_user(cli, tmp_path):
+    # An error raised inside a plugin during mi.render (here: envmapping without an
+    # environment) comes wrapped by Dr.Jit; the CLI must print the plugin's own message.
+    scene = tmp_path / "noenv.xml"
+    scene.write_text("""<scene version="3.0.0">
+        <integrator type="envmapping"/>
+        <sensor type="perspective"><film type="hdrfilm"><integer name="width" value="4"/>
+        <integer name="height" value="4"/></film></sensor>
+        <shape type="sphere"><bsdf type="conductor"/></shape>
+    </scene>""")
+    out = tmp_path / "x.exr"
+    res = cli("render", scene, "-o", out)
+    assert res.returncode == 1
+    assert res.stderr.strip().splitlines()[-1] == (
+        "mirrorenv render: error: scene: envmapping needs an environment emitter "
+        "(envmap, constant, cubemap or spheremap); the scene has none")
+    assert not out.exists()

@@ -104,6 +104,38 @@ def test04_single_convex_mirror_equals_mirror(variant_llvm_ad_rgb, env):
     assert a.max() > 0 and np.allclose(a, b, rtol=1e-5, atol=1e-6)
 
 
+def test04b_single_convex_blend_equals_mirror(variant_llvm_ad_rgb):
+    # Blinn and Newell's teapot material: a blendbsdf of diffuse and mirror. Both
+    # integrators shade the diffuse part with the same direct-lighting code and pick
+    # the blend's component with the same sample, so on a single convex object (the
+    # mirror ray always escapes) they agree up to float rounding; and the mirror part
+    # must be present, with about its weight of the pure mirror's radiance.
+    import mitsuba as mi
+    w = 0.35
+    blend = {"type": "blendbsdf", "weight": w,
+             "bsdf_0": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.5}},
+             "bsdf_1": MIRROR}
+    scene = _scene({"m": _sphere((0, 0.5, 0), 0.8, blend)})
+    a = np.array(mi.render(scene, spp=64, seed=5))
+    b = np.array(mi.render(scene, integrator=mi.load_dict({"type": "mirror"}), spp=64, seed=5))
+    assert a.max() > 0 and np.allclose(a, b, rtol=1e-4, atol=1e-5)
+    # Without the mirror component the sphere is darker by the mirror's share: compare
+    # the mean over the sphere's pixels with a blend whose mirror part is black.
+    black = dict(blend, bsdf_1={"type": "conductor", "material": "none",
+                                "specular_reflectance": {"type": "rgb", "value": 0.0}})
+    c = np.array(mi.render(_scene({"m": _sphere((0, 0.5, 0), 0.8, black)}), spp=64, seed=5))
+    m = np.array(mi.render(_scene({"m": _sphere((0, 0.5, 0), 0.8, MIRROR)}), spp=64, seed=5))
+    # Pixels wholly on the sphere (the silhouette's pixels mix in background samples).
+    hit = np.abs(a - c).sum(-1) > 0
+    for axis in (0, 1):
+        for shift in (1, -1):
+            hit &= np.roll(hit, shift, axis)
+    # 64 spp Bernoulli(w) choices per pixel: the mirror share of a pixel is w to
+    # +-3 sqrt(w (1 - w) / 64) ~ 0.18; averaged over the sphere's pixels far tighter.
+    share = (a - c)[hit].sum() / m[hit].sum()
+    assert share == pytest.approx(w, abs=0.05)
+
+
 def test05_nearby_objects_break_the_assumption(variant_llvm_ad_rgb):
     # A mirror sphere beside a diffuse sphere. Per camera ray, geometry decides which
     # reflected rays hit the diffuse sphere (ray-traced object id). There the two

@@ -99,12 +99,14 @@ def _env_radiance(env, d_world, active):
     return env.eval(si, active)
 
 
-def _delta_lobes(bsdf, si, active, scene_flags=None):
+def _delta_lobes(bsdf, si, sample1, active, scene_flags=None):
     """The delta lobes at ``si`` as ``[(weight, d_world, ok), ...]`` (reflection first,
     then transmission/null): the Fresnel-times-reflectance weight of the reflected
     direction, and ``(1 - F) T`` of the transmitted one (importance mode: no radiance
     compression, see the module docstring). Lobes no BSDF of the scene has
-    (``scene_flags``) are left out."""
+    (``scene_flags``) are left out. ``sample1`` (``mi.Float``, uniform) picks the
+    component of a ``blendbsdf`` (with probability equal to its weight, so the
+    estimate is unbiased); one-lobe contexts of dielectric/conductor/plastic ignore it."""
     out = []
     lobes = ((mi.TransportMode.Radiance, mi.BSDFFlags.DeltaReflection),
              (mi.TransportMode.Importance, mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null))
@@ -113,16 +115,16 @@ def _delta_lobes(bsdf, si, active, scene_flags=None):
             continue
         ctx = mi.BSDFContext(transport, +lobe)
         # One lobe enabled: dielectric/conductor/plastic sample it deterministically.
-        bs, weight = bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5), active)
+        bs, weight = bsdf.sample(ctx, si, sample1, mi.Point2f(0.5), active)
         ok = active & (bs.pdf > 0.0) & ((bs.sampled_type & mi.UInt32(+lobe)) != 0)
         out.append((weight, si.to_world(bs.wo), ok))
     return out
 
 
-def _delta_environment(env, bsdf, si, active, scene_flags=None):
+def _delta_environment(env, bsdf, si, sample1, active, scene_flags=None):
     """``sum over delta lobes of weight * E(direction)`` at ``si`` (``mi.Color3f``)."""
     L = mi.Color3f(0.0)
-    for weight, d, ok in _delta_lobes(bsdf, si, active, scene_flags):
+    for weight, d, ok in _delta_lobes(bsdf, si, sample1, active, scene_flags):
         L += dr.select(ok, weight * _env_radiance(env, d, ok), 0.0)
     return L
 
@@ -200,16 +202,19 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
 
         # -------------- Delta lobes: environment lookups, no rays ----------------
         has_delta = bool(scene_flags & int(mi.BSDFFlags.Delta))
+        # Drawn where `mirror` draws its first delta sample, so that both pick the same
+        # blendbsdf component for the same pixel sample.
+        sample1 = sampler.next_1d(valid) if has_delta else None
         if self.lookup == "vertex" and has_delta:
             delta = valid & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Delta)
             L += env.eval(si, background)
             meshes = [m for m in scene.shapes() if m.is_mesh()]
-            L += self._vertex_lookup(env, bsdf, si, ray, delta, scene_flags, meshes)
+            L += self._vertex_lookup(env, bsdf, si, ray, sample1, delta, scene_flags, meshes)
         else:
             # One environment lookup serves the background and the reflected ray (a
             # lane needs one of them), a second the transmitted ray if any BSDF has it.
             # (A BSDF without delta lobes returns invalid samples in these contexts.)
-            lobes = _delta_lobes(bsdf, si, valid, scene_flags) if has_delta else []
+            lobes = _delta_lobes(bsdf, si, sample1, valid, scene_flags) if has_delta else []
             delta = mi.Bool(False)
             for _, _, ok in lobes:
                 delta |= ok
@@ -223,7 +228,7 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
                 L += dr.select(ok, weight * _env_radiance(env, d, ok), 0.0)
         return L, valid, dr.select(delta, mi.UInt32(1), mi.UInt32(0))
 
-    def _vertex_lookup(self, env, bsdf, si, ray, active, scene_flags, scene_meshes):
+    def _vertex_lookup(self, env, bsdf, si, ray, sample1, active, scene_flags, scene_meshes):
         """Gouraud-style environment mapping: the delta colour computed at each vertex
         of the hit triangle (that vertex's position, normal and direction from the
         camera), interpolated with the hit's barycentrics. Non-mesh shapes: fragment."""
@@ -253,8 +258,8 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
             si_k.p = p[k]
             si_k.sh_frame = mi.Frame3f(n_k)
             si_k.wi = si_k.to_local(-d_k)
-            L_vertex += b[k] * _delta_environment(env, bsdf, si_k, is_mesh, scene_flags)
-        L_fragment = _delta_environment(env, bsdf, si, active & ~is_mesh, scene_flags)
+            L_vertex += b[k] * _delta_environment(env, bsdf, si_k, sample1, is_mesh, scene_flags)
+        L_fragment = _delta_environment(env, bsdf, si, sample1, active & ~is_mesh, scene_flags)
         return dr.select(is_mesh, L_vertex, L_fragment)
 
 
