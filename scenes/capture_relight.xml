@@ -4,7 +4,7 @@
      project's `spheremap` emitter: a diffuse teapot and a small mirror sphere that
      shows the captured environment again. The sphere map's rim (the directions
      behind the ball, -Z) is its least resolved part: it faces the camera here.
-         cd scenes; mirrorenv render capture_relight.xml -o relight.png
+         mirrorenv render scenes/capture_relight.xml -o relight.png
      Parameters: res (width = height), spp, integrator (default path), spheremap. -->
 <scene version="3.0.0">
     <default name="spp" value="32"/>

@@ -7,7 +7,7 @@
      integrator `mirror` shows them in each other (interreflections), the
      environment-mapped render (integrator envmapping) shows each reflecting the
      cube map only.
-         cd scenes; mirrorenv render cubemap.xml -o cubemap.png
+         mirrorenv render scenes/cubemap.xml -o cubemap.png
      Parameters: res (width = height), spp, integrator, cubemap (file). -->
 <scene version="3.0.0">
     <default name="spp" value="16"/>

@@ -12,7 +12,6 @@ renders at 1/4 of the samples (for checking). NAME restricts to some previews.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -49,15 +48,13 @@ def main(argv=None) -> int:
         p.error(f"unknown preview(s) {', '.join(unknown)}")
     out = HERE / "previews"
     out.mkdir(exist_ok=True)
-    # The cubemap and spheremap emitters read their files relative to the working folder.
-    os.chdir(HERE)
     for name in args.names or PREVIEWS:
         scene, defines = PREVIEWS[name]
         d = {k: str(v) for k, v in defines.items()}
         if args.quick:
             d["spp"] = str(max(1, int(d["spp"]) // 4))
         t0 = time.perf_counter()
-        img = mirrorenv.render(scene, defines=d, numpy=True)
+        img = mirrorenv.render(HERE / scene, defines=d, numpy=True)
         path = mirrorenv.write_image(out / f"{name}.png", img)
         print(f"previews/{name}.png: {scene} {d} in {time.perf_counter() - t0:.1f} s, "
               f"{path.stat().st_size / 1024:.0f} KiB")

@@ -25,13 +25,6 @@ MIRRORS = {
 }
 
 
-@pytest.fixture
-def in_scenes(monkeypatch):
-    # The cubemap and spheremap emitters open their files relative to the working
-    # folder (Mitsuba's own plugins resolve them relative to the scene file).
-    monkeypatch.chdir(SCENES)
-
-
 def defines_for(name):
     xml = (SCENES / name).read_text()
     d = dict(TINY)
@@ -51,9 +44,9 @@ def test01_scene_list():
 
 
 @pytest.mark.parametrize("name", ALL_SCENES)
-def test02_renders(variants_all_ad_rgb, in_scenes, name):
+def test02_renders(variants_all_ad_rgb, name):
     d = defines_for(name)
-    img = mirrorenv.render(name, defines=d, numpy=True, progress=False)
+    img = mirrorenv.render(SCENES / name, defines=d, numpy=True, progress=False)
     assert img.shape[:2] == (int(d.get("height", d["res"])), int(d["res"]))
     assert np.all(np.isfinite(img)) and np.all(img >= 0)
     assert img.mean() > 0.01                                 # something is lit
@@ -61,8 +54,8 @@ def test02_renders(variants_all_ad_rgb, in_scenes, name):
 
 @pytest.mark.parametrize("name", ["mirror_sphere.xml", "teapot.xml", "cubemap.xml",
                                   "quiz.xml", "refraction.xml"])
-def test03_renders_with_envmapping(variant_llvm_ad_rgb, in_scenes, name):
-    img = mirrorenv.render(name, defines=defines_for(name), integrator="envmapping",
+def test03_renders_with_envmapping(variant_llvm_ad_rgb, name):
+    img = mirrorenv.render(SCENES / name, defines=defines_for(name), integrator="envmapping",
                            numpy=True, progress=False)
     assert np.all(np.isfinite(img)) and np.all(img >= 0)
 
@@ -141,12 +134,12 @@ def interior(mask):
 
 @pytest.mark.parametrize("name", sorted(MIRRORS))
 @pytest.mark.parametrize("integrator", ["mirror", "envmapping"])
-def test04_mirrors_show_the_environment(variants_all_ad_rgb, in_scenes, name, integrator):
+def test04_mirrors_show_the_environment(variants_all_ad_rgb, name, integrator):
     # Where the reflected ray escapes, both algorithms show E(r), the environment in
     # the reflected direction: a perfect mirror has reflectance 1 and nothing else
     # contributes. The reference is traced here (pixel filter included, see
     # filtered_reference), independently of the integrators.
-    scene = mirrorenv.load_scene(name, {"res": "64", "spp": "32"})
+    scene = mirrorenv.load_scene(SCENES / name, {"res": "64", "spp": "32"})
     m, E = filtered_reference(trace_mirror_pixels(scene, MIRRORS[name], ss=5), 5)
     assert m.sum() >= 15, "too few mirror pixels to compare"
     img = mirrorenv.render(scene, integrator=integrator, numpy=True, progress=False)
@@ -161,11 +154,11 @@ def test04_mirrors_show_the_environment(variants_all_ad_rgb, in_scenes, name, in
     assert (np.abs(ratio - 1) < 0.2).mean() > 0.75
 
 
-def test05_quiz_layout(variant_llvm_ad_rgb, in_scenes):
+def test05_quiz_layout(variant_llvm_ad_rgb):
     """What the quiz scene's header claims, from traced rays: directly visible A, D;
     in the mirror (ray tracing) A, B and the floor; C nowhere. Environment mapping
     shows E(r) where ray tracing shows B."""
-    scene = mirrorenv.load_scene("quiz.xml", {"res": "96", "spp": "4"})
+    scene = mirrorenv.load_scene(SCENES / "quiz.xml", {"res": "96", "spp": "4"})
     t = trace_mirror_pixels(scene, ["mirror"])
     direct, in_mirror = set(t["direct"].ravel()), set(t["reflected"][t["on_mirror"]])
     assert {"A_red_sphere", "D_yellow_cube", "mirror", "mirror_frame", "floor"} <= direct
