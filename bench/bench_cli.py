@@ -11,6 +11,8 @@ kernel cache, so kernels are compiled) and warm (cache filled).
 from __future__ import annotations
 
 import sys
+import tempfile
+from pathlib import Path
 
 from common import REPO, fresh_kernel_cache, report, run_timed
 
@@ -28,7 +30,7 @@ def main() -> None:
     quick = "--quick" in sys.argv
     res, spp = ("64", 4) if quick else ("320", 32)
     scene = str(REPO / "scenes" / "demo.xml")
-    out = "/tmp/mirrorenv-bench-demo.exr"
+    out = str(Path(tempfile.gettempdir()) / "mirrorenv-bench-demo.exr")
     cli = [sys.executable, "-m", "mirrorenv", "render", scene, "-o", out, "-D", f"res={res}",
            "--spp", str(spp), "-q"]
     base = [sys.executable, "-c", BASELINE, scene, res, str(spp)]
