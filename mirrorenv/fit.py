@@ -128,7 +128,7 @@ class _Layout:
 class _LatLong(_Layout):
     """Mitsuba's stock ``envmap``: ``(N, 2N)`` texels, row 0 the +Y pole.
 
-    Mitsuba 3.9.1 conventions (measured, see docs/reference): ``u = atan2(d.x, -d.z) /
+    Mitsuba 3.9.1 conventions (measured; :mod:`mirrorenv.mapping`): ``u = atan2(d.x, -d.z) /
     (2 pi)``, ``v = acos(d.y) / pi``; columns are texel-centred and periodic, row ``i``
     sits at ``theta = pi i / (N - 1)``. Its ``data`` tensor carries one wrap-around
     column on each side: ``(N, 2N + 2, 3)`` = ``[col 2N-1, cols 0..2N-1, col 0]``.
