@@ -41,11 +41,18 @@ def set_variant(variant: str | None = None) -> str:
     if variant is None:
         variant = mi.variant() or DEFAULT_VARIANT
     if variant not in mi.variants():
-        raise ValueError(f"mirrorenv: unknown Mitsuba variant {variant!r}; "
-                         f"available: {', '.join(mi.variants())}")
+        from .errors import MirrorenvError
+        raise MirrorenvError(f"variant: unknown Mitsuba variant {variant!r}; "
+                             f"available: {', '.join(mi.variants())}")
     if variant.startswith("llvm"):
         from .llvm import check_llvm
         check_llvm()
+    if variant.startswith("cuda"):
+        import drjit as dr
+        if not dr.has_backend(dr.JitBackend.CUDA):
+            from .errors import MirrorenvError
+            raise MirrorenvError(f"variant {variant!r}: no CUDA device or driver was found; "
+                                 f"use an llvm_* variant (default {DEFAULT_VARIANT})")
     if mi.variant() != variant:
         mi.set_variant(variant)
     register()

@@ -1,5 +1,6 @@
 """`mirrorenv render` as a subprocess: outputs by extension, and bad input."""
 
+import drjit as dr
 import numpy as np
 import pytest
 
@@ -52,7 +53,10 @@ BAD = [
     (["render", DEMO, "-o", "{tmp}/out.bmp"], "cannot write '.bmp' files"),
     (["render", DEMO, "-o", "{out}", "--spp", "0"], "spp: must be a positive integer, got 0"),
     (["render", DEMO, "-o", "{out}", "-t", "0"], "--threads: must be at least 1, got 0"),
+    (["render", DEMO, "-o", "{out}", "-m", "llvm_typo"], "unknown Mitsuba variant 'llvm_typo'"),
 ]
+if not dr.has_backend(dr.JitBackend.CUDA):   # where a GPU exists this variant renders
+    BAD.append((["render", DEMO, "-o", "{out}", "-m", "cuda_ad_rgb"], "variant 'cuda_ad_rgb': no CUDA device"))
 
 
 @pytest.mark.parametrize("args,message", BAD, ids=[m.split(":")[-1][:30] for _, m in BAD])
