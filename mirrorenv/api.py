@@ -160,6 +160,8 @@ def render(scene, *, spp: int | None = None, seed: int = 0, integrator=None,
     if int(spp) != spp or spp < 1:
         raise MirrorenvError(f"spp: must be a positive integer, got {spp}")
     spp = int(spp)
+    if int(seed) != seed or not 0 <= seed < 2 ** 32:
+        raise MirrorenvError(f"seed: must be an integer in [0, 2^32), got {seed}")
 
     t0 = time.perf_counter()
     try:

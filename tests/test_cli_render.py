@@ -54,6 +54,7 @@ BAD = [
     (["render", DEMO, "-o", "{out}", "--spp", "0"], "spp: must be a positive integer, got 0"),
     (["render", DEMO, "-o", "{out}", "-t", "0"], "--threads: must be at least 1, got 0"),
     (["render", DEMO, "-o", "{out}", "-m", "llvm_typo"], "unknown Mitsuba variant 'llvm_typo'"),
+    (["render", DEMO, "-o", "{out}", "--seed", "-1"], "seed: must be an integer in [0, 2^32), got -1"),
 ]
 if not dr.has_backend(dr.JitBackend.CUDA):   # where a GPU exists this variant renders
     BAD.append((["render", DEMO, "-o", "{out}", "-m", "cuda_ad_rgb"], "variant 'cuda_ad_rgb': no CUDA device"))
