@@ -18,6 +18,7 @@ HELP = "render a scene with two integrators; write both, their difference and a 
 
 
 def add_arguments(p) -> None:
+    from .render import add_scene_options
     p.add_argument("scene", help="Mitsuba XML scene file")
     p.add_argument("--a", dest="a", required=True, metavar="TYPE",
                    help="first integrator type (e.g. mirror, path)")
@@ -25,16 +26,13 @@ def add_arguments(p) -> None:
                    help="second integrator type (e.g. envmapping, direct)")
     p.add_argument("-o", "--output", default=None, metavar="DIR",
                    help="output folder (created; default: compare_<scene>_<a>_vs_<b>)")
-    p.add_argument("-D", dest="defines", action="append", default=[], metavar="NAME=VALUE",
-                   help="set the scene parameter $NAME (repeatable)")
     p.add_argument("--spp", type=int, default=None,
                    help="samples per pixel of each of the two renders per integrator "
                         "(default: the scene's); the saved images average both")
     p.add_argument("--seed", type=int, default=0, help="base random seed (default 0)")
     p.add_argument("-k", type=float, default=None,
                    help="noise threshold in standard deviations (default 4)")
-    p.add_argument("-m", "--variant", default=None, help="Mitsuba variant (default: llvm_ad_rgb)")
-    p.add_argument("-t", "--threads", type=int, default=None, help="worker threads (default: all cores)")
+    add_scene_options(p)
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
 
 

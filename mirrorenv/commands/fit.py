@@ -17,6 +17,7 @@ HELP = "fit an environment map to reference images of a mirror/glass object"
 
 
 def add_arguments(p) -> None:
+    from .render import add_scene_options
     p.add_argument("scene", help="Mitsuba XML scene: the known object and one sensor per view")
     p.add_argument("--refs", nargs="+", required=True, metavar="IMAGE",
                    help="reference images (.exr, linear), one per sensor, in sensor order")
@@ -56,11 +57,7 @@ def add_arguments(p) -> None:
     p.add_argument("--plot", default=None, metavar="FILE.png",
                    help="loss-curve plot (default: OUT_loss.png next to the output)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("-D", dest="defines", action="append", default=[], metavar="NAME=VALUE",
-                   help="set the scene parameter $NAME (repeatable)")
-    p.add_argument("-m", "--variant", default=None, help="Mitsuba variant (default: llvm_ad_rgb)")
-    p.add_argument("-t", "--threads", type=int, default=None,
-                   help="worker threads (default: all cores)")
+    add_scene_options(p)
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
 
 

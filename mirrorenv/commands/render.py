@@ -15,18 +15,25 @@ def add_arguments(p) -> None:
     p.add_argument("scene", help="Mitsuba XML scene file")
     p.add_argument("-o", "--output", required=True,
                    help="output image: .exr (linear float), .png/.jpg (sRGB), .npy")
-    p.add_argument("-D", dest="defines", action="append", default=[], metavar="NAME=VALUE",
-                   help="set the scene parameter $NAME (repeatable)")
     p.add_argument("--spp", type=int, default=None, help="samples per pixel (default: the scene's)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("-m", "--variant", default=None,
-                   help="Mitsuba variant (default: llvm_ad_rgb)")
-    p.add_argument("-t", "--threads", type=int, default=None,
-                   help="worker threads (default: all cores)")
+    add_scene_options(p)
     p.add_argument("--integrator", default=None, metavar="TYPE",
                    help="replace the scene's integrator by a default-constructed TYPE")
     p.add_argument("--sensor", type=int, default=0, help="sensor index (default 0)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
+
+
+def add_scene_options(p) -> None:
+    """The options every scene-rendering command shares, as Mitsuba's ``mitsuba``
+    command spells them: ``-D`` (read by :func:`parse_defines`), ``-m`` and ``-t``
+    (read by :func:`apply_threads`)."""
+    p.add_argument("-D", dest="defines", action="append", default=[], metavar="NAME=VALUE",
+                   help="set the scene parameter $NAME (repeatable)")
+    p.add_argument("-m", "--variant", default=None,
+                   help="Mitsuba variant (default: llvm_ad_rgb)")
+    p.add_argument("-t", "--threads", type=int, default=None,
+                   help="worker threads (default: all cores)")
 
 
 def parse_defines(items: list[str]) -> dict[str, str]:
