@@ -8,7 +8,7 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 
-LLVM_MAJOR=19        # Dr.Jit 1.5 aborts with LLVM 14/15 (see mirrorenv/llvm.py)
+LLVM_MAJOR=19        # Dr.Jit 1.5 aborts with LLVM 14/15 (see mirrorenv/runtime/llvm.py)
 PY=${PYTHON:-python3}
 
 have_llvm() { compgen -G "/usr/lib/*/libLLVM-${LLVM_MAJOR}.so*" >/dev/null || compgen -G "/usr/lib/llvm-${LLVM_MAJOR}/lib/libLLVM*.so*" >/dev/null; }

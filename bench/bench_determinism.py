@@ -1,4 +1,4 @@
-"""Cost of bit-identical renders: :func:`mirrorenv.determinism.render` (ordered splats)
+"""Cost of bit-identical renders: :func:`mirrorenv.rendering.determinism.render` (ordered splats)
 against ``mi.render`` (atomic splats) on the same loaded scene, same spp and seed.
 
 Baseline: ``mi.render``, measured in the same process. Warm figures (kernels compiled
@@ -21,7 +21,7 @@ def main() -> None:
     import mirrorenv
     mirrorenv.set_variant("llvm_ad_rgb")
     import mitsuba as mi
-    from mirrorenv import determinism
+    from mirrorenv.rendering import determinism
     cases = [("teapot", {"res": "64", "height": "48"} if quick else {}, 4 if quick else 64),
              ("demo", {"res": "64"} if quick else {"res": "320"}, 4 if quick else 32)]
     for name, defines, spp in cases:

@@ -74,8 +74,8 @@ def main(argv=None) -> int:
     import mirrorenv
     mirrorenv.set_variant(args.variant)
     import mitsuba as mi
-    from mirrorenv.convert import convert
-    from mirrorenv.imageio import read_image
+    from mirrorenv.tools.convert import convert
+    from mirrorenv.io.images import read_image
     from tqdm.auto import tqdm
 
     ll = np.maximum(read_image(REPO / "mirrorenv" / "data" / "hdri" / "courtyard.exr"), 0)

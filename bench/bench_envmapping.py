@@ -38,8 +38,8 @@ def best_of_interleaved(fns, repeat=15):
 def _emitters():
     import mitsuba as mi
     import numpy as np
-    from mirrorenv.convert import convert
-    from mirrorenv.imageio import read_image
+    from mirrorenv.tools.convert import convert
+    from mirrorenv.io.images import read_image
     ll = np.maximum(read_image(HDRI), 0).astype(np.float32)
     if QUICK:
         ll = ll.reshape(64, ll.shape[0] // 64, 128, ll.shape[1] // 128, 3).mean(axis=(1, 3))

@@ -121,7 +121,8 @@ def main() -> int:
 
     import mitsuba as mi
     import mirrorenv
-    from mirrorenv import convert, fitting as fit, read_image
+    from mirrorenv.tools import convert
+    from mirrorenv import fitting as fit, read_image
     from mirrorenv.fitting import FitConfig
 
     if args.quick:

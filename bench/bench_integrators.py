@@ -11,7 +11,7 @@ stock ``path``, all baselines measured in the same run.
 * ``mirror ray rate, ray tree``: mirrors and glass (the time-to-error scene),
   ``split_depth = max_depth = 6``: the tree is deterministic, so its batches (camera
   rays, then every level's reflected and refracted children, compacted) are recorded
-  with ``mirrorenv.optics`` and cast raw; ours traces the tree (a kernel per level plus
+  with ``mirrorenv.rendering.lighting`` and cast raw; ours traces the tree (a kernel per level plus
   compaction). Ratio = our rays/s over raw rays/s (target >= 0.8).
 * ``fresnel choice noise``: ``mirror`` picks reflection or refraction at glass with
   probability F. Fixed rays through a glass ball (no pixel jitter, no diffuse surface:
@@ -123,7 +123,7 @@ def _camera_rays(scene, spp, seed=0):
 def bench_ray_rate():
     import drjit as dr
     import mitsuba as mi
-    from mirrorenv.optics import reflect
+    from mirrorenv.rendering.lighting import reflect
     shapes = {f"m{i}": _sphere(c, 0.5, MIRROR) for i, c in
               enumerate([(-0.6, 0.5, -0.6), (0.6, 0.5, -0.6), (-0.6, 0.5, 0.6), (0.6, 0.5, 0.6)])}
     shapes["floor"] = _floor(MIRROR)
@@ -175,7 +175,7 @@ def bench_ray_rate():
 def bench_ray_rate_tree():
     import drjit as dr
     import mitsuba as mi
-    from mirrorenv.optics import reflect, refract
+    from mirrorenv.rendering.lighting import reflect, refract
     depth = 6
     scene = _scene(_time_to_error_shapes(), res=RES // 2)
     integ = mi.load_dict({"type": "mirror", "max_depth": depth, "split_depth": depth})
@@ -232,7 +232,7 @@ def bench_ray_rate_tree():
 def _split(scene, o, d, eta, depth):
     import drjit as dr
     import mitsuba as mi
-    from mirrorenv.optics import reflect, refract
+    from mirrorenv.rendering.lighting import reflect, refract
     si = scene.ray_intersect(mi.Ray3f(o, d))
     L = scene.environment().eval(si, ~si.is_valid())
     if depth == 0 or not dr.any(si.is_valid()):
@@ -359,9 +359,9 @@ def bench_time_to_error():
 
 
 def _teapot(bsdf, n=16):
-    """The Newell teapot as a triangle mesh (mirrorenv.teapot), ~1.6 units wide."""
+    """The Newell teapot as a triangle mesh (mirrorenv.geometry.teapot), ~1.6 units wide."""
     import mitsuba as mi
-    from mirrorenv import shapes, teapot
+    from mirrorenv.geometry import shapes, teapot
     m = teapot.tessellate(n)
     m = m._replace(vertices=m.vertices * 0.5 + np.array([-0.6, 0.0, 0.0]))
     return shapes.to_mitsuba_mesh(m, "teapot", bsdf=bsdf)

@@ -44,7 +44,7 @@ def main() -> int:
     import mitsuba as mi
     import mirrorenv
     from mirrorenv import raster
-    from mirrorenv.api import load_scene
+    from mirrorenv.rendering.renderer import load_scene
     mirrorenv.set_variant("llvm_ad_rgb")
     scene_file = str(REPO / "scenes" / "quiz.xml")
     scene = load_scene(scene_file, defines={"res": str(RES)})

@@ -5,30 +5,28 @@ variant; when no variant is set yet it selects ``llvm_ad_rgb`` (after checking t
 Dr.Jit's LLVM is usable). After ``mi.set_variant(...)`` to another variant, call
 :func:`mirrorenv.register` (or use :func:`mirrorenv.set_variant`, which does both).
 
-Layers (a module imports only from its own layer or below; ``tests/test_layers.py``
-checks it):
+Layers, one folder each (a module imports only from its own layer or below;
+``tests/test_layers.py`` checks it):
 
-0. foundations: ``errors``, ``llvm`` (the LLVM guard), ``props`` (plugin property getters),
-   ``resources`` (memory estimates, refusals before work), ``_startup`` (Ctrl-C during
-   imports), ``data`` (bundled HDRIs and scenes by name);
-1. forms and IO: ``mapping`` (each direction <-> image mapping with its Jacobian),
-   ``forms/`` (LatLong, Cube, Sphere as types; ``forms.get(name, resolution)``),
-   ``imageio``, ``cubeio`` (cube *layouts* on disk), ``convert``, ``capture``,
-   ``compare``, ``shapes``, ``teapot``;
-2. rendering: ``registry`` (plugin loading), ``envemitter`` (the environment-emitter
-   base of the emitter plugins, and scene bounds), ``optics``, ``tracing``, ``determinism`` (film sums in a fixed
-   order), ``api``, and
-   the plugins themselves;
-3. applications: ``fit`` (``fitting/``), ``views`` (look-at, turntable and sampled
-   views, ``render --sensor all``/``--turntable``), ``raster/`` (OpenGL), ``batch/``
-   (Dask), ``lecture`` (the notebooks' helpers), ``mitsuba`` (Mitsuba's CLI with the
-   plugins), ``commands/``, ``cli``, this package's top level.
+0. ``runtime/`` (``llvm``: the LLVM guard, ``startup``: Ctrl-C during imports,
+   ``resources``: refusals before work, ``errors``) and ``data/`` (bundled HDRIs and
+   scenes by name);
+1. ``io/`` (``images``: image formats and atomic output, ``cubelayouts``: cube maps on
+   disk), ``forms/`` (``mapping``: each direction <-> image mapping with its Jacobian;
+   ``LatLong``, ``Cube``, ``Sphere``, ``Angular``; ``forms.get(name, resolution)``) and
+   ``geometry/`` (``shapes``, ``teapot``);
+2. ``rendering/`` (``registry``: plugin loading, ``props``, ``envemitter``: the
+   environment-emitter base and scene bounds, ``lighting``, ``renderer``: scene loading
+   and rendering, ``determinism``, ``tracing``, ``views``) and the plugins themselves;
+3. ``tools/`` (``convert``, ``capture``, ``compare``, ``lecture``), ``fitting/``,
+   ``raster/`` (OpenGL), ``batch/`` (Dask);
+4. ``commands/`` (one module per command), ``cli``, this package's top level.
 
 Plugins. The top-level ``plugins/`` folder (``emitters/``, ``bsdfs/``,
 ``integrators/``, one plugin per file) is installed as the subpackage
 ``mirrorenv.plugins`` (``pyproject.toml``: ``package-dir``), so an installed mirrorenv
 and a checkout find it the same way. Plugin classes derive from variant-specific
-Mitsuba classes, so :mod:`mirrorenv.registry` imports each file once per variant,
+Mitsuba classes, so :mod:`mirrorenv.rendering.registry` imports each file once per variant,
 after that variant is set, under ``mirrorenv.plugins._<variant>.<kind>.<name>``, and
 calls its ``register()`` (``mi.register_emitter`` / ``register_bsdf`` /
 ``register_integrator``). Plugin files never import each other; what they share lives
@@ -39,13 +37,13 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from . import _startup  # noqa: F401  (first: Ctrl-C while the command line starts)
-from .llvm import LLVMError, check_llvm, select_llvm
+from .runtime import startup  # noqa: F401  (first: Ctrl-C while the command line starts)
+from .runtime.llvm import LLVMError, check_llvm, select_llvm
 
 select_llvm()  # before anything imports drjit
-from .registry import DEFAULT_VARIANT, register, set_variant
-from .errors import MirrorenvError
-from .api import load_scene, render, write_image, read_image
+from .rendering.registry import DEFAULT_VARIANT, register, set_variant
+from .runtime.errors import MirrorenvError
+from .rendering.renderer import load_scene, render, write_image, read_image
 from . import data  # noqa: F401  (bundled HDRIs and scenes by name: mirrorenv.data.hdri("courtyard"))
 
 __all__ = ["__version__", "LLVMError", "MirrorenvError", "DEFAULT_VARIANT", "check_llvm",

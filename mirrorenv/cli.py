@@ -61,8 +61,8 @@ def _one_line(e: BaseException) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    from . import _startup
-    if _startup.finish():
+    from .runtime import startup
+    if startup.finish():
         words = [a for a in argv if not a.startswith("-")]
         print(f"mirrorenv{' ' + words[0] if words else ''}: interrupted", file=sys.stderr)
         return 130
@@ -71,8 +71,8 @@ def main(argv: list[str] | None = None) -> int:
         return mitsuba_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
-    from .errors import MirrorenvError
-    from .llvm import LLVMError
+    from .runtime.errors import MirrorenvError
+    from .runtime.llvm import LLVMError
     what = f"mirrorenv {args.command}"
     try:
         try:

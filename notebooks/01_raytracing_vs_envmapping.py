@@ -47,9 +47,9 @@ import matplotlib.pyplot as plt
 import drjit as dr
 import mitsuba as mi
 import mirrorenv
-from mirrorenv import compare as cmp
-from mirrorenv.imageio import linear_to_srgb
-from mirrorenv.lecture import error_map, id_legend, interior
+from mirrorenv.tools import compare as cmp
+from mirrorenv.io.images import linear_to_srgb
+from mirrorenv.tools.lecture import error_map, id_legend, interior
 
 scene = mirrorenv.load_scene(SCENE, {"res": RES, "spp": SPP})
 names = {s.id(): s for s in scene.shapes()}
@@ -60,7 +60,7 @@ print(mi.variant(), sorted(names))
 # ## 1. Render with both algorithms
 #
 # Each algorithm renders twice with different seeds: the average is the image, and the
-# seed-to-seed difference estimates its per-pixel noise (`mirrorenv.compare`). The time
+# seed-to-seed difference estimates its per-pixel noise (`mirrorenv.tools.compare`). The time
 # of the second render of each (the first one also compiles kernels) is reported.
 
 # %%

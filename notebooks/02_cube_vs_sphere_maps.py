@@ -20,10 +20,10 @@
 #
 # * **cube map** (Greene 1986; OpenGL's `GL_TEXTURE_CUBE_MAP`): project `r` onto the
 #   unit cube; the component of largest magnitude picks one of six faces, the other two
-#   index into it (`mirrorenv.mapping.cube_face_uv`);
+#   index into it (`mirrorenv.forms.mapping.cube_face_uv`);
 # * **sphere map** (OpenGL's `GL_SPHERE_MAP`, a photograph of a mirror ball):
 #   `m = 2 sqrt(rx^2 + ry^2 + (rz + 1)^2)`, `s = rx/m + 1/2`, `t = ry/m + 1/2`
-#   (`mirrorenv.mapping.sphere_map_st`): all directions in one disk, `+z` at the centre,
+#   (`mirrorenv.forms.mapping.sphere_map_st`): all directions in one disk, `+z` at the centre,
 #   `-z` smeared over the whole rim.
 #
 # This notebook draws both indexings on a direction-coded test function and checks them
@@ -46,8 +46,9 @@ import matplotlib.pyplot as plt
 import drjit as dr
 import mitsuba as mi
 import mirrorenv
-from mirrorenv import mapping, convert
-from mirrorenv.imageio import linear_to_srgb
+from mirrorenv.forms import mapping
+from mirrorenv.tools import convert
+from mirrorenv.io.images import linear_to_srgb
 
 def to_np(v):
     # Dr.Jit 3-vector of width n -> (n, 3) NumPy
@@ -322,7 +323,7 @@ print(f"radial texel size: {centre_span:.2f} deg at the centre, {rim_span:.2f} d
 # ## 4. Round trips through a real HDRI
 #
 # The HDRI (Poly Haven "courtyard", 1024 x 512, `mirrorenv/data/hdri/`) is converted
-# with `mirrorenv.convert` (every destination texel a box-filtered average of
+# with `mirrorenv.tools.convert` (every destination texel a box-filtered average of
 # `SAMPLES^2` bilinear lookups) to a cube map of `N = H/2` and a sphere map of `N = H`
 # (the module's defaults: the same angular resolution at each map's best-sampled point)
 # and back to a lat-long map of the original size. A third round trip, lat-long ->

@@ -18,10 +18,10 @@
 # A smooth dielectric interface splits a ray in two:
 #
 # * the **refracted** ray obeys Snell's law `eta_i sin(theta_i) = eta_t sin(theta_t)`
-#   (`mirrorenv.optics.refract`); leaving a denser medium beyond the critical angle
+#   (`mirrorenv.rendering.lighting.refract`); leaving a denser medium beyond the critical angle
 #   `theta_c = asin(1 / eta)` there is no refracted ray: **total internal reflection**;
 # * the **reflected** ray carries the Fresnel reflectance `F(theta_i, eta)`
-#   (`mirrorenv.optics.fresnel`, Mitsuba's unpolarized `mi.fresnel`), the refracted one
+#   (`mirrorenv.rendering.lighting.fresnel`, Mitsuba's unpolarized `mi.fresnel`), the refracted one
 #   `1 - F`.
 #
 # This notebook draws Snell's law and the Fresnel curves for water (`eta = 1.33`) and
@@ -56,10 +56,10 @@ import matplotlib.pyplot as plt
 import drjit as dr
 import mitsuba as mi
 import mirrorenv
-from mirrorenv import optics
-from mirrorenv import compare as cmp
-from mirrorenv.imageio import linear_to_srgb
-from mirrorenv.lecture import LUM, id_legend, interior, to_np   # shared by the notebooks
+from mirrorenv.rendering import lighting
+from mirrorenv.tools import compare as cmp
+from mirrorenv.io.images import linear_to_srgb
+from mirrorenv.tools.lecture import LUM, id_legend, interior, to_np   # shared by the notebooks
 print(mi.variant())
 
 # %% [markdown]
@@ -67,7 +67,7 @@ print(mi.variant())
 #
 # Angles of incidence from 0 to 90 degrees in steps of 0.01 degree, for light arriving
 # from outside (air -> water/glass) and from inside (water/glass -> air). In the
-# project's convention (`mirrorenv.optics`), `cos_theta_i` is positive on the side the
+# project's convention (`mirrorenv.rendering.lighting`), `cos_theta_i` is positive on the side the
 # normal points to (outside) and negative on the other.
 
 # %%
@@ -77,11 +77,11 @@ d_in = mi.Vector3f(np.sin(np.radians(theta)), 0.0, -cos_i)     # towards the sur
 n_z = mi.Vector3f(0.0, 0.0, 1.0)
 curve = {}
 for name, eta in ETAS.items():
-    F_out_in = np.array(optics.fresnel(mi.Float(cos_i), eta)[0])      # arriving from outside
-    F_in_out = np.array(optics.fresnel(mi.Float(-cos_i), eta)[0])     # arriving from inside
-    t, _, ok = optics.refract(d_in, n_z, eta)
+    F_out_in = np.array(lighting.fresnel(mi.Float(cos_i), eta)[0])      # arriving from outside
+    F_in_out = np.array(lighting.fresnel(mi.Float(-cos_i), eta)[0])     # arriving from inside
+    t, _, ok = lighting.refract(d_in, n_z, eta)
     sin_t = np.hypot(*to_np(t)[:, :2].T)
-    t2, _, ok2 = optics.refract(mi.Vector3f(np.sin(np.radians(theta)), 0.0, cos_i), n_z, eta)
+    t2, _, ok2 = lighting.refract(mi.Vector3f(np.sin(np.radians(theta)), 0.0, cos_i), n_z, eta)
     curve[name] = dict(F_enter=F_out_in, F_exit=F_in_out, theta_t=np.degrees(np.arcsin(sin_t)),
                        snell_err=np.abs(np.sin(np.radians(theta)) - eta * sin_t).max(),
                        tir=~np.array(ok2))
@@ -135,7 +135,7 @@ for name, eta in ETAS.items():
             si.wi = mi.Vector3f(float(np.sin(np.radians(a))), 0.0, float(side * np.cos(np.radians(a))))
             bs, w = bsdf.sample(mi.BSDFContext(), si, mi.Float(rng.random(M)), mi.Point2f(0.5))
             frac = float(np.mean(np.array(bs.sampled_type) == int(mi.BSDFFlags.DeltaReflection)))
-            F = float(np.array(optics.fresnel(mi.Float(float(side * np.cos(np.radians(a)))), eta)[0])[0])
+            F = float(np.array(lighting.fresnel(mi.Float(float(side * np.cos(np.radians(a)))), eta)[0])[0])
             sigma = np.sqrt(max(F * (1 - F), 1e-12) / M)
             bsdf_check.append((name, side, a, frac, F, abs(frac - F) / max(sigma, 1e-12)))
 print(f"{'medium':6s} {'from':8s} {'theta':>6s} {'reflected':>10s} {'F':>8s} {'|diff|/sigma':>12s}")
@@ -146,7 +146,7 @@ for name, side, a, frac, F, z in bsdf_check:
 # ## 2. A glass sphere
 #
 # A unit glass sphere (`eta = 1.5`) in the courtyard HDRI. For every pixel centre we
-# trace the light paths of the sphere in closed form with `mirrorenv.optics`: the
+# trace the light paths of the sphere in closed form with `mirrorenv.rendering.lighting`: the
 # reflection `F1 E(r1)` at the first hit, and the refracted ray, which inside the sphere
 # meets the surface again and again, each time leaving with `1 - F` and reflecting with
 # `F`. Summing the paths the `mirror` integrator follows (at most `MAX_DEPTH` bounces)
@@ -171,7 +171,7 @@ integrators = {"ray traced": mi.load_dict({"type": "mirror", "max_depth": MAX_DE
                "env. mapped": mi.load_dict({"type": "envmapping"})}
 
 def render_twice(scene, integrator):
-    # two seeds: the average is the image, the difference its noise (mirrorenv.compare)
+    # two seeds: the average is the image, the difference its noise (mirrorenv.tools.compare)
     imgs = [mirrorenv.render(scene, integrator=integrator, seed=s, numpy=True, progress=False)
             for s in (0, 1)]
     return cmp.noise_from_pair(*imgs)
@@ -203,8 +203,8 @@ ray = pixel_rays(ball)
 si = ball.ray_intersect(ray)
 hit = np.array(si.is_valid()).reshape(RES, RES)
 n1 = si.sh_frame.n
-t1, F1, _ = optics.refract(ray.d, n1, ETA)
-r1 = optics.reflect(ray.d, n1)
+t1, F1, _ = lighting.refract(ray.d, n1, ETA)
+r1 = lighting.reflect(ray.d, n1)
 L_em = F1 * env_radiance(ball, r1) + (1.0 - F1) * env_radiance(ball, t1)
 L_rt = F1 * env_radiance(ball, r1)
 beta = 1.0 - F1                     # throughput of the ray inside the sphere
@@ -215,14 +215,14 @@ max_cos_gap = 0.0
 for k in range(MAX_DEPTH - 1):      # k internal reflections: k + 2 bounces in all
     s2 = ball.ray_intersect(o)
     n2 = s2.sh_frame.n               # outward normal: the ray arrives from inside
-    t2, F2, ok = optics.refract(d, n2, ETA)
+    t2, F2, ok = lighting.refract(d, n2, ETA)
     tir_inside |= np.array(~ok & s2.is_valid() & si.is_valid())
     max_cos_gap = max(max_cos_gap, float(np.abs(np.array(dr.dot(d, n2) - cos_t1))[hit.ravel()].max()))
     if k == 0:
         t_exit = t2                  # the straight-through ray's exit direction
     L_rt += beta * (1.0 - F2) * env_radiance(ball, t2)
     beta = beta * F2
-    d = optics.reflect(d, n2)
+    d = lighting.reflect(d, n2)
     o = s2.spawn_ray(d)
 miss = ~si.is_valid()
 L_rt = np.array(dr.select(miss, env_radiance(ball, ray.d), L_rt)).T.reshape(RES, RES, 3)
@@ -304,7 +304,7 @@ for k in range(4 * MAX_DEPTH):
     s = glasses.ray_intersect(cur, alive)
     on_glass = alive & s.is_valid() & (s.shape != mi.ShapePtr(board))
     eta = dr.select(s.shape == mi.ShapePtr(water), ETAS["water"], ETAS["glass"])
-    t, _, ok = optics.refract(cur.d, s.sh_frame.n, eta)      # t = reflect(d, n) where TIR
+    t, _, ok = lighting.refract(cur.d, s.sh_frame.n, eta)      # t = reflect(d, n) where TIR
     tir |= on_glass & ~ok
     crossings = dr.select(on_glass, crossings + 1, crossings)
     ends_on_board = alive & s.is_valid() & (s.shape == mi.ShapePtr(board))

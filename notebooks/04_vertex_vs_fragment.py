@@ -47,9 +47,9 @@ import matplotlib.pyplot as plt
 import drjit as dr
 import mitsuba as mi
 import mirrorenv
-from mirrorenv import shapes
-from mirrorenv.imageio import linear_to_srgb
-from mirrorenv.lecture import MIRROR, error_map, interior, sensor as lecture_sensor   # shared by the notebooks
+from mirrorenv.geometry import shapes
+from mirrorenv.io.images import linear_to_srgb
+from mirrorenv.tools.lecture import MIRROR, error_map, interior, sensor as lecture_sensor   # shared by the notebooks
 
 def sensor(origin, target, fov=40):
     return lecture_sensor(origin, target, fov, res=RES, spp=SPP)     # box filter

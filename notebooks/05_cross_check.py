@@ -50,9 +50,9 @@ import matplotlib.pyplot as plt
 import drjit as dr
 import mitsuba as mi
 import mirrorenv
-from mirrorenv import compare as cmp
-from mirrorenv.imageio import linear_to_srgb
-from mirrorenv.lecture import MIRROR, sensor as lecture_sensor   # shared by the notebooks
+from mirrorenv.tools import compare as cmp
+from mirrorenv.io.images import linear_to_srgb
+from mirrorenv.tools.lecture import MIRROR, sensor as lecture_sensor   # shared by the notebooks
 
 T = mi.ScalarTransform4f
 def sensor(origin, target, fov):
@@ -94,7 +94,7 @@ print(mi.variant(), [s.id() for s in scene.shapes()])
 # ## 1. The two images at high spp
 #
 # Each is rendered twice with different seeds (`SPP_REF` spp each): the average is the
-# image and the difference its per-pixel noise (the rule of `mirrorenv.compare`, per
+# image and the difference its per-pixel noise (the rule of `mirrorenv.tools.compare`, per
 # channel: `noise_pair` above).
 
 # %%
@@ -233,7 +233,7 @@ print(f"null case, path vs path: {100 * em_null['frac_beyond_noise']:.2f} % of p
 #   `max(SPPS) / (2 SPP_REF)` = 6 % of the last point's MSE: far below its error bar;
 # * the mean difference: within 4 standard errors per channel (a false alarm
 #   probability of ~2e-4 for each of three channels);
-# * the per-pixel rule (`mirrorenv.compare`, k = 4, here with 25 pooled samples per
+# * the per-pixel rule (`mirrorenv.tools.compare`, k = 4, here with 25 pooled samples per
 #   channel) would flag ~0.15 % of the pixels of two renders of the same image if the
 #   noise were the same over each 5 x 5 window; where it is not (glints of the sun) it
 #   flags more. So the fraction is compared with the null case measured above (a second

@@ -46,8 +46,8 @@ import drjit as dr
 import mitsuba as mi
 import mirrorenv
 from mirrorenv import raster
-from mirrorenv.imageio import linear_to_srgb
-from mirrorenv.tracing import trace
+from mirrorenv.io.images import linear_to_srgb
+from mirrorenv.rendering.tracing import trace
 
 mirrorenv.set_variant("llvm_ad_rgb")
 scene = mirrorenv.load_scene(SCENE, defines={"res": str(RES), "spp": "1"})
@@ -72,7 +72,7 @@ def show(a):
 # | depth test, blending | the nearest fragment wins | the background (`background.frag`) is drawn at the far plane where nothing else was |
 #
 # The environment is a `GL_TEXTURE_CUBE_MAP` (seamless, bilinear): the quiz's
-# lat-long HDRI is converted to a cube by `mirrorenv.convert` when the scene is
+# lat-long HDRI is converted to a cube by `mirrorenv.tools.convert` when the scene is
 # uploaded. Every shader begins with `common.glsl`: the lookup in the cube frame of the
 # `cubemap` emitter, `d_cube = (-x, y, z)`, and `shade()`, the material model.
 

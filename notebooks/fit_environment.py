@@ -56,7 +56,9 @@ import numpy as np
 import matplotlib.pyplot as plt
 import mitsuba as mi
 import mirrorenv
-from mirrorenv import convert, cubeio, read_image
+from mirrorenv.tools import convert
+from mirrorenv.io import cubelayouts
+from mirrorenv import read_image
 from mirrorenv import fitting as fit
 
 hdri = read_image(mirrorenv.data.hdri(HDRI))[..., :3]             # bundled, by name
@@ -70,7 +72,7 @@ def show_cube(ax, faces, observed=None, title=""):
     rgb = tonemap(faces)
     if observed is not None:                             # unobserved: grey
         rgb = np.where(observed[..., None], rgb, 0.5)
-    ax.imshow(cubeio.join_layout(rgb, "cross_h", fill=1.0), interpolation="nearest")
+    ax.imshow(cubelayouts.join_layout(rgb, "cross_h", fill=1.0), interpolation="nearest")
     ax.set_title(title, fontsize=8); ax.axis("off")
 
 fig, ax = plt.subplots(figsize=(4, 3)); show_cube(ax, truth, title=f"truth: {HDRI}, {N}x{N} per face")

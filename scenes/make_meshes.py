@@ -1,10 +1,10 @@
 """Generate the meshes the scenes use, into scenes/meshes/ (committed; rerun after a
-change to mirrorenv.teapot or mirrorenv.shapes):
+change to mirrorenv.geometry.teapot or mirrorenv.geometry.shapes):
 
     .venv/bin/python scenes/make_meshes.py
 
 - ``teapot.ply``: the Newell teapot, 32 Bezier patches at 12 x 12 cells each, Y-up,
-  bottom on y = 0, about 6.5 x 3.15 x 4 units (mirrorenv.teapot).
+  bottom on y = 0, about 6.5 x 3.15 x 4 units (mirrorenv.geometry.teapot).
 - ``tumbler.ply``: a thick-walled drinking glass (closed solid: outer wall, rounded
   rim, inner wall, thick base), radius 1, height 2.2.
 - ``water.ply``: the water in the tumbler, a closed cylinder that fills the cavity to
@@ -28,7 +28,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from mirrorenv import shapes, teapot  # noqa: E402
+from mirrorenv.geometry import shapes, teapot  # noqa: E402
 
 
 def arc(center, radius, a0, a1, k):

@@ -62,7 +62,7 @@ def _refraction_split(out: Path, quick: bool) -> Path:
     import matplotlib.pyplot as plt
     import mitsuba as mi
     import numpy as np
-    from mirrorenv.imageio import linear_to_srgb
+    from mirrorenv.io.images import linear_to_srgb
     spp = 4 if quick else 16
     scene = mirrorenv.load_scene(HERE / "refraction.xml", defines={"res": "320"})
     lum = np.array([0.2126, 0.7152, 0.0722])

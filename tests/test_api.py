@@ -51,7 +51,7 @@ def test04_passes_average_to_the_same_answer(variant_llvm_ad_rgb):
     # 128 x 128 x 512 spp = 8M samples: rendered in 8 passes, which must still give the
     # exact constant (pass weights sum to one).
     import mirrorenv
-    from mirrorenv.api import _passes
+    from mirrorenv.rendering.renderer import _passes
     assert _passes(512, 128 * 128, False) == 8
     assert _passes(512, 128 * 128, True) == 1
     img = mirrorenv.render(CONSTANT_XML, spp=512, defines={"res": 128}, numpy=True, progress=False)

@@ -1,4 +1,4 @@
-"""mirrorenv.views, ``mirrorenv render --sensor all / --turntable N`` and ``mirrorenv batch``
+"""mirrorenv.rendering.views, ``mirrorenv render --sensor all / --turntable N`` and ``mirrorenv batch``
 on a real Dask LocalCluster of 2 worker processes.
 
 Determinism: the scenes here use the box pixel filter and every worker renders with one
@@ -47,7 +47,7 @@ def _one_line_error(res, command="batch"):
 
 def test01_look_at_is_mitsubas(variant_llvm_ad_rgb):
     import mitsuba as mi
-    from mirrorenv import views
+    from mirrorenv.rendering import views
     o, t, up = [1.0, 2.0, 3.0], [-0.5, 0.3, 0.1], [0.0, 1.0, 0.0]
     ours = views.look_at(o, t, up)
     ref = np.array(mi.ScalarTransform4f().look_at(origin=o, target=t, up=up).matrix)
@@ -60,7 +60,7 @@ def test01_look_at_is_mitsubas(variant_llvm_ad_rgb):
 
 
 def test02_sphere_views_distributions():
-    from mirrorenv import views
+    from mirrorenv.rendering import views
     for dist in views.DISTRIBUTIONS:
         a = views.sphere_directions(200, seed=3, distribution=dist)
         assert np.allclose(a, views.sphere_directions(200, seed=3, distribution=dist))  # same seed
@@ -80,7 +80,7 @@ def test02_sphere_views_distributions():
 
 
 def test03_turntable_orbits_the_target():
-    from mirrorenv import views
+    from mirrorenv.rendering import views
     base = views.look_at([0, 1.6, 4.5], [0, 0.7, 0], [0, 1, 0])
     poses = views.turntable_from(base, [-1, 0, -1], [1, 1.2, 1], 8)
     target = views.orbit_target(base, [-1, 0, -1], [1, 1.2, 1])
@@ -109,7 +109,7 @@ def test04_render_sensor_all(tmp_path):
     one = run_cli("render", BALL, "-o", tmp_path / "top.exr", "--sensor", "1", "-D", "res=24",
                   "--spp", "2", "-q")
     assert one.returncode == 0, one.stderr
-    from mirrorenv.imageio import read_image
+    from mirrorenv.io.images import read_image
     top, front = read_image(tmp_path / "b_top.exr"), read_image(tmp_path / "b_front.exr")
     # The per-sensor file is that sensor's render (box filter: same samples, same pixels
     # up to float summation order), and the two sensors see different images.
@@ -163,7 +163,7 @@ def test06_example_job_renders_every_image(example):
     assert len(groups) == 4 and {e["view"] for e in m["tasks"]} == \
         {"front", "top", "turntable_000", "turntable_001", "turntable_002", "turntable_003"}
     assert len({e["worker"] for e in m["tasks"]}) == 2            # both workers rendered
-    from mirrorenv.imageio import read_image
+    from mirrorenv.io.images import read_image
     imgs = [read_image(out / e["outputs"]["image"]["path"]) for e in m["tasks"]]
     assert all(i.shape == (32, 32, 3) and np.isfinite(i).all() and i.mean() > 0 for i in imgs)
     # Every image differs, except that a turntable's frame 0 is the sensor it starts from.
@@ -346,7 +346,7 @@ def test11_nerf_transforms_project_points_where_mitsuba_renders_them(tmp_path):
     res = batch.run(job, output=tmp_path / "ds", workers=2, threads=1, progress=False)
     assert res.ok, res.failed
     ds = tmp_path / "ds" / "dot"
-    from mirrorenv.imageio import read_image
+    from mirrorenv.io.images import read_image
     n = 0
     for split in ("train", "test"):
         meta = json.loads((ds / f"transforms_{split}.json").read_text())
@@ -403,7 +403,7 @@ def test12_failed_tasks_are_listed_with_one_line_reasons(tmp_path):
 
 def test13_plan_expands_the_product_with_stable_names():
     import mirrorenv.batch as batch
-    from mirrorenv import views
+    from mirrorenv.rendering import views
     job = {"scenes": [str(BALL)], "defines": {"res": "16", "spp": ["1", "2"]},
            "environments": ["studio", {"hdri": "night", "rotate": [0, 1, 0, 45], "name": "n45"}],
            "views": [{"look_at": [{"origin": [0, 1, 3], "target": [0, 0.5, 0]},

@@ -47,7 +47,7 @@ def test01_create(variants_all):
 def test02_normalization(variant_llvm_ad_rgb):
     # c(0) = 1/pi (a flat lobe is Lambertian); c(s) ~ (s + 6) / (8 pi) for large s.
     from mitsuba import Float
-    import mirrorenv.registry as reg
+    import mirrorenv.rendering.registry as reg
     norm = reg.plugin_module("bsdfs", "blinnphong").normalization
     assert norm(0.0) == pytest.approx(1 / np.pi)
     assert norm(1e4) == pytest.approx((1e4 + 6) / (8 * np.pi), rel=1e-3)

@@ -1,4 +1,4 @@
-"""Capture of a sphere map from a mirror-ball photo (``mirrorenv.capture``).
+"""Capture of a sphere map from a mirror-ball photo (``mirrorenv.tools.capture``).
 
 Truth comes from real Mitsuba renders of a mirror sphere: perspective photos under the
 project's HDRIs for the detector (centre and radius known from the exact silhouette of
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from conftest import DATA
-from mirrorenv.capture import capture, detect_ball, orthographic_error
-from mirrorenv.errors import MirrorenvError
+from mirrorenv.tools.capture import capture, detect_ball, orthographic_error
+from mirrorenv.runtime.errors import MirrorenvError
 
 
 # ---- helpers ------------------------------------------------------------------------------

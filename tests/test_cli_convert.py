@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mirrorenv.cubeio import read_cube
-from mirrorenv.imageio import read_image, write_image
+from mirrorenv.io.cubelayouts import read_cube
+from mirrorenv.io.images import read_image, write_image
 
 
 # ---- analytic environments ---------------------------------------------------------------
@@ -33,7 +33,7 @@ def latlong_of(f, h):
 def cube_local_directions(n):
     """Local (Mitsuba, +Y up) directions at the texel centres of OpenGL faces: the
     inverse of GL 4.5 table 8.19, then the cube-to-local mirror ``x -> -x`` that
-    :mod:`mirrorenv.mapping` documents (the +z face shows ``envmap``'s image centre)."""
+    :mod:`mirrorenv.forms.mapping` documents (the +z face shows ``envmap``'s image centre)."""
     c = (np.arange(n) + 0.5) / n * 2 - 1
     tc, sc = np.meshgrid(c, c, indexing="ij")
     one = np.ones_like(sc)
@@ -268,7 +268,7 @@ def ball_photo(tmp_path, variant_llvm_ad_rgb):
 
 
 def test10_capture_end_to_end(cli, tmp_path, ball_photo):
-    from mirrorenv.capture import capture
+    from mirrorenv.tools.capture import capture
     photo, (cx, cy, r) = ball_photo
     res = cli("capture", photo, "-o", tmp_path / "sm.exr", "--size", "40")
     assert res.returncode == 0, res.stderr

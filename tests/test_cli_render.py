@@ -16,7 +16,7 @@ def test01_render_writes_each_format(cli, tmp_path, ext):
     assert res.returncode == 0, res.stderr
     assert out.is_file()
     assert "rendered 24x24 at 2 spp in" in res.stdout
-    from mirrorenv.imageio import read_image
+    from mirrorenv.io.images import read_image
     img = read_image(out)
     assert img.shape == (24, 24, 3)
     assert np.all(np.isfinite(img)) and img.min() >= 0 and img.max() > 0
@@ -28,7 +28,7 @@ def test02_same_seed_same_image_other_seed_other_noise(cli, tmp_path):
     for out, seed in ((a, 1), (b, 1), (c, 2)):
         assert cli("render", DEMO, "-o", out, "-D", "res=16", "--spp", "1", "--seed", seed, "-q").returncode == 0
     # Same seed, same samples, and the film sums them in a fixed order
-    # (mirrorenv/determinism.py): the same bits.
+    # (mirrorenv/rendering/determinism.py): the same bits.
     assert np.array_equal(np.load(a), np.load(b))
     assert not np.array_equal(np.load(a), np.load(c))
 

@@ -1,4 +1,4 @@
-"""Tests of mirrorenv.compare (difference statistics, the noise rule) and of the
+"""Tests of mirrorenv.tools.compare (difference statistics, the noise rule) and of the
 ``mirrorenv compare`` command."""
 
 import json
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mirrorenv import MirrorenvError, read_image
-from mirrorenv import compare as cmp
+from mirrorenv.tools import compare as cmp
 
 TINY_SCENE = """<scene version="3.0.0">
     <default name="spp" value="4"/>

@@ -1,4 +1,4 @@
-"""mirrorenv.convert: antialiased resampling between lat-long, cube and sphere maps."""
+"""mirrorenv.tools.convert: antialiased resampling between lat-long, cube and sphere maps."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from conftest import DATA
 
 def _hdri(h=64, name="courtyard"):
     """A real HDRI box-downsampled to (h, 2h, 3), negative ringing clamped."""
-    from mirrorenv.imageio import read_image
+    from mirrorenv.io.images import read_image
     a = np.maximum(read_image(DATA / "hdri" / f"{name}.exr"), 0)
     f = a.shape[0] // h
     return a.reshape(h, f, 2 * h, f, 3).mean(axis=(1, 3)).astype(np.float32)
@@ -23,8 +23,8 @@ def _weighted_rel_l1(a, b, omega):
 
 
 def test01_constant_maps_stay_constant(variant_llvm_ad_rgb):
-    from mirrorenv.convert import convert
-    from mirrorenv import mapping as M
+    from mirrorenv.tools.convert import convert
+    from mirrorenv.forms import mapping as M
     maps = {"latlong": np.full((8, 16, 3), 2.0, np.float32),
             "cube": np.full((6, 4, 4, 3), 2.0, np.float32),
             "sphere": np.where((M.sphere_texel_solid_angle(8) > 0)[..., None], 2.0, 0.0).astype(np.float32)}
@@ -40,7 +40,7 @@ def test01_constant_maps_stay_constant(variant_llvm_ad_rgb):
 
 
 def test02_shapes_and_defaults(variant_llvm_ad_rgb):
-    from mirrorenv.convert import convert, latlong_to_cube, cube_to_sphere
+    from mirrorenv.tools.convert import convert, latlong_to_cube, cube_to_sphere
     ll = _hdri(32)
     assert latlong_to_cube(ll).shape == (6, 16, 16, 3)             # N = H/2
     assert convert(ll, "latlong", "sphere").shape == (32, 32, 3)     # N = H
@@ -52,8 +52,8 @@ def test03_energy_is_preserved(variant_llvm_ad_rgb):
     """The integral of radiance over the sphere, sum(L * omega), is the same in every
     form: a box filter over texels preserves it up to the bilinear source lookup
     (a fraction of a percent at these sizes)."""
-    from mirrorenv.convert import convert
-    from mirrorenv import mapping as M
+    from mirrorenv.tools.convert import convert
+    from mirrorenv.forms import mapping as M
     ll = _hdri(64)
     e_ll = np.sum(ll * M.latlong_texel_solid_angle(64, 128)[..., None])
     cube = convert(ll, "latlong", "cube", size=32)
@@ -68,8 +68,8 @@ def test04_round_trip_latlong_cube_latlong(variant_llvm_ad_rgb):
     """latlong -> cube -> latlong: the error is that of two box-filter resamplings,
     which for this image is about the error of shifting it by half a texel (the
     'resampling limit', measured on the image itself)."""
-    from mirrorenv.convert import convert
-    from mirrorenv import mapping as M
+    from mirrorenv.tools.convert import convert
+    from mirrorenv.forms import mapping as M
     ll = _hdri(64)
     om = M.latlong_texel_solid_angle(64, 128)
     back = convert(convert(ll, "latlong", "cube"), "cube", "latlong", size=64)
@@ -85,8 +85,8 @@ def test05_round_trip_latlong_sphere_latlong(variant_llvm_ad_rgb):
     error concentrates at the rim (directions near -Z, the singular point of the
     sphere map, where a texel spans a wide range of polar angles)."""
     import mitsuba as mi
-    from mirrorenv.convert import convert
-    from mirrorenv import mapping as M
+    from mirrorenv.tools.convert import convert
+    from mirrorenv.forms import mapping as M
     ll = _hdri(64)
     om = M.latlong_texel_solid_angle(64, 128)
     back = convert(convert(ll, "latlong", "sphere", size=96), "sphere", "latlong", size=64)
@@ -107,7 +107,7 @@ def test06_common_tool_orientation(variant_llvm_ad_rgb):
     """A panorama's centre ('front') lands on +z, the panorama right of it on +x (the
     cross's right neighbour of +z), its top row on +y; inside +z, right is right and up
     is up (row 0): the cube a common tool makes from this panorama."""
-    from mirrorenv.convert import convert
+    from mirrorenv.tools.convert import convert
     h = 32
     ll = np.zeros((h, 2 * h, 1), np.float32)
     ll[h // 2 - 1:h // 2 + 1, h - 1:h + 1] = 1     # image centre: envmap's +Z
@@ -123,8 +123,8 @@ def test06_common_tool_orientation(variant_llvm_ad_rgb):
 
 
 def test07_bad_input(variant_llvm_ad_rgb):
-    from mirrorenv.convert import convert, check_env
-    from mirrorenv.errors import MirrorenvError
+    from mirrorenv.tools.convert import convert, check_env
+    from mirrorenv.runtime.errors import MirrorenvError
     ll = np.ones((4, 8, 3), np.float32)
     with pytest.raises(MirrorenvError, match="src: unknown form 'equirect'"):
         convert(ll, "equirect", "cube")

@@ -1,4 +1,4 @@
-"""Cube-map layouts on disk (``mirrorenv.cubeio``): truth tests of face placement and
+"""Cube-map layouts on disk (``mirrorenv.io.cubelayouts``): truth tests of face placement and
 orientation against OpenGL's table, file round trips, and every bad-input error."""
 
 from __future__ import annotations
@@ -8,11 +8,9 @@ import os
 import numpy as np
 import pytest
 
-from mirrorenv.cubeio import (FACE_NAMES, FACES, detect_form, face_paths, join_layout,
-                              read_cube, read_sphere_map, split_layout, validate_faces,
-                              write_cube)
-from mirrorenv.errors import MirrorenvError
-from mirrorenv.imageio import write_image
+from mirrorenv.io.cubelayouts import FACE_NAMES, FACES, detect_form, face_paths, join_layout, read_cube, read_sphere_map, split_layout, validate_faces, write_cube
+from mirrorenv.runtime.errors import MirrorenvError
+from mirrorenv.io.images import write_image
 
 ONE_IMAGE = ("cross_h", "cross_v", "strip_h", "strip_v")
 

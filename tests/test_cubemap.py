@@ -10,7 +10,7 @@ from conftest import DATA, assert_renders_like_envmap
 
 
 def _hdri(h=64, name="courtyard"):
-    from mirrorenv.imageio import read_image
+    from mirrorenv.io.images import read_image
     a = np.maximum(read_image(DATA / "hdri" / f"{name}.exr"), 0)
     f = a.shape[0] // h
     return a.reshape(h, f, 2 * h, f, 3).mean(axis=(1, 3)).astype(np.float32)
@@ -67,15 +67,15 @@ def test01_create(variants_all_ad_rgb, tmp_path):
     params = mi.traverse(em)
     assert params["data"].shape == (6, 4, 4, 3)
     # A 6:1 strip file (+x -x +y -y +z -z left to right) read through cubeio
-    from mirrorenv.imageio import write_image
+    from mirrorenv.io.images import write_image
     path = tmp_path / "strip.exr"
     write_image(path, np.concatenate(list(faces), axis=1))
     em2 = mi.load_dict({"type": "cubemap", "filename": str(path), "layout": "strip_h"})
     np.testing.assert_allclose(np.array(mi.traverse(em2)["data"]), faces, rtol=1e-6)
     # a horizontal cross (4:3, detected by layout "auto") from XML
-    from mirrorenv import cubeio
+    from mirrorenv.io import cubelayouts
     cross = tmp_path / "cross.exr"
-    write_image(cross, cubeio.join_layout(faces, "cross_h"))
+    write_image(cross, cubelayouts.join_layout(faces, "cross_h"))
     scene = mi.load_string(f"""<scene version="3.0.0">
         <emitter type="cubemap"><string name="filename" value="{cross}"/>
             <float name="scale" value="2"/></emitter></scene>""")
@@ -113,7 +113,7 @@ def test02_bad_input(variant_llvm_ad_rgb, tmp_path):
     for props, msg in bad:
         with pytest.raises(Exception, match=msg):
             mi.load_dict({"type": "cubemap", **props})
-    from mirrorenv.imageio import write_image
+    from mirrorenv.io.images import write_image
     path = tmp_path / "five.exr"
     write_image(path, np.ones((4, 20, 3), np.float32))
     with pytest.raises(Exception, match="five.exr"):
@@ -197,7 +197,7 @@ def test06_every_integrator_renders(variants_all, integrator):
     same environment as stock envmap (the cube converted from it) within 4 sigma of
     the pixel-mean noise (estimated from the image) plus 1 % resampling error."""
     import mitsuba as mi
-    from mirrorenv.convert import convert
+    from mirrorenv.tools.convert import convert
     ll = _hdri(32)
     cube = convert(ll, "latlong", "cube")
     spp = 64
@@ -219,7 +219,7 @@ def test07_three_forms_match_envmap(variant_llvm_ad_rgb):
     cube texels of the lat-long's angular size, then bilinear) blurs the mirror's
     reflection by about one texel: allowed as 3 % of the mean on top of the noise."""
     import mitsuba as mi
-    from mirrorenv.convert import convert
+    from mirrorenv.tools.convert import convert
     ll = _hdri(512)                       # the full 1024 x 512 HDRI
     cube = convert(ll, "latlong", "cube")   # N = 256: the lat-long's angular resolution
     assert_renders_like_envmap(ll, {"type": "cubemap", "data": mi.TensorXf(cube)}, _scene)
@@ -271,7 +271,7 @@ def test08_gradient_matches_finite_differences(variant_llvm_ad_rgb):
 
 def test09_traverse_update_rebuilds(variant_llvm_ad_rgb):
     import mitsuba as mi
-    from mirrorenv.errors import MirrorenvError
+    from mirrorenv.runtime.errors import MirrorenvError
     em = _emitter(np.ones((6, 4, 4, 3), np.float32))
     params = mi.traverse(em)
     assert set(params.keys()) >= {"data", "scale", "to_world"}

@@ -15,7 +15,7 @@ import pytest
 
 import mirrorenv
 from mirrorenv import data
-from mirrorenv.errors import MirrorenvError
+from mirrorenv.runtime.errors import MirrorenvError
 from conftest import REPO, SCENES
 
 HDRIS = ["city", "courtyard", "forest", "interior", "night", "studio", "sunrise", "sunset"]
@@ -74,7 +74,7 @@ def test04_a_scene_anywhere_finds_bundled_hdris(tmp_path):
     code = (f"import mirrorenv, mitsuba as mi, numpy as np\n"
             f"a = mirrorenv.render({str(scene)!r}, spp=4, numpy=True, progress=False)\n"
             f"b = np.array(mi.render(mi.load_file({str(scene)!r}), spp=4))\n"
-            # mirrorenv.render sums the film in a fixed order (mirrorenv/determinism.py),
+            # mirrorenv.render sums the film in a fixed order (mirrorenv/rendering/determinism.py),
             # mi.render with atomic adds: float32 rounding of the ~100 weighted terms of
             # a pixel, well under 1e-4 relative; a missing HDRI would differ by far more.
             f"assert a.mean() > 0 and np.allclose(a, b, rtol=1e-4, atol=1e-5)\n"

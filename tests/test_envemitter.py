@@ -1,4 +1,4 @@
-"""The environment-emitter base (:mod:`mirrorenv.envemitter`) that ``cubemap`` and
+"""The environment-emitter base (:mod:`mirrorenv.rendering.envemitter`) that ``cubemap`` and
 ``spheremap`` share: one class per variant, RGB / monochrome / spectral radiance as
 stock ``envmap`` computes it, ``parameters_changed(keys)`` rebuilding only what
 changed, the one place that hands scene bounds over."""
@@ -33,7 +33,7 @@ def _wavelength_si(d, wavelengths):
 
 def test01_one_base_per_variant(variants_all):
     import mitsuba as mi
-    from mirrorenv import envemitter
+    from mirrorenv.rendering import envemitter
     base = envemitter.environment_emitter()
     assert base is envemitter.environment_emitter()          # cached per variant
     for plugin in PLUGINS:
@@ -132,8 +132,8 @@ def test04_parameters_changed_rebuilds_only_what_changed(variant_llvm_ad_rgb, pl
 def test05_one_place_hands_over_scene_bounds(variant_llvm_ad_rgb):
     import mitsuba as mi
     import mirrorenv
-    from mirrorenv import api, envemitter
-    assert api.attach_scene_bounds(mi.load_dict({"type": "scene"})) is not None
+    from mirrorenv.rendering import renderer, envemitter
+    assert renderer.attach_scene_bounds(mi.load_dict({"type": "scene"})) is not None
     scene = mi.load_dict({"type": "scene", "e": {"type": "cubemap", "data": mi.TensorXf(np.ones((6, 2, 2, 3), np.float32))},
                           "s": {"type": "sphere", "center": [10, 0, 0], "radius": 1}})
     env = scene.environment()

@@ -92,7 +92,7 @@ def test04_single_convex_mirror_equals_mirror(variant_llvm_ad_rgb, env):
     spec = {"envmap": "envmap", "constant": {"type": "constant"}}.get(env)
     if spec is None:
         try:
-            mirrorenv.registry.plugin_module("emitters", env)
+            mirrorenv.rendering.registry.plugin_module("emitters", env)
         except KeyError:
             pytest.skip(f"{env} plugin not present")
         rng = np.random.default_rng(0)
@@ -144,8 +144,8 @@ def test05_nearby_objects_break_the_assumption(variant_llvm_ad_rgb):
     # docstring): rays on the diffuse sphere, rays that escape, mirror rays that escape.
     import drjit as dr
     import mitsuba as mi
-    from mirrorenv.optics import reflect
-    from mirrorenv.tracing import trace
+    from mirrorenv.rendering.lighting import reflect
+    from mirrorenv.rendering.tracing import trace
     diffuse = {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.9, 0.1, 0.1]}}
     shapes = {"m": _sphere((-0.5, 0.5, 0), 0.6, MIRROR), "d": _sphere((0.7, 0.5, 0.3), 0.5, diffuse)}
     scene = _scene(shapes)
@@ -179,12 +179,12 @@ def test06_glass_single_interface(variant_llvm_ad_rgb):
 
 
 def test07_glass_matches_optics(variant_llvm_ad_rgb):
-    # Against the formula written out with mirrorenv.optics: L = F E(reflect(d, n)) +
+    # Against the formula written out with mirrorenv.rendering.lighting: L = F E(reflect(d, n)) +
     # (1 - F) E(refract(d, n, eta)) at the hit of each ray on a glass sphere.
     import drjit as dr
     import mitsuba as mi
-    from mirrorenv.optics import reflect, refract
-    from mirrorenv.tracing import trace
+    from mirrorenv.rendering.lighting import reflect, refract
+    from mirrorenv.rendering.tracing import trace
     scene = _scene({"g": _sphere((0, 0.5, 0), 0.8, {"type": "glass", "eta": 1.33})})
     o, d = _camera_rays(16)
     L, lookups = trace(scene, o, d, integrator="envmapping")
@@ -219,7 +219,7 @@ def test08_vertex_lookup(variant_llvm_ad_rgb):
     # equals the fragment lookup, in the middle of the square it differs (a whole
     # environment is squeezed into bilinear-ish interpolation of 4 colours), and off the
     # mirror both are the same background.
-    from mirrorenv.tracing import trace
+    from mirrorenv.rendering.tracing import trace
     scene, _ = _square_mirror_scene("vertex")
     corners = np.array([[-0.8, -0.3, 0.0], [0.8, -0.3, 0.0], [0.8, 1.3, 0.0], [-0.8, 1.3, 0.0]])
     inner = corners * 0.999 + np.array([0, 0.5, 0]) * 0.001        # just inside
@@ -250,7 +250,7 @@ def test10_shadows_option(variant_llvm_ad_rgb):
     # blocker were not there (compare with a scene without the blocker seen from below
     # it, where the blocker is not visible); shadows=True darkens it.
     import mitsuba as mi
-    from mirrorenv.tracing import trace
+    from mirrorenv.rendering.tracing import trace
     floor = {"type": "rectangle", "bsdf": {"type": "diffuse"},
              "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], -90).scale(4)}
     blocker = {"type": "rectangle", "bsdf": {"type": "diffuse"},

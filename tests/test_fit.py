@@ -1,4 +1,4 @@
-"""Inverse environment-map fitting (:mod:`mirrorenv.fit`, ``mirrorenv fit``).
+"""Inverse environment-map fitting (:mod:`mirrorenv.fitting`, ``mirrorenv fit``).
 
 Small truth tests: a known map renders the references, the fit starts from a constant
 and must recover it where the views see it, and mark the rest. Views are 32x32 of a
@@ -49,8 +49,8 @@ def _references(scene_dict, parameterization, truth, spp=64, integrator="prb"):
     import mirrorenv
     from mirrorenv import fit
     base = mirrorenv.load_scene(scene_dict)
-    lay = fit.forms.get(parameterization, truth.shape[1] if truth.ndim == 4 else truth.shape[0])
-    sc = fit.build_fit_scene(base, lay.emitter_dict(truth))
+    lay = fitting.forms.get(parameterization, truth.shape[1] if truth.ndim == 4 else truth.shape[0])
+    sc = fitting.build_fit_scene(base, lay.emitter_dict(truth))
     integ = mi.load_dict({"type": integrator})
     return [np.array(mi.render(sc, integrator=integ, sensor=k, spp=spp, seed=7))
             for k in range(len(sc.sensors()))]
@@ -66,7 +66,7 @@ def _fit(scene, refs, **kw):
     kw.setdefault("loss", "l2rel")
     kw.setdefault("smoothness", 0.0)
     kw.setdefault("lr_final", kw.get("lr", 0.05))
-    return fit.fit_environment(scene, refs, **kw)
+    return fitting.fit_environment(scene, refs, **kw)
 
 
 XML = """<scene version="3.0.0">
@@ -95,7 +95,7 @@ def test01_layouts(variant_llvm_ad_rgb):
     """Texel solid angles tile the sphere; neighbours are adjacent on the sphere."""
     from mirrorenv import fit
     for param, res in (("latlong", 6), ("cube", 4), ("sphere", 8)):
-        lay = fit.forms.get(param, res)
+        lay = fitting.forms.get(param, res)
         omega = lay.solid_angles()
         assert omega.shape == lay.grid
         assert abs(omega.sum() - 4 * math.pi) < 1e-9
@@ -110,9 +110,9 @@ def test01_layouts(variant_llvm_ad_rgb):
                 "sphere": 2 * math.pi / res * 2}[param]
         assert ang.max() < 2 * step, (param, ang.max(), step)
     # Lat-long: 2N x N texels, each row periodic (2N pairs) and N-1 row pairs per column.
-    assert fit.forms.get("latlong", 6).neighbours().shape == (6 * 12 + 5 * 12, 2)
+    assert fitting.forms.get("latlong", 6).neighbours().shape == (6 * 12 + 5 * 12, 2)
     # Cube: every texel has exactly 4 neighbours, across the 12 edges too.
-    p = fit.forms.get("cube", 3).neighbours()
+    p = fitting.forms.get("cube", 3).neighbours()
     assert np.bincount(p.ravel(), minlength=54).tolist() == [4] * 54
 
 
@@ -120,20 +120,20 @@ def test02_metrics_known_answers(variant_llvm_ad_rgb):
     from mirrorenv import fit
     t = np.ones((4, 8, 3))
     e = t * 1.1                       # error 0.1 everywhere, peak 1: PSNR = 20 dB
-    assert fit.psnr(e, t) == pytest.approx(20.0)
+    assert fitting.psnr(e, t) == pytest.approx(20.0)
     m = np.zeros((4, 8), bool)
     m[0, 0] = True
     e2 = t.copy()
     e2[1:] = 5.0                      # wrong only where masked out
-    assert fit.psnr(e2, t, mask=m) == math.inf
-    assert fit.relative_rmse(e, t) == pytest.approx(0.1)
-    with pytest.raises(fit.MirrorenvError, match="empty mask"):
-        fit.psnr(e, t, mask=np.zeros((4, 8), bool))
+    assert fitting.psnr(e2, t, mask=m) == math.inf
+    assert fitting.relative_rmse(e, t) == pytest.approx(0.1)
+    with pytest.raises(fitting.MirrorenvError, match="empty mask"):
+        fitting.psnr(e, t, mask=np.zeros((4, 8), bool))
     # A map evaluated through its emitter at its own texel centres returns the texels
     # (envmap: bilinear lookup exactly at texel centres).
     truth = _truth("latlong", 6)
-    lay = fit.forms.get("latlong", 6)
-    v = fit.evaluate_environment("latlong", truth, lay.directions()[1:-1])
+    lay = fitting.forms.get("latlong", 6)
+    v = fitting.evaluate_environment("latlong", truth, lay.directions()[1:-1])
     assert np.allclose(v, truth[1:-1], rtol=1e-4)
 
 
@@ -210,7 +210,7 @@ def test04_checkpoint_resume_is_exact(variant_llvm_ad_rgb, tmp_path):
         assert resumed.losses == full.losses
         assert np.array_equal(resumed.texels, full.texels)
     # A checkpoint of another problem is refused.
-    with pytest.raises(fit.MirrorenvError, match="checkpoint .*written for"):
+    with pytest.raises(fitting.MirrorenvError, match="checkpoint .*written for"):
         _fit(scene, refs, iterations=6, checkpoint=tmp_path / "ck1.npz", resume=True,
              **dict(kw, resolution=5))
 
@@ -221,7 +221,7 @@ def test05_bad_input_library(variant_llvm_ad_rgb, tmp_path):
     good = np.ones((RES, RES, 3), np.float32)
     kw = dict(parameterization="latlong", resolution=4, iterations=1, integrator="prb",
               progress=False)
-    E = fit.MirrorenvError
+    E = fitting.MirrorenvError
     with pytest.raises(E, match=r"references: got 1 image\(s\) but the scene has 2 sensor"):
         _fit(scene, [good], **kw)
     with pytest.raises(E, match=r"references\[1\]: size 16x32 but sensor 1 renders 32x32"):
@@ -354,7 +354,8 @@ def test07_cli_bad_input(cli, tmp_path, args, message):
 def test08_fit_cube_mirror_integrator(variant_llvm_ad_rgb, tmp_path):
     """`cubemap` + `mirror` (rendered every iteration): converges, marks the unseen -Z
     face, saves a cube map whose alpha is the mask, re-renders a new view well."""
-    from mirrorenv import cubeio, fit
+    from mirrorenv.io import cubelayouts
+    from mirrorenv import fitting
     scene = _scene([[0, 0, 4]])
     truth = _truth("cube", 4)
     refs = _references(scene, "cube", truth, integrator="mirror")
@@ -369,15 +370,15 @@ def test08_fit_cube_mirror_integrator(variant_llvm_ad_rgb, tmp_path):
     # The centre of the -Z face (index 5) is straight behind the ball: no view sees it.
     assert not r.observed[5, 1:3, 1:3].any()
     assert r.observed[4].all()                       # +Z, towards the camera, is seen
-    faces = cubeio.read_cube(str(r.save(tmp_path / "env.exr")))
+    faces = cubelayouts.read_cube(str(r.save(tmp_path / "env.exr")))
     assert faces.shape == (6, 4, 4, 4)
     assert np.array_equal(faces[..., 3] > 0.5, r.observed)
     assert np.all(faces[~r.observed][:, :3] == 0)
     # Common-domain comparison and re-rendering (the seen directions only).
-    cmp = fit.compare_maps(r, "cube", truth, height=16)
+    cmp = fitting.compare_maps(r, "cube", truth, height=16)
     assert cmp["psnr"] > 20 and 0.3 < cmp["observed_fraction"] < 0.9, cmp
     new = _sensor([0.8, 0.5, 3.9])
-    rr = fit.rerender_error(r, "cube", truth, [new], scene=scene, spp=16)
+    rr = fitting.rerender_error(r, "cube", truth, [new], scene=scene, spp=16)
     # re-render noise: both images share samples (same seed), so only the maps differ
     assert rr["observed_pixel_fraction"] > 0.5 and rr["rel_rmse_observed"] < 0.1, rr
 
@@ -409,12 +410,12 @@ def test10_smoothness_prior_across_cube_edges(variant_llvm_ad_rgb):
     import mitsuba as mi
     from mirrorenv import fit
     n = 3
-    lay = fit.forms.get("cube", n)
+    lay = fitting.forms.get("cube", n)
     pairs = lay.neighbours()
     z = np.zeros(lay.grid + (3,), np.float32)
     z[0] = 1.0
     problem = type("P", (), {"level_forms": [lay]})()
-    value = fit.FitProblem.prior(problem, mi.Float(z.ravel()), 0)
+    value = fitting.FitProblem.prior(problem, mi.Float(z.ravel()), 0)
     assert float(value[0]) == pytest.approx(4 * n / len(pairs), rel=1e-6)
 
 
@@ -450,11 +451,11 @@ def test12_transport_cache_matches_the_integrator(variant_llvm_ad_rgb, bsdf):
     scene = _scene([[0, 0, 4]], bsdf=b)
     scene["view0"]["fov"] = 30.0
     scene["view0"]["film"]["rfilter"] = {"type": "gaussian"}     # splatting as the film does
-    lay = fit.forms.get("cube", 4)
-    sc = fit.build_fit_scene(mirrorenv.load_scene(scene), lay.emitter_dict(_truth("cube", 4)))
+    lay = fitting.forms.get("cube", 4)
+    sc = fitting.build_fit_scene(mirrorenv.load_scene(scene), lay.emitter_dict(_truth("cube", 4)))
     integ = mi.load_dict({"type": "mirror"})
     a1, a2 = (np.array(mi.render(sc, integrator=integ, spp=64, seed=s)) for s in (1, 2))
-    c = np.array(fit.ChainCache(sc, sc.sensors()[0], integ, lay, 64, 3).render(sc.environment()))
+    c = np.array(fitting.ChainCache(sc, sc.sensors()[0], integ, lay, 64, 3).render(sc.environment()))
     noise = np.abs(a1 - a2).mean()
     assert c.shape == a1.shape
     # |c - a1| and |a2 - a1| are both differences of two independent 64 spp estimates of
@@ -471,20 +472,20 @@ def test13_transport_choice(variant_llvm_ad_rgb):
     # A diffuse ball: `auto` falls back to rendering, `cached` refuses.
     diffuse = _scene([[0, 0, 4]], bsdf={"type": "diffuse"})
     assert _fit(diffuse, good, **kw).transport == "render"
-    with pytest.raises(fit.MirrorenvError, match="escape_chains: a delta chain meets a "
+    with pytest.raises(fitting.MirrorenvError, match="escape_chains: a delta chain meets a "
                                                  "surface that is not a perfect mirror"):
         _fit(diffuse, good, transport="cached", **kw)
     # Stock integrators have no delta-chain walk: they render every iteration.
     mirror_ball = _scene([[0, 0, 4]])
     assert _fit(mirror_ball, good, **dict(kw, integrator="prb")).transport == "render"
-    with pytest.raises(fit.MirrorenvError, match="transport 'cached': not possible here: the "
+    with pytest.raises(fitting.MirrorenvError, match="transport 'cached': not possible here: the "
                                                  "integrator has no escape_chains"):
         _fit(mirror_ball, good, transport="cached", **dict(kw, integrator="path"))
     glass = _scene([[0, 0, 4]], bsdf={"type": "glass"})
-    with pytest.raises(fit.MirrorenvError, match="transport 'cached': not possible here: "
+    with pytest.raises(fitting.MirrorenvError, match="transport 'cached': not possible here: "
                                                  "fit_ior moves the refracted rays"):
         _fit(glass, good, transport="cached", fit_ior=1.4, **kw)
-    with pytest.raises(fit.MirrorenvError, match="transport: unknown 'fast'"):
+    with pytest.raises(fitting.MirrorenvError, match="transport: unknown 'fast'"):
         _fit(glass, good, transport="fast", **kw)
 
 
@@ -497,10 +498,10 @@ def test14_cached_taps_equal_the_emitter(variant_llvm_ad_rgb, param, res):
     from mirrorenv import fit
     scene = _scene([[0, 0, 4]], bsdf={"type": "glass"})
     scene["view0"]["fov"] = 30.0
-    lay = fit.forms.get(param, res)
+    lay = fitting.forms.get(param, res)
     truth = _truth(param, res)
-    sc = fit.build_fit_scene(mirrorenv.load_scene(scene), lay.emitter_dict(truth))
-    c = fit.ChainCache(sc, sc.sensors()[0], mi.load_dict({"type": "mirror"}), lay, 4, 3)
+    sc = fitting.build_fit_scene(mirrorenv.load_scene(scene), lay.emitter_dict(truth))
+    c = fitting.ChainCache(sc, sc.sensors()[0], mi.load_dict({"type": "mirror"}), lay, 4, 3)
     a = np.array(c.render(sc.environment()))
     b = np.array(c.render_texels(mi.TensorXf(truth)))
     assert np.allclose(a, b, rtol=1e-4, atol=1e-5), np.abs(a - b).max()

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mirrorenv.errors import MirrorenvError
+from mirrorenv.runtime.errors import MirrorenvError
 
 
 def _directions(m=20000, seed=0):
@@ -89,7 +89,8 @@ def test04_texel_store_is_the_same_lookup(variant_llvm_ad_rgb, name):
     per lookup); it returns the plain seamless / disk-masked taps' values to float
     rounding (2 ulp of values in [0, 1)), at the rim and cube edges too."""
     import mitsuba as mi
-    from mirrorenv import forms, mapping
+    from mirrorenv import forms
+    from mirrorenv.forms import mapping
     f = forms.get(name, 10)
     rng = np.random.default_rng(2)
     tex = rng.random(f.grid + (3,)).astype(np.float32)

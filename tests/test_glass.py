@@ -173,13 +173,13 @@ def test09_stochastic_choice_keeps_fresnel_derivative(variants_all):
 
 
 def test10_optics_reflect_refract(variant_llvm_ad_rgb):
-    # mirrorenv.optics, which glass and both integrators use: Snell's law
+    # mirrorenv.rendering.lighting, which glass and both integrators use: Snell's law
     # sin_t = sin_i / eta on both sides of the interface, the transmitted direction on
     # the far side and coplanar with d and n, total internal reflection exactly where
     # sin_i > 1 / eta from inside, and reflect(d, n) = d - 2 (n.d) n.
     import drjit as dr
     import mitsuba as mi
-    from mirrorenv.optics import reflect, refract
+    from mirrorenv.rendering.lighting import reflect, refract
     rng = np.random.default_rng(0)
     n_np = rng.normal(size=(200, 3))
     n_np /= np.linalg.norm(n_np, axis=1, keepdims=True)
@@ -355,7 +355,7 @@ def test15_prism_deviation_is_snell_by_hand(variant_llvm_ad_spectral, material):
     # with n from the same published formula evaluated in float64. Float32 directions
     # carry ~1e-7 rad; 1e-4 rad is the bound (the largest error seen is 1e-6).
     import mitsuba as mi
-    import mirrorenv.registry as reg
+    import mirrorenv.rendering.registry as reg
     g = mi.load_dict({"type": "glass", "eta": material})
     mod = reg.plugin_module("bsdfs", "glass")
     A = np.radians(60.0)
@@ -552,7 +552,7 @@ def test21_prism_scene_shows_a_spectrum(cli, tmp_path):
     # screen; their red and blue centroids must be separated along the band by more
     # than a pixel (the spectrum is ~20 pixels long at this size, the slit ~3 wide).
     import colorsys
-    from mirrorenv.imageio import read_image
+    from mirrorenv.io.images import read_image
     from conftest import SCENES
     centroids = {}
     for variant in ("llvm_ad_spectral", "llvm_ad_rgb"):

@@ -511,7 +511,7 @@ def test08_ordered_splats_match_mitsuba(variant_llvm_ad_rgb):
     ulps of rounding in the sums of a few hundred weighted contributions)."""
     import mitsuba as mi
     import mirrorenv
-    from mirrorenv import determinism
+    from mirrorenv.rendering import determinism
     for name, integrator in (("cubemap", None), ("demo", None), ("cubemap", "envmapping")):
         scene = mirrorenv.load_scene(str(SCENES / f"{name}.xml"), {"res": "32", "spp": "8"})
         integ = mi.load_dict({"type": integrator}) if integrator else scene.integrator()
@@ -527,7 +527,7 @@ def test09_ordered_splats_differentiable(variant_llvm_ad_rgb):
     import drjit as dr
     import mitsuba as mi
     import mirrorenv
-    from mirrorenv import determinism
+    from mirrorenv.rendering import determinism
     scene = mirrorenv.load_scene(str(SCENES / "cubemap.xml"), {"res": "24", "spp": "2"})
     params = mi.traverse(scene)
     key = next(k for k in params.keys() if k.endswith(".data"))

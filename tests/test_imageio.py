@@ -1,4 +1,4 @@
-"""Image reading and writing (``mirrorenv.imageio``): round trips per format with
+"""Image reading and writing (``mirrorenv.io.images``): round trips per format with
 tolerances from each format's precision, sRGB decoding against the standard's numbers,
 and every bad-input error."""
 
@@ -7,9 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mirrorenv.errors import MirrorenvError
-from mirrorenv.imageio import (check_writable, linear_to_srgb, read_image, srgb_to_linear,
-                               validate_env, write_image)
+from mirrorenv.runtime.errors import MirrorenvError
+from mirrorenv.io.images import check_writable, linear_to_srgb, read_image, srgb_to_linear, validate_env, write_image
 
 RNG = np.random.default_rng(0)
 

@@ -10,10 +10,11 @@ import ast
 from conftest import REPO
 
 LAYERS = {
-    0: {"errors", "llvm", "props", "plugins", "data", "_startup", "resources"},
-    1: {"mapping", "forms", "imageio", "cubeio", "convert", "capture", "compare", "teapot", "shapes"},
-    2: {"registry", "envemitter", "optics", "tracing", "determinism", "api"},
-    3: {"fit", "fitting", "views", "raster", "batch", "lecture", "mitsuba", "commands", "cli", "__main__", "__init__"},
+    0: {"runtime", "data", "plugins"},
+    1: {"io", "forms", "geometry"},
+    2: {"rendering"},
+    3: {"tools", "fitting", "raster", "batch"},
+    4: {"commands", "cli", "__main__", "__init__"},
 }
 LAYER_OF = {m: layer for layer, names in LAYERS.items() for m in names}
 #: the plugin files are rendering code
@@ -69,7 +70,7 @@ def test01_modules_import_only_their_layer_or_below():
 def test02_the_check_sees_a_violation(tmp_path):
     """The import reader finds relative, absolute and function-level imports."""
     src = tmp_path / "m.py"
-    src.write_text("from .fit import x\nimport mirrorenv.commands.render\n"
-                   "def f():\n    from mirrorenv import fit\n    from ..cli import main\n")
+    src.write_text("from .fitting import x\nimport mirrorenv.commands.render\n"
+                   "def f():\n    from mirrorenv import raster\n    from ..cli import main\n")
     names = {name for _, name in _imports(src, ("mirrorenv", "forms"))}
-    assert {"fit", "commands", "cli"} <= names
+    assert {"raster", "commands", "cli"} <= names

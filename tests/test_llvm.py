@@ -9,7 +9,7 @@ LLVM14 = sorted(glob.glob("/usr/lib/*/libLLVM-14.so*"))
 
 
 def test01_loaded_llvm_is_usable(variant_llvm_ad_rgb):
-    from mirrorenv.llvm import BROKEN_MAJORS, check_llvm
+    from mirrorenv.runtime.llvm import BROKEN_MAJORS, check_llvm
     assert check_llvm()[0] not in BROKEN_MAJORS
 
 

@@ -1,4 +1,4 @@
-"""mirrorenv.mapping: the direction <-> image mappings, their Jacobians, the frames
+"""mirrorenv.forms.mapping: the direction <-> image mappings, their Jacobians, the frames
 and the seamless bilinear taps, against literal formulas and Monte Carlo."""
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ def _v3(a):
 
 
 def test01_cube_face_uv_is_opengl_table(variant_llvm_ad_rgb):
-    from mirrorenv import mapping as M
+    from mirrorenv.forms import mapping as M
     # OpenGL 4.5 table 8.19, written out: (direction, face, sc, tc, ma)
     r = np.array([0.2, -0.3, 0.1])
     rows = []
@@ -37,7 +37,7 @@ def test01_cube_face_uv_is_opengl_table(variant_llvm_ad_rgb):
 
 
 def test02_round_trips(variant_llvm_ad_rgb):
-    from mirrorenv import mapping as M
+    from mirrorenv.forms import mapping as M
     d = _dirs(20000)
     v = _v3(d)
     face, uv = M.cube_face_uv(v)
@@ -55,7 +55,7 @@ def test02_round_trips(variant_llvm_ad_rgb):
 
 def test03_sphere_map_st_literal(variant_llvm_ad_rgb):
     import mitsuba as mi
-    from mirrorenv import mapping as M
+    from mirrorenv.forms import mapping as M
     st = M.sphere_map_st(_v3([[0, 0, 1], [1, 0, 0], [0, 1, 0], [0, 0, -1]]))
     # +z -> centre; +x at 90 deg -> radius sin(45 deg)/2 to the right; +y up
     q = np.sin(np.pi / 4) / 2
@@ -67,7 +67,7 @@ def test03_sphere_map_st_literal(variant_llvm_ad_rgb):
 
 
 def test04_cube_texel_solid_angle(variant_llvm_ad_rgb):
-    from mirrorenv import mapping as M
+    from mirrorenv.forms import mapping as M
     om = M.cube_texel_solid_angle(4)
     assert om.shape == (6, 4, 4)
     assert abs(om.sum() - 4 * np.pi) < 1e-12
@@ -89,7 +89,7 @@ def test04_cube_texel_solid_angle(variant_llvm_ad_rgb):
 
 
 def test05_sphere_texel_solid_angle(variant_llvm_ad_rgb):
-    from mirrorenv import mapping as M
+    from mirrorenv.forms import mapping as M
     om8 = M.sphere_texel_solid_angle(8)   # corner texel [-1, -0.75]^2 misses the disk
     assert om8[0, 0] == 0 and om8[3, 3] == pytest.approx(16 / 64)
     om = M.sphere_texel_solid_angle(6)
@@ -107,7 +107,7 @@ def test05_sphere_texel_solid_angle(variant_llvm_ad_rgb):
 def test06_latlong_matches_stock_envmap(variant_llvm_ad_rgb):
     import drjit as dr
     import mitsuba as mi
-    from mirrorenv import mapping as M
+    from mirrorenv.forms import mapping as M
     img = np.random.default_rng(3).random((6, 12, 3)).astype(np.float32) * 4
     env = mi.load_dict({"type": "envmap", "bitmap": mi.Bitmap(img)})
     d = _v3(_dirs(5000, 4))
@@ -125,7 +125,7 @@ def test07_horizontal_cross_is_seamless(variant_llvm_ad_rgb):
     """Faces in OpenGL orientation assembled as ``. +Y . . / -X +Z +X -Z / . -Y . .``:
     texels facing each other across every seam of the cross are one texel apart."""
     import mitsuba as mi
-    from mirrorenv import mapping as M
+    from mirrorenv.forms import mapping as M
     n = 8
     c = (np.arange(n) + 0.5) / n
 
@@ -152,7 +152,7 @@ def test08_cube_bilinear_is_seamless(variant_llvm_ad_rgb):
     (bilinear error O(h^2)); a clamped lookup would be off by O(h) there."""
     import drjit as dr
     import mitsuba as mi
-    from mirrorenv import mapping as M
+    from mirrorenv.forms import mapping as M
     n = 16
     texel = dr.arange(mi.UInt32, 6 * n * n)
     face, rem = texel // (n * n), texel % (n * n)
@@ -200,7 +200,7 @@ def test08_cube_bilinear_is_seamless(variant_llvm_ad_rgb):
 
 
 def test09_taps_partition_of_unity(variant_llvm_ad_rgb):
-    from mirrorenv import mapping as M
+    from mirrorenv.forms import mapping as M
     v = _v3(_dirs(20000, 8))
     for taps in (M.cube_bilinear_taps(*M.cube_face_uv(v), 5),
                  M.sphere_bilinear_taps(M.sphere_map_st(v), 7),
@@ -211,8 +211,8 @@ def test09_taps_partition_of_unity(variant_llvm_ad_rgb):
 
 
 def test10_orientations(variant_llvm_ad_rgb):
-    from mirrorenv import mapping as M
-    from mirrorenv.errors import MirrorenvError
+    from mirrorenv.forms import mapping as M
+    from mirrorenv.runtime.errors import MirrorenvError
     # Blender's Mirror Ball: the image centre is Blender's -Y, the top +Z, the right +X,
     # i.e. Mitsuba's -X, +Y, +Z (Mitsuba's axes x, y, z are Blender's y, z, x)
     st = M.sphere_map_st(M.local_to_sphere(_v3([[-1, 0, 0], [0, 1, 0], [0, 0, 1]]), "blender"))
@@ -232,7 +232,7 @@ def test11_cube_edge_table(variant_llvm_ad_rgb):
     the virtual texel centre on the extended face plane (within 2/n rad, about one
     texel), and the numeric frame table is the one the Dr.Jit code uses."""
     import mitsuba as mi
-    from mirrorenv import mapping as M
+    from mirrorenv.forms import mapping as M
     fr = M.cube_face_frame(mi.UInt32(np.arange(6)))
     np.testing.assert_array_equal(np.stack([np.array(x).T for x in fr], 1), M.CUBE_FACE_FRAMES)
     for n in (1, 2, 5, 16):

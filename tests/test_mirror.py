@@ -180,7 +180,7 @@ def test09_facing_mirrors_terminate(variant_llvm_ad_rgb):
     # Two parallel mirrors and a ray between them perpendicular to both: it bounces
     # forever; the loop must stop at max_depth with zero radiance (nothing escapes).
     import mitsuba as mi
-    from mirrorenv.tracing import trace
+    from mirrorenv.rendering.tracing import trace
     t = mi.ScalarTransform4f()
     scene = {"type": "scene", "env": {"type": "constant"},
              "a": {"type": "rectangle", "to_world": t.translate([0, 0, -1]), "bsdf": MIRROR},
@@ -274,7 +274,7 @@ def _split_radiance(scene, o, d, eta, depth):
     surface an even number of times, in and out, and they cancel."""
     import drjit as dr
     import mitsuba as mi
-    from mirrorenv.optics import reflect, refract
+    from mirrorenv.rendering.lighting import reflect, refract
     si = scene.ray_intersect(mi.Ray3f(o, d))
     L = scene.environment().eval(si, ~si.is_valid())
     if depth == 0 or not dr.any(si.is_valid()):
@@ -424,7 +424,7 @@ def test15_grad_project_environments(variant_llvm_ad_rgb, emitter):
     # Same linearity argument as test10 for the project's cube and sphere maps.
     import mirrorenv
     try:
-        mirrorenv.registry.plugin_module("emitters", emitter)
+        mirrorenv.rendering.registry.plugin_module("emitters", emitter)
     except KeyError:
         pytest.skip(f"{emitter} plugin not present")
     import mitsuba as mi
@@ -443,7 +443,7 @@ def test16_finite_at_grazing_angles_and_edges(variant_llvm_ad_rgb):
     # mesh with zero-area triangles (also with envmapping's per-vertex lookup, which
     # needs the triangle's normal and barycentrics): every radiance value is finite.
     import mitsuba as mi
-    from mirrorenv.tracing import trace
+    from mirrorenv.rendering.tracing import trace
     mesh_props = mi.Properties()
     mesh_props["bsdf"] = mi.load_dict(MIRROR)
     mesh = mi.Mesh("degenerate", 5, 3, mesh_props)
@@ -533,10 +533,10 @@ def _pixel_centre_rays(scene):
 def test20_split_glass_and_mirrors_have_zero_variance(variant_llvm_ad_rgb):
     # Mirrors and glass only, split_depth = max_depth: every Fresnel choice is replaced
     # by both children, nothing random is left but the pixel jitter, which pixel-centre
-    # rays (mirrorenv.tracing) remove: two seeds give the same radiance to 1e-6
+    # rays (mirrorenv.rendering.tracing) remove: two seeds give the same radiance to 1e-6
     # (relative; the same float operations in the same order, so in fact equal bits).
     # With split_depth = 0 the same rays vary with the seed (the control).
-    from mirrorenv.tracing import trace
+    from mirrorenv.rendering.tracing import trace
     scene = _glass_scene(floor=False, res=24)
     o, d = _pixel_centre_rays(scene)
     L0, _ = trace(scene, o, d, max_depth=8, split_depth=8, seed=0)
@@ -556,7 +556,7 @@ def test21_split_equals_whitted_recursion(variant_llvm_ad_rgb):
     depth = 6
     scene = _scene({"g": _sphere((0, 0, 0), 0.6, GLASS)}, env=_smooth_env(), res=8)
     o, d = _eta_rays()
-    from mirrorenv.tracing import trace
+    from mirrorenv.rendering.tracing import trace
     L, bounces = trace(scene, o, d, max_depth=depth, split_depth=depth)
     ref = _split_radiance(scene, mi.Point3f(*[mi.Float(o[:, i]) for i in range(3)]),
                           mi.Vector3f(*[mi.Float(d[:, i]) for i in range(3)]), mi.Float(1.5), depth)
@@ -677,7 +677,7 @@ def test24_escape_chains_sum_to_the_render(variant_llvm_ad_rgb):
 def test25_escape_chains_refuses_smooth_surfaces(variant_llvm_ad_rgb):
     import drjit as dr
     import mitsuba as mi
-    from mirrorenv.errors import MirrorenvError
+    from mirrorenv.runtime.errors import MirrorenvError
     scene = _glass_scene(floor=True, res=8)
     o, d = _pixel_centre_rays(scene)
     ray = mi.Ray3f(mi.Point3f(*[mi.Float(o[:, i]) for i in range(3)]),
@@ -702,7 +702,7 @@ def test26_split_in_every_variant(variants_all):
     ma, mb = a.mean(axis=(1, 2, 3)), b.mean(axis=(1, 2, 3))
     se = np.sqrt(ma.var(ddof=1) / len(ma) + mb.var(ddof=1) / len(mb))
     assert abs(ma.mean() - mb.mean()) < 6 * se + 1e-3 * ma.mean(), (ma.mean(), mb.mean(), se)
-    # (Rays traced through integrator.trace directly: mirrorenv.tracing is RGB-only.)
+    # (Rays traced through integrator.trace directly: mirrorenv.rendering.tracing is RGB-only.)
     import drjit as dr
     o, d = _pixel_centre_rays(scene)
     ray = mi.Ray3f(mi.Point3f(*[mi.Float(o[:, i]) for i in range(3)]),

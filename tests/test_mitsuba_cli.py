@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import mirrorenv
-from mirrorenv.imageio import read_image
+from mirrorenv.io.images import read_image
 from conftest import SCENES
 
 # A scene of two sensors (8x6 and 5x4) with a mirrorenv plugin (the `mirror`

@@ -91,7 +91,7 @@ def test02_debevec_angular_loads_as_function(variant_llvm_ad_rgb):
 
 def test03_angular_convert_round_trip(variant_llvm_ad_rgb, cli, tmp_path):
     """latlong -> angular -> latlong through the CLI keeps the function."""
-    from mirrorenv.imageio import read_image, write_image
+    from mirrorenv.io.images import read_image, write_image
     from mirrorenv import forms
     ll = forms.get("latlong", 64)
     write_image(tmp_path / "ll.exr", f_env(ll.directions()))
@@ -197,15 +197,15 @@ def _cube_check(path, layout=None):
 
 
 def test06_skylibs_cube(variant_llvm_ad_rgb, tmp_path):
-    from mirrorenv.imageio import write_image
+    from mirrorenv.io.images import write_image
     write_image(tmp_path / "sky.exr", skylibs_cube_image(32, f_env))
     _cube_check(tmp_path / "sky.exr")                 # 3:4 is unambiguous
     _cube_check(tmp_path / "sky.exr", "skylibs")
 
 
 def test07_py360_dice_horizon_list_dict(variant_llvm_ad_rgb, tmp_path):
-    from mirrorenv import cubeio
-    from mirrorenv.imageio import write_image
+    from mirrorenv.io import cubelayouts
+    from mirrorenv.io.images import write_image
     F = py360_faces(32, f_env)
     n = 32
     dice = np.zeros((3 * n, 4 * n, 3), np.float32)
@@ -216,19 +216,20 @@ def test07_py360_dice_horizon_list_dict(variant_llvm_ad_rgb, tmp_path):
     write_image(tmp_path / "h.exr", np.concatenate(F, axis=1))
     _cube_check(tmp_path / "h.exr", "horizon")
     np.save(tmp_path / "list.npy", np.stack(F))
-    faces = cubeio.read_cube(str(tmp_path / "list.npy"), "list")
-    np.testing.assert_array_equal(faces, cubeio.faces_from_py360(F))
-    np.testing.assert_array_equal(faces, cubeio.faces_from_py360(dict(zip("FRBLUD", F))))
+    faces = cubelayouts.read_cube(str(tmp_path / "list.npy"), "list")
+    np.testing.assert_array_equal(faces, cubelayouts.faces_from_py360(F))
+    np.testing.assert_array_equal(faces, cubelayouts.faces_from_py360(dict(zip("FRBLUD", F))))
     for k, face in zip("FRBLUD", F):
         write_image(tmp_path / f"c_{k}.exr", face)
-    np.testing.assert_array_equal(cubeio.read_cube(str(tmp_path / "c_{face}.exr")), faces)
+    np.testing.assert_array_equal(cubelayouts.read_cube(str(tmp_path / "c_{face}.exr")), faces)
 
 
 def test08_real_peers(variant_llvm_ad_rgb):
     """py360convert and skylibs themselves, when installed: their outputs from one
     lat-long read back as the lat-long's function (py360convert samples faces at
     i/(N-1), about 1.5 % off at N = 64: tolerance 4 %)."""
-    from mirrorenv import cubeio, forms
+    from mirrorenv.io import cubelayouts
+    from mirrorenv import forms
     ll = forms.get("latlong", 128)
     # peers sample texel-centred rows; Mitsuba's rows sit at y/(H-1)
     h = 128
@@ -242,7 +243,7 @@ def test08_real_peers(variant_llvm_ad_rgb):
         tried += 1
         for fmt in ("dice", "horizon", "list", "dict"):
             cube = py360convert.e2c(pano, face_w=64, cube_format=fmt)
-            em = _emitter("cubemap", cubeio.faces_from_py360(cube, fmt))
+            em = _emitter("cubemap", cubelayouts.faces_from_py360(cube, fmt))
             np.testing.assert_allclose(_eval(em, d), f_env(d), rtol=0.04)
     except ImportError:
         pass
@@ -255,7 +256,7 @@ def test08_real_peers(variant_llvm_ad_rgb):
             dd = d[d[:, 2] > -0.7]        # away from the rim (skylibs' +Z = Mitsuba's -Z)
             np.testing.assert_allclose(_eval(em, dd), f_env(dd), rtol=0.04)
         e = EnvironmentMap(pano.astype(np.float64), "latlong").convertTo("cube", 256)
-        em = _emitter("cubemap", cubeio.split_layout(np.asarray(e.data, np.float32), "skylibs"))
+        em = _emitter("cubemap", cubelayouts.split_layout(np.asarray(e.data, np.float32), "skylibs"))
         np.testing.assert_allclose(_eval(em, d), f_env(d), rtol=0.04)
     except ImportError:
         pass
@@ -271,7 +272,7 @@ def test09_blender_mirror_ball_upright(variant_llvm_ad_rgb, cli, tmp_path):
     formulas, in Blender's Z-up world). Cycles' equirectangular: ``u = 0.5 -
     atan2(y, x)/(2 pi)``, ``v = 0.5 + asin(z)/pi`` (v up); Mirror Ball: the ball seen
     from -Y, ``d = reflect((0, 1, 0), n)`` with ``n = (2u - 1, -sqrt(1 - ..), 2v - 1)``."""
-    from mirrorenv.imageio import read_image, write_image
+    from mirrorenv.io.images import read_image, write_image
 
     def g(b):       # a function of Blender's world direction
         return np.stack([1.5 + b[..., 2], 1.5 + b[..., 0] - 0.3 * b[..., 1],
@@ -340,8 +341,8 @@ def test10_hdri_round_trip_vs_envmap(variant_llvm_ad_rgb, tmp_path, peer):
     value that measures the neighbour, not the layout). For the disk forms the four
     cell columns around their singular rim direction -Z are left out."""
     import mitsuba as mi
-    from mirrorenv import cubeio
-    from mirrorenv.imageio import read_image, write_image
+    from mirrorenv.io import cubelayouts
+    from mirrorenv.io.images import read_image, write_image
     ll = np.maximum(read_image(DATA / "hdri" / "courtyard.exr"), 0)[::2, ::2].copy()
     stock = mi.load_dict({"type": "envmap", "bitmap": mi.Bitmap(ll)})
     ref = _cells_mean(lambda d: _eval(stock, d))
@@ -374,7 +375,7 @@ def test10_hdri_round_trip_vs_envmap(variant_llvm_ad_rgb, tmp_path, peer):
             em = mi.load_dict({"type": "cubemap", "filename": str(tmp_path / "c.exr"), "layout": "horizon"})
         else:
             np.save(tmp_path / "c.npy", np.stack(F))
-            em = _emitter("cubemap", cubeio.read_cube(str(tmp_path / "c.npy"), "list"))
+            em = _emitter("cubemap", cubelayouts.read_cube(str(tmp_path / "c.npy"), "list"))
     got = _cells_mean(lambda d: _eval(em, d))
     keep = np.ones(ref.shape[:2], bool)
     if not peer.endswith(("cube", "dice", "horizon", "list")):
@@ -388,7 +389,7 @@ def test10_hdri_round_trip_vs_envmap(variant_llvm_ad_rgb, tmp_path, peer):
 # ---- bad input ---------------------------------------------------------------------------
 
 def test11_bad_input(variant_llvm_ad_rgb, cli, tmp_path):
-    from mirrorenv.imageio import write_image
+    from mirrorenv.io.images import write_image
     write_image(tmp_path / "strip.exr", np.ones((8, 48, 3), np.float32))
     res = cli("convert", tmp_path / "strip.exr", "-o", tmp_path / "o.exr", "--to", "latlong")
     assert res.returncode == 1
@@ -408,14 +409,14 @@ def test11_bad_input(variant_llvm_ad_rgb, cli, tmp_path):
               "--from", "angular")
     assert res.returncode == 0, res.stderr
     import mitsuba as mi
-    from mirrorenv.errors import MirrorenvError
-    from mirrorenv import cubeio
+    from mirrorenv.runtime.errors import MirrorenvError
+    from mirrorenv.io import cubelayouts
     with pytest.raises(Exception, match="angular"):
         mi.load_dict({"type": "spheremap", "filename": str(tmp_path / "grace_probe.exr")})
     with pytest.raises(MirrorenvError, match="layout: unknown layout 'diced'"):
-        cubeio.read_cube(str(tmp_path / "strip.exr"), "diced")
+        cubelayouts.read_cube(str(tmp_path / "strip.exr"), "diced")
     with pytest.raises(MirrorenvError, match=r"strip.exr.*unknown face order"):
-        cubeio.read_cube(str(tmp_path / "strip.exr"))
+        cubelayouts.read_cube(str(tmp_path / "strip.exr"))
 
 
 # ---- capture and the CLI's peer options --------------------------------------------------
@@ -423,7 +424,7 @@ def test11_bad_input(variant_llvm_ad_rgb, cli, tmp_path):
 def test12_capture_to_angular(variant_llvm_ad_rgb, cli, tmp_path):
     """An orthographic photo of a mirror ball (the sphere-map law in a black frame)
     captured ``--to angular`` is Debevec's angular map of the same environment."""
-    from mirrorenv.imageio import read_image, write_image
+    from mirrorenv.io.images import read_image, write_image
     n, pad = 96, 16
     u, v_row = _pixel_grid(n)
     nx, ny = 2 * u - 1, 2 * (1 - v_row) - 1
@@ -445,8 +446,9 @@ def test12_capture_to_angular(variant_llvm_ad_rgb, cli, tmp_path):
 def test13_cli_py360_outputs(variant_llvm_ad_rgb, cli, tmp_path):
     """``--layout horizon``/``list`` and ``--face-names R`` write py360convert's
     formats: reading them with py360convert's order gives back the faces."""
-    from mirrorenv import cubeio, forms
-    from mirrorenv.imageio import read_image, write_image
+    from mirrorenv.io import cubelayouts
+    from mirrorenv import forms
+    from mirrorenv.io.images import read_image, write_image
     ll = forms.get("latlong", 32)
     write_image(tmp_path / "ll.exr", f_env(ll.directions()))
     faces = None
@@ -457,19 +459,19 @@ def test13_cli_py360_outputs(variant_llvm_ad_rgb, cli, tmp_path):
         assert res.returncode == 0, res.stderr
     h = read_image(tmp_path / "h.exr")
     F = np.split(h, 6, axis=1)                           # py360convert's cube_h2list
-    faces = cubeio.faces_from_py360(F)
-    np.testing.assert_array_equal(cubeio.faces_from_py360(list(np.load(tmp_path / "l.npy"))), faces)
+    faces = cubelayouts.faces_from_py360(F)
+    np.testing.assert_array_equal(cubelayouts.faces_from_py360(list(np.load(tmp_path / "l.npy"))), faces)
     np.testing.assert_array_equal(
-        cubeio.faces_from_py360({k: read_image(tmp_path / f"c_{k}.exr") for k in "FRBLUD"}), faces)
-    np.testing.assert_allclose(faces, cubeio.read_cube(str(tmp_path / "h.exr"), "horizon"))
+        cubelayouts.faces_from_py360({k: read_image(tmp_path / f"c_{k}.exr") for k in "FRBLUD"}), faces)
+    np.testing.assert_allclose(faces, cubelayouts.read_cube(str(tmp_path / "h.exr"), "horizon"))
 
 
 def test14_rim_check(variant_llvm_ad_rgb, cli, tmp_path):
     """The statistical rim test in the regime its argument covers (an environment
     smooth across -z): rim slope ~1 for an angular map, ~1/2 for a sphere map; with
     ``--rim-check`` the CLI refuses the light probe read as a sphere map in one line."""
-    from mirrorenv.cubeio import rim_slope
-    from mirrorenv.imageio import write_image
+    from mirrorenv.io.cubelayouts import rim_slope
+    from mirrorenv.io.images import write_image
     n = 256
     probe = debevec_angular_image(n, f_env)
     u, v_row = _pixel_grid(n)
@@ -494,7 +496,7 @@ def test15_unknown_layout_one_line(variant_llvm_ad_rgb, cli, tmp_path):
     """An unknown layout is a one-line error naming the option (not argparse's usage),
     in the CLI and in the cubemap emitter's ``layout`` property."""
     import mitsuba as mi
-    from mirrorenv.imageio import write_image
+    from mirrorenv.io.images import write_image
     write_image(tmp_path / "c.exr", np.ones((24, 32, 3), np.float32))
     for opt in ("--in-layout", "--layout"):
         res = cli("convert", tmp_path / "c.exr", "-o", tmp_path / "o.exr", "--to", "cube", opt, "dicey")
@@ -512,7 +514,7 @@ def test16_angularmap_renders_as_envmap(variant_llvm_ad_rgb):
     test_spheremap.test08: two envmap renders' noise in 4x4 blocks, plus 3 % of the
     mean for the resampling blur)."""
     import mitsuba as mi
-    from mirrorenv.convert import convert
+    from mirrorenv.tools.convert import convert
     from test_spheremap import _hdri, _scene
     ll = _hdri(512)
     ang = convert(ll, "latlong", "angular", size=512, progress=False)

@@ -6,7 +6,7 @@ per-fragment shaders must give what the ``envmapping`` integrator gives with
 ``lookup="fragment"``, and the per-vertex shaders what it gives with
 ``lookup="vertex"``; the shaders' cube-map lookup must equal the ``cubemap``
 emitter's ``eval``. The camera rays are generated here (``sensor.sample_ray`` at
-``((i + 0.5)/W, (j + 0.5)/H)``) and shaded by :func:`mirrorenv.tracing.trace`.
+``((i + 0.5)/W, (j + 0.5)/H)``) and shaded by :func:`mirrorenv.rendering.tracing.trace`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ TEAPOT = str(SCENES / "meshes" / "teapot.ply")
 
 
 def _gl_or_skip():
-    from mirrorenv.errors import MirrorenvError
+    from mirrorenv.runtime.errors import MirrorenvError
     from mirrorenv.raster import create_context
     try:
         create_context().release()
@@ -34,7 +34,7 @@ def _gl_or_skip():
 def _scene(shapes, res=(96, 72)):
     """A cube-mapped environment and ``shapes``, seen by a perspective camera."""
     import mitsuba as mi
-    from mirrorenv.api import load_scene
+    from mirrorenv.rendering.renderer import load_scene
     d = {"type": "scene", "integrator": {"type": "envmapping"},
          # near_clip ~ 0: Mitsuba starts camera rays on the near plane, and
          # envmapping's lookup="vertex" takes each vertex's viewing direction from the
@@ -110,7 +110,7 @@ def _cross_check(scene, lookup):
     difference over interior pixels, silhouette pixel count, object pixel count,
     per-pixel relative difference (H, W), shape ids (H, W))``."""
     from mirrorenv import raster
-    from mirrorenv.tracing import trace
+    from mirrorenv.rendering.tracing import trace
     o, d, ids = _pixel_centre_rays(scene)
     h, w = ids.shape
     L, _ = trace(scene, o, d, integrator="envmapping", lookup=lookup, spp=1)
@@ -274,7 +274,7 @@ def test06_spheremap_and_envmap_environments(variant_llvm_ad_rgb):
     _gl_or_skip()
     import mitsuba as mi
     from mirrorenv import raster
-    from mirrorenv.api import load_scene
+    from mirrorenv.rendering.renderer import load_scene
     for env, tol in ((dict(type="spheremap", filename=str(SCENES / "envmaps" / "city_sphere.exr")), 0.01),
                      (dict(type="envmap", filename=str(REPO / "mirrorenv/data/hdri/courtyard.exr")), 0.05)):
         scene = load_scene({"type": "scene",
@@ -282,7 +282,7 @@ def test06_spheremap_and_envmap_environments(variant_llvm_ad_rgb):
                                        "to_world": mi.ScalarTransform4f().look_at([0, 0, 0], [1, 0.2, -1], [0, 1, 0]),
                                        "film": {"type": "hdrfilm", "width": 48, "height": 32}},
                             "env": env})
-        from mirrorenv.tracing import trace
+        from mirrorenv.rendering.tracing import trace
         o, d, _ = _pixel_centre_rays(scene)
         L, _ = trace(scene, o, d, integrator="envmapping", spp=1)
         img = raster.render(scene, cube_size=512).reshape(-1, 3)
@@ -295,7 +295,7 @@ def test07_cli_writes_exr_and_png(variant_llvm_ad_rgb, tmp_path):
     float EXR and sRGB PNG; MSAA and supersampling; one-line errors, no file."""
     _gl_or_skip()
     from mirrorenv.cli import main
-    from mirrorenv.imageio import read_image
+    from mirrorenv.io.images import read_image
     exr = tmp_path / "quiz.exr"
     assert main(["raster", str(SCENES / "quiz.xml"), "-o", str(exr), "-D", "res=48",
                  "--msaa", "4", "-q"]) == 0
@@ -379,8 +379,8 @@ def test12_textured_albedo_is_baked_over_uv(variant_llvm_ad_rgb):
     import mitsuba as mi
     from scipy.stats import spearmanr
     from mirrorenv import raster
-    from mirrorenv.tracing import trace
-    from mirrorenv.api import load_scene
+    from mirrorenv.rendering.tracing import trace
+    from mirrorenv.rendering.renderer import load_scene
     scene = load_scene({
         "type": "scene",
         "sensor": {"type": "perspective", "fov": 50,

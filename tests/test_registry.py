@@ -10,7 +10,7 @@ from conftest import REPO
 
 def test01_every_plugin_file_registers(variant_llvm_ad_rgb):
     import mitsuba as mi
-    from mirrorenv import registry
+    from mirrorenv.rendering import registry
     keys = registry.register()
     files = {f"{p.parent.name}/{p.stem}" for p in registry.plugin_files()}
     assert registry.failed.get(mi.variant(), {}) == {}
@@ -39,7 +39,7 @@ def test04_switch_variant_and_register_again(variant_llvm_ad_rgb):
     # Plugin classes derive from variant-specific bases: switching must import them anew.
     import mitsuba as mi
     import mirrorenv
-    from mirrorenv import registry
+    from mirrorenv.rendering import registry
     mods_rgb = dict(registry._registered["llvm_ad_rgb"])
     try:
         mirrorenv.set_variant("llvm_ad_mono")
@@ -71,7 +71,7 @@ def test05_unknown_variant():
 
 
 def test06_plugins_are_installed_with_the_package():
-    from mirrorenv import registry
+    from mirrorenv.rendering import registry
     root = registry.plugins_dir()
     assert root.resolve() == (REPO / "plugins").resolve()
     for kind in registry.KINDS:

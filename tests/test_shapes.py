@@ -1,10 +1,10 @@
-"""Truth tests of mirrorenv.shapes: surfaces of revolution against the closed-form area
+"""Truth tests of mirrorenv.geometry.shapes: surfaces of revolution against the closed-form area
 and volume of a faceted cylinder, orientation, and the PLY writer through Mitsuba."""
 
 import numpy as np
 import pytest
 
-from mirrorenv import shapes
+from mirrorenv.geometry import shapes
 
 
 def volume(mesh):

@@ -11,14 +11,14 @@ from conftest import DATA, assert_renders_like_envmap
 
 
 def _hdri(h=64, name="courtyard"):
-    from mirrorenv.imageio import read_image
+    from mirrorenv.io.images import read_image
     a = np.maximum(read_image(DATA / "hdri" / f"{name}.exr"), 0)
     f = a.shape[0] // h
     return a.reshape(h, f, 2 * h, f, 3).mean(axis=(1, 3)).astype(np.float32)
 
 
 def _disk(n):
-    from mirrorenv import mapping as M
+    from mirrorenv.forms import mapping as M
     return M.sphere_texel_solid_angle(n) > 0
 
 
@@ -68,7 +68,7 @@ def test01_create(variants_all_ad_rgb, tmp_path):
     assert em.is_environment()
     assert "resolution = 8 x 8" in str(em) and "orientation = opengl" in str(em)
     assert mi.traverse(em)["data"].shape == (8, 8, 3)
-    from mirrorenv.imageio import write_image
+    from mirrorenv.io.images import write_image
     write_image(tmp_path / "ball.exr", img)
     em2 = mi.load_dict({"type": "spheremap", "filename": str(tmp_path / "ball.exr")})
     np.testing.assert_allclose(np.array(mi.traverse(em2)["data"]), img, rtol=1e-6)
@@ -98,7 +98,7 @@ def test02_bad_input(variant_llvm_ad_rgb, tmp_path):
     for props, msg in bad:
         with pytest.raises(Exception, match=msg):
             mi.load_dict({"type": "spheremap", **props})
-    from mirrorenv.imageio import write_image
+    from mirrorenv.io.images import write_image
     write_image(tmp_path / "wide.exr", np.ones((4, 6, 3), np.float32))
     with pytest.raises(Exception, match="wide.exr"):
         mi.load_dict({"type": "spheremap", "filename": str(tmp_path / "wide.exr")})
@@ -189,7 +189,7 @@ def test05_chi2(variants_all, name, tmp_path, monkeypatch):
 def test06_weights_pdf_and_disk(variants_all_ad_rgb):
     import drjit as dr
     import mitsuba as mi
-    from mirrorenv import mapping as M
+    from mirrorenv.forms import mapping as M
     em = _emitter(_maps()["hdr"], scale=3.0)
     n = 100000
     rng = np.random.default_rng(1)
@@ -232,7 +232,7 @@ def test07_every_integrator_renders(variants_all, integrator):
     """As in test_cubemap: finite, and equal in mean to stock envmap on the map it
     was converted from, within 4 sigma of noise plus 1 % resampling error."""
     import mitsuba as mi
-    from mirrorenv.convert import convert
+    from mirrorenv.tools.convert import convert
     ll = _hdri(32)
     sph = convert(ll, "latlong", "sphere")
     spp = 64
@@ -251,7 +251,7 @@ def test08_three_forms_match_envmap(variant_llvm_ad_rgb):
     Tolerance as in test_cubemap.test07: the noise measured between two envmap
     renders in 4x4 blocks, plus 3 % of the mean for the resampling blur."""
     import mitsuba as mi
-    from mirrorenv.convert import convert
+    from mirrorenv.tools.convert import convert
     ll = _hdri(512)
     sph = convert(ll, "latlong", "sphere")
     assert_renders_like_envmap(ll, {"type": "spheremap", "data": mi.TensorXf(sph)}, _scene)

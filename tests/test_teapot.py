@@ -1,4 +1,4 @@
-"""Truth tests of the Bezier-patch teapot tessellator (mirrorenv.teapot).
+"""Truth tests of the Bezier-patch teapot tessellator (mirrorenv.geometry.teapot).
 
 Every expected value is a property of Bezier patches or of the Newell data, not a
 number copied from a previous run: corners interpolate control points, patch edges
@@ -10,8 +10,8 @@ number 1 inside and 0 outside.
 import numpy as np
 import pytest
 
-from mirrorenv import teapot
-from mirrorenv.shapes import TriangleMesh
+from mirrorenv.geometry import teapot
+from mirrorenv.geometry.shapes import TriangleMesh
 
 
 def winding_number(mesh: TriangleMesh, q) -> float:

@@ -6,9 +6,8 @@ import pytest
 
 import mirrorenv  # noqa: F401  (a variant for mi.Bitmap)
 import mitsuba as mi
-from mirrorenv.errors import MirrorenvError
-from mirrorenv.imageio import (linear_to_srgb, read_image, srgb_to_linear, tonemap,
-                               write_image)
+from mirrorenv.runtime.errors import MirrorenvError
+from mirrorenv.io.images import linear_to_srgb, read_image, srgb_to_linear, tonemap, write_image
 from conftest import SCENES
 
 

@@ -1,4 +1,4 @@
-"""Tests of :func:`mirrorenv.tracing.trace`: arbitrary ray batches through a scene."""
+"""Tests of :func:`mirrorenv.rendering.tracing.trace`: arbitrary ray batches through a scene."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ def _scene():
 
 
 def test01_shapes_and_types(variant_llvm_ad_rgb):
-    from mirrorenv.tracing import trace
+    from mirrorenv.rendering.tracing import trace
     o = np.array([[0.0, 0.0, 5.0], [3.0, 3.0, 5.0], [0.0, 0.0, 5.0]])
     d = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0], [0.0, 0.0, -2.0]])   # not unit
     L, bounces = trace(_scene(), o, d)
@@ -32,7 +32,7 @@ def test02_escaped_ray_is_the_environment(variant_llvm_ad_rgb):
     # sphere's pole takes E(-d) (mirror reflection at normal incidence).
     import drjit as dr
     import mitsuba as mi
-    from mirrorenv.tracing import trace
+    from mirrorenv.rendering.tracing import trace
     scene = mi.load_dict(_scene())
     env = scene.environment()
 
@@ -47,7 +47,7 @@ def test02_escaped_ray_is_the_environment(variant_llvm_ad_rgb):
 
 
 def test03_mirror_and_envmapping_agree_on_a_convex_mirror(variant_llvm_ad_rgb):
-    from mirrorenv.tracing import trace
+    from mirrorenv.rendering.tracing import trace
     rng = np.random.default_rng(0)
     o = np.tile([0.0, 0.0, 4.0], (500, 1))
     d = np.concatenate([rng.uniform(-0.3, 0.3, (500, 2)), -np.ones((500, 1))], 1)
@@ -59,7 +59,7 @@ def test03_mirror_and_envmapping_agree_on_a_convex_mirror(variant_llvm_ad_rgb):
 def test04_spp_averages(variant_llvm_ad_rgb):
     # A diffuse floor lit by the environment: the estimate is random; spp samples
     # average it (the mean of 4 x 256 samples is within 5 standard errors of 1024).
-    from mirrorenv.tracing import trace
+    from mirrorenv.rendering.tracing import trace
     import mitsuba as mi
     scene = {"type": "scene", "env": {"type": "envmap", "filename": HDRI},
              "floor": {"type": "rectangle", "bsdf": {"type": "diffuse"},
@@ -73,7 +73,7 @@ def test04_spp_averages(variant_llvm_ad_rgb):
 
 
 def test05_scene_forms(variant_llvm_ad_rgb):
-    from mirrorenv.tracing import trace
+    from mirrorenv.rendering.tracing import trace
     import mitsuba as mi
     L1, _ = trace(str(SCENES / "demo.xml"), [[0, 0.7, 6]], [[-0.1, 0, -1]])
     L2, _ = trace(mi.load_file(str(SCENES / "demo.xml")), [[0, 0.7, 6]], [[-0.1, 0, -1]])
@@ -93,15 +93,15 @@ def test05_scene_forms(variant_llvm_ad_rgb):
     ({"integrator": "envmapping", "lookup": "corner"}, "lookup: unknown value 'corner'"),
 ])
 def test06_bad_input(variant_llvm_ad_rgb, kwargs, match):
-    from mirrorenv.errors import MirrorenvError
-    from mirrorenv.tracing import trace
+    from mirrorenv.runtime.errors import MirrorenvError
+    from mirrorenv.rendering.tracing import trace
     args = {"origins": [[0, 0, 5]], "directions": [[0, 0, -1]], **kwargs}
     with pytest.raises(MirrorenvError, match=match):
         trace(_scene(), **args)
 
 
 def test07_envmapping_without_environment(variant_llvm_ad_rgb):
-    from mirrorenv.tracing import trace
+    from mirrorenv.rendering.tracing import trace
     scene = {"type": "scene", "m": {"type": "sphere", "bsdf": MIRROR},
              "light": {"type": "point", "position": [0, 3, 3]}}
     with pytest.raises(Exception, match="scene: envmapping needs an environment emitter"):

@@ -1,6 +1,6 @@
 """Every Mitsuba variant a user can pick with ``-m`` or ``mirrorenv.set_variant``: each
 plugin either serves it or refuses it with one line naming the plugin and the variant
-(mirrorenv/registry.py ``unserved_reason``); never a traceback. The BSDFs serve every
+(mirrorenv/rendering/registry.py ``unserved_reason``); never a traceback. The BSDFs serve every
 variant (stock path renders the scene everywhere); mirror and envmapping need an
 unpolarized JIT variant."""
 

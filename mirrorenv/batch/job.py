@@ -18,9 +18,9 @@ image. Paths in the job file are relative to the job file's folder. Keys::
     output       = "out"                               # default: ./<job name>
 
 View sets (one table each): ``{ sensors = "all" | [0, 2] }`` (the scene's own sensors),
-``{ turntable = N }`` (N frames orbiting the target, :func:`mirrorenv.views.turntable_from`),
+``{ turntable = N }`` (N frames orbiting the target, :func:`mirrorenv.rendering.views.turntable_from`),
 ``{ sphere = N, hemisphere = true, distribution = "fibonacci", seed = 0 }`` (N views on a
-sphere around the target, :func:`mirrorenv.views.sphere_views`), ``{ look_at = [{ origin =
+sphere around the target, :func:`mirrorenv.rendering.views.sphere_views`), ``{ look_at = [{ origin =
 [..], target = [..], up = [..] }, ...] }``. Each may name ``sensor`` (the index of the
 sensor whose film, field of view and sampler the views use, default 0), ``target``,
 ``radius``, ``up`` (defaults from that sensor and the scene's bounds), ``name`` (file-name
@@ -40,8 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MirrorenvError
-from .. import views as V
+from ..runtime.errors import MirrorenvError
+from ..rendering import views as V
 
 JOB_KEYS = ("scenes", "views", "environments", "defines", "integrators", "spp", "seed",
             "format", "image_format", "aovs", "variant", "output")
@@ -319,8 +319,8 @@ def plan(job, *, output=None, format=None, base=None) -> Job:
     """Read and check ``job`` (a TOML path or a dict, paths relative to ``base``) and
     expand it into tasks. Loads every scene once (a scene that does not load is an error
     here, before any work) and checks environments, integrators and the output folder."""
-    from .. import api
-    from ..registry import set_variant
+    from ..rendering import renderer
+    from ..rendering.registry import set_variant
     path = None
     if isinstance(job, (str, os.PathLike)):
         path = Path(job)
@@ -370,14 +370,14 @@ def plan(job, *, output=None, format=None, base=None) -> Job:
     set_variant(variant)
     for p in params:
         if p["integrator"]:
-            api.make_integrator(p["integrator"])   # an unknown plugin type fails here
+            renderer.make_integrator(p["integrator"])   # an unknown plugin type fails here
     stems = [p.stem for p in scenes]
     tasks, groups = [], {}
     for sp in scenes:
         scene_label = V.safe_name(sp.stem if stems.count(sp.stem) == 1 else
                                   f"{sp.parent.name}_{sp.stem}")
         for p in params:
-            scene = api.load_scene(str(sp), p["defines"])
+            scene = renderer.load_scene(str(sp), p["defines"])
             views = _views(raw.get("views"), scene, f"scene '{sp.name}'")
             for env in envs:
                 group = "_".join(x for x in (scene_label, env and env["name"], p["label"]) if x)

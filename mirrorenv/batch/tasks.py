@@ -1,6 +1,6 @@
 """What a Dask worker runs for one task: load the scene (with the job's environment and
-view), render through :func:`mirrorenv.api.render`, write the image (and AOVs) with
-:func:`mirrorenv.imageio.write_image` (atomic), return a small result dict.
+view), render through :func:`mirrorenv.rendering.renderer.render`, write the image (and AOVs) with
+:func:`mirrorenv.io.images.write_image` (atomic), return a small result dict.
 
 Failures are returned, not raised: ``{"status": "failed", "reason": "<one line>"}``, so
 that the job lists them at the end instead of a traceback per worker.
@@ -34,7 +34,7 @@ def render_task(spec: dict) -> dict:
 
 
 def _reason(e: BaseException) -> str:
-    from ..errors import MirrorenvError
+    from ..runtime.errors import MirrorenvError
     msg = " ".join(str(e).split())
     return msg if isinstance(e, MirrorenvError) else f"{type(e).__name__}: {msg}"
 
@@ -52,11 +52,10 @@ def file_digest(path) -> str:
 
 
 def _render(spec: dict) -> dict:
-    import mirrorenv  # noqa: F401  (selects a usable LLVM before drjit)
     import drjit as dr
-    from .. import api, views
-    from ..imageio import write_image
-    from ..registry import set_variant
+    from ..rendering import renderer, views
+    from ..io.images import write_image
+    from ..rendering.registry import set_variant
     set_variant(spec["variant"])
     if spec.get("threads"):
         dr.set_thread_count(int(spec["threads"]))
@@ -68,7 +67,7 @@ def _render(spec: dict) -> dict:
     sensor = scene.sensors()[spec["sensor"]]
     if spec["to_world"] is not None:
         views.set_sensor_to_world(sensor, spec["to_world"])
-    image = api.render(scene, spp=spec["spp"], seed=spec["seed"], integrator=spec["integrator"],
+    image = renderer.render(scene, spp=spec["spp"], seed=spec["seed"], integrator=spec["integrator"],
                        sensor=spec["sensor"], numpy=True, progress=False)
     out = Path(spec["output"])
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -101,7 +100,7 @@ def _resolver(folder: Path):
 
 def _load(xml: str, scene_path: Path, defines: dict, env: dict | None = None):
     """Load the task's scene; an error names the scene file and the environment."""
-    from ..errors import MirrorenvError
+    from ..runtime.errors import MirrorenvError
     try:
         return _load_quietly(xml, scene_path, defines)
     except MirrorenvError as e:
@@ -114,7 +113,7 @@ def _load(xml: str, scene_path: Path, defines: dict, env: dict | None = None):
 
 def _load_quietly(xml: str, scene_path: Path, defines: dict):
     import drjit as dr
-    from .. import api
+    from ..rendering import renderer
     # Reading EXR files hangs when Dr.Jit's pool has a single thread (a worker of a
     # local cluster on two cores): load with two, render with the worker's count.
     n = dr.thread_count()
@@ -122,7 +121,7 @@ def _load_quietly(xml: str, scene_path: Path, defines: dict):
         dr.set_thread_count(2)
     try:
         with _resolver(scene_path.parent):
-            return api.load_scene(xml, defines)
+            return renderer.load_scene(xml, defines)
     finally:
         if n < 2:
             dr.set_thread_count(n)
@@ -135,7 +134,7 @@ def _matrix_text(m) -> str:
 def replace_environment(xml: str, env: dict) -> str:
     """The scene XML with its top-level environment emitters (``ENV_TYPES``) replaced by
     an ``envmap`` of ``env["file"]`` with ``env["to_world"]`` and ``env["scale"]``."""
-    from ..errors import MirrorenvError
+    from ..runtime.errors import MirrorenvError
     from .job import ENV_TYPES
     try:
         root = ET.fromstring(xml)
@@ -175,15 +174,15 @@ def _write_aovs(xml: str, scene_path: Path, spec: dict, out: Path) -> dict:
     nothing is hit), ``<name>_normal.exr`` (unit world-space normals, 0 where nothing is
     hit), ``<name>_mask.png`` (8-bit *linear* coverage)."""
     import mitsuba as mi
-    from .. import api, views
-    from ..imageio import atomic_output, write_image
+    from ..rendering import renderer, views
+    from ..io.images import atomic_output, write_image
     scene = _load(_rgba_films(xml), scene_path, spec["defines"], spec["env"])
     sensor = scene.sensors()[spec["sensor"]]
     if spec["to_world"] is not None:
         views.set_sensor_to_world(sensor, spec["to_world"])
     integrator = mi.load_dict({"type": "aov", "aovs": "dd:depth,nn:sh_normal",
                                "inner": {"type": "direct", "emitter_samples": 0, "bsdf_samples": 1}})
-    a = api.render(scene, spp=spec["spp"], seed=spec["seed"], integrator=integrator,
+    a = renderer.render(scene, spp=spec["spp"], seed=spec["seed"], integrator=integrator,
                    sensor=spec["sensor"], numpy=True, progress=False)
     alpha, dist, normal = a[..., 3], a[..., 4], a[..., 5:8]
     hit = alpha > 1e-6

@@ -3,7 +3,7 @@
 The ball's centre and radius (pixels; ``x`` right and ``y`` down from the photo's
 top-left corner) are detected unless given; the photo is cropped to the ball's bounding
 square, resampled (supersampled bilinear) to N x N, and masked to 0 outside the disk.
-The result assumes an orthographic view: see :mod:`mirrorenv.capture` for the error a
+The result assumes an orthographic view: see :mod:`mirrorenv.tools.capture` for the error a
 camera at a finite distance makes. Everything is checked before any work; on an error
 nothing is written.
 """
@@ -42,7 +42,7 @@ def parse_center(text: str | None):
     """``"X,Y"`` -> ``(x, y)`` floats (``None`` passes through)."""
     import math
 
-    from ..errors import MirrorenvError
+    from ..runtime.errors import MirrorenvError
     if text is None:
         return None
     parts = text.replace(" ", "").split(",")
@@ -60,10 +60,10 @@ def parse_center(text: str | None):
 def run(args) -> int:
     import math
 
-    from ..capture import capture
-    from ..cubeio import is_pattern
-    from ..errors import MirrorenvError
-    from ..imageio import check_writable, read_image, validate_env, write_image
+    from ..tools.capture import capture
+    from ..io.cubelayouts import is_pattern
+    from ..runtime.errors import MirrorenvError
+    from ..io.images import check_writable, read_image, validate_env, write_image
     # Validate everything before work: no output on any error.
     if is_pattern(args.output):
         raise MirrorenvError(f"-o '{args.output}': a sphere map is one image; {{face}} and * "
@@ -76,7 +76,7 @@ def run(args) -> int:
         raise MirrorenvError(f"--size: must be at least 1, got {args.size}")
     if args.samples is not None and args.samples < 1:
         raise MirrorenvError(f"--samples: must be at least 1, got {args.samples}")
-    from ..resources import check_capture
+    from ..runtime.resources import check_capture
     if args.size is not None:       # refuse work that cannot fit before reading the photo
         check_capture(args.size, args.samples or 2, 4)
     param = f"photo '{args.photo}'"
@@ -86,7 +86,7 @@ def run(args) -> int:
     smap, info = capture(photo, center=center, radius=args.radius, size=args.size,
                          samples=args.samples, param=param, progress=not args.quiet)
     if args.to != "sphere":          # the photographed ball is a sphere map: convert it
-        from ..convert import convert
+        from ..tools.convert import convert
         smap = convert(smap, "sphere", args.to, size=smap.shape[0],
                        samples=args.samples or 4, progress=not args.quiet)
     write_image(out, smap)

@@ -3,7 +3,7 @@ with two integrators and compare.
 
 Each integrator (any plugin type: mirrorenv's or stock, default-constructed) renders
 the scene twice with different seeds; its image is the average of the two, and the
-seed-to-seed difference gives its per-pixel noise (:mod:`mirrorenv.compare`). Written
+seed-to-seed difference gives its per-pixel noise (:mod:`mirrorenv.tools.compare`). Written
 to DIR: ``a.exr``, ``b.exr`` (linear), ``diff.exr`` (``a - b``, signed), and
 ``side_by_side.png`` (a | b | heat map of ``|a - b|`` with a colour bar), plus
 ``compare.json`` (the printed numbers). Everything is validated before rendering, and
@@ -39,7 +39,7 @@ def add_arguments(p) -> None:
 def _check_output_dir(out):
     import os
     from pathlib import Path
-    from ..errors import MirrorenvError
+    from ..runtime.errors import MirrorenvError
     out = Path(out)
     if out.exists():
         if not out.is_dir():
@@ -59,11 +59,11 @@ def run(args) -> int:
     import json
     from pathlib import Path
 
-    from .. import api
-    from .. import compare as cmp
-    from ..errors import MirrorenvError
-    from ..imageio import atomic_output, write_image
-    from ..registry import set_variant
+    from ..rendering import renderer
+    from ..tools import compare as cmp
+    from ..runtime.errors import MirrorenvError
+    from ..io.images import atomic_output, write_image
+    from ..rendering.registry import set_variant
     from .render import apply_threads, parse_defines, quiet_mitsuba
 
     # Validation first: nothing is rendered or written for bad input.
@@ -82,8 +82,8 @@ def run(args) -> int:
     apply_threads(args.threads)
     if args.quiet:
         quiet_mitsuba()
-    integrators = {"a": api.make_integrator(args.a), "b": api.make_integrator(args.b)}
-    scene = api.load_scene(str(scene_path), defines)
+    integrators = {"a": renderer.make_integrator(args.a), "b": renderer.make_integrator(args.b)}
+    scene = renderer.load_scene(str(scene_path), defines)
 
     images, noise, seconds = {}, {}, {}
     for i, key in enumerate(("a", "b")):
@@ -91,7 +91,7 @@ def run(args) -> int:
         for j in range(2):
             stats = []
             # Distinct seeds for all four renders: the noise of a and b is independent.
-            pair.append(api.render(scene, spp=args.spp, seed=4 * args.seed + 2 * i + j,
+            pair.append(renderer.render(scene, spp=args.spp, seed=4 * args.seed + 2 * i + j,
                                    integrator=integrators[key], numpy=True,
                                    progress=not args.quiet, stats=stats))
             seconds[key] = seconds.get(key, 0.0) + stats[0].seconds

@@ -1,14 +1,14 @@
 """``mirrorenv convert IN -o OUT --to FORM``: resample an environment map between the
 lat-long, cube, sphere and angular (Debevec's light probe) forms, and between cube
 layouts (py360convert's ``dice``/``horizon``/``list``/``dict`` and skylibs' ``cube``
-included, see :mod:`mirrorenv.cubeio`).
+included, see :mod:`mirrorenv.io.cubelayouts`).
 
 The input form follows from the shape unless ``--from`` says it: 2:1 lat-long (Mitsuba
 ``envmap``'s convention), 1:1 sphere map (GL_SPHERE_MAP; an angular map needs
 ``--from angular``), 4:3 / 3:4 / 1:6 cube layouts (a 6:1 strip needs ``--in-layout
 strip_h`` or ``horizon``), a ``.npy`` holding ``(6, N, N, C)`` faces, or six files named by a pattern with
 ``{face}`` or ``*`` (``px nx py ny pz nz``, ``posx negx ...`` or ``right left top bottom
-front back``; see :mod:`mirrorenv.cubeio`). A cube output is one image in ``--layout``
+front back``; see :mod:`mirrorenv.io.cubelayouts`). A cube output is one image in ``--layout``
 (default ``cross_h``) or, when OUT contains ``{face}`` or ``*``, six files. Everything is
 checked before any work; on an error nothing is written.
 """
@@ -21,7 +21,7 @@ HELP = "convert an environment map between lat-long, cube and sphere maps"
 
 from ..forms import names as _form_names
 FORMS = _form_names()   # the forms registry's names
-from ..cubeio import LAYOUTS as _LAYOUTS
+from ..io.cubelayouts import LAYOUTS as _LAYOUTS
 LAYOUTS = _LAYOUTS   # cross_h cross_v strip_h strip_v horizon faces list dice skylibs
 
 
@@ -69,9 +69,9 @@ def add_arguments(p) -> None:
 
 def _output_plan(args):
     """Validate OUT against --to/--layout: returns ``(layout, paths)``."""
-    from ..cubeio import face_paths, is_pattern
-    from ..errors import MirrorenvError
-    from ..imageio import check_writable
+    from ..io.cubelayouts import face_paths, is_pattern
+    from ..runtime.errors import MirrorenvError
+    from ..io.images import check_writable
     from ..forms import form_class
     out = args.output
     pattern = is_pattern(out)
@@ -105,10 +105,9 @@ def read_env(path: str, src: str | None, in_layout: str = "auto", param: str = "
 
     import numpy as np
 
-    from ..cubeio import (aspect_ratio, check_sphere_rim, detect_form, is_pattern,
-                          layout_of_shape, read_cube, read_npy_any, split_layout)
-    from ..errors import MirrorenvError
-    from ..imageio import read_image, validate_env
+    from ..io.cubelayouts import aspect_ratio, check_sphere_rim, detect_form, is_pattern, layout_of_shape, read_cube, read_npy_any, split_layout
+    from ..runtime.errors import MirrorenvError
+    from ..io.images import read_image, validate_env
     if is_pattern(path) or in_layout == "faces":
         if src not in (None, "cube"):
             raise MirrorenvError(f"{param} '{path}': a pattern names six cube faces, not a "
@@ -149,10 +148,10 @@ def read_env(path: str, src: str | None, in_layout: str = "auto", param: str = "
 
 
 def _check_resources(form: str, size: int, channels: int, samples: int) -> None:
-    """Refuse (:mod:`mirrorenv.resources`) a conversion whose output or one chunk of
+    """Refuse (:mod:`mirrorenv.runtime.resources`) a conversion whose output or one chunk of
     sub-samples cannot fit in memory or in one Dr.Jit kernel."""
-    from .. import convert as conv
-    from ..resources import check_convert
+    from ..tools import convert as conv
+    from ..runtime.resources import check_convert
     from ..forms import get
     texels = get(form, 2).texel_count / 4.0 * float(size) ** 2   # every grid grows as resolution^2
     check_convert(texels, channels, samples, getattr(conv, "_CHUNK_SUBSAMPLES", 1 << 22))
@@ -166,14 +165,14 @@ def _describe(form: str, a) -> str:
 
 
 def run(args) -> int:
-    from ..cubeio import write_cube
-    from ..errors import MirrorenvError
-    from ..imageio import write_image
+    from ..io.cubelayouts import write_cube
+    from ..runtime.errors import MirrorenvError
+    from ..io.images import write_image
     # Everything that can be checked before resampling is, so that bad input costs
     # nothing and leaves no output file.
     if args.samples < 1:
         raise MirrorenvError(f"--samples: must be at least 1, got {args.samples}")
-    from ..cubeio import _check_layout
+    from ..io.cubelayouts import _check_layout
     if args.layout is not None:
         _check_layout(args.layout, LAYOUTS, "--layout")
     _check_layout(args.in_layout, ("auto",) + LAYOUTS, "--in-layout")
@@ -197,7 +196,7 @@ def run(args) -> int:
     if src == args.to and same_size:
         out = env                    # a change of layout or file format only
     else:
-        from ..convert import convert
+        from ..tools.convert import convert
         out = convert(env, src, args.to, size=args.size, samples=args.samples,
                       sphere_orientation=args.sphere_orientation, progress=not args.quiet)
     if to_form.has_layouts:

@@ -24,7 +24,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from .. import data
-    from ..errors import MirrorenvError
+    from ..runtime.errors import MirrorenvError
     if args.folder:
         if args.name is not None:
             raise MirrorenvError("--folder: takes no NAME")

@@ -38,8 +38,8 @@ def run(args) -> int:
         row("mitsuba", f"not importable: {e}")
         return 1
     from .. import __version__
-    from ..llvm import LLVMError, check_llvm, llvm_version, loaded_llvm_path
-    from ..registry import DEFAULT_VARIANT
+    from ..runtime.llvm import LLVMError, check_llvm, llvm_version, loaded_llvm_path
+    from ..rendering.registry import DEFAULT_VARIANT
     row("mirrorenv", __version__)
     v = llvm_version()
     row("llvm", f"{'.'.join(map(str, v)) if v else 'not found'} ({loaded_llvm_path() or 'no library'})")
@@ -69,7 +69,7 @@ def run(args) -> int:
         problems.append(f"mirrorenv: variant {variant} needs a CUDA device; none was found")
     if not problems:
         try:
-            from ..registry import failed, register, set_variant
+            from ..rendering.registry import failed, register, set_variant
             set_variant(variant)
             names = [k.split("/", 1)[1] for k in register()]
             x = dr.arange(mi.Float, 8) * 2.0   # compile and run one kernel
@@ -90,7 +90,7 @@ def run(args) -> int:
 def _opengl() -> str:
     """The GL renderer mirrorenv.raster would use, or why there is none (never fails:
     OpenGL is the optional ``raster`` extra)."""
-    from ..errors import MirrorenvError
+    from ..runtime.errors import MirrorenvError
     try:
         from ..raster import gl_info
         return gl_info()

@@ -43,9 +43,9 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from .. import fitting
-    from ..errors import MirrorenvError
-    from ..imageio import check_writable
-    from ..registry import set_variant
+    from ..runtime.errors import MirrorenvError
+    from ..io.images import check_writable
+    from ..rendering.registry import set_variant
     from .render import apply_threads, parse_defines
 
     # Outputs first (cheap), then everything the fit needs, before the first render.
@@ -67,7 +67,7 @@ def run(args) -> int:
     apply_threads(args.threads)
     problem = fitting.FitProblem(args.scene, args.refs, config, masks=args.mask,
                                  val_references=args.val_refs, defines=defines)
-    from ..resources import check_render   # each view is one differentiable pass
+    from ..runtime.resources import check_render   # each view is one differentiable pass
     for sensor in problem.scene.sensors():
         w, h = (int(x) for x in sensor.film().crop_size())
         check_render(w, h, config.spp, 1, what="fit view")

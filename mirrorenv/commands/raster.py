@@ -35,9 +35,9 @@ def run(args) -> int:
     import time
     import warnings
     from .render import apply_threads, parse_defines
-    from ..imageio import check_writable, write_image
+    from ..io.images import check_writable, write_image
     from ..raster import Renderer, create_context, gl_info
-    from ..registry import set_variant
+    from ..rendering.registry import set_variant
     out = check_writable(args.output, "-o")
     defines = parse_defines(args.defines)
     set_variant(args.variant)

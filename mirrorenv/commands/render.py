@@ -6,6 +6,12 @@ Follows the conventions of Mitsuba's own ``mitsuba`` command: ``-o`` output file
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
+
+from ..runtime.errors import MirrorenvError
+
 NAME = "render"
 ORDER = 10
 HELP = "render a Mitsuba XML scene to .exr, .png or .npy"
@@ -31,8 +37,8 @@ def add_arguments(p) -> None:
 
 def add_display_options(p) -> None:
     """``--exposure EV`` and ``--tonemap OP`` for PNG/JPEG outputs (see
-    :func:`mirrorenv.imageio.tonemap`)."""
-    from ..imageio import TONEMAPS
+    :func:`mirrorenv.io.images.tonemap`)."""
+    from ..io.images import TONEMAPS
     p.add_argument("--exposure", type=float, default=0.0, metavar="EV",
                    help="PNG/JPEG: scale by 2^EV before tone mapping (default 0)")
     p.add_argument("--tonemap", choices=TONEMAPS, default="clip",
@@ -63,7 +69,7 @@ def add_scene_options(p) -> None:
 
 
 def parse_defines(items: list[str]) -> dict[str, str]:
-    from ..errors import MirrorenvError
+    from ..runtime.errors import MirrorenvError
     out = {}
     for item in items:
         name, sep, value = item.partition("=")
@@ -76,7 +82,7 @@ def parse_defines(items: list[str]) -> dict[str, str]:
 def apply_threads(threads: int | None) -> None:
     if threads is None:
         return
-    from ..errors import MirrorenvError
+    from ..runtime.errors import MirrorenvError
     if threads < 1:
         raise MirrorenvError(f"--threads: must be at least 1, got {threads}")
     import drjit as dr
@@ -93,11 +99,10 @@ def quiet_mitsuba() -> None:
 
 
 def run(args) -> int:
-    from .. import api
-    from ..imageio import check_display_options, check_writable, write_image
-    from ..registry import set_variant
+    from ..rendering import renderer
+    from ..io.images import check_display_options, check_writable, write_image
+    from ..rendering.registry import set_variant
     if args.sensor == "all" or args.turntable is not None:
-        from ..views import render_views
         return render_views(args)
     # Everything that can be checked before rendering is, so that bad input costs no
     # render time and leaves no output file.
@@ -108,12 +113,92 @@ def run(args) -> int:
     apply_threads(args.threads)
     if args.quiet:
         quiet_mitsuba()
-    integrator = api.make_integrator(args.integrator) if args.integrator else None
+    integrator = renderer.make_integrator(args.integrator) if args.integrator else None
     stats = []
-    image = api.render(args.scene, spp=args.spp, seed=args.seed, integrator=integrator,
+    image = renderer.render(args.scene, spp=args.spp, seed=args.seed, integrator=integrator,
                        defines=defines, sensor=args.sensor, numpy=True,
                        progress=not args.quiet, stats=stats)
     write_image(out, image, exposure=args.exposure, tonemap=args.tonemap)
     if not args.quiet:
         print(f"{stats[0].summary()} -> {out}")
     return 0
+
+
+def numbered(path: Path, tag: str) -> Path:
+    """``out.png`` -> ``out_<tag>.png``."""
+    return path.with_name(f"{path.stem}_{tag}{path.suffix}")
+
+
+def render_views(args) -> int:
+    """``mirrorenv render`` with ``--sensor all`` (one file per sensor, ``OUT_<name>``)
+    or ``--turntable N`` (frames ``OUT_000`` ... orbiting the target; an ``.gif`` output
+    writes an animated GIF through Pillow instead)."""
+    from ..rendering import renderer
+    from ..rendering.views import (sensor_names, sensor_to_world, set_sensor_to_world,
+                                   turntable_from)
+    from ..io.images import check_writable, linear_to_srgb, write_image
+    from ..rendering.registry import set_variant
+    out = Path(args.output)
+    gif = out.suffix.lower() == ".gif"
+    if gif and not args.turntable:
+        raise MirrorenvError(f"-o '{out}': .gif output is for --turntable only")
+    if args.turntable is not None and args.turntable < 1:
+        raise MirrorenvError(f"--turntable: must be a positive number of frames, got {args.turntable}")
+    if args.turntable and args.sensor == "all":
+        raise MirrorenvError("--turntable: orbits one sensor; give --sensor INDEX, not all")
+    check_writable(out.with_suffix(".png") if gif else out, "-o")
+    defines = parse_defines(args.defines)
+    set_variant(args.variant)
+    apply_threads(args.threads)
+    integrator = renderer.make_integrator(args.integrator) if args.integrator else None
+    scene = renderer.load_scene(args.scene, defines)
+    sensors = scene.sensors()
+    jobs = []                                   # (sensor index, to_world or None, output)
+    if args.turntable:
+        index = int(args.sensor)
+        if not 0 <= index < len(sensors):
+            raise MirrorenvError(f"--sensor: index {index} out of range (the scene has {len(sensors)})")
+        bbox = scene.bbox()
+        poses = turntable_from(sensor_to_world(sensors[index]), list(bbox.min), list(bbox.max),
+                               args.turntable)
+        digits = max(3, len(str(args.turntable - 1)))
+        jobs = [(index, m, numbered(out, f"{i:0{digits}d}")) for i, m in enumerate(poses)]
+    else:
+        jobs = [(i, None, numbered(out, name)) for i, name in enumerate(sensor_names(scene))]
+    frames = []
+    for index, pose, path in jobs:
+        if pose is not None:
+            set_sensor_to_world(sensors[index], pose)
+        stats = []
+        image = renderer.render(scene, spp=args.spp, seed=args.seed, integrator=integrator,
+                           sensor=index, numpy=True, progress=not args.quiet, stats=stats)
+        if gif:
+            rgb = image[..., :3] if image.shape[-1] >= 3 else np.repeat(image[..., :1], 3, -1)
+            frames.append(np.round(linear_to_srgb(rgb) * 255).astype(np.uint8))
+            if not args.quiet:
+                print(f"{stats[0].summary()} (frame {len(frames)}/{len(jobs)})")
+        else:
+            write_image(path, image)
+            if not args.quiet:
+                print(f"{stats[0].summary()} -> {path}")
+    if gif:
+        write_gif(out, frames)
+        if not args.quiet:
+            print(f"{len(frames)} frames -> {out}")
+    return 0
+
+
+def write_gif(path, frames, fps: float = 12.0) -> Path:
+    """Write ``frames`` (``(H, W, 3)`` uint8 sRGB) as a looping animated GIF with Pillow
+    (installed with matplotlib), atomically."""
+    try:
+        from PIL import Image
+    except ImportError:
+        raise MirrorenvError(f"-o '{path}': writing GIFs needs Pillow (pip install pillow)") from None
+    from ..io.images import atomic_output
+    path = Path(path)
+    images = [Image.fromarray(f) for f in frames]
+    with atomic_output(path) as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                       duration=int(round(1000 / fps)), loop=0)
+    return path

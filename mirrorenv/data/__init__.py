@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 
 #: The folder of the bundled data (``hdri/``, ``teapot/``).
 DATA_DIR = Path(__file__).resolve().parent

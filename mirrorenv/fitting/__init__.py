@@ -45,12 +45,7 @@ Example::
 
 from __future__ import annotations
 
-import time
-from dataclasses import fields
-
-import numpy as np
-
-from ..errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 from .. import forms
 from .checkpoint import load_checkpoint, save_checkpoint
 from .config import FitConfig
@@ -62,106 +57,10 @@ from .problem import FitProblem
 from .result import FitResult, plot_losses, rerender_error
 from .scene import ENV_ID, build_fit_scene
 from .transport import CachedTransport, ChainCache, RenderTransport, Transport
+from .fit import fit_environment, run
 
 __all__ = ["FitConfig", "FitProblem", "FitResult", "fit_environment", "run", "forms",
            "psnr", "relative_rmse", "clipped_metrics", "compare_maps",
            "evaluate_environment", "latlong_directions", "rerender_error",
            "build_fit_scene", "Transport", "RenderTransport", "CachedTransport",
            "ChainCache", "ENV_ID", "MirrorenvError"]
-
-
-def run(problem: FitProblem, *, progress: bool = True, callbacks=()) -> FitResult:
-    """Fit ``problem``; returns a :class:`FitResult`. Writes only the checkpoint (also
-    when interrupted: the last completed iteration). ``callbacks``: extra objects with
-    any of ``begin/before/after/interrupted/end`` (see :mod:`.optimize`)."""
-    cfg = problem.config
-    t_start = time.perf_counter()
-    if cfg.resume:
-        state, foot_views = load_checkpoint(problem.checkpoint, problem)
-    else:
-        state, foot_views = problem.initial_state(), None
-    if foot_views is None:
-        foot_views = problem.footprints()
-    problem.footprint_views = foot_views
-    start = state.iteration
-    cbs = [ProgressBar(cfg.iterations, progress),
-           MemoryProbe(min(start + 1, max(cfg.iterations - 1, 0)))]
-    if problem.checkpoint is not None:
-        cbs.append(Checkpointer(problem, problem.checkpoint, cfg.checkpoint_every, progress))
-    elif problem.val_views:
-        cbs.append(Validation(problem, cfg.checkpoint_every, progress))
-    optimize(problem, state, cbs + list(callbacks))
-    if problem.val_views and (not state.validation
-                              or state.validation[-1]["iteration"] != state.iteration):
-        problem.validate(state)
-    if problem.checkpoint is not None and state.iteration == start and not cfg.resume:
-        save_checkpoint(problem.checkpoint, problem, state)
-    return _result(problem, state, foot_views, time.perf_counter() - t_start)
-
-
-def _result(problem, state, foot_views, seconds) -> FitResult:
-    import drjit as dr
-    cfg = problem.config
-    f = problem.form
-    with dr.suspend_grad():
-        texels = np.array(problem.texels(state.params["latent"], state.level),
-                          np.float32).reshape(f.grid + (3,))
-    foot = foot_views.sum(0)
-    valid = f.valid()
-    observed = (foot >= cfg.observed_min) & (foot > 0) & valid
-    omega = f.solid_angles()
-    view_frac = [float((omega * ((v >= cfg.observed_min) & (v > 0) & valid)).sum()
-                       / omega.sum()) for v in foot_views]
-    K = len(problem.views)
-    exposure = list(problem.exposure.astype(float))
-    if "exposure" in state.params:
-        ex = np.exp(np.array(state.params["exposure"], np.float64))
-        exposure = [exposure[0]] + [exposure[k] * ex[k - 1] for k in range(1, K)]
-    wb = []
-    if "white_balance" in state.params:
-        g = np.exp(np.array(state.params["white_balance"], np.float64)).reshape(-1, 3)
-        wb = [[1.0, 1.0, 1.0]] + g.tolist()
-    return FitResult(form=cfg.form, resolution=cfg.resolution, texels=texels,
-                     observed=observed, footprint=foot, solid_angle=omega, valid=valid,
-                     losses=list(state.losses), total_losses=list(state.totals),
-                     iterations=max(cfg.iterations, state.iteration), seconds=seconds,
-                     iteration_seconds=list(state.seconds), integrator=problem.integrator_name,
-                     view_observed_fraction=view_frac, transport=problem.transport_name,
-                     resample_every=cfg.resample_every if problem.transport_name == "cached"
-                     else 1, peak_bytes=state.peak_bytes, eta=state.eta,
-                     eta_history=list(state.eta_history), exposure=exposure,
-                     white_balance=wb, validation=list(state.validation),
-                     loss=cfg.loss + ("" if cfg.tonemap == "none" else f" of {cfg.tonemap} tone map"))
-
-
-_DATA = ("masks", "val_references", "init", "defines", "variant")
-
-
-def fit_environment(scene, references, config: FitConfig | None = None, *,
-                    progress: bool = True, callbacks=(), **options) -> FitResult:
-    """Recover an environment map from K images of a known mirror or glass object.
-
-    ``scene``: XML path or string, dict or ``mi.Scene`` (see
-    :func:`mirrorenv.load_scene`) with the object and one sensor per view (its own
-    environment is replaced). ``references``: K ``(H, W, 3|4)`` arrays or image paths,
-    in sensor order (alpha: per-pixel weight). ``config``: a :class:`FitConfig`, or its
-    fields as keyword ``options`` (``form``, ``resolution``, ``iterations``, ``lr``,
-    ... ; ``parameterization`` is accepted for ``form``); also ``masks``,
-    ``val_references`` (held-out views: the last sensors), ``init``, ``defines``,
-    ``variant``. Every input is validated before the first render; returns a
-    :class:`FitResult`; nothing is written but the checkpoint.
-    """
-    data = {k: options.pop(k) for k in _DATA if k in options}
-    if "parameterization" in options:
-        options["form"] = options.pop("parameterization")
-    names = {f.name for f in fields(FitConfig)}
-    unknown = sorted(set(options) - names)
-    if unknown:
-        raise MirrorenvError(f"fit_environment: unknown option(s) {', '.join(unknown)}")
-    if config is None:
-        config = FitConfig(**options)
-    elif options:
-        from dataclasses import replace
-        config = replace(config, **options)
-    problem = FitProblem(scene, references, config, **data)
-    return run(problem, progress=progress, callbacks=callbacks)

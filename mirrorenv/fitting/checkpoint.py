@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 
 #: Checkpoint format version (bumped when the contents change).
 CHECKPOINT_VERSION = 2
@@ -44,7 +44,7 @@ def save_checkpoint(path, problem, state) -> Path:
     for k, v in state.params.items():
         arrays[f"param_{k}"] = np.array(v, np.float32)
     arrays.update(state.adam.state_arrays())
-    from ..imageio import atomic_output
+    from ..io.images import atomic_output
     with atomic_output(path) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **arrays)

@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-from ..errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 
 TRANSPORTS = ("auto", "render", "cached")
 LOSSES = ("l2rel", "l1", "logl1", "smape")

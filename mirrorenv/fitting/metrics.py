@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from ..errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 from .. import forms
 
 

@@ -11,7 +11,7 @@ import os
 
 import numpy as np
 
-from ..errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 from .. import forms
 from . import losses
 from .config import FitConfig
@@ -73,7 +73,7 @@ class FitProblem:
     def __init__(self, scene, references, config: FitConfig, *, masks=None,
                  val_references=None, init=None, defines=None, variant=None):
         import mitsuba as mi
-        from ..api import load_scene
+        from ..rendering.renderer import load_scene
         cfg = self.config = config
         self.form = forms.get(cfg.form, cfg.resolution)
         self.checkpoint = _check_checkpoint_path(cfg.checkpoint) if cfg.checkpoint else None
@@ -205,7 +205,7 @@ class FitProblem:
         """``mi.TensorXf`` texels (``grid + (3,)``) of the level's flat latent."""
         import drjit as dr
         import mitsuba as mi
-        from ..mapping import gather_taps
+        from ..forms.mapping import gather_taps
         if self.upsample[level] is None:
             return mi.TensorXf(dr.exp(latent), self.form.grid + (3,))
         z = gather_taps(mi.Color3f, latent, self.upsample[level])
@@ -215,7 +215,7 @@ class FitProblem:
         """The latent of ``level + 1`` that renders as ``latent`` of ``level`` does (up to
         the interpolation): the coarse map looked up at the finer texel centres."""
         import mitsuba as mi
-        from ..mapping import gather_taps
+        from ..forms.mapping import gather_taps
         fine = self.level_forms[level + 1]
         d = fine.directions().reshape(-1, 3).astype(np.float32)
         taps = self.level_forms[level].lookup_taps(mi.Vector3f(d[:, 0], d[:, 1], d[:, 2]))

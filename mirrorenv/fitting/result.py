@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 from .. import forms
 from .metrics import _resolution
 from .scene import ENV_ID
@@ -163,7 +163,7 @@ def plot_losses(path, result: FitResult, title="") -> Path:
     fig.text(0.01, 0.01, f"The samples are re-drawn every {result.resample_every} iteration(s): "
              "the thin curve jumps there; the thick one averages each period.", fontsize=6)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
-    from ..imageio import atomic_output
+    from ..io.images import atomic_output
     try:
         with atomic_output(path) as tmp:
             fig.savefig(tmp, format="png")
@@ -181,7 +181,7 @@ def rerender_error(result: FitResult, truth_form: str, truth_texels, sensors, *,
     a white map. Returns ``{"rel_rmse_all", "rel_rmse_observed", "psnr_observed",
     "observed_pixel_fraction"}`` over all views."""
     import mitsuba as mi
-    from ..api import attach_scene_bounds, load_scene, make_integrator
+    from ..rendering.renderer import attach_scene_bounds, load_scene, make_integrator
     from .metrics import psnr, relative_rmse
     base = load_scene(scene)
     integ = make_integrator(integrator) if isinstance(integrator, str) else integrator

@@ -19,7 +19,7 @@ and Russian roulette, so no equivalence is assumed.
 
 from __future__ import annotations
 
-from ..errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 
 
 class Transport:
@@ -115,7 +115,7 @@ class ChainCache:
         """The view's image with the map's ``texels`` (``mi.TensorXf``, grid + (3,))
         through the precomputed taps; differentiable with respect to ``texels``."""
         import mitsuba as mi
-        from ..mapping import gather_taps
+        from ..forms.mapping import gather_taps
         return self._splat(gather_taps(mi.Color3f, texels.array, self.taps) * self.beta)
 
     def _splat(self, value):

@@ -2,7 +2,7 @@
 
 A *form* is one way of storing an environment as texels (the word is used for nothing
 else; *layout* means only how a cube's faces are arranged on disk, see
-:mod:`mirrorenv.cubeio`). :func:`get` is the only place where a form's name string
+:mod:`mirrorenv.io.cubelayouts`). :func:`get` is the only place where a form's name string
 maps to code:
 
 >>> from mirrorenv import forms
@@ -29,10 +29,10 @@ negative-texel policy, :data:`~mirrorenv.forms.base.NEGATIVE_TOLERANCE`),
 
 Adding a form (the extension point). Write ``mirrorenv/forms/NAME.py`` with a
 :class:`~mirrorenv.forms.base.Form` subclass (its mapping and Jacobian go into
-:mod:`mirrorenv.mapping`), decorate it with :func:`register` and import it below
+:mod:`mirrorenv.forms.mapping`), decorate it with :func:`register` and import it below
 (:mod:`mirrorenv.forms.angular`, Debevec's angular map, is such a form: a
-:class:`Sphere` subclass with its own radial law, Jacobian and sampling). :mod:`mirrorenv.convert` and the emitter base
-(:mod:`mirrorenv.envemitter`) then serve it; its emitter plugin is a file in
+:class:`Sphere` subclass with its own radial law, Jacobian and sampling). :mod:`mirrorenv.tools.convert` and the emitter base
+(:mod:`mirrorenv.rendering.envemitter`) then serve it; its emitter plugin is a file in
 ``plugins/emitters/`` that subclasses ``envemitter.environment_emitter()`` with
 ``FORM = "NAME"``.
 """
@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 from .base import NEGATIVE_TOLERANCE, Form, check_texels
 
 _REGISTRY: dict[str, type] = {}

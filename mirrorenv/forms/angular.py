@@ -13,7 +13,7 @@ rim is ``-z``. Jacobian: ``d omega = sin(alpha) d alpha d phi = pi sin(pi rho)/r
 on the unit disk (``dA = 4 du dv``); it sums to ``2 pi^2 int_0^1 sin(pi rho) d rho =
 4 pi``.
 
-Frame. The map's frame is the sphere map's (:func:`mirrorenv.mapping.local_to_sphere`,
+Frame. The map's frame is the sphere map's (:func:`mirrorenv.forms.mapping.local_to_sphere`,
 ``orientation``): ``"opengl"`` (default) is Mitsuba's local frame itself: image centre
 +Z (the centre of stock ``envmap``), top +Y (up), right +X, rim -Z, the orientation of
 the mirror ball it is made from (HDRShop's mirror-ball -> light-probe transform keeps
@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import mapping
+from . import mapping
 from .base import np3
 from .latlong import _subpoints
 from .sphere import Sphere
@@ -125,8 +125,8 @@ class Angular(Sphere):
 
     @classmethod
     def read(cls, path, param="filename"):
-        from .. import cubeio
-        return cubeio.read_sphere_map(path, param=param, form="angular")
+        from ..io import cubelayouts
+        return cubelayouts.read_sphere_map(path, param=param, form="angular")
 
 
 __all__ = ["Angular", "angular_st", "angular_direction", "angular_disk_jacobian"]

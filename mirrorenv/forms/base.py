@@ -8,7 +8,7 @@ grid, texel-centre directions and solid angles, the emitter's bilinear lookup
 (:meth:`Form.sampling_pmf`, :meth:`Form.sample`, :meth:`Form.pdf`), sub-texel points
 for resampling (:meth:`Form.subtexel_directions`), reading and writing, and the name
 of the emitter plugin that renders it. The formulas themselves (each mapping next to
-its Jacobian) are in :mod:`mirrorenv.mapping`; a form picks and combines them.
+its Jacobian) are in :mod:`mirrorenv.forms.mapping`; a form picks and combines them.
 
 Arrays are NumPy, float32, linear radiance, channels last: ``grid + (C,)``. Dr.Jit
 arguments and results are arrays of the active Mitsuba variant (resolved at call time).
@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 
 #: THE negative-texel policy of mirrorenv (every reader, converter and emitter applies
 #: it through :func:`check_texels`): negative texels down to this fraction of the
@@ -46,7 +46,7 @@ def check_texels(a, param: str = "data", path=None, channels=(1, 3, 4),
     policy of :data:`NEGATIVE_TOLERANCE` (those within it are clamped to 0;
     ``negative_tolerance=0`` rejects every negative value). Shapes are the form's to
     check (:meth:`Form.validate`)."""
-    from ..imageio import _count_phrase, _index_phrase, _one_line, _texels, _where, check_finite
+    from ..io.images import _count_phrase, _index_phrase, _one_line, _texels, _where, check_finite
     where = _where(param, path)
     try:
         a = np.asarray(a, dtype=np.float32)
@@ -149,7 +149,7 @@ class Form:
     #: Stored on disk in one of several *layouts* (cube: crosses, strips, six files).
     has_layouts = False
     #: A square image of this form is checked for being an angular map in disguise
-    #: (:func:`mirrorenv.cubeio.check_sphere_rim`).
+    #: (:func:`mirrorenv.io.cubelayouts.check_sphere_rim`).
     rim_checked = False
 
     @classmethod
@@ -199,7 +199,7 @@ class Form:
         """``a`` checked as this form's texels: shape (``shape_error``), then values
         by :func:`check_texels` (the one negative-texel policy). Returns float32 with
         a channel axis. Raises :class:`MirrorenvError` naming ``param``/``path``."""
-        from ..imageio import _where
+        from ..io.images import _where
         where = _where(param, path)
         try:
             arr = np.asarray(a, dtype=np.float32)
@@ -328,12 +328,12 @@ class Form:
     @classmethod
     def read(cls, path, param: str = "filename", **options) -> np.ndarray:
         """Texels read from ``path`` (float32 linear, validated)."""
-        from ..imageio import read_image
+        from ..io.images import read_image
         return cls.validate(read_image(path, param), param, path)
 
     def write(self, path, rgba: np.ndarray):
         """Write ``rgba`` (``grid + (C,)``) to ``path``; returns the path written."""
-        from ..imageio import write_image
+        from ..io.images import write_image
         return write_image(path, rgba)
 
     def describe(self) -> str:

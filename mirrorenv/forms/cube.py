@@ -3,15 +3,15 @@ mirrorenv's ``cubemap`` emitter.
 
 Faces +x, -x, +y, -y, +z, -z (OpenGL's table 8.19), ``texels[f, row, column]``,
 seamless bilinear lookup across edges and corners, the cube frame mirrored in x
-against the emitter's local frame (formulas in :mod:`mirrorenv.mapping`). On disk the
-faces may be arranged in a *layout* (cross, strip, six files; :mod:`mirrorenv.cubeio`).
+against the emitter's local frame (formulas in :mod:`mirrorenv.forms.mapping`). On disk the
+faces may be arranged in a *layout* (cross, strip, six files; :mod:`mirrorenv.io.cubelayouts`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .. import mapping
+from . import mapping
 from .base import Form, np3, total
 from .latlong import _subpoints
 
@@ -21,7 +21,7 @@ class Cube(Form):
 
     Sampling: a texel with probability proportional to its luminance (the mean of the
     bilinear lookup at 4 points of the texel, exact for a bilinear patch) times its
-    exact solid angle (:func:`mirrorenv.mapping.cube_texel_solid_angle`), then a point
+    exact solid angle (:func:`mirrorenv.forms.mapping.cube_texel_solid_angle`), then a point
     uniform in its ``(s, t)`` square: ``pdf_omega = P_texel N^2 / J(s, t)`` with the
     cube Jacobian ``J = 4 / (1 + a^2 + b^2)^(3/2)``.
     """
@@ -35,13 +35,13 @@ class Cube(Form):
 
     @classmethod
     def matches_image(cls, height, width):
-        from .. import cubeio                # one image in a cube layout (which one, e.g.
-        return cubeio._is_cube_ratio(height, width)   # of a 6:1 strip, is the reader's question)
+        from ..io import cubelayouts                # one image in a cube layout (which one, e.g.
+        return cubelayouts._is_cube_ratio(height, width)   # of a 6:1 strip, is the reader's question)
 
     @classmethod
     def image_ratios(cls):
-        from .. import cubeio                # the one-image layouts' ratios
-        return cubeio._expected_ratios()
+        from ..io import cubelayouts                # the one-image layouts' ratios
+        return cubelayouts._expected_ratios()
 
     def _grid(self):
         return (6, self.resolution, self.resolution)
@@ -99,9 +99,9 @@ class Cube(Form):
         """Sources of every texel of the padded faces ``(6, N + 2, N + 2)``: three
         ``(flat source index, weight)`` arrays. Inside: the texel itself. One texel
         beyond an edge: the texel of the neighbouring face the edge folds it onto
-        (:func:`mirrorenv.mapping.cube_edge_table`). Beyond a corner: the mean of the
+        (:func:`mirrorenv.forms.mapping.cube_edge_table`). Beyond a corner: the mean of the
         three texels meeting there (ARB_seamless_cube_map), exactly the taps and
-        weights of :func:`mirrorenv.mapping.cube_bilinear_taps`. Cached per N."""
+        weights of :func:`mirrorenv.forms.mapping.cube_bilinear_taps`. Cached per N."""
         cached = getattr(self, "_borders", None)
         if cached is not None:
             return cached
@@ -198,9 +198,9 @@ class Cube(Form):
 
     @classmethod
     def read(cls, path, param="filename", layout="auto"):
-        from .. import cubeio
-        return cubeio.read_cube(str(path), layout=layout, param=param)
+        from ..io import cubelayouts
+        return cubelayouts.read_cube(str(path), layout=layout, param=param)
 
     def write(self, path, rgba):
-        from .. import cubeio
-        return cubeio.write_cube(str(path), rgba)[0]
+        from ..io import cubelayouts
+        return cubelayouts.write_cube(str(path), rgba)[0]

@@ -1,6 +1,6 @@
 """The lat-long form: Mitsuba's stock ``envmap`` (equirectangular), ``(H, 2H, C)``.
 
-Conventions (Mitsuba 3.9.1, measured; formulas in :mod:`mirrorenv.mapping`):
+Conventions (Mitsuba 3.9.1, measured; formulas in :mod:`mirrorenv.forms.mapping`):
 ``u = atan2(d.x, -d.z) / (2 pi)``, ``v = acos(d.y) / pi``; row 0 is +Y, the image
 centre +Z; columns texel-centred and periodic, row ``y`` at ``v = y / (H - 1)``.
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import mapping
+from . import mapping
 from .base import Form, np3
 
 

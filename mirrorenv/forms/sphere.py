@@ -2,11 +2,11 @@
 rendered by mirrorenv's ``spheremap`` emitter.
 
 Row 0 is the top (``t = 1``); texels that do not overlap the inscribed disk stand for
-no direction. ``orientation`` (:func:`mirrorenv.mapping.local_to_sphere`): ``"opengl"``
+no direction. ``orientation`` (:func:`mirrorenv.forms.mapping.local_to_sphere`): ``"opengl"``
 (centre +Z, top +Y, right +X), ``"blender"`` (Blender's Mirror Ball, centre -Y, top +Z,
 right +X of Blender's Z-up world = centre -X, top +Y, right +Z of Mitsuba's: upright in
 Blender) or ``"skylibs"`` (skylibs' ``sphere``: ``opengl`` mirrored left-right).
-Formulas in :mod:`mirrorenv.mapping`. :class:`mirrorenv.forms.Angular` (Debevec's
+Formulas in :mod:`mirrorenv.forms.mapping`. :class:`mirrorenv.forms.Angular` (Debevec's
 light probe) subclasses it: same disk, another radial law.
 """
 
@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from .. import mapping
+from . import mapping
 from .base import Form, np3, total
 from .latlong import _subpoints
 
@@ -124,7 +124,7 @@ class Sphere(Form):
         premultiplied by the texel's validity (1 inside the disk, 0 outside and in the
         border) in the last component: :meth:`store_lookup` reads a 2 x 2 block and
         renormalizes by the interpolated validity, which is exactly the disk-masked
-        renormalized taps of :func:`mirrorenv.mapping.sphere_bilinear_taps`."""
+        renormalized taps of :func:`mirrorenv.forms.mapping.sphere_bilinear_taps`."""
         import drjit as dr
         import mitsuba as mi
         n, m = self.resolution, self.resolution + 2
@@ -200,8 +200,8 @@ class Sphere(Form):
 
     @classmethod
     def read(cls, path, param="filename"):
-        from .. import cubeio
-        return cubeio.read_sphere_map(path, param=param)
+        from ..io import cubelayouts
+        return cubelayouts.read_sphere_map(path, param=param)
 
     def describe(self):
         return super().describe() + ("" if self.orientation == "opengl" else f" ({self.orientation})")

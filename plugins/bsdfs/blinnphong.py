@@ -79,7 +79,7 @@ import math
 import drjit as dr
 import mitsuba as mi
 
-from mirrorenv.errors import MirrorenvError
+from mirrorenv.runtime.errors import MirrorenvError
 
 
 def normalization(shininess):

@@ -44,7 +44,7 @@ wavelength. Neither stock ``dielectric`` nor Blender Cycles' glass disperses lig
 Theory (Whitted 1980; pbrt 4th ed. sec. 9.3): with ``cos_i`` the cosine of the incident
 direction, ``F = fresnel(cos_i, eta)`` (unpolarized, ``mi.fresnel``) is the reflected
 fraction; the transmitted direction follows Snell's law ``sin_t = sin_i / eta``
-(:func:`mirrorenv.optics.refract`), and in radiance transport the transmitted radiance
+(:func:`mirrorenv.rendering.lighting.refract`), and in radiance transport the transmitted radiance
 is scaled by ``(eta_i / eta_t)^2`` (radiance compression, pbrt eq. 9.15). Total internal
 reflection gives ``F = 1``.
 
@@ -148,9 +148,9 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from mirrorenv.errors import MirrorenvError
-from mirrorenv.optics import fresnel, reflect, refract
-from mirrorenv.props import props_float
+from mirrorenv.runtime.errors import MirrorenvError
+from mirrorenv.rendering.lighting import fresnel, reflect, refract
+from mirrorenv.rendering.props import props_float
 
 #: The helium d line (nm): where RGB and monochrome variants evaluate a dispersive index.
 D_LINE_NM = 587.5618

@@ -10,7 +10,7 @@ Cube-map environment emitter (:monosp:`cubemap`)
    - |string|
    - One image holding the six faces in ``layout``, or a pattern naming six files
      (``{face}`` or ``*`` replaced by ``px nx py ny pz nz``, ``posx negx ...`` or
-     ``right left top bottom front back``; see :mod:`mirrorenv.cubeio`). EXR,
+     ``right left top bottom front back``; see :mod:`mirrorenv.io.cubelayouts`). EXR,
      Radiance HDR, PNG/JPEG (sRGB decoded to linear). Relative names are looked up
      like stock plugins' files (the XML file's folder first). Exclusive with ``data``.
  * - layout
@@ -18,7 +18,7 @@ Cube-map environment emitter (:monosp:`cubemap`)
    - With ``filename``: ``auto`` (default: from the aspect ratio, or ``faces`` for a
      pattern), ``cross_h`` (4:3), ``cross_v`` (3:4), ``strip_h`` (6:1),
      ``strip_v`` (1:6) or ``faces``. Face placement and orientation of each layout:
-     :mod:`mirrorenv.cubeio`.
+     :mod:`mirrorenv.io.cubelayouts`.
  * - data
    - |tensor|
    - From Python: an ``mi.TensorXf`` of shape ``(6, N, N, C)``, C in {1, 3, 4} (alpha
@@ -40,7 +40,7 @@ The environment as Green's cube map [Green 1986]: the direction ``r`` is project
 onto the unit cube, the axis of largest magnitude ``ma`` selects one of six 90-degree
 faces and the two others index into it, exactly OpenGL's table (GL 4.5 core, table
 8.19; faces +x, -x, +y, -y, +z, -z, texel centres at ``(i + 0.5)/N``; formulas in
-:mod:`mirrorenv.mapping`).
+:mod:`mirrorenv.forms.mapping`).
 
 **Orientation.** OpenGL's cube frame is left-handed as seen from inside the cube;
 Mitsuba's world is right-handed with +Y up. A direction ``d`` in the emitter's local
@@ -67,12 +67,12 @@ keys changed: new ``data`` is re-validated on the device and the distribution re
 (detached, like ``envmap``'s); ``scale`` and ``to_world`` rebuild nothing else.
 
 **Variants.** RGB, monochrome and spectral, as stock ``envmap`` (RGB upsampled to
-spectra with Mitsuba's sRGB model times D65; :mod:`mirrorenv.envemitter`).
+spectra with Mitsuba's sRGB model times D65; :mod:`mirrorenv.rendering.envemitter`).
 
 **Scene bounds.** Shadow-ray end points (``ds.p``) and ``sample_ray`` (``ptracer``)
 need the scene's bounding sphere, which C++ emitters get from ``set_scene``; Python
 emitters are never told. ``set_scene_bounds`` takes it, called by
-:func:`mirrorenv.envemitter.attach_scene_bounds` (``mirrorenv.load_scene`` does). Until then,
+:func:`mirrorenv.rendering.envemitter.attach_scene_bounds` (``mirrorenv.load_scene`` does). Until then,
 the emitter assumes a sphere of radius 1e5 around the origin: shadow rays then reach
 far enough for any reasonable scene, but ``ptracer`` wastes most of its light paths.
 
@@ -93,9 +93,9 @@ from __future__ import annotations
 
 import mitsuba as mi
 
-from mirrorenv import envemitter
-from mirrorenv.errors import MirrorenvError
-from mirrorenv.props import props_string
+from mirrorenv.rendering import envemitter
+from mirrorenv.runtime.errors import MirrorenvError
+from mirrorenv.rendering.props import props_string
 
 
 class CubeMapEmitter(envemitter.environment_emitter()):

@@ -33,7 +33,7 @@ sphere is an environment map"). For a unit direction ``r`` in the map's frame,
 ``m = 2 sqrt(rx^2 + ry^2 + (rz + 1)^2)``, ``s = rx/m + 1/2``, ``t = ry/m + 1/2``: ``s``
 runs along the columns and ``t`` up the image (row 0, the top, is ``t = 1``), ``r = +z``
 is the image centre and ``r = -z`` the rim (formulas and their Jacobian in
-:mod:`mirrorenv.mapping`).
+:mod:`mirrorenv.forms.mapping`).
 
 **Orientation** (what appears upright where; the emitter's local frame is Mitsuba's,
 +Y up, that of stock ``envmap`` whose image centre is +Z):
@@ -62,7 +62,7 @@ or ``'to_world': mi.ScalarTransform4f([[0,0,1,0],[1,0,0,0],[0,1,0,0],[0,0,0,1]])
 
 **Not a light probe.** Debevec's angular map has the radius linear in angle (the
 ``angularmap`` emitter). A file named like one of his probes (``*_probe.*``) is refused
-here with a one-line error (:func:`mirrorenv.cubeio.check_sphere_rim`).
+here with a one-line error (:func:`mirrorenv.io.cubelayouts.check_sphere_rim`).
 
 **Filtering.** Bilinear; texels that do not overlap the disk carry no light and are
 dropped from the four taps (the others renormalized), so the black outside never
@@ -82,9 +82,9 @@ only what the keys changed (new ``data``: validated on the device, distribution 
 detached).
 
 **Variants.** RGB, monochrome and spectral, as stock ``envmap`` (RGB upsampled to
-spectra with Mitsuba's sRGB model times D65; :mod:`mirrorenv.envemitter`).
+spectra with Mitsuba's sRGB model times D65; :mod:`mirrorenv.rendering.envemitter`).
 
-**Scene bounds.** As for ``cubemap``: :func:`mirrorenv.envemitter.attach_scene_bounds`
+**Scene bounds.** As for ``cubemap``: :func:`mirrorenv.rendering.envemitter.attach_scene_bounds`
 (``mirrorenv.load_scene`` calls it); until then a sphere of radius 1e5 around the origin is
 assumed.
 
@@ -104,8 +104,8 @@ from __future__ import annotations
 
 import mitsuba as mi
 
-from mirrorenv import envemitter
-from mirrorenv.props import props_string
+from mirrorenv.rendering import envemitter
+from mirrorenv.rendering.props import props_string
 
 
 class SphereMapEmitter(envemitter.environment_emitter()):

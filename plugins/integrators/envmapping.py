@@ -29,7 +29,7 @@ only the camera ray is traced. At its hit the BSDF is split as in ``mirror``:
 * its delta lobes read the environment emitter ``E`` directly, *as if it were at
   infinity and nothing occluded it*: a mirror returns ``R E(reflect(d, n))``; a smooth
   dielectric returns ``F E(r) + (1 - F) E(t)`` with ``t`` the refraction at this single
-  interface (Snell's law, :func:`mirrorenv.optics.refract`), the way a real-time shader
+  interface (Snell's law, :func:`mirrorenv.rendering.lighting.refract`), the way a real-time shader
   fakes glass. The transmitted lobe is queried in importance transport mode, whose weight
   is ``(1 - F) T`` without the ``1 / eta^2`` radiance compression of one interface: a ray
   through a closed object crosses a second interface that undoes it, and a shader that
@@ -82,8 +82,8 @@ import drjit as dr
 import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
-from mirrorenv.errors import MirrorenvError
-from mirrorenv.optics import direct_lighting, scene_bsdf_flags
+from mirrorenv.runtime.errors import MirrorenvError
+from mirrorenv.rendering.lighting import direct_lighting, scene_bsdf_flags
 
 LOOKUPS = ("fragment", "vertex")
 
@@ -154,7 +154,7 @@ def _barycentrics(p, v0, v1, v2):
     return 1.0 - b1 - b2, b1, b2
 
 
-# mi.ad.common is the active variant's module: mirrorenv.registry refreshes it before
+# mi.ad.common is the active variant's module: mirrorenv.rendering.registry refreshes it before
 # importing plugin files (Mitsuba binds it to the first variant otherwise).
 class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
     def __init__(self, props):

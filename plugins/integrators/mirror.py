@@ -117,7 +117,7 @@ BSDF of the scene has a smooth lobe, the loop is one iteration when none has a d
 lobe, area emitters are evaluated only if the scene has some, and in primal renders the
 environment is read once after the loop for the rays that escaped. The chain's loop
 state is the sampler, the ray, the throughput, the radiance, the depth and one
-``UInt32`` state (1 tracing, 0 done, 2 escaped). :func:`mirrorenv.tracing.trace` traces
+``UInt32`` state (1 tracing, 0 done, 2 escaped). :func:`mirrorenv.rendering.tracing.trace` traces
 arbitrary ray batches with it; :meth:`MirrorIntegrator.escape_chains` lists the
 escaped leaves of the delta chains (for the fitting's cached transport).
 
@@ -145,10 +145,10 @@ import drjit as dr
 import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
-from mirrorenv.errors import MirrorenvError
-from mirrorenv.props import props_int
-from mirrorenv.optics import delta_context, direct_lighting, prepare_environment, scene_bsdf_flags
-from mirrorenv.props import props_bool, props_int
+from mirrorenv.runtime.errors import MirrorenvError
+from mirrorenv.rendering.props import props_int
+from mirrorenv.rendering.lighting import delta_context, direct_lighting, prepare_environment, scene_bsdf_flags
+from mirrorenv.rendering.props import props_bool, props_int
 
 DEFAULT_MAX_DEPTH = 16
 DEFAULT_SPLIT_DEPTH = 2
@@ -245,7 +245,7 @@ def _pick(tp, parent, is_t, a_r, a_t):
     return dr.select(is_t, dr.gather(tp, a_t, parent, is_t), dr.gather(tp, a_r, parent, ~is_t))
 
 
-# mi.ad.common is the active variant's module: mirrorenv.registry refreshes it before
+# mi.ad.common is the active variant's module: mirrorenv.rendering.registry refreshes it before
 # importing plugin files (Mitsuba binds it to the first variant otherwise).
 class MirrorIntegrator(mi.ad.common.ADIntegrator):
     def __init__(self, props):

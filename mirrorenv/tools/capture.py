@@ -4,7 +4,7 @@
 from far away shows, at each point of its disk, the environment in the direction the
 viewing ray is reflected to, which is exactly OpenGL's GL_SPHERE_MAP indexing
 (texture-coordinate generation of the compatibility profile;
-:func:`mirrorenv.mapping.sphere_map_st`).
+:func:`mirrorenv.forms.mapping.sphere_map_st`).
 :func:`capture` finds the ball (or takes its centre and radius), crops the photo to the
 ball's bounding square and resamples it to an ``N x N`` sphere map.
 
@@ -43,7 +43,7 @@ distance from the centre (normalized image radius ``rho``, 1 at the rim):
 photograph the ball from at least 57 radii away (``asin(R/d) < 1°``) with a long lens:
 a 5 cm ball from 1.5 m, which then spans only about 2° of the field of view.
 
-The photo must be linear radiance (decode JPEG/PNG: :func:`mirrorenv.imageio.read_image`
+The photo must be linear radiance (decode JPEG/PNG: :func:`mirrorenv.io.images.read_image`
 does). A real ball reflects only part of the light (chrome: 60-70%): divide the result by
 its reflectance if the absolute scale matters.
 
@@ -74,7 +74,7 @@ import math
 
 import numpy as np
 
-from .errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 
 #: Least rim score (:func:`_rim_score`) for a detection to be accepted.
 MIN_SCORE = 0.5
@@ -448,7 +448,7 @@ def capture(photo: np.ndarray, center=None, radius=None, size=None, samples=None
     ``radius``, ``detected`` (which of them were detected), ``score`` (of the detection,
     see :func:`detect_ball`; ``None`` when both were given), ``size`` and ``samples``.
     """
-    from .forms import check_texels
+    from ..forms import check_texels
     a = check_texels(photo, param, channels=None)
     if a.ndim != 3:
         raise MirrorenvError(f"{param}: expected an (H, W, C) image, got shape {a.shape}")
@@ -515,7 +515,7 @@ def _resample_disk(a, cx, cy, r, n, s, progress=False):
         out[i0:i1] = np.where(cnt[..., None] > 0, tot / np.maximum(cnt, 1)[..., None], 0.0)
         hits[i0:i1] = cnt
     # Rim texels that overlap the disk but caught no supersample: nearest inside point.
-    from . import forms
+    from .. import forms
     overlaps = forms.get("sphere", n).valid()
     h = 1.0 / n
     xc = (2 * np.arange(n) + 1) * h - 1

@@ -4,14 +4,14 @@ colour bars and legends. Part of the installed package, so a notebook copied out
 
 Conventions: images are ``(H, W, 3)`` linear radiance NumPy arrays; figures take a
 Matplotlib ``Axes``; display is sRGB after an exposure factor (clipped), as
-:func:`mirrorenv.imageio.linear_to_srgb`.
+:func:`mirrorenv.io.images.linear_to_srgb`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .imageio import LUMINANCE_709, linear_to_srgb
+from ..io.images import LUMINANCE_709, linear_to_srgb
 
 #: Rec. 709 luminance weights as an array: ``img @ LUM`` is ``(H, W)`` luminance.
 LUM = np.array(LUMINANCE_709)

@@ -3,7 +3,7 @@
 Every mapping between a unit direction and a position in an environment image lives
 here, once, next to its Jacobian (the solid angle per unit image area), so that the
 emitters (``plugins/emitters/cubemap.py``, ``spheremap.py``), the conversions
-(:mod:`mirrorenv.convert`) and the tests share one implementation. The functions take
+(:mod:`mirrorenv.tools.convert`) and the tests share one implementation. The functions take
 and return Dr.Jit arrays of the active Mitsuba variant (``mi.Vector3f``,
 ``mi.Point2f``, ...; resolved at call time, so any variant works) and contain no NumPy,
 so they can be traced inside Mitsuba kernels. The ``*_texel_solid_angle`` functions
@@ -92,7 +92,7 @@ def cube_to_local(d_cube):
 def check_sphere_orientation(orientation: str, param: str = "orientation") -> str:
     """Validate a sphere-map orientation name; raises :class:`MirrorenvError`."""
     if orientation not in SPHERE_ORIENTATIONS:
-        from .errors import MirrorenvError
+        from ..runtime.errors import MirrorenvError
         raise MirrorenvError(f"{param}: unknown sphere-map orientation {orientation!r}; "
                              f"use one of {', '.join(SPHERE_ORIENTATIONS)}")
     return orientation

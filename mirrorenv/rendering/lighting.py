@@ -98,7 +98,7 @@ def delta_context():
 def prepare_environment(scene):
     """``scene.environment()`` (or ``None``). Integrators no longer mutate the scene
     while rendering: scene bounds reach Python emitters in one place,
-    :func:`mirrorenv.envemitter.attach_scene_bounds` (called by
+    :func:`mirrorenv.rendering.envemitter.attach_scene_bounds` (called by
     :func:`mirrorenv.load_scene`). Kept for callers of the old name."""
     return scene.environment()
 

@@ -6,13 +6,13 @@ A Mitsuba base class cannot take a Python mixin, but a Python subclass of
 ``mi.Emitter`` can itself be subclassed. :func:`environment_emitter` builds that class
 for the active variant (``mi.Emitter`` of ``llvm_ad_rgb`` is not that of
 ``llvm_ad_spectral``) and caches it per variant; a plugin file, imported per variant
-by :mod:`mirrorenv.registry`, subclasses it::
+by :mod:`mirrorenv.rendering.registry`, subclasses it::
 
     class CubeMapEmitter(envemitter.environment_emitter()):
         FORM = "cube"                    # a mirrorenv.forms registry name
 
 The base owns everything that does not depend on the form: the properties
-(``filename``/``data``/``scale``/``to_world``, read through :mod:`mirrorenv.props`),
+(``filename``/``data``/``scale``/``to_world``, read through :mod:`mirrorenv.rendering.props`),
 validation, the texel store per colour mode, the sampling distribution,
 ``traverse``/``parameters_changed(keys)`` (rebuilding only what the keys changed),
 the scene's bounding sphere, and every query (``eval``, ``eval_direction``,
@@ -39,8 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import forms
-from .errors import MirrorenvError
+from .. import forms
+from ..runtime.errors import MirrorenvError
 from .props import props_float, props_string
 
 #: Bounding-sphere radius assumed before :func:`attach_scene_bounds` is called.
@@ -137,7 +137,7 @@ def attach_scene_bounds(scene):
     Mitsuba calls ``set_scene`` only on C++ emitters, so Python environment emitters
     cannot learn the scene's bounding sphere by themselves (they need it for
     shadow-ray end points and ``sample_ray`` origins). Every scene loaded through
-    :func:`mirrorenv.load_scene` gets this call (``mirrorenv.api.attach_scene_bounds``
+    :func:`mirrorenv.load_scene` gets this call (``mirrorenv.rendering.renderer.attach_scene_bounds``
     is this function); call it again after moving geometry. Scenes loaded with
     ``mi.load_*`` directly fall back to a sphere of radius 1e5 around the origin.
     Integrators never call it (they do not mutate the scene while rendering)."""
@@ -170,7 +170,7 @@ def _make_base() -> type:
     spectral, mono = mi.is_spectral, mi.is_monochromatic
 
     class EnvironmentEmitter(mi.Emitter):
-        """Infinite emitter of the form ``FORM``; see :mod:`mirrorenv.envemitter`."""
+        """Infinite emitter of the form ``FORM``; see :mod:`mirrorenv.rendering.envemitter`."""
 
         #: The form's registry name (:func:`mirrorenv.forms.get`), set by the plugin.
         FORM = ""
@@ -180,7 +180,7 @@ def _make_base() -> type:
             self.m_flags = mi.EmitterFlags.Infinite | mi.EmitterFlags.SpatiallyVarying
             form_type = forms.form_class(self.FORM)
             self._plugin = form_type.plugin
-            # (Scalar and polarized variants never get here: mirrorenv.registry refuses
+            # (Scalar and polarized variants never get here: mirrorenv.rendering.registry refuses
             # them by the plugin's name, registry.unserved_reason.)
             has_file, has_data = "filename" in props, "data" in props
             if has_file == has_data:
@@ -279,7 +279,7 @@ def _make_base() -> type:
             """The scene's extent (``mi.Scene``, ``ScalarBoundingBox3f`` or
             ``ScalarBoundingSphere3f``), as Mitsuba's ``set_scene`` gives C++ emitters:
             shadow rays end and ``sample_ray`` starts outside this sphere. Called by
-            :func:`mirrorenv.envemitter.attach_scene_bounds`."""
+            :func:`mirrorenv.rendering.envemitter.attach_scene_bounds`."""
             self._center, self._radius = bounding_sphere(bounds)
             self._bounds_set = True
 

@@ -47,16 +47,16 @@ def set_variant(variant: str | None = None) -> str:
     if variant is None:
         variant = mi.variant() or DEFAULT_VARIANT
     if variant not in mi.variants():
-        from .errors import MirrorenvError
+        from ..runtime.errors import MirrorenvError
         raise MirrorenvError(f"variant: unknown Mitsuba variant {variant!r}; "
                              f"available: {', '.join(mi.variants())}")
     if variant.startswith("llvm"):
-        from .llvm import check_llvm
+        from ..runtime.llvm import check_llvm
         check_llvm()
     if variant.startswith("cuda"):
         import drjit as dr
         if not dr.has_backend(dr.JitBackend.CUDA):
-            from .errors import MirrorenvError
+            from ..runtime.errors import MirrorenvError
             raise MirrorenvError(f"variant {variant!r}: no CUDA device or driver was found; "
                                  f"use an llvm_* variant (default {DEFAULT_VARIANT})")
     if mi.variant() != variant:
@@ -76,7 +76,7 @@ def register() -> list[str]:
     if variant is None:
         raise RuntimeError("mirrorenv.register(): no Mitsuba variant is set; "
                            "call mirrorenv.set_variant() or mi.set_variant() first")
-    from .data import add_search_paths
+    from ..data import add_search_paths
     add_search_paths()     # scene files find the bundled HDRIs (hdri/NAME.exr) from anywhere
     done = _registered.setdefault(variant, {})
     errors = failed.setdefault(variant, {})
@@ -158,7 +158,7 @@ def _register_unserved(kind: str, stem: str, reason: str) -> None:
     (remembered like any constructor's error, :func:`_remembering`, and marked as a
     refusal of the variant: the API shows it without the XML position)."""
     import mitsuba as mi
-    from .errors import MirrorenvError
+    from ..runtime.errors import MirrorenvError
     message = f"{stem}: {reason}"
 
     def refuse(props):
@@ -212,9 +212,9 @@ def _refresh_mitsuba_ad(variant: str):
     return current.common.ADIntegrator
 
 
-#: The latest :class:`~mirrorenv.errors.MirrorenvError` raised by plugin constructors
+#: The latest :class:`~mirrorenv.runtime.errors.MirrorenvError` raised by plugin constructors
 #: (newest last, a few kept). Mitsuba's parser turns a plugin's exception into a
-#: ``RuntimeError`` whose text embeds a traceback; :func:`mirrorenv.api.load_scene`
+#: ``RuntimeError`` whose text embeds a traceback; :func:`mirrorenv.rendering.renderer.load_scene`
 #: finds the original here (the parser may construct plugins on worker threads, so
 #: this is process-wide, matched by message) and re-raises it.
 constructor_errors: list = []
@@ -222,7 +222,7 @@ _constructor_errors_lock = threading.Lock()
 
 
 def _remembering(factory):
-    from .errors import MirrorenvError
+    from ..runtime.errors import MirrorenvError
 
     def construct(props):
         try:

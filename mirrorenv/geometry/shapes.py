@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .imageio import atomic_output
+from ..io.images import atomic_output
 
 
 class TriangleMesh(NamedTuple):

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 
 DISTRIBUTIONS = ("fibonacci", "uniform")
 
@@ -251,81 +251,3 @@ def safe_name(text: str) -> str:
 # ------------------------------------------------------------------------------------
 # mirrorenv render --sensor all / --turntable N
 # ------------------------------------------------------------------------------------
-
-def numbered(path: Path, tag: str) -> Path:
-    """``out.png`` -> ``out_<tag>.png``."""
-    return path.with_name(f"{path.stem}_{tag}{path.suffix}")
-
-
-def render_views(args) -> int:
-    """``mirrorenv render`` with ``--sensor all`` (one file per sensor, ``OUT_<name>``)
-    or ``--turntable N`` (frames ``OUT_000`` ... orbiting the target; an ``.gif`` output
-    writes an animated GIF through Pillow instead)."""
-    from . import api
-    from .commands.render import apply_threads, parse_defines
-    from .imageio import check_writable, linear_to_srgb, write_image
-    from .registry import set_variant
-    out = Path(args.output)
-    gif = out.suffix.lower() == ".gif"
-    if gif and not args.turntable:
-        raise MirrorenvError(f"-o '{out}': .gif output is for --turntable only")
-    if args.turntable is not None and args.turntable < 1:
-        raise MirrorenvError(f"--turntable: must be a positive number of frames, got {args.turntable}")
-    if args.turntable and args.sensor == "all":
-        raise MirrorenvError("--turntable: orbits one sensor; give --sensor INDEX, not all")
-    check_writable(out.with_suffix(".png") if gif else out, "-o")
-    defines = parse_defines(args.defines)
-    set_variant(args.variant)
-    apply_threads(args.threads)
-    integrator = api.make_integrator(args.integrator) if args.integrator else None
-    scene = api.load_scene(args.scene, defines)
-    sensors = scene.sensors()
-    jobs = []                                   # (sensor index, to_world or None, output)
-    if args.turntable:
-        index = int(args.sensor)
-        if not 0 <= index < len(sensors):
-            raise MirrorenvError(f"--sensor: index {index} out of range (the scene has {len(sensors)})")
-        bbox = scene.bbox()
-        poses = turntable_from(sensor_to_world(sensors[index]), list(bbox.min), list(bbox.max),
-                               args.turntable)
-        digits = max(3, len(str(args.turntable - 1)))
-        jobs = [(index, m, numbered(out, f"{i:0{digits}d}")) for i, m in enumerate(poses)]
-    else:
-        jobs = [(i, None, numbered(out, name)) for i, name in enumerate(sensor_names(scene))]
-    frames = []
-    for index, pose, path in jobs:
-        if pose is not None:
-            set_sensor_to_world(sensors[index], pose)
-        stats = []
-        image = api.render(scene, spp=args.spp, seed=args.seed, integrator=integrator,
-                           sensor=index, numpy=True, progress=not args.quiet, stats=stats)
-        if gif:
-            rgb = image[..., :3] if image.shape[-1] >= 3 else np.repeat(image[..., :1], 3, -1)
-            frames.append(np.round(linear_to_srgb(rgb) * 255).astype(np.uint8))
-            if not args.quiet:
-                print(f"{stats[0].summary()} (frame {len(frames)}/{len(jobs)})")
-        else:
-            write_image(path, image)
-            if not args.quiet:
-                print(f"{stats[0].summary()} -> {path}")
-    if gif:
-        write_gif(out, frames)
-        if not args.quiet:
-            print(f"{len(frames)} frames -> {out}")
-    return 0
-
-
-def write_gif(path, frames, fps: float = 12.0) -> Path:
-    """Write ``frames`` (``(H, W, 3)`` uint8 sRGB) as a looping animated GIF with Pillow
-    (installed with matplotlib), atomically."""
-    try:
-        from PIL import Image
-    except ImportError:
-        raise MirrorenvError(f"-o '{path}': writing GIFs needs Pillow (pip install pillow)") from None
-    from .imageio import atomic_output
-    path = Path(path)
-    images = [Image.fromarray(f) for f in frames]
-    with atomic_output(path) as tmp:
-        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
-                       duration=int(round(1000 / fps)), loop=0)
-    return path

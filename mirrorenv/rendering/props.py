@@ -2,7 +2,7 @@
 
 Every mirrorenv plugin reads its ``mi.Properties`` through these getters instead of
 checking types by hand: each returns the value (or ``default`` when the property is
-absent) and raises :class:`~mirrorenv.errors.MirrorenvError` with a message of the form
+absent) and raises :class:`~mirrorenv.runtime.errors.MirrorenvError` with a message of the form
 ``"<name>: must be <what>, got <value>"``. ``consume=True`` removes the property after
 reading it, for properties that a Mitsuba base class would otherwise read again
 (``max_depth`` of ``ADIntegrator``).
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from .errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 
 _MISSING = object()
 

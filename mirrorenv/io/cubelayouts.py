@@ -79,7 +79,7 @@ is only taken for when declared (``form="angular"``, ``--from angular``); a file
 recognisable as one and given as a sphere map is refused (:func:`check_sphere_rim`). :func:`detect_form` tells lat-long, cube and sphere maps apart
 by their shape.
 
-Every problem with the input raises :class:`~mirrorenv.errors.MirrorenvError` naming the
+Every problem with the input raises :class:`~mirrorenv.runtime.errors.MirrorenvError` naming the
 parameter, the file and the problem, on one line.
 """
 
@@ -91,10 +91,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import MirrorenvError
-from .forms.base import check_texels as validate_env   # the one texel check
-from .imageio import (_temp_beside, _where, _write_file, _as_hwc, check_writable,
-                      read_image)
+from ..runtime.errors import MirrorenvError
+from ..forms.base import check_texels as validate_env   # the one texel check
+from .images import _temp_beside, _where, _write_file, _as_hwc, check_writable, read_image
 
 #: Face order of the ``(6, N, N, C)`` array (OpenGL's).
 FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
@@ -424,7 +423,7 @@ def write_cube(path_or_pattern: str, faces: np.ndarray, layout: str = "cross_h",
     ``names``: ``px``, ``posx`` or ``right``); then ``layout`` must be ``faces`` or the
     default. Otherwise one image in ``layout`` (``cross_h``, ``cross_v``, ``strip_h``,
     ``strip_v``; a ``.npy`` stores that image too). The format follows the extension
-    (:func:`~mirrorenv.imageio.write_image`). All-or-nothing: every file is written to
+    (:func:`~mirrorenv.io.images.write_image`). All-or-nothing: every file is written to
     a temporary name first and renamed into place only when all succeeded; if a rename
     fails, the files already replaced are restored.
     """
@@ -434,7 +433,7 @@ def write_cube(path_or_pattern: str, faces: np.ndarray, layout: str = "cross_h",
     if layout == "list":              # py360convert's order, as one .npy
         if Path(dst).suffix.lower() != ".npy":
             raise MirrorenvError(f"output '{dst}': layout list writes a .npy of six faces")
-        from .imageio import atomic_output
+        from .images import atomic_output
         path = check_writable(dst, "output")
         with atomic_output(path) as tmp, open(tmp, "wb") as f:
             np.save(f, np.ascontiguousarray(faces[list(PY360_ORDER)]))
@@ -504,7 +503,7 @@ def read_sphere_map(path, param: str = "filename", channels=(1, 3, 4),
     not in ``channels``, or holds NaN/Inf or negative texels; a sphere map also when
     it is recognisably an angular map (:func:`check_sphere_rim`, unless
     ``check_rim=False``)."""
-    from .forms import form_class
+    from ..forms import form_class
     a = validate_env(read_image(path, param), param, path, channels)
     h, w = a.shape[:2]
     if h != w:
@@ -599,7 +598,7 @@ def detect_form(shape, param: str = "image", path=None) -> str:
     aspect ratio 4:3, 3:4, 6:1 or 1:6; ``"latlong"`` for 2:1; ``"sphere"`` for 1:1.
     ``shape`` is ``(H, W)``, ``(H, W, C)`` or ``(6, N, N, C)``. Raises
     :class:`MirrorenvError` for any other shape."""
-    from . import forms
+    from .. import forms
     shape = tuple(int(s) for s in shape)
     where = _where(param, path)
     if len(shape) == 4:
@@ -622,5 +621,5 @@ def detect_form(shape, param: str = "image", path=None) -> str:
 
 def expected_shape_phrase(form: str) -> str:
     """The aspect ratio(s) a form needs as one image, for error messages."""
-    from . import forms
+    from .. import forms
     return forms.form_class(form).image_ratios()

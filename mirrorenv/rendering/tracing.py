@@ -2,7 +2,7 @@
 (through their shared entry point ``integrator.trace(scene, sampler, ray)``).
 
 >>> import numpy as np, mirrorenv
->>> from mirrorenv.tracing import trace
+>>> from mirrorenv.rendering.tracing import trace
 >>> o = np.array([[0.0, 0.6, 5.0]]); d = np.array([[0.0, 0.0, -1.0]])
 >>> radiance, bounces = trace("scenes/demo.xml", o, d, max_depth=8)
 
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 
 INTEGRATORS = ("mirror", "envmapping")
 
@@ -68,7 +68,7 @@ def trace(scene, origins, directions, max_depth: int | None = None,
     """
     import drjit as dr
     import mitsuba as mi
-    from .api import load_scene
+    from .renderer import load_scene
 
     if integrator not in INTEGRATORS:
         raise MirrorenvError(f"integrator: unknown {integrator!r} (expected one of: "

@@ -25,7 +25,7 @@ format     reading                                    writing
 Every write is atomic: the image goes to a temporary file in the destination folder that
 is renamed into place, so a failed write never leaves a partial file.
 
-Every reading error is a :class:`~mirrorenv.errors.MirrorenvError` with a one-line message
+Every reading error is a :class:`~mirrorenv.runtime.errors.MirrorenvError` with a one-line message
 that names the parameter and the file, e.g.
 ``filename 'sky.png': unreadable image (libpng: bad header)``.
 :func:`validate_env` is the check every environment-map reader applies on top: channel
@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 
 #: Extensions :func:`write_image` writes.
 WRITE_EXTENSIONS = (".exr", ".hdr", ".pfm", ".png", ".jpg", ".jpeg", ".npy")
@@ -194,7 +194,7 @@ def _index_phrase(idx, ndim: int) -> str:
 
 #: The negative-texel policy (defined in :mod:`mirrorenv.forms.base`): negatives down
 #: to this fraction of the mean absolute value are clamped, larger ones rejected.
-from .forms.base import NEGATIVE_TOLERANCE  # noqa: E402
+from ..forms.base import NEGATIVE_TOLERANCE  # noqa: E402
 
 
 def validate_env(a, param: str = "filename", path=None, channels=(1, 3, 4),
@@ -202,7 +202,7 @@ def validate_env(a, param: str = "filename", path=None, channels=(1, 3, 4),
     """The one texel check, :func:`mirrorenv.forms.check_texels` (moved there; kept
     here under its old name): zero-sized arrays, channel counts, NaN/Inf, and the
     negative-texel policy of :data:`NEGATIVE_TOLERANCE`."""
-    from .forms.base import check_texels
+    from ..forms.base import check_texels
     return check_texels(a, param, path, channels, negative_tolerance)
 
 

@@ -2,7 +2,7 @@
 
 Every command estimates the memory its largest step needs (:func:`render_bytes`,
 :func:`convert_bytes`, :func:`capture_bytes`) and calls :func:`check`, which raises a
-one-line :class:`~mirrorenv.errors.MirrorenvError` when the estimate exceeds the memory
+one-line :class:`~mirrorenv.runtime.errors.MirrorenvError` when the estimate exceeds the memory
 this process can still get (:func:`available_bytes`: ``MemAvailable`` of
 ``/proc/meminfo``, and the room left under an address-space limit ``ulimit -v``), or
 when one Dr.Jit kernel would need more than :data:`MAX_LANES` lanes. Work that can be

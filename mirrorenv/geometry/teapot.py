@@ -139,7 +139,7 @@ def tessellate(n: int = 8, *, y_up: bool = True, vertical_scale: float = 1.0,
     data's height (z) before the rotation; 0.75 gives Blinn's squashed teapot.
     ``path``: teapot JSON (default :data:`DATA_FILE`).
 
-    Returns a :class:`~mirrorenv.shapes.TriangleMesh` with ``32 (n + 1)^2`` vertices
+    Returns a :class:`~mirrorenv.geometry.shapes.TriangleMesh` with ``32 (n + 1)^2`` vertices
     (unit analytic normals; ``texcoords`` are each patch's ``(u, v)``; vertex
     ``k (n + 1)^2 + i (n + 1) + j`` is patch ``k`` at ``(u, v) = (i/n, j/n)``) and
     counter-clockwise faces seen from outside. The model is about 6.5 units long (spout to

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import MirrorenvError
-from .imageio import read_image, write_image  # noqa: F401  (re-exported)
+from ..runtime.errors import MirrorenvError
+from ..io.images import read_image, write_image  # noqa: F401  (re-exported)
 
 
 def _scalar(value: str):
@@ -49,7 +49,7 @@ def load_scene(scene, defines: dict | None = None, variant: str | None = None):
     if text.lstrip().startswith("<"):
         _check_defines(text, defines, "scene XML string")
         return attach_scene_bounds(_load(lambda: mi.load_string(text, parallel=False, **defines), "scene XML string"))
-    from .data import find_scene
+    from ..data import find_scene
     path = find_scene(text)          # a file, else a bundled scene by name ("teapot")
     if not path.is_file():
         raise MirrorenvError(f"scene '{path}': file not found")
@@ -77,7 +77,7 @@ def _tensors_in(d):
 
 def attach_scene_bounds(scene):
     """Hand the scene's bounds to mirrorenv's environment emitters; returns ``scene``
-    (:func:`mirrorenv.envemitter.attach_scene_bounds`, the one place that does it)."""
+    (:func:`mirrorenv.rendering.envemitter.attach_scene_bounds`, the one place that does it)."""
     from .envemitter import attach_scene_bounds as attach
     return attach(scene)
 
@@ -126,7 +126,7 @@ def input_error(e: BaseException, what: str) -> MirrorenvError:
     A plugin's own :class:`MirrorenvError` reaches us as a ``RuntimeError`` whose text
     embeds a Python traceback after ``[parser.cpp:NNNN] At FILE (line L, col C): failed
     to instantiate emitter plugin of type "T":``. The original exception is taken from
-    :data:`mirrorenv.registry.constructor_errors` (the registry remembers what plugin
+    :data:`mirrorenv.rendering.registry.constructor_errors` (the registry remembers what plugin
     constructors raise), else the last line of the embedded traceback; the XML file,
     line and column (or the dictionary node) and the plugin type are kept, C++ source
     positions and tracebacks dropped.
@@ -251,10 +251,10 @@ def render(scene, *, spp: int | None = None, seed: int = 0, integrator=None,
     samples are split into passes of ~1M samples with consecutive seeds, with a tqdm
     progress bar (shown once a render has taken a second). ``stats``: a list that receives a :class:`RenderStats`.
     ``deterministic`` (default): the same seed gives the same bits in every process and
-    with any thread count (:func:`mirrorenv.determinism.render`; ~10% slower on the
+    with any thread count (:func:`mirrorenv.rendering.determinism.render`; ~10% slower on the
     teapot, see bench/bench_determinism.py); ``False`` uses ``mi.render``'s atomic
     splats. A render whose image or largest pass cannot fit in memory is refused before
-    it starts (:mod:`mirrorenv.resources`).
+    it starts (:mod:`mirrorenv.runtime.resources`).
     """
     import drjit as dr
     import mitsuba as mi
@@ -284,7 +284,7 @@ def render(scene, *, spp: int | None = None, seed: int = 0, integrator=None,
             and not str(scene_arg).lstrip().startswith("<") else "scene"
         raise MirrorenvError(f"{subject}: film size {w}x{h}: width and height must be at "
                              f"least 1")
-    from .resources import check_render
+    from ..runtime.resources import check_render
     check_render(w, h, spp, _passes(spp, w * h, params is not None),
                  channels=5)
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import MirrorenvError
+from ..runtime.errors import MirrorenvError
 
 #: Default threshold, in noise standard deviations (see the module docstring).
 DEFAULT_K = 4.0
@@ -167,7 +167,7 @@ def side_by_side(path, a, b, stats: dict, label_a: str = "a", label_b: str = "b"
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from .imageio import atomic_output, linear_to_srgb
+    from ..io.images import atomic_output, linear_to_srgb
     path = Path(path)
     A, B = _as_image(a, "a"), _as_image(b, "b")
     show = lambda x: linear_to_srgb(exposure * x[..., :3] if x.shape[2] >= 3  # noqa: E731

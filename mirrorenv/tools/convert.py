@@ -1,6 +1,6 @@
 """Antialiased resampling between the three environment-map forms.
 
->>> from mirrorenv.convert import convert
+>>> from mirrorenv.tools.convert import convert
 >>> cube = convert(latlong, "latlong", "cube")              # (6, N, N, C), N = H/2
 >>> sphere = convert(latlong, "latlong", "sphere", size=256)  # (256, 256, C)
 
@@ -9,7 +9,7 @@ Forms and array shapes (NumPy, float32, linear radiance, channels last):
 * ``"latlong"``: ``(H, 2H, C)``, Mitsuba ``envmap``'s convention (centre +Z, +Y up).
 * ``"cube"``: ``(6, N, N, C)``, OpenGL's faces +x, -x, +y, -y, +z, -z in OpenGL
   orientation; the cube frame is the local frame mirrored in x (see
-  :mod:`mirrorenv.mapping`).
+  :mod:`mirrorenv.forms.mapping`).
 * ``"sphere"``: ``(N, N, C)``, GL_SPHERE_MAP, row 0 at the top, zeros outside the disk;
   ``sphere_orientation`` ``"opengl"`` (centre +Z, top +Y, right +X), ``"blender"``
   (Blender's Mirror Ball, centre -Y, top +Z, right +X in Blender's Z-up world, which
@@ -37,8 +37,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import forms, mapping
-from .errors import MirrorenvError
+from .. import forms
+from ..forms import mapping
+from ..runtime.errors import MirrorenvError
 
 #: The forms :func:`convert` converts between (the registry's names).
 FORMS = forms.names()
