@@ -13,7 +13,7 @@ LAYERS = {
     0: {"runtime", "data", "plugins"},
     1: {"io", "forms", "geometry"},
     2: {"rendering"},
-    3: {"tools", "fitting", "raster", "batch"},
+    3: {"tools", "fitting", "raster", "batch", "viewer"},
     4: {"commands", "cli", "__main__", "__init__"},
 }
 LAYER_OF = {m: layer for layer, names in LAYERS.items() for m in names}
