@@ -29,6 +29,15 @@ if ! have_gl && command -v apt-get >/dev/null; then
     DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libegl1 libgl1-mesa-dri >/dev/null
 fi
 
+# The viewer's browser tests (tests/test_viewer_browser.py): headless Chromium and its
+# WebDriver, driven through Selenium.
+if ! { command -v chromium >/dev/null && command -v chromedriver >/dev/null; } && command -v apt-get >/dev/null; then
+    echo "setup: installing chromium chromium-driver (apt)"
+    SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium chromium-driver >/dev/null
+fi
+
 # The package and its test tools go into .venv; re-installed only when pyproject.toml changes.
 stamp=.venv/.mirrorenv-install
 want=$(sha1sum pyproject.toml | cut -d' ' -f1)
@@ -36,7 +45,7 @@ if [ ! -x .venv/bin/python ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; th
     echo "setup: installing mirrorenv into .venv"
     [ -x .venv/bin/python ] || "$PY" -m venv .venv
     log=$(mktemp)
-    if ! .venv/bin/python -m pip install -q -e ".[test,raster,batch]" >"$log" 2>&1; then
+    if ! .venv/bin/python -m pip install -q -e ".[test,raster,batch,viewer]" >"$log" 2>&1; then
         cat "$log" >&2; rm -f "$log"; echo "setup: pip install failed" >&2; exit 1
     fi
     rm -f "$log"

@@ -242,6 +242,7 @@ class ViewerCore:
         self._channels = []
         self._rendered = -1         # the version of the last preview frame
         self._final = False
+        self._good = None           # (settings, defines) of the last frame rendered
         self._recompose = False     # only the display changed: compose the frame again
         self._load_original()
         self.update(**settings)
@@ -601,6 +602,18 @@ class ViewerCore:
                      numpy=True, progress=False, deterministic=not preview)
         return np.ascontiguousarray(img[..., :3], dtype=np.float32)
 
+    def reset_after_error(self) -> None:
+        """After :meth:`step` raised (a setting the scene or an integrator refused):
+        go back to the settings of the last frame rendered (or stop trying, when no
+        frame was ever rendered)."""
+        if self._good is None:
+            self._rendered, self._final, self._recompose = self.version, True, False
+            return
+        self.settings, self.defines = dict(self._good[0]), dict(self._good[1])
+        self._scene = None
+        self._pipelines = None
+        self.version += 1
+
     def needs_work(self) -> bool:
         """Whether :meth:`step` would render something (otherwise the view is final)."""
         return self._rendered != self.version or not self._final or self._recompose
@@ -620,6 +633,7 @@ class ViewerCore:
             for ch in self._channels:
                 ch.image = self._render(ch, preview=True)
             self._rendered = self.version
+            self._good = (dict(self.settings), dict(self.defines))
             self._final = all(ch.name.startswith("raster") for ch in self._channels)
             self._recompose = False
             return self._frame("preview", t0)
