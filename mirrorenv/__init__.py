@@ -46,8 +46,17 @@ from .runtime.errors import MirrorenvError
 from .rendering.renderer import load_scene, render, write_image, read_image
 from . import data  # noqa: F401  (bundled HDRIs and scenes by name: mirrorenv.data.hdri("courtyard"))
 
+
+def view(scene, **kwargs):
+    """An interactive view of ``scene`` in Jupyter (an ``anywidget`` widget driving the
+    viewer's renderer core; ``mirrorenv view SCENE`` is the same in the browser).
+    Keywords as :class:`mirrorenv.viewer.core.ViewerCore` (``width``, ``height``,
+    ``renderer``, ``environment``, ``form``, ``rotation``, ``exposure``, ...)."""
+    from .viewer import view as _view
+    return _view(scene, **kwargs)
+
 __all__ = ["__version__", "LLVMError", "MirrorenvError", "DEFAULT_VARIANT", "check_llvm",
-           "register", "set_variant", "load_scene", "render", "write_image", "read_image"]
+           "register", "set_variant", "load_scene", "render", "write_image", "read_image", "view"]
 
 #: Why the import-time registration did not happen (``None`` when it did). Importing
 #: never raises for a bad LLVM, so that ``mirrorenv doctor`` can still report it;

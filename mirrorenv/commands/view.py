@@ -40,17 +40,28 @@ def run(args) -> int:
     from ..viewer.server import is_loopback, serve
     if not 0 <= args.port <= 65535:
         raise MirrorenvError(f"--port: must be in [0, 65535], got {args.port}")
-    defines = parse_defines(args.defines)
-    apply_threads(args.threads)
     if not is_loopback(args.host):
         print(f"mirrorenv view: warning: --host {args.host}: the viewer is reachable from "
               f"other machines and has no authentication", file=sys.stderr)
+    from ..viewer.core import MAX_SIDE
+    for flag, v in (("--width", args.width), ("--height", args.height)):
+        if not 8 <= v <= MAX_SIDE:
+            raise MirrorenvError(f"{flag}: must be in [8, {MAX_SIDE}] pixels, got {v}")
+    defines = parse_defines(args.defines)
+    apply_threads(args.threads)
 
     def make_core():
         from ..viewer.core import ViewerCore
-        return ViewerCore(args.scene, defines=defines, width=args.width, height=args.height,
-                          variant=args.variant, renderer=args.renderer,
-                          environment=args.environment, form=args.form)
+        try:
+            return ViewerCore(args.scene, defines=defines, width=args.width, height=args.height,
+                              variant=args.variant, renderer=args.renderer,
+                              environment=args.environment, form=args.form)
+        except MirrorenvError as e:      # name the flag, not the Python parameter
+            text = str(e)
+            for name in ("renderer", "environment", "form"):
+                if text.startswith(f"{name}:"):
+                    raise MirrorenvError(f"--{text}") from None
+            raise
 
     def ready(url):
         print(f"mirrorenv view: {url} (Ctrl-C stops)", flush=True)

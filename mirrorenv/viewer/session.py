@@ -171,13 +171,16 @@ class Session:
                 self._publish(self._status(), None)
             elif kind == "status":
                 self._publish(self._status(), None)
+            elif kind == "refresh":                  # a view that attached late
+                if self.last_sent is not None:
+                    self._publish(*self.last_sent)
             elif kind == "export":
                 files = core.export(self.export_dir, frame=self.last_frame)
                 self.exported |= {Path(p).name for p in files.values()}
                 self._publish({"type": "exported", "files": files}, None)
             else:
                 raise MirrorenvError(f"type: unknown message type {kind!r} (expected orbit, "
-                                     f"pan, zoom, camera, reset, set, status or export)")
+                                     f"pan, zoom, camera, reset, set, status, refresh or export)")
         except MirrorenvError as e:
             self._error(str(e))
         except TypeError as e:               # camera fields that are not keywords
