@@ -20,10 +20,11 @@ Frames. :meth:`ViewerCore.step` renders what the state asks for next:
 
 - after any change (camera or setting), one *preview* frame (``mi.render``'s fast
   atomic splats; raster draws);
-- then, while nothing changes, *refining* passes: ``mirror`` adds one deterministic
-  pass of 1 spp per step (seed = pass index, :func:`mirrorenv.rendering.renderer.render`)
-  and shows their mean, up to ``max_spp``; ``envmapping`` renders one deterministic pass
-  (seed 0) and stops; ``raster`` has nothing to refine.
+- then, while nothing changes, *refining* passes: ``mirror`` and ``envmapping`` (whose
+  local shading of diffuse surfaces is Monte Carlo too) add one deterministic pass of
+  1 spp per step (seed = pass index, :func:`mirrorenv.rendering.renderer.render`) and
+  show their mean, up to ``max_spp``; ``raster`` has nothing to refine. The first
+  refined frame is exactly ``mirrorenv render --spp 1 --seed 0`` of the export.
 
 A caller that renders from a loop and takes the newest state before each step drops
 stale camera states instead of queueing them (the latest state wins).
@@ -381,17 +382,19 @@ class ViewerCore:
         old_defines = dict(self.defines)
         if defines is not None:
             self._set_defines(defines)
-        display_only = {"exposure", "tonemap", "split"}
+        display_only = {"exposure", "tonemap", "split", "compare_mode"}
         scene_keys = {"environment", "form", "rotation", "eta", "max_depth", "split_depth", "filter"}
         changed = {k for k in new if new[k] != self.settings.get(k)}
         self.settings = new
         if changed & scene_keys or self.defines != old_defines:
             self._scene = None
             self._pipelines = None
-        if changed - display_only or self.defines != old_defines:
+        if changed - display_only - {"max_spp"} or self.defines != old_defines:
             self.version += 1
         elif changed:
-            self._recompose = True
+            self._recompose = bool(changed & display_only)
+            if "max_spp" in changed:
+                self._final = False          # go on accumulating (or stop) at the new limit
 
     def _eta_define(self):
         for k in ("ior", "eta", "int_ior"):
@@ -642,7 +645,7 @@ class ViewerCore:
             for ch in self._channels:
                 if ch.name.startswith("raster"):
                     continue
-                limit = 1 if ch.name.startswith("envmapping") else self.settings["max_spp"]
+                limit = self.settings["max_spp"]
                 if ch.passes >= limit:
                     continue
                 img = self._render(ch, preview=False)

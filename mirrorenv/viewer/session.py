@@ -160,6 +160,10 @@ class Session:
             elif kind == "zoom":
                 core.zoom(msg.get("factor", 1))
             elif kind == "camera":
+                unknown = sorted(set(msg) - {"type", "seq", "yaw", "pitch", "distance", "target"})
+                if unknown:
+                    raise MirrorenvError(f"camera: unknown field(s) {', '.join(map(str, unknown))} "
+                                         f"(expected yaw, pitch, distance, target)")
                 core.set_camera(**{k: msg[k] for k in ("yaw", "pitch", "distance", "target") if k in msg})
             elif kind == "reset":
                 core.reset_camera()

@@ -1,0 +1,332 @@
+"""The viewer's renderer core, its server and ``mirrorenv view`` (without a browser;
+tests/test_viewer_browser.py drives the page in Chromium).
+
+Truths: the camera starts at the scene's sensor and orbits its target on a sphere (a
+rotation about the up axis keeps the distance and the height); the exported scene
+renders, through ``mirrorenv render``, bit for bit what the viewer shows (the same
+deterministic pass); bad values are refused naming the parameter and change nothing;
+the server answers only its own assets and the bundled files, every other path 404,
+keeps running after bad messages, and binds loopback only (every server here does).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import urllib.error
+import urllib.request
+
+import numpy as np
+import pytest
+
+from conftest import REPO, run_cli
+
+pytest.importorskip("aiohttp")
+
+import mirrorenv
+from mirrorenv.runtime.errors import MirrorenvError
+
+W, H = 48, 36          # tiny: each render is a few milliseconds
+
+
+@pytest.fixture(scope="module")
+def core():
+    from mirrorenv.viewer.core import ViewerCore
+    c = ViewerCore("teapot", width=W, height=H, max_spp=4)
+    yield c
+    c.close()
+
+
+def _settle(core):
+    """Step until the view is final; returns the last frame."""
+    last = None
+    for _ in range(1000):
+        f = core.step()
+        if f is None:
+            return last
+        last = f
+    raise AssertionError("the view never became final")
+
+
+def test01_camera_starts_at_the_sensor_and_orbits_its_target(core):
+    from mirrorenv.rendering.views import frame, look_at
+    # The scene's <lookat origin="5.5, 5.0, 10.5" target="0.25, 1.35, 0">.
+    origin = np.array([5.5, 5.0, 10.5])
+    m = core.home.to_world()
+    o, forward, _ = frame(m)
+    # float32 matrix entries: |origin| ~ 13, so ~1e-6 relative.
+    assert np.allclose(o, origin, atol=1e-5)
+    want = look_at(origin, [0.25, 1.35, 0.0])
+    assert np.allclose(forward, want[:3, 2], atol=1e-6)       # looks where the sensor looks
+    c = core.home.__class__(**vars(core.home))
+    target = c.target.copy()
+    c.orbit(90.0, 0.0)
+    o2 = c.origin()
+    # A quarter turn about +Y through the target: same distance, same height, the
+    # horizontal offset turned by 90 degrees.
+    r1, r2 = origin - target, o2 - target
+    assert math.isclose(np.linalg.norm(r2), np.linalg.norm(r1), rel_tol=1e-9)
+    assert math.isclose(r2[1], r1[1], abs_tol=1e-9)
+    assert abs(np.dot(r1[[0, 2]], r2[[0, 2]])) < 1e-9 * np.dot(r1, r1)
+    c.orbit(0.0, 500.0)
+    assert c.pitch <= 89.0                                    # kept off the pole
+
+
+def test02_export_renders_exactly_what_the_viewer_shows(core, tmp_path):
+    """The first refined envmapping frame is one deterministic pass (seed 0, 1 spp);
+    ``mirrorenv render`` of the exported scene at --spp 1 --seed 0 is the same pass:
+    identical floats, in another process."""
+    core.update(renderer="envmapping-fragment", environment="courtyard", form="cube",
+                rotation=30.0, max_spp=1)
+    core.orbit(25.0, 10.0)
+    f = _settle(core)
+    assert f.final and f.spp == 1
+    files = core.export(tmp_path, frame=f)
+    assert set(files) == {"sensor", "scene", "exr", "png"}
+    assert "<sensor" in open(files["sensor"]).read()
+    out = tmp_path / "ref.exr"
+    r = run_cli("render", files["scene"], "-o", out, "--spp", "1", "--seed", "0", "-q",
+                cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    ref = mirrorenv.read_image(out)[..., :3]
+    assert ref.shape == (H, W, 3)
+    assert np.array_equal(ref, f.image)
+    assert np.array_equal(mirrorenv.read_image(files["exr"])[..., :3], f.image)
+
+
+def test03_progressive_passes_accumulate_and_a_move_restarts(core):
+    core.update(renderer="mirror", environment="scene", form="latlong", rotation=0.0, max_spp=3)
+    first = core.step()
+    assert first.kind == "preview" and first.spp == 0 and not first.final
+    spps = [core.step().spp for _ in range(3)]
+    assert spps == [1, 2, 3]
+    assert core.step() is None                    # final: nothing more to do
+    core.update(max_spp=5)                        # a higher limit goes on, from 3
+    assert [core.step().spp for _ in range(2)] == [4, 5]
+    core.orbit(5.0, 0.0)
+    again = core.step()
+    assert again.kind == "preview" and again.spp == 0
+    core.update(exposure=1.0)                     # display only: no new render
+    f = core.step()
+    assert f.kind == "refine" and f.spp == 1
+
+
+def test04_split_and_difference_views(core):
+    core.update(renderer="envmapping-fragment", compare="envmapping-vertex",
+                compare_mode="difference", max_spp=1, exposure=0.0)
+    d = _settle(core)
+    a, b = (ch.image for ch in core._channels)
+    assert np.array_equal(d.image, np.abs(a - b))
+    # The teapot is finely tessellated: per vertex differs from per fragment a little
+    # (the environment varies inside each triangle), nowhere by much on average.
+    assert 0.0 < float(d.image.mean()) < 0.05 * float(a.mean())
+    core.update(compare_mode="split", split=0.25)
+    s = core.step()
+    k = round(0.25 * W)
+    assert np.array_equal(s.image[:, :k], a[:, :k]) and np.array_equal(s.image[:, k:], b[:, k:])
+    core.update(compare=None)
+
+
+@pytest.mark.parametrize("bad, name", [
+    ({"renderer": "pathtracer"}, "renderer"), ({"rotation": "nan"}, "rotation"),
+    ({"rotation": 1e9}, "rotation"), ({"eta": 0.5}, "eta"), ({"exposure": True}, "exposure"),
+    ({"max_depth": 2.5}, "max_depth"), ({"tonemap": "filmic"}, "tonemap"),
+    ({"environment": "../../etc/passwd"}, "environment"), ({"defines": {"res": "9"}}, "define 'res'"),
+    ({"defines": {"ior": "<x/>"}}, "define 'ior'"), ({"defines": {"nope": "1"}}, "define 'nope'"),
+    ({"max_spp": 0}, "max_spp"), ({"secret": 1}, "secret"),
+])
+def test05_bad_settings_are_refused_naming_them(core, bad, name):
+    before = (dict(core.settings), dict(core.defines), core.version)
+    with pytest.raises(MirrorenvError, match=f"^{name}"):
+        core.update(**bad)
+    assert (core.settings, core.defines, core.version) == before
+
+
+def test06_sizes_are_guarded(tmp_path):
+    from mirrorenv.viewer.core import ViewerCore
+    with pytest.raises(MirrorenvError, match="^width"):
+        ViewerCore("teapot", width=100000, height=10)
+    # The resource guard (mirrorenv.runtime.resources) refuses what cannot fit.
+    os.environ["MIRRORENV_MEMORY_LIMIT"] = "1M"
+    try:
+        with pytest.raises(MirrorenvError, match="memory"):
+            ViewerCore("teapot", width=1024, height=1024)
+    finally:
+        del os.environ["MIRRORENV_MEMORY_LIMIT"]
+
+
+# ------------------------------------------------------------------ the server
+
+
+@pytest.fixture(scope="module")
+def server():
+    from mirrorenv.viewer.core import ViewerCore
+    from mirrorenv.viewer.server import Server, _serve
+    srv = Server(lambda: ViewerCore("teapot", width=W, height=H, max_spp=2))
+    srv.session.start()
+    srv.session.wait_ready()
+    stop = threading.Event()
+    ready = threading.Event()
+    t = threading.Thread(target=lambda: asyncio.run(_serve(srv, "127.0.0.1", 0, lambda u: ready.set(), stop)),
+                         daemon=True)
+    t.start()
+    assert ready.wait(30)
+    yield srv
+    stop.set()
+    t.join(10)
+    srv.session.stop()
+
+
+def _get(url):
+    try:
+        with urllib.request.urlopen(url, timeout=10) as r:
+            return r.status, r.read()
+    except urllib.error.HTTPError as e:
+        return e.code, b""
+
+
+def test07_only_assets_and_bundled_files_are_served(server):
+    from mirrorenv.data import HDRI_DIR
+    from mirrorenv.viewer.server import STATIC_DIR
+    base = server.url
+    assert server.url.startswith("http://127.0.0.1:")
+    status, body = _get(base)
+    assert status == 200 and b"viewer.js" in body
+    status, body = _get(base + "static/viewer.js")
+    assert status == 200 and body == (STATIC_DIR / "viewer.js").read_bytes()
+    status, body = _get(base + "data/hdri/courtyard.exr")
+    assert status == 200 and body == (HDRI_DIR / "courtyard.exr").read_bytes()
+    secret = REPO / "setup.sh"
+    assert secret.is_file()
+    for path in ["static/../../../../setup.sh", "static/..%2F..%2F..%2F..%2Fsetup.sh",
+                 "static/%2e%2e%2f%2e%2e%2fcore.py", "static/core.py", "static/__init__.py",
+                 "static/.hidden.js", "data/hdri/..%2F..%2F..%2F..%2Fsetup.sh",
+                 "data/hdri/license.txt", "data/..%2Fdata/courtyard.exr", "data/scenes/teapot.xml",
+                 "data/previews/..%2F..%2Fsetup.sh", "export/view.xml", "export/..%2F..%2Fsetup.sh",
+                 "%2e%2e/%2e%2e/setup.sh", "..%5c..%5csetup.sh", "static/%00viewer.js",
+                 "/etc/passwd", "static//etc/passwd", "ws/../setup.sh"]:
+        status, body = _get(base + path)
+        assert status in (400, 403, 404), (path, status)
+        assert b"#!/usr/bin/env bash" not in body
+
+
+async def _talk(url, messages, until, timeout=60):
+    """Send ``messages`` on the WebSocket; collect what comes back until ``until(got)``."""
+    import aiohttp
+    got = []
+    async with aiohttp.ClientSession() as s:
+        async with s.ws_connect(url.replace("http", "ws") + "ws") as ws:
+            for m in messages:
+                await (ws.send_str(m) if isinstance(m, str) else ws.send_bytes(m))
+            async def read():
+                async for msg in ws:
+                    if msg.type == aiohttp.WSMsgType.TEXT:
+                        got.append(json.loads(msg.data))
+                    elif msg.type == aiohttp.WSMsgType.BINARY:
+                        n = struct.unpack(">I", msg.data[:4])[0]
+                        got.append({**json.loads(msg.data[4:4 + n]), "_bytes": msg.data[4 + n:]})
+                    if until(got):
+                        return
+            await asyncio.wait_for(read(), timeout)
+    return got
+
+
+def test08_bad_messages_answer_errors_and_the_server_goes_on(server):
+    bad = ["{not json", json.dumps([1, 2]), json.dumps({"type": "fly"}),
+           json.dumps({"type": "set", "settings": {"renderer": "bogus"}}),
+           json.dumps({"type": "orbit", "dx": "left"}), json.dumps({"type": "zoom", "factor": -1}),
+           json.dumps({"type": "set", "settings": "mirror"}), json.dumps({"type": "camera", "roll": 3}),
+           json.dumps({"type": "orbit", "dx": 1, "seq": -4}), b"\x00\x01"]
+    got = asyncio.run(_talk(server.url, bad, lambda g: sum(m["type"] == "error" for m in g) >= len(bad)))
+    errors = [m["message"] for m in got if m["type"] == "error"]
+    assert len(errors) == len(bad)
+    assert all("\n" not in e and "Traceback" not in e for e in errors)
+    for word in ("not JSON", "JSON object", "unknown message type", "renderer", "dx", "factor",
+                 "settings", "camera", "seq", "binary"):
+        assert any(word in e for e in errors), word
+    # A message larger than the limit closes that socket only; the server goes on.
+    try:
+        asyncio.run(_talk(server.url, ["x" * 200_000], lambda g: False, timeout=10))
+    except Exception:
+        pass
+    got = asyncio.run(_talk(server.url, [json.dumps({"type": "orbit", "dx": 30, "seq": 7})],
+                            lambda g: any(m["type"] == "frame" and m["input"] >= 7 for m in g)))
+    frame = next(m for m in got if m["type"] == "frame" and m["input"] >= 7)
+    assert frame["_bytes"][:3] in (b"\xff\xd8\xff", b"\x89PN")     # JPEG or PNG
+
+
+# ------------------------------------------------------------------ the command
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _view(*args):
+    return subprocess.Popen([sys.executable, "-m", "mirrorenv", "view", "teapot", "--width", "32",
+                             "--height", "24", *map(str, args)], cwd=REPO, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def test09_ctrl_c_stops_in_one_line():
+    p = _view("--port", "0")
+    line = p.stdout.readline()
+    assert line.startswith("mirrorenv view: http://127.0.0.1:"), line + p.stderr.read()
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 130
+    assert err.strip().splitlines() == ["mirrorenv view: interrupted"]
+
+
+def test10_port_in_use_is_one_line():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        p = _view("--port", port)
+        out, err = p.communicate(timeout=120)
+    assert p.returncode == 1
+    assert err.strip().splitlines() == [f"mirrorenv view: error: --port {port}: already in use on "
+                                        f"127.0.0.1 (choose another port, or --port 0 for any free one)"]
+
+
+def test11_host_warning_and_bad_flags(cli):
+    # 192.0.2.1 (TEST-NET-1, never this machine): the warning is printed before the
+    # size is checked, and the bad size stops the command before anything binds.
+    r = cli("view", "teapot", "--host", "192.0.2.1", "--width", "2")
+    assert r.returncode == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 2 and lines[0].startswith("mirrorenv view: warning: --host 192.0.2.1")
+    assert lines[1] == "mirrorenv view: error: --width: must be in [8, 4096] pixels, got 2"
+    r = cli("view", "teapot", "--renderer", "pathtracer", "--port", _free_port())
+    assert r.returncode == 1 and r.stderr.startswith("mirrorenv view: error: --renderer: must be one of")
+    assert len(r.stderr.strip().splitlines()) == 1
+    r = cli("view", "no_such_scene", "--port", _free_port())
+    assert r.returncode == 1 and "file not found" in r.stderr and "Traceback" not in r.stderr
+
+
+def test12_widget_drives_the_same_core():
+    pytest.importorskip("anywidget")
+    w = mirrorenv.view("teapot", width=W, height=H, renderer="raster-fragment", max_spp=1)
+    try:
+        from mirrorenv.viewer.server import STATIC_DIR
+        assert (STATIC_DIR / "viewer.js").read_text() in w._esm          # the page's own UI
+        a = w.frame().pixels
+        w.orbit(60.0, 0.0)
+        b = w.frame().pixels
+        assert a.shape == (H, W, 3) and np.abs(a.astype(int) - b.astype(int)).mean() > 1.0
+        bundle = w._repr_mimebundle_()
+        data = bundle[0] if isinstance(bundle, tuple) else bundle
+        assert "application/vnd.jupyter.widget-view+json" in data and "image/png" in data
+    finally:
+        w.close()
