@@ -26,6 +26,8 @@ def add_arguments(p) -> None:
     p.add_argument("--environment", default="scene",
                    help="'scene' (the scene's own) or a bundled HDRI name")
     p.add_argument("--form", default="latlong", help="environment form: latlong, cube, sphere, angular")
+    p.add_argument("--max-spp", type=int, default=256, metavar="N",
+                   help="progressive renderers stop after N samples per pixel (default 256)")
     p.add_argument("--export-dir", default="mirrorenv-view", metavar="DIR",
                    help="where 'save this view' writes (default ./mirrorenv-view)")
     p.add_argument("--open", action="store_true", help="open the page in the default browser")
@@ -55,12 +57,13 @@ def run(args) -> int:
         try:
             return ViewerCore(args.scene, defines=defines, width=args.width, height=args.height,
                               variant=args.variant, renderer=args.renderer,
-                              environment=args.environment, form=args.form)
+                              environment=args.environment, form=args.form,
+                              max_spp=args.max_spp)
         except MirrorenvError as e:      # name the flag, not the Python parameter
             text = str(e)
-            for name in ("renderer", "environment", "form"):
+            for name in ("renderer", "environment", "form", "max_spp"):
                 if text.startswith(f"{name}:"):
-                    raise MirrorenvError(f"--{text}") from None
+                    raise MirrorenvError(f"--{name.replace('_', '-')}{text[len(name):]}") from None
             raise
 
     def ready(url):

@@ -394,7 +394,10 @@ class ViewerCore:
         elif changed:
             self._recompose = bool(changed & display_only)
             if "max_spp" in changed:
-                self._final = False          # go on accumulating (or stop) at the new limit
+                if any(ch.passes > new["max_spp"] for ch in self._channels):
+                    self.version += 1        # fewer than accumulated: start again
+                else:
+                    self._final = False      # go on accumulating at the new limit
 
     def _eta_define(self):
         for k in ("ior", "eta", "int_ior"):
@@ -491,8 +494,8 @@ class ViewerCore:
 
     def sensor_element(self):
         """The viewer's camera as a Mitsuba ``<sensor>`` element: the scene's first
-        sensor with its pose, field of view, film size and sampler replaced (its
-        reconstruction filter, clip planes and film format are kept)."""
+        sensor with its pose, field of view, film size, sampler and reconstruction
+        filter (``box``) replaced (its clip planes and film format are kept)."""
         original = self._xml.find("sensor")
         el = copy.deepcopy(original) if original is not None else ET.Element("sensor", type="perspective")
         el.set("type", "perspective")
@@ -511,8 +514,14 @@ class ViewerCore:
         if film is None:
             film = ET.SubElement(el, "film", type="hdrfilm")
         for child in list(film):
-            if child.tag == "integer" and child.get("name") in ("width", "height"):
+            if (child.tag == "integer" and child.get("name") in ("width", "height")) or \
+                    child.tag == "rfilter":
                 film.remove(child)
+        # A box filter: each sample counts in its own pixel only, so the mean of N
+        # progressive 1-spp passes is the N-spp render. With a splatting filter (the
+        # teapot's Gaussian) each 1-spp pass is a ratio estimator over a few splats, which
+        # amplifies outliers: measured 1.8x the RMS error of one 16-spp render.
+        ET.SubElement(film, "rfilter", type="box")
         ET.SubElement(film, "integer", name="width", value=str(self.width))
         ET.SubElement(film, "integer", name="height", value=str(self.height))
         return el
