@@ -12,7 +12,8 @@ const STYLE = `
 .mev label { display: inline-flex; gap: 4px; align-items: center; }
 .mev select, .mev input, .mev button { font: inherit; background: #333; color: #eee;
        border: 1px solid #555; border-radius: 3px; }
-.mev input[type=number], .mev input.define { width: 5em; }
+.mev input[type=number] { width: 5em; }
+.mev input.define { width: 11em; }
 .mev .status { font-family: ui-monospace, monospace; color: #9cf; }
 .mev .error { color: #f88; min-height: 1.2em; font-family: ui-monospace, monospace; }
 .mev .files a { color: #9cf; margin-right: 8px; }
@@ -38,7 +39,7 @@ function fill(s, values, current) {
     s.replaceChildren(...values.map((v) => el("option", { value: v }, String(v))));
     s.dataset.values = want;
   }
-  if (current !== undefined && document.activeElement !== s) s.value = current === null ? "none" : String(current);
+  if (current !== undefined) s.value = current === null ? "none" : String(current);
 }
 
 export function mount(root, transport, options = {}) {
@@ -165,7 +166,7 @@ export function mount(root, transport, options = {}) {
     try {
       const bitmap = await createImageBitmap(new Blob([bytes], { type: h.mime }),
         { colorSpaceConversion: "none", premultiplyAlpha: "none" });
-      if (canvas.width !== bitmap.width || canvas.height !== bitmap.height) {
+      if (canvas.width !== bitmap.width || canvas.height !== bitmap.height || !canvas.style.width) {
         canvas.width = bitmap.width; canvas.height = bitmap.height;
         // small frames shown at twice their size (pixelated: each pixel stays visible)
         canvas.style.width = (bitmap.width <= 400 ? 2 * bitmap.width : bitmap.width) + "px";
@@ -173,11 +174,14 @@ export function mount(root, transport, options = {}) {
       ctx2d.drawImage(bitmap, 0, 0);
       bitmap.close && bitmap.close();
       const now = performance.now();
-      state.frames += 1; state.drawn = now; state.last = h;
+      state.frames += 1; state.drawn = now;
+      if (!state.last || state.last.version !== h.version) state.views = (state.views || 0) + 1;
+      state.last = h;
       state.displayed.push(now);
       while (state.displayed.length && now - state.displayed[0] > 1000) state.displayed.shift();
       state.fps = state.displayed.length > 1 ? (state.displayed.length - 1) * 1000 / (now - state.displayed[0]) : 0;
       state.spp = h.spp;
+      state.renderMs = (state.renderMs || []).concat([h.render_ms]).slice(-120);
       if (h.input && state.sent.has(h.input)) {
         state.latency.push(now - state.sent.get(h.input));
         if (state.latency.length > 30) state.latency.shift();
