@@ -218,6 +218,27 @@ def test07_only_assets_and_bundled_files_are_served(server):
         assert b"#!/usr/bin/env bash" not in body
 
 
+def test07b_other_hosts_and_origins_are_refused(server):
+    """DNS rebinding (a foreign Host on the loopback server) and a cross-site WebSocket
+    (another page's Origin) get 403; the page's own origin is served."""
+    import aiohttp
+    port = server.url.rsplit(":", 1)[1].strip("/")
+    req = urllib.request.Request(server.url, headers={"Host": f"evil.example:{port}"})
+    with pytest.raises(urllib.error.HTTPError) as e:
+        urllib.request.urlopen(req, timeout=10)
+    assert e.value.code == 403
+
+    async def ws(origin):
+        async with aiohttp.ClientSession() as s:
+            try:
+                async with s.ws_connect(server.url.replace("http", "ws") + "ws", origin=origin):
+                    return 101
+            except aiohttp.WSServerHandshakeError as err:
+                return err.status
+    assert asyncio.run(ws("http://evil.example")) == 403
+    assert asyncio.run(ws(server.url.rstrip("/"))) == 101
+
+
 async def _talk(url, messages, until, timeout=60):
     """Send ``messages`` on the WebSocket; collect what comes back until ``until(got)``."""
     import aiohttp
@@ -330,3 +351,21 @@ def test12_widget_drives_the_same_core():
         assert "application/vnd.jupyter.widget-view+json" in data and "image/png" in data
     finally:
         w.close()
+
+
+def test13_display_table_is_the_png_encoding_bit_for_bit():
+    """The viewer's 8-bit display step (a table over float32 bit patterns) equals
+    ``round(linear_to_srgb(x) * 255)``, what ``mirrorenv render -o x.png`` stores: on
+    every float32 within 8192 ulps of each of the 255 steps, and on 10^6 random values
+    (an exhaustive check over all 2^30 floats in [0, 1] was run once: no difference)."""
+    from mirrorenv.io.images import linear_to_srgb
+    from mirrorenv.viewer import core as viewer_core
+    viewer_core.srgb8(np.zeros(1, np.float32))
+    base, nxt = viewer_core._SRGB8
+    steps = np.unique(nxt[np.isfinite(nxt)]).view(np.uint32).astype(np.int64)
+    near = (steps[:, None] + np.arange(-8192, 8193)[None]).clip(0, int(np.float32(1).view(np.uint32)))
+    x = np.concatenate([near.astype(np.uint32).view(np.float32).ravel(),
+                        np.random.default_rng(1).random(1_000_000, dtype=np.float32), [0.0, 1.0]])
+    x = x.astype(np.float32)
+    assert len(steps) == 255
+    assert np.array_equal(viewer_core.srgb8(x), np.round(linear_to_srgb(x) * 255).astype(np.uint8))

@@ -102,7 +102,8 @@ def _pixels(d) -> np.ndarray:
     """The canvas's pixels ``(H, W, 3)`` uint8, as drawn."""
     data = d.execute_script("""const c = document.getElementById('view');
         const a = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
-        return [c.width, c.height, btoa(String.fromCharCode.apply(null, a))];""")
+        let t = ""; for (let i = 0; i < a.length; i += 8192) t += String.fromCharCode.apply(null, a.subarray(i, i + 8192));
+        return [c.width, c.height, btoa(t)];""")
     import base64
     w, h, b64 = data
     return np.frombuffer(base64.b64decode(b64), np.uint8).reshape(h, w, 4)[..., :3]

@@ -31,10 +31,8 @@ def add_arguments(p) -> None:
     p.add_argument("--export-dir", default="mirrorenv-view", metavar="DIR",
                    help="where 'save this view' writes (default ./mirrorenv-view)")
     p.add_argument("--open", action="store_true", help="open the page in the default browser")
-    p.add_argument("-D", dest="defines", action="append", default=[], metavar="NAME=VALUE",
-                   help="set the scene parameter $NAME (repeatable)")
-    p.add_argument("-m", "--variant", default=None, help="Mitsuba variant (default: llvm_ad_rgb)")
-    p.add_argument("-t", "--threads", type=int, default=None, help="worker threads (default: all cores)")
+    from .render import add_scene_options
+    add_scene_options(p)                 # -D, -m, -t as every scene command spells them
 
 
 def run(args) -> int:

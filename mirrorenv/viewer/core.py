@@ -172,6 +172,50 @@ def _resolver_with(folder):
             fr.append(p)
 
 
+_SRGB8 = None
+#: Float32 bit patterns per bucket of the display table (4096 ulps each).
+_SRGB8_SHIFT = 12
+
+
+def _srgb8_tables():
+    """The code at the start of every bucket of float32 bit patterns in [0, 1], and the
+    threshold of the next code (+inf after 255): each bucket holds at most one step."""
+    from ..io.images import linear_to_srgb
+
+    def code(bits):
+        return np.round(linear_to_srgb(bits.view(np.float32)) * 255.0)
+    # For each code k = 1..255, the smallest float32 whose code is >= k (bisection over
+    # the bit patterns, which order non-negative floats).
+    lo = np.zeros(255, np.uint32)
+    hi = np.full(255, np.float32(1.0).view(np.uint32), np.uint32)
+    k = np.arange(1, 256, dtype=np.float64)
+    while np.any(hi - lo > 1):
+        mid = lo + (hi - lo) // 2
+        up = code(mid) >= k
+        hi, lo = np.where(up, mid, hi), np.where(up, lo, mid)
+    starts = (np.arange((int(np.float32(1.0).view(np.uint32)) >> _SRGB8_SHIFT) + 1, dtype=np.uint32)
+              << _SRGB8_SHIFT)
+    base = code(starts).astype(np.uint8)
+    nxt = np.append(hi.view(np.float32), np.float32(np.inf))[base]
+    last = (starts + ((1 << _SRGB8_SHIFT) - 1)).view(np.float32)
+    assert np.all(code(last.view(np.uint32)) <= base.astype(np.float64) + 1)
+    return base, nxt
+
+
+def srgb8(x: np.ndarray) -> np.ndarray:
+    """``round(linear_to_srgb(x) * 255)`` as uint8 for display-linear ``x`` in [0, 1]
+    (:func:`mirrorenv.io.images.linear_to_srgb`, what PNG outputs store), bit for bit,
+    from a table over float32 bit patterns (the display step of every frame: two
+    lookups instead of a power law per pixel)."""
+    global _SRGB8
+    if _SRGB8 is None:
+        _SRGB8 = _srgb8_tables()
+    base, nxt = _SRGB8
+    x = np.clip(np.asarray(x, np.float32), 0.0, 1.0)
+    i = x.view(np.uint32) >> _SRGB8_SHIFT
+    return base[i] + (x >= nxt[i]).astype(np.uint8)
+
+
 @dataclass
 class Frame:
     """One frame: ``image`` linear radiance ``(H, W, 3)`` float32 (the comparison view
@@ -671,7 +715,7 @@ class ViewerCore:
         return None
 
     def _frame(self, kind: str, t0: float) -> Frame:
-        from ..io.images import linear_to_srgb, tonemap
+        from ..io.images import tonemap
         s = self.settings
         a = self._channels[0].image
         if len(self._channels) > 1:
@@ -682,7 +726,7 @@ class ViewerCore:
                 a = a.copy()
                 k = int(round(s["split"] * self.width))
                 a[:, k:] = b[:, k:]
-        pixels = np.round(linear_to_srgb(tonemap(a, s["exposure"], s["tonemap"])) * 255.0).astype(np.uint8)
+        pixels = srgb8(tonemap(a, s["exposure"], s["tonemap"]))
         if len(self._channels) > 1 and s["compare_mode"] == "split":
             k = int(round(s["split"] * self.width))
             if 0 < k < self.width:

@@ -15,7 +15,9 @@ Routes (nothing else is served):
 
 Every name is matched against one folder's listing, never joined to a path, so no
 request can reach a file elsewhere (``..``, encoded or absolute names are not in any
-listing; ``tests/test_viewer.py`` tries them).
+listing; ``tests/test_viewer.py`` tries them). On a loopback address only requests
+naming a loopback ``Host`` are answered (DNS rebinding), and the WebSocket only from the
+page's own origin (another site open in the same browser cannot drive the viewer).
 """
 
 from __future__ import annotations
@@ -74,6 +76,7 @@ class Server:
         from .session import Session
         self.clients: dict = {}           # WebSocketResponse -> _Client
         self.loop = None
+        self.loopback = True              # set by _serve from the address it binds
         self.session = Session(make_core, self._publish, export_dir)
 
     # ------------------------------------------------------------------ publishing
@@ -96,7 +99,21 @@ class Server:
 
     def app(self):
         from aiohttp import web
-        app = web.Application(client_max_size=MAX_MESSAGE_BYTES)
+
+        @web.middleware
+        async def same_origin(request, handler):
+            # DNS rebinding and cross-site WebSockets: a page from elsewhere, open in the
+            # same browser, must not drive the viewer. On a loopback address only a
+            # loopback Host is answered, and a WebSocket only from the page's own origin.
+            host = request.headers.get("Host", "")
+            if self.loopback and host.rsplit(":", 1)[0] not in ("127.0.0.1", "localhost", "[::1]"):
+                raise web.HTTPForbidden(text="forbidden host")
+            origin = request.headers.get("Origin")
+            if request.path == "/ws" and origin is not None and origin != f"http://{host}":
+                raise web.HTTPForbidden(text="forbidden origin")
+            return await handler(request)
+
+        app = web.Application(client_max_size=MAX_MESSAGE_BYTES, middlewares=[same_origin])
         app.router.add_get("/", self.index)
         app.router.add_get("/static/{name}", self.static)
         app.router.add_get("/data/{kind}/{name}", self.data)
@@ -194,6 +211,7 @@ class _Client:
 async def _serve(server: Server, host: str, port: int, ready=None, stop=None):
     from aiohttp import web
     server.loop = asyncio.get_running_loop()
+    server.loopback = is_loopback(host)
     runner = web.AppRunner(server.app(), access_log=None, handle_signals=False)
     await runner.setup()
     site = web.TCPSite(runner, host, port)

@@ -30,7 +30,7 @@ from pathlib import Path
 
 from ..runtime.errors import MirrorenvError
 
-#: JPEG quality of the frames sent while the view changes (refined frames are PNG).
+#: JPEG quality of the frames sent while the view changes or refines (final frames are PNG).
 JPEG_QUALITY = 85
 #: Largest number of messages a client may queue before a frame (a flood is cut).
 MAX_QUEUE = 1000
@@ -121,7 +121,9 @@ class Session:
                 if frame is None:
                     continue
                 self.last_frame = frame
-                mime = "image/jpeg" if frame.kind == "preview" and not frame.final else "image/png"
+                # Lossless once final (the still view, exact); JPEG while it changes or
+                # refines (a third of PNG's encoding time at 320 x 240).
+                mime = "image/png" if frame.final else "image/jpeg"
                 data = encode(frame.pixels, mime)
                 self.frames += 1
                 header = {"type": "frame", "mime": mime, "spp": frame.spp,
