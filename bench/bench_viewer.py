@@ -35,26 +35,30 @@ RENDERERS = [("raster-fragment", ">= 30 frames/s"), ("envmapping-fragment", ">= 
              ("mirror", ">= 10 frames/s")]
 
 
-def in_process_rates() -> dict:
-    """Frames/s of ``ViewerCore.step`` with the camera moving each frame (warm)."""
-    from mirrorenv.viewer.core import ViewerCore
-    core = ViewerCore("teapot", width=W, height=H)
-    rates = {}
-    try:
-        for name, _ in RENDERERS:
-            core.update(renderer=name)
-            for _ in range(5):                        # load, trace the kernels, warm
-                core.orbit(1.0, 0.0)
-                core.step()
-            n, t0 = 0, time.perf_counter()
-            while time.perf_counter() - t0 < SECONDS or n < 3:
-                core.orbit(0.5, 0.0)
-                core.step()
-                n += 1
-            rates[name] = n / (time.perf_counter() - t0)
-    finally:
-        core.close()
-    return rates
+class InProcess:
+    """The baseline: ``ViewerCore.step`` in this process with the camera moving each
+    frame (warm), measured right before and right after each browser measurement of
+    the same renderer (the shared machine's load drifts within a run)."""
+
+    def __init__(self):
+        from mirrorenv.viewer.core import ViewerCore
+        self.core = ViewerCore("teapot", width=W, height=H)
+
+    def rate(self, name: str) -> float:
+        core = self.core
+        core.update(renderer=name)
+        for _ in range(5):                            # load, trace the kernels, warm
+            core.orbit(1.0, 0.0)
+            core.step()
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < SECONDS or n < 3:
+            core.orbit(0.5, 0.0)
+            core.step()
+            n += 1
+        return n / (time.perf_counter() - t0)
+
+    def close(self):
+        self.core.close()
 
 
 DRAG_JS = """
@@ -96,7 +100,7 @@ def wait_final(d, after=-1, timeout=120):
     raise SystemExit("benchmark: the view never became final")
 
 
-def browser_rates():
+def browser_rates(baseline: InProcess):
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
     p = subprocess.Popen([sys.executable, "-m", "mirrorenv", "view", "teapot", "--port", "0",
@@ -117,12 +121,14 @@ def browser_rates():
         d.get(m.group(0))
         wait_final(d)
         for name, _ in RENDERERS:
+            before = baseline.rate(name)
             v = wait_final(d)
             d.execute_script(f"window.mirrorenvViewer.send({{type: 'set', settings: {{renderer: '{name}'}}}});")
             wait_final(d, after=v)
             d.execute_async_script(DRAG_JS, 0.5)           # warm: kernels of moving views
             res = d.execute_async_script(DRAG_JS, SECONDS)
             out[name] = {"fps": res["fps"], "views": res["views"],
+                         "in_process": 0.5 * (before + baseline.rate(name)),
                          "render_ms": statistics.median(res["render_ms"]) if res["render_ms"] else float("nan"),
                          "moving_latency": statistics.mean(res["latency"]) if res["latency"] else float("nan")}
             if name.startswith("envmapping"):
@@ -141,31 +147,38 @@ def browser_rates():
 
 
 def main():
-    print(f"teapot at {W}x{H}, camera moving; in-process first, then the browser (same run)")
-    rates = in_process_rates()
-    if not (shutil.which("chromium") and shutil.which("chromedriver")):
-        print("no chromium/chromedriver (setup.sh installs them): in-process rates only")
-        for name, _ in RENDERERS:
-            report(f"{name} in-process frames/s vs raster-fragment", rates[name],
-                   rates["raster-fragment"], "frames/s")
-        return
-    shown = browser_rates()
+    print(f"teapot at {W}x{H}, camera moving; each renderer in-process, in the browser, "
+          f"in-process again (same run, interleaved)")
+    baseline = InProcess()
+    try:
+        if not (shutil.which("chromium") and shutil.which("chromedriver")):
+            print("no chromium/chromedriver (setup.sh installs them): in-process rates only")
+            rates = {name: baseline.rate(name) for name, _ in RENDERERS}
+            for name, _ in RENDERERS:
+                report(f"{name} in-process frames/s vs raster-fragment", rates[name],
+                       rates["raster-fragment"], "frames/s")
+            return
+        shown = browser_rates(baseline)
+    finally:
+        baseline.close()
     for name, target in RENDERERS:
         # New views drawn per second (frames of a camera state not shown before); the
         # count of all frames drawn also has mirror's refining passes between inputs.
         report(f"{name}: new views/s displayed in the browser vs in-process", shown[name]["views"],
-               rates[name], "frames/s", target)
+               shown[name]["in_process"], "frames/s", target)
         # The server's own render time of the frames drawn bounds the views/s (a check
         # on the count: views/s above 1000 / render_ms would be a counting error).
         print(f"{name}: all frames drawn {shown[name]['fps']:.1f}/s; server render time of "
               f"the frames drawn {shown[name]['render_ms']:.1f} ms median")
     em = shown["envmapping-fragment"]
     report("envmapping-fragment: input-to-photon latency (median, camera still) vs one "
-           "in-process frame", em["latency"], 1e3 / rates["envmapping-fragment"], "ms", "<= 100 ms")
+           "in-process frame", em["latency"], 1e3 / em["in_process"], "ms", "<= 100 ms")
     print(f"envmapping-fragment: latency max {em['latency_max']:.0f} ms; while dragging at 60 Hz "
           f"{em['moving_latency']:.0f} ms mean")
     for name, _ in RENDERERS:
         print(f"{name}: latency while dragging {shown[name]['moving_latency']:.0f} ms mean")
+    print(f"load average while measuring: {open('/proc/loadavg').read().split()[0]} "
+          f"(on {__import__('os').cpu_count()} cores)")
 
 
 if __name__ == "__main__":

@@ -616,8 +616,14 @@ class ViewerCore:
         from ..rendering.renderer import load_scene, make_integrator
         import mitsuba as mi
         xml = self.scene_xml()
-        with _resolver_with(self.path.parent):   # the scene's own relative files ($envmap ...)
-            self._scene = load_scene(xml)
+        try:
+            with _resolver_with(self.path.parent):   # the scene's own relative files ($envmap ...)
+                self._scene = load_scene(xml)
+        except MirrorenvError as e:
+            if self.settings["filter"] is not None and 'string "filter"' in str(e):
+                raise MirrorenvError(f"filter: the {self._integrator_element(self.settings['renderer']).get('type')} "
+                                     f"integrator has no footprint filter in this version") from None
+            raise
         self._raster = None
         self._integrators = {}
 

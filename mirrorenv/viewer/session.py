@@ -118,6 +118,11 @@ class Session:
                     self._error(str(e))
                     core.reset_after_error()
                     continue
+                except Exception as e:          # a bug: reported, and the session goes on
+                    from ..rendering.renderer import input_error
+                    self._error(f"internal error: {input_error(e, 'render')}")
+                    core.reset_after_error()
+                    continue
                 if frame is None:
                     continue
                 self.last_frame = frame
