@@ -19,7 +19,7 @@ Layers, one folder each (a module imports only from its own layer or below;
    environment-emitter base and scene bounds, ``lighting``, ``renderer``: scene loading
    and rendering, ``determinism``, ``tracing``, ``views``) and the plugins themselves;
 3. ``tools/`` (``convert``, ``capture``, ``compare``, ``lecture``), ``fitting/``,
-   ``raster/`` (OpenGL), ``batch/`` (Dask);
+   ``raster/`` (OpenGL), ``batch/`` (Dask), ``viewer/`` (the interactive viewer);
 4. ``commands/`` (one module per command), ``cli``, this package's top level.
 
 Plugins. The top-level ``plugins/`` folder (``emitters/``, ``bsdfs/``,

@@ -14,7 +14,6 @@ from __future__ import annotations
 import asyncio
 import json
 import math
-import os
 import signal
 import socket
 import struct
@@ -150,17 +149,15 @@ def test05_bad_settings_are_refused_naming_them(core, bad, name):
     assert (core.settings, core.defines, core.version) == before
 
 
-def test06_sizes_are_guarded(tmp_path):
+def test06_sizes_are_guarded(monkeypatch):
     from mirrorenv.viewer.core import ViewerCore
     with pytest.raises(MirrorenvError, match="^width"):
         ViewerCore("teapot", width=100000, height=10)
-    # The resource guard (mirrorenv.runtime.resources) refuses what cannot fit.
-    os.environ["MIRRORENV_MEMORY_LIMIT"] = "1M"
-    try:
-        with pytest.raises(MirrorenvError, match="memory"):
-            ViewerCore("teapot", width=1024, height=1024)
-    finally:
-        del os.environ["MIRRORENV_MEMORY_LIMIT"]
+    # The resource guard (mirrorenv.runtime.resources) refuses what cannot fit: a
+    # 1024 x 1024 film needs tens of MiB, more than a 1 MiB limit.
+    monkeypatch.setenv("MIRRORENV_MEMORY_LIMIT", "1M")
+    with pytest.raises(MirrorenvError, match="memory"):
+        ViewerCore("teapot", width=1024, height=1024)
 
 
 # ------------------------------------------------------------------ the server

@@ -5,7 +5,9 @@
 
 from __future__ import annotations
 
-from .core import FORMS, RENDERERS, ViewerCore  # noqa: F401
+from .core import FORMS, RENDERERS, ViewerCore  # noqa: F401  (re-exported)
+
+__all__ = ["FORMS", "RENDERERS", "ViewerCore", "view"]
 
 
 def view(scene, **kwargs):

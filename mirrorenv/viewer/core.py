@@ -489,7 +489,7 @@ class ViewerCore:
         if s["environment"] == SCENE_ENV and s["form"] == "latlong" and s["rotation"] == 0.0:
             return None
         from ..data import hdri
-        from ..rendering.views import rotation, world_up
+        from ..rendering.views import rotation
         source = self._scene_env_file if s["environment"] == SCENE_ENV else hdri(s["environment"])
         r = np.eye(4)
         r[:3, :3] = rotation(self.home.up, s["rotation"])
@@ -613,8 +613,7 @@ class ViewerCore:
     # ------------------------------------------------------------------ rendering
 
     def _load(self):
-        from ..rendering.renderer import load_scene, make_integrator
-        import mitsuba as mi
+        from ..rendering.renderer import load_scene
         xml = self.scene_xml()
         try:
             with _resolver_with(self.path.parent):   # the scene's own relative files ($envmap ...)
