@@ -47,7 +47,7 @@ def _truth(parameterization, res, seed=1):
 def _references(scene_dict, parameterization, truth, spp=64, integrator="prb"):
     import mitsuba as mi
     import mirrorenv
-    from mirrorenv import fit
+    from mirrorenv import fitting
     base = mirrorenv.load_scene(scene_dict)
     lay = fitting.forms.get(parameterization, truth.shape[1] if truth.ndim == 4 else truth.shape[0])
     sc = fitting.build_fit_scene(base, lay.emitter_dict(truth))
@@ -61,7 +61,7 @@ def _fit(scene, refs, **kw):
     a constant learning rate, the relative squared error, no prior (the defaults:
     coarse-to-fine, a decaying rate, logl1 and a prior, are tuned for 300 iterations by
     bench/bench_fit.py)."""
-    from mirrorenv import fit
+    from mirrorenv import fitting
     kw.setdefault("coarse_to_fine", 1)
     kw.setdefault("loss", "l2rel")
     kw.setdefault("smoothness", 0.0)
@@ -93,7 +93,7 @@ def _xml(origins, w=RES):
 
 def test01_layouts(variant_llvm_ad_rgb):
     """Texel solid angles tile the sphere; neighbours are adjacent on the sphere."""
-    from mirrorenv import fit
+    from mirrorenv import fitting
     for param, res in (("latlong", 6), ("cube", 4), ("sphere", 8)):
         lay = fitting.forms.get(param, res)
         omega = lay.solid_angles()
@@ -117,7 +117,7 @@ def test01_layouts(variant_llvm_ad_rgb):
 
 
 def test02_metrics_known_answers(variant_llvm_ad_rgb):
-    from mirrorenv import fit
+    from mirrorenv import fitting
     t = np.ones((4, 8, 3))
     e = t * 1.1                       # error 0.1 everywhere, peak 1: PSNR = 20 dB
     assert fitting.psnr(e, t) == pytest.approx(20.0)
@@ -140,7 +140,7 @@ def test02_metrics_known_answers(variant_llvm_ad_rgb):
 def test03_fit_latlong_converges_and_marks_unobserved(variant_llvm_ad_rgb, tmp_path):
     """One view, stock `prb` and `envmap`: the loss falls >= 10x, well-observed texels
     approach the truth, directions behind the ball are marked unobserved."""
-    from mirrorenv import fit, read_image
+    from mirrorenv import fitting, read_image
     scene = _scene([[0, 0, 4]])
     truth = _truth("latlong", 8)
     refs = _references(scene, "latlong", truth)
@@ -189,7 +189,7 @@ def test04_checkpoint_resume_is_exact(variant_llvm_ad_rgb, tmp_path):
     resuming it gives the uninterrupted run bit for bit (seeds are per iteration,
     Adam's moments are the fitting's own and are restored, gradient sums are ordered),
     also across a coarse-to-fine level change (2 levels: the switch at iteration 2)."""
-    from mirrorenv import fit
+    from mirrorenv import fitting
     scene = _scene([[0, 0, 4]])
     truth = _truth("latlong", 4)
     refs = _references(scene, "latlong", truth, spp=16)
@@ -216,7 +216,7 @@ def test04_checkpoint_resume_is_exact(variant_llvm_ad_rgb, tmp_path):
 
 
 def test05_bad_input_library(variant_llvm_ad_rgb, tmp_path):
-    from mirrorenv import fit, write_image
+    from mirrorenv import fitting, write_image
     scene = _scene([[0, 0, 4], [4, 0, 0]])
     good = np.ones((RES, RES, 3), np.float32)
     kw = dict(parameterization="latlong", resolution=4, iterations=1, integrator="prb",
@@ -387,7 +387,7 @@ def test09_fit_sphere_map(variant_llvm_ad_rgb, tmp_path):
     """`spheremap`, fitted through `envmapping` (a convex mirror reflects nothing of
     itself, so environment mapping is exact here and matches the `mirror` references):
     texels outside the disk are never observed, alpha 0 there."""
-    from mirrorenv import fit, read_image
+    from mirrorenv import fitting, read_image
     scene = _scene([[0, 0, 4]])
     truth = _truth("sphere", 8)
     refs = _references(scene, "sphere", truth, integrator="mirror")
@@ -408,7 +408,7 @@ def test10_smoothness_prior_across_cube_edges(variant_llvm_ad_rgb):
     """The prior is mean (z_a - z_b)^2 over adjacent pairs: with z = 1 on face +X and 0
     elsewhere only the 4 N pairs across that face's edges differ (by 1)."""
     import mitsuba as mi
-    from mirrorenv import fit
+    from mirrorenv import fitting
     n = 3
     lay = fitting.forms.get("cube", n)
     pairs = lay.neighbours()
@@ -422,7 +422,7 @@ def test10_smoothness_prior_across_cube_edges(variant_llvm_ad_rgb):
 def test11_fit_ior_of_glass(variant_llvm_ad_rgb):
     """Environment and IOR together: two views of a glass ball (and the background
     they see directly) pin the IOR down; it moves from 1.3 to the true 1.5."""
-    from mirrorenv import fit
+    from mirrorenv import fitting
     glass = {"type": "glass", "eta": 1.5}
     scene = _scene([[0, 0, 4], [4, 0, 0]], bsdf=glass)
     for k in ("view0", "view1"):
@@ -446,7 +446,7 @@ def test12_transport_cache_matches_the_integrator(variant_llvm_ad_rgb, bsdf):
     spp), i.e. Monte Carlo noise only (the glass ball's Fresnel choice included)."""
     import mitsuba as mi
     import mirrorenv
-    from mirrorenv import fit
+    from mirrorenv import fitting
     b = {"type": "conductor", "material": "none"} if bsdf == "conductor" else {"type": "glass"}
     scene = _scene([[0, 0, 4]], bsdf=b)
     scene["view0"]["fov"] = 30.0
@@ -465,7 +465,7 @@ def test12_transport_cache_matches_the_integrator(variant_llvm_ad_rgb, bsdf):
 
 
 def test13_transport_choice(variant_llvm_ad_rgb):
-    from mirrorenv import fit
+    from mirrorenv import fitting
     good = [np.ones((RES, RES, 3), np.float32)]
     kw = dict(parameterization="latlong", resolution=4, iterations=2, integrator="mirror",
               progress=False)
@@ -495,7 +495,7 @@ def test14_cached_taps_equal_the_emitter(variant_llvm_ad_rgb, param, res):
     emitter plugin's own `eval` returns on the same chains (float rounding only)."""
     import mitsuba as mi
     import mirrorenv
-    from mirrorenv import fit
+    from mirrorenv import fitting
     scene = _scene([[0, 0, 4]], bsdf={"type": "glass"})
     scene["view0"]["fov"] = 30.0
     lay = fitting.forms.get(param, res)

@@ -30,7 +30,7 @@ from pathlib import Path
 def write_transforms(job, entries: dict) -> list[Path]:
     """Write ``transforms_{train,test}.json`` for every group whose tasks are all done
     (atomically; rewritten on a re-run). Returns the files written."""
-    from . import _write_json
+    from .run import _write_json
     from ..io.images import atomic_output
     written = []
     by_group: dict = {}

@@ -43,7 +43,7 @@ import numpy as np
 from .shapes import TriangleMesh, _drop_degenerate
 
 #: The Newell teapot data shipped with the package.
-DATA_FILE = Path(__file__).resolve().parent / "data" / "teapot" / "newell_teapot.json"
+DATA_FILE = Path(__file__).resolve().parents[1] / "data" / "teapot" / "newell_teapot.json"
 
 #: Z-up (data) to Y-up (Mitsuba world): (x, y, z) -> (x, z, -y), determinant +1.
 Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0],
