@@ -69,7 +69,7 @@ def browser():
     o = webdriver.ChromeOptions()
     o.binary_location = CHROMIUM
     for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-              "--window-size=900,700", "--force-color-profile=srgb", "--proxy-server=direct://",
+              "--window-size=900,1000", "--force-color-profile=srgb", "--proxy-server=direct://",
               "--proxy-bypass-list=*"):
         o.add_argument(a)
     d = webdriver.Chrome(options=o, service=Service(CHROMEDRIVER))
