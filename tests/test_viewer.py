@@ -124,9 +124,11 @@ def test04_split_and_difference_views(core):
     d = _settle(core)
     a, b = (ch.image for ch in core._channels)
     assert np.array_equal(d.image, np.abs(a - b))
-    # The teapot is finely tessellated: per vertex differs from per fragment a little
-    # (the environment varies inside each triangle), nowhere by much on average.
-    assert 0.0 < float(d.image.mean()) < 0.05 * float(a.mean())
+    # Rays that miss the teapot see the environment the same way in both (same seed,
+    # same sample positions): exactly zero there; on the teapot the per-vertex lookup
+    # differs (the environment varies inside each triangle).
+    zero = np.all(d.image == 0.0, axis=-1)
+    assert 0.2 < zero.mean() < 0.95, zero.mean()
     core.update(compare_mode="split", split=0.25)
     s = core.step()
     k = round(0.25 * W)
