@@ -60,27 +60,28 @@ glass in an environment is deterministic apart from the pixel jitter.
 * Ray budget per camera ray: at most ``2^s`` chains; at most ``2^s - 1`` rays in the
   tree's levels ``0 .. s-1`` (level ``j`` has at most ``2^j``) and
   ``2^s (max_depth - s + 1)`` in the chains.
-* Wavefront (Dr.Jit): one batch of rays per level. The children of a level are
-  compacted (their slots are the exclusive prefix sum of the per-parent child
-  counts, written with ``dr.scatter`` at unique indices, so dead lanes cost nothing
-  below and the layout does not depend on threads); each child carries its weight
-  relative to its parent and the seed of its own random stream. Radiance goes back up
-  level by level: a parent *gathers* its children's weighted radiance from their
-  slots. No float is ever scatter-added into a shared lane, so a seed gives the same
-  bits on every thread count and backend order (the adjoint of each gather is a
-  scatter-add with unique indices). The same code runs on ``llvm_ad_*`` and
-  ``cuda_ad_*``.
-* Memory: a level of up to 2^20 lanes is one kernel that stores its children per
-  parent lane, then compacts them (``dr.compress``). A wider level stores only its
-  child masks and its compacted children: the hit is recomputed by the kernel that
-  writes the children (at prefix-sum slots), and level 0's shading is fused into the
-  film's kernel (camera rays are never stored), at the cost of one or two extra
-  intersections per lane. Measured peak Dr.Jit memory
-  (``bench/bench_integrators.py``, mirror + glass balls over a diffuse floor,
-  512x512 x 16 spp, reverse mode to the environment texels): 136 MiB with
-  ``split_depth = 0``, 368 MiB with the default 2 (2.7x); primal 96 and 340 MiB. The
-  tree's share grows with the lanes of one render call (632 MiB at 512x512 x 32 spp);
-  :func:`mirrorenv.render` renders in passes of ~1M samples.
+* One kernel (Dr.Jit): each camera ray's tree is traced depth first in one symbolic
+  loop (:meth:`MirrorIntegrator._tree`). At a split the lane follows the reflected
+  child and pushes the transmitted one (a :class:`TreeRay`: ray, throughput, depth)
+  onto a stack of ``split_depth`` slots in its loop state; a branch that ends pops
+  the deepest waiting child. Each branch adds ``beta L`` (``beta`` the product of its
+  delta weights), one ray per iteration, so a lane's work is exactly its tree's rays.
+  Nothing is stored per level and no float is ever added across lanes: a lane's
+  result depends on its own camera sample only, so a seed gives the same bits on
+  every thread count and backend order. The same code runs on ``llvm_ad_*`` and
+  ``cuda_ad_*``, at every lane count (one kernel, the same one at every size).
+* Why (``bench/bench_tree.py``, Dr.Jit's kernel history, 2-core LLVM, mirror + glass
+  ball, 160x120 x 64 spp = 1.2M lanes): the earlier wavefront (a batch per level,
+  compacted by prefix sums, children gathered back) launched 11 kernels and 50 other
+  operations per render; past 2^20 lanes it recomputed the camera rays' hits three
+  times (masks, children, film) to save memory, and its wide-level kernels were
+  different ones (compiled at the first wide call). Storing both children of every
+  lane (~100 B) cost as much as the lane's intersection and BSDF samples together.
+  With the stack the render is one kernel of ~1400 operations; the tree's rays cost
+  ~1.3x a chain's each (two BSDF samples at a split, the stack's selects), where the
+  wavefront's cost 3.7x.
+* Memory: the loop state only (the stack: ``split_depth`` x ~12 floats per lane), no
+  level is stored.
 
 Measured benefit (``bench/bench_integrators.py``, 2-core LLVM): on fixed rays through
 a glass ball the tree (``split_depth = max_depth``) reaches 1% error 20-50x sooner
@@ -141,12 +142,13 @@ camera ray's wavelengths, so the same code serves ``*_rgb``, ``*_mono`` and
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import drjit as dr
 import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.runtime.errors import MirrorenvError
-from mirrorenv.rendering.props import props_int
 from mirrorenv.rendering.lighting import delta_context, direct_lighting, prepare_environment, scene_bsdf_flags
 from mirrorenv.rendering.props import props_bool, props_int
 
@@ -154,9 +156,6 @@ DEFAULT_MAX_DEPTH = 16
 DEFAULT_SPLIT_DEPTH = 2
 #: Upper bound of ``split_depth``: up to 2^12 = 4096 chains per camera ray.
 MAX_SPLIT_DEPTH = 12
-#: Tree levels up to this many lanes store their children (one kernel per level);
-#: wider ones recompute the hit to store only masks and compacted children (memory).
-STORE_LANES = 1 << 20
 
 
 #: Largest ``max_depth`` accepted. ``dr.while_loop`` takes at most 2^32 - 1 iterations,
@@ -185,6 +184,28 @@ def _transmission_context():
     under total internal reflection."""
     return mi.BSDFContext(mi.TransportMode.Radiance,
                           mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null)
+
+
+@dataclass
+class TreeRay:
+    """The state of one branch of a camera ray's tree: what a child inherits from the
+    delta vertex that spawned it, and what the integrator's stack holds for a child
+    that waits (:meth:`MirrorIntegrator._tree`). Every field is pushed, popped and
+    selected alike (``dr.select`` on the whole dataclass), so a field added here (ray
+    differentials, a per-wavelength mask) rides along once :func:`_branch` sets it.
+
+    ``ray``: ``mi.Ray3f`` to trace next; ``beta``: ``mi.Spectrum`` throughput from the
+    camera (product of the delta weights of the branch); ``depth``: ``mi.UInt32``
+    delta bounces so far."""
+    ray: mi.Ray3f
+    beta: mi.Spectrum
+    depth: mi.UInt32
+
+
+def _branch(parent, si, ray, weight):
+    """The :class:`TreeRay` of a child of ``parent`` at ``si``, leaving along
+    ``ray`` with ``weight`` relative to its parent."""
+    return TreeRay(ray, parent.beta * weight, parent.depth + 1)
 
 
 def _delta_children(si, bsdf, sampler, hit):
@@ -271,8 +292,12 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         # forward-propagate environment-texel derivatives read through the virtual call
         # of scene.eval_emitter_direction ("... edge ... lies outside of the current
         # dr.isolate_grad() scope"). With the environment alone it is called directly.
+        # The ray tree's loop (a stack of children) in forward mode: Dr.Jit 1.5 refused
+        # to forward-propagate the eta derivative of the pushed children in symbolic
+        # mode (same message); evaluated mode is exact.
         mixed_lights = scene.environment() is not None and len(scene.emitters()) > 1
-        loop_mode = "evaluated" if mode == dr.ADMode.Forward and mixed_lights else "symbolic"
+        forward_evaluated = mode == dr.ADMode.Forward and (mixed_lights or self._splits(scene))
+        loop_mode = "evaluated" if forward_evaluated else "symbolic"
         L, valid, _ = self.trace(scene, sampler, ray, active, loop_mode,
                                  primal=mode == dr.ADMode.Primal)
         return L, valid, [], None
@@ -294,6 +319,12 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                     area_emitters=any(shape.is_emitter() for shape in scene.shapes()),
                     any_smooth=bool(flags & int(mi.BSDFFlags.Smooth)),
                     max_depth=self.max_depth if flags & int(mi.BSDFFlags.Delta) else 0)
+
+    def _splits(self, scene):
+        """Whether :meth:`trace` builds a ray tree (``split_depth > 0`` and a BSDF with
+        two delta lobes) rather than single chains."""
+        cfg = self._configure(scene)
+        return cfg["two_lobes"] and min(self.split_depth, cfg["max_depth"]) > 0
 
     def _seeded_sampler(self, seeds):
         """An ``independent`` sampler with one lane per entry of ``seeds`` (``mi.UInt32``),
@@ -322,115 +353,106 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
 
     # ------------------------------------------------------------ the ray tree
     def _tree(self, scene, sampler, ray, active, split, cfg, loop_mode, primal):
-        """Whitted's ray tree as a wavefront: levels ``0 .. split - 1`` are traced one
-        batch per level, every delta vertex spawning all its children (reflected and
-        transmitted, with their Fresnel weights); the children alive at depth ``split``
-        continue as single chains (:meth:`_chain`). Radiance then flows back up, level
-        by level: every parent lane gathers its (at most two) children's weighted
-        radiance from their known positions, so no two values are ever added into one
-        lane by a scatter (bitwise deterministic on every backend; the adjoint of each
-        gather is a scatter-add with unique indices).
+        """Whitted's ray tree of each camera ray, depth first, in one symbolic loop: at
+        a delta vertex of depth ``< split`` with two children the lane follows the
+        reflected one and pushes the transmitted one (a :class:`TreeRay`) onto its
+        stack, slot = the vertex's depth (the slot is free: everything traced before
+        that child is pops is deeper in the reflected subtree); from depth ``split``
+        on a branch chooses one lobe at random (Fresnel coin, as :meth:`_chain`). A
+        branch that ends (escaped, no delta lobe, ``max_depth``, zero throughput) pops
+        the deepest waiting child; the lane is done when its stack is empty. Each
+        branch adds ``beta L`` with ``beta`` the product of the delta weights along
+        it, so the sum over a lane's branches is Whitted's ``F L(r) + (1 - F) L(t)``
+        recursion. Every iteration traces one ray; the loop is bounded by the rays of
+        one tree: ``2^s - 1 + 2^s (max_depth - s + 1)``.
 
-        A level of at most ``STORE_LANES`` lanes is one kernel (hit, shading, both
-        children per lane), compacted with ``dr.compress``. A wider level saves memory:
-        three kernels read the same lazily built expressions, and only masks and the
-        *compacted* children are stored: (1) the children masks,
-        (2) the children written with ``dr.scatter`` to their exclusive prefix-sum
-        positions (the hit is recomputed: one extra intersection per lane), (3) the
-        local radiance, evaluated with the back-up (at level 0 fused into the film's
-        kernel: the camera rays are never stored)."""
-        env, hide = cfg["env"], self.hide_emitters
-        ray, active = mi.Ray3f(ray), mi.Bool(active)
-        # Per-lane seeds of the chain samplers, drawn from the camera sample's sampler.
-        u = sampler.next_2d(active)
-        seed = mi.sample_tea_32(mi.UInt32(u.x * 16777216.0), mi.UInt32(u.y * 16777216.0))[0]
-        level_sampler, levels, leaves, valid = sampler, [], None, None
+        One kernel per render, whatever the width: no compaction, no child stored in
+        memory, no per-level kernels, nothing that depends on the lane count, and a
+        lane's result depends on its own camera sample only (same bits on every thread
+        count). Masks in the loop state are ``UInt32`` (reverse mode)."""
+        env, area_emitters, any_smooth = cfg["env"], cfg["area_emitters"], cfg["any_smooth"]
+        max_depth, hide = cfg["max_depth"], self.hide_emitters
+        coin_ctx = delta_context()
+        one, zero = mi.UInt32(1), mi.UInt32(0)
 
-        for k in range(split):
-            # --------------------- One level of the tree ----------------------
-            si = scene.ray_intersect(ray, mi.RayFlags.All, k == 0, active)
-            hit = active & si.is_valid()
+        # ------------------------------ Loop state ------------------------------
+        # cur: the branch being traced; stack[j]: the transmitted child waiting from
+        # the split at depth j (bit j of ``pending``); ``alive`` 1 while the lane has a
+        # branch; ``valid`` 1 where the camera ray hit; ``bounces`` the deepest depth.
+        alive0 = dr.select(mi.Bool(active), one, zero)
+        cur = TreeRay(mi.Ray3f(ray), mi.Spectrum(1.0), mi.UInt32(0))
+        n = max(dr.width(ray), dr.width(active))
+        stack = tuple(TreeRay(dr.zeros(mi.Ray3f, n), dr.zeros(mi.Spectrum, n), dr.zeros(mi.UInt32, n))
+                      for _ in range(split))
+        state = (sampler, cur, stack, mi.UInt32(0), mi.Spectrum(0.0), alive0, mi.UInt32(0),
+                 mi.UInt32(0))
+
+        def cond(sampler, cur, stack, pending, L, alive, valid, bounces):
+            return alive == 1
+
+        def body(sampler, cur, stack, pending, L, alive, valid, bounces):
+            active = alive == 1
+            depth, beta = cur.depth, cur.beta
+            si = scene.ray_intersect(cur.ray, mi.RayFlags.All, depth == 0, active)
             escaped = active & ~si.is_valid()
-            if k == 0:
-                valid = hit
-            shown = not (hide and k == 0)
-            L = mi.Spectrum(0.0)
-            if env is not None and shown:
-                L += env.eval(si, escaped)
-            if cfg["area_emitters"] and shown:
-                L += si.emitter(scene, hit).eval(si, hit)
+            hit = active & si.is_valid()
+            valid = dr.select(hit & (depth == 0), one, valid)
+            bounces = dr.select(active, dr.maximum(bounces, depth), bounces)
+
+            # ---------- Emitters seen along the branch (env, area lights) ----------
+            # The previous vertex (if any) was a Dirac lobe: no MIS, weight 1.
+            if env is not None:
+                show = escaped & (depth > 0) if hide else escaped
+                L = L + beta * env.eval(si, show)
+            if area_emitters:
+                show = hit & (depth > 0) if hide else hit
+                L = L + beta * si.emitter(scene, show).eval(si, show)
             bsdf = si.bsdf()
-            if cfg["any_smooth"]:
+
+            # ------------- Local shading of the smooth part of the BSDF ----------
+            if any_smooth:
                 smooth = hit & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-                L += direct_lighting(scene, level_sampler, si, bsdf, smooth)
-            children = _delta_children(si, bsdf, level_sampler, hit)
-            (ray_r, w_r, ok_r), (ray_t, w_t, ok_t) = children
+                L = L + beta * direct_lighting(scene, sampler, si, bsdf, smooth)
 
-            # --------- Compaction: children at prefix-sum positions -----------
-            # Kernel 1: the masks. Children of one parent are adjacent (reflected
-            # first), in parent order: a layout independent of the thread count.
-            # Below level 0 the local radiance is evaluated with them (compacted
-            # lanes, small); level 0's stays lazy (fused into the film's kernel).
-            count = mi.UInt32(ok_r) + mi.UInt32(ok_t)
-            if dr.width(ok_r) <= STORE_LANES:
-                # Narrow level: hit, shading and both children per lane in one kernel;
-                # the scatters below then only copy.
-                dr.eval(L, ok_r, ok_t, count, ray_r, w_r, ray_t, w_t, seed, valid)
-            elif k > 0:
-                dr.eval(L, ok_r, ok_t, count)
-            else:
-                dr.eval(ok_r, ok_t, count)
-            pos = dr.prefix_sum(count)
-            n_children = int(dr.sum(count).array[0]) if dr.width(count) else 0
-            pos = (pos, pos + mi.UInt32(ok_r))
-            levels.append((L, ok_r, ok_t, pos))
-            if n_children == 0:
-                break
-            # Kernel 2: the children, written to their slots (unique indices).
-            slot = pos
-            o, d = dr.zeros(mi.Point3f, n_children), dr.zeros(mi.Vector3f, n_children)
-            maxt, time = dr.zeros(mi.Float, n_children), dr.zeros(mi.Float, n_children)
-            wav = dr.zeros(type(ray.wavelengths), n_children)
-            w, child_seed = dr.zeros(mi.Spectrum, n_children), dr.zeros(mi.UInt32, n_children)
-            for kind, ((ray_c, w_c, ok_c), i) in enumerate(zip(children, slot)):
-                dr.scatter(o, ray_c.o, i, ok_c)
-                dr.scatter(d, ray_c.d, i, ok_c)
-                dr.scatter(maxt, ray_c.maxt, i, ok_c)
-                dr.scatter(time, ray_c.time, i, ok_c)
-                if len(wav):
-                    dr.scatter(wav, ray_c.wavelengths, i, ok_c)
-                dr.scatter(w, w_c, i, ok_c)
-                dr.scatter(child_seed, mi.sample_tea_32(seed, mi.UInt32(kind + 1))[0], i, ok_c)
-            ray = mi.Ray3f(o, d, maxt, time, wav)
-            dr.eval(ray, w, child_seed)
-            levels[-1] += (w,)
-            seed = child_seed
-            level_sampler = self._seeded_sampler(seed)
-            active = dr.full(mi.Bool, True, n_children)
-        else:
-            # --------- Leaves: single chains, stochastic Fresnel choice --------
-            L, depth, _ = self._chain(scene, level_sampler, ray, active, mi.UInt32(split), cfg,
-                                      loop_mode, primal)
-            leaves = (L, depth)
+            # -------- Delta lobes: both children (tree) or one (Fresnel coin) ------
+            cont = hit & (depth < max_depth)
+            split_here = cont & (depth < split)
+            coin = cont & (depth >= split)
+            (ray_r, w_r, ok_r), (ray_t, w_t, ok_t) = _delta_children(si, bsdf, sampler, split_here)
+            bs, w_c = bsdf.sample(coin_ctx, si, sampler.next_1d(coin), sampler.next_2d(coin), coin)
+            ok_c = coin & (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+            ray_c = si.spawn_ray(si.to_world(bs.wo))
+            # Followed now: the coin's child, else the reflected, else the transmitted.
+            nxt = _branch(cur, si, ray_c, w_c)
+            nxt = dr.select(ok_r, _branch(cur, si, ray_r, w_r), nxt)
+            nxt = dr.select(ok_t & ~ok_r, _branch(cur, si, ray_t, w_t), nxt)
+            go = (ok_c | ok_r | ok_t) & dr.any(nxt.beta != 0.0)
+            # Pushed: the transmitted child when the reflected one is followed.
+            push = ok_r & ok_t
+            waiting = _branch(cur, si, ray_t, w_t)
+            stack = list(stack)
+            for j in range(split):
+                here = push & (depth == j)
+                stack[j] = dr.select(here, waiting, stack[j])
+                pending = dr.select(here, pending | (1 << j), pending)
 
-        # ------------------- Radiance back up the tree -----------------------
-        # Level k's children (level k + 1 lanes) carry their weight w relative to
-        # their parent; a parent adds w L of each child it has.
-        for k in reversed(range(len(levels))):
-            L, ok_r, ok_t, pos = levels[k][:4]
-            depth = mi.UInt32(k)
-            if leaves is not None:
-                w = levels[k][4]
-                L_c, depth_c = leaves
-                wL = w * L_c
-                dr.eval(wL, depth_c)
-                for ok, i in ((ok_r, pos[0]), (ok_t, pos[1])):
-                    L += dr.gather(mi.Spectrum, wL, i, ok)
-                    depth = dr.select(ok, dr.maximum(depth, dr.gather(mi.UInt32, depth_c, i, ok)),
-                                      depth)
-            leaves = (L, depth)
-        L, depth = leaves
-        return L, valid, depth
+            # ------- Branch ended: pop the deepest waiting child, if any -------
+            popped = mi.Bool(False)
+            for j in reversed(range(split)):
+                take = active & ~go & ~popped & ((pending & (1 << j)) != 0)
+                nxt = dr.select(take, stack[j], nxt)
+                pending = dr.select(take, pending & ~mi.UInt32(1 << j), pending)
+                popped |= take
+            cur = dr.select(go | popped, nxt, cur)
+            alive = dr.select(active & (go | popped), one, zero)
+            return sampler, cur, tuple(stack), pending, L, alive, valid, bounces
+
+        n_rays = 2 ** split - 1 + 2 ** split * (max_depth - split + 1)
+        sampler, cur, stack, pending, L, alive, valid, bounces = dr.while_loop(
+            state, cond, body,
+            labels=("sampler", "cur", "stack", "pending", "L", "alive", "valid", "bounces"),
+            label="mirror_tree", mode=loop_mode, max_iterations=n_rays)
+        return L, valid == 1, bounces
 
     # ----------------------------------------------------------- single chains
     def _chain(self, scene, sampler, ray, active, depth, cfg, loop_mode, primal):

@@ -1,0 +1,327 @@
+"""Benchmark: what the ``mirror`` ray tree costs, measured with Dr.Jit's own tools, and
+the figures of issue 25, each a ratio against a baseline measured in the same run.
+
+Scenes (lat-long ``envmap`` of a bundled HDRI, box filter, warm kernels unless said):
+
+* ``balls``: a mirror sphere and a glass sphere, 160x120, 64 spp: stock ``path``
+  against ``mirror`` with ``split_depth`` 0 and 2; the rays each traces are counted
+  (``bounces + 1`` per chain for the chain, the recorded level widths for the tree),
+  so that the time *per traced ray* of the tree is compared with the chain's.
+* ``tree rays/s vs raw``: the tree's rays (every level's batch plus the chains below,
+  recorded with the same compaction) cast with raw ``scene.ray_intersect``.
+* ``two mirrors``: two mirror spheres and the glass sphere at 320x240, time per sample
+  from 1 to 64 spp (2^16.2 to 2^22.2 lanes) for ``mirror`` and ``path``: the largest
+  step of the time per sample between consecutive sizes, and the first call at a new
+  size (kernel cache on disk warm, in a fresh process) against a warm call.
+* ``kernels per level``: ``dr.kernel_history`` of one warm ``split_depth=2`` render:
+  number of kernels, their sizes (lanes) and run time, and how many were compiled.
+
+Also writes a time-per-sample vs lanes plot (2^16 to 2^24, log-log, labelled) to the
+path it prints (``$TMPDIR/bench_tree_lanes.png`` by default, ``--plot PATH``).
+
+    .venv/bin/python bench/bench_tree.py [--quick] [--plot PATH]
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+from common import REPO, report
+
+QUICK = "--quick" in sys.argv
+HDRI = str(REPO / "mirrorenv" / "data" / "hdri" / "courtyard.exr")
+MIRROR = {"type": "conductor", "material": "none"}
+GLASS = {"type": "glass", "eta": 1.5}
+
+
+def best_of_interleaved(fns, repeat=7):
+    """Smallest wall time of each function, calls interleaved, so that load from other
+    processes on a shared machine hits all alike."""
+    times = [[] for _ in fns]
+    for _ in range(repeat):
+        for t, fn in zip(times, fns):
+            t0 = time.perf_counter()
+            fn()
+            t.append(time.perf_counter() - t0)
+    return [min(t) for t in times]
+
+
+def scene_dict(w, h, two_mirrors=False, integrator=None):
+    import mitsuba as mi
+    shapes = {"m": {"type": "sphere", "center": [-0.7, 0.6, 0], "radius": 0.6, "bsdf": MIRROR},
+              "g": {"type": "sphere", "center": [0.7, 0.6, 0], "radius": 0.6, "bsdf": GLASS}}
+    if two_mirrors:
+        shapes["m2"] = {"type": "sphere", "center": [0.0, 0.45, 1.1], "radius": 0.45,
+                        "bsdf": MIRROR}
+    d = {"type": "scene",
+         "sensor": {"type": "perspective", "fov": 40,
+                    "to_world": mi.ScalarTransform4f().look_at([0, 1.2, 5], [0, 0.5, 0], [0, 1, 0]),
+                    "film": {"type": "hdrfilm", "width": w, "height": h, "rfilter": {"type": "box"}},
+                    "sampler": {"type": "independent"}},
+         "env": {"type": "envmap", "filename": HDRI}, **shapes}
+    if integrator:
+        d["integrator"] = integrator
+    return d
+
+
+def render_fn(scene, integ, spp):
+    import drjit as dr
+    import mitsuba as mi
+
+    def fn():
+        img = mi.render(scene, integrator=integ, spp=spp, seed=1)
+        dr.eval(img)
+        dr.sync_thread()
+    return fn
+
+
+def camera_rays(scene, spp, seed=0):
+    import drjit as dr
+    import mitsuba as mi
+    sensor = scene.sensors()[0]
+    w, h = sensor.film().crop_size()
+    n = w * h * spp
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(seed, n)
+    idx = dr.arange(mi.UInt32, n) // spp
+    pos = mi.Point2f(mi.Float(idx % w), mi.Float(idx // w)) + sampler.next_2d()
+    ray, _ = sensor.sample_ray(0.0, 0.5, pos / mi.ScalarPoint2f(w, h), mi.Point2f(0.5))
+    dr.eval(ray)
+    return ray
+
+
+def tree_batches(scene, ray, split, max_depth):
+    """The batches of rays the tree traces: level widths from the tree's own
+    compaction (both children at a glass hit), then the single chains below (Fresnel
+    coin) as compacted survivors. Returns a list of ``mi.Ray3f``."""
+    import drjit as dr
+    import mitsuba as mi
+    from mirrorenv.rendering.lighting import delta_context
+    sampler = mi.load_dict({"type": "independent"})
+    batches = []
+    for depth in range(max_depth + 1):
+        dr.eval(ray)
+        batches.append(ray)
+        n = dr.width(ray.o)
+        sampler.seed(depth, n)
+        si = scene.ray_intersect(ray)
+        hit = si.is_valid()
+        bsdf = si.bsdf()
+        kids = []
+        if depth < split:
+            ctxs = (mi.BSDFContext(mi.TransportMode.Radiance, +mi.BSDFFlags.DeltaReflection),
+                    mi.BSDFContext(mi.TransportMode.Radiance,
+                                   mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null))
+        else:
+            ctxs = (delta_context(),)
+        for ctx in ctxs:
+            bs, w = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), hit)
+            ok = hit & (bs.pdf > 0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+            r = si.spawn_ray(si.to_world(bs.wo))
+            idx = dr.compress(ok)
+            if dr.width(idx):
+                kids.append(mi.Ray3f(dr.gather(mi.Point3f, r.o, idx), dr.gather(mi.Vector3f, r.d, idx)))
+        if not kids:
+            break
+        ray = kids[0] if len(kids) == 1 else mi.Ray3f(
+            mi.Point3f(*[dr.concat([k.o[i] for k in kids]) for i in range(3)]),
+            mi.Vector3f(*[dr.concat([k.d[i] for k in kids]) for i in range(3)]))
+    return batches
+
+
+def raw_cast_fn(scene, batches):
+    import drjit as dr
+
+    def fn():
+        for b in batches:
+            si = scene.ray_intersect(b)
+            dr.eval(si.t, si.p, si.n)
+        dr.sync_thread()
+    return fn
+
+
+def kernels_of(fn):
+    """Run ``fn`` with Dr.Jit's kernel history on: list of the launched kernels."""
+    import drjit as dr
+    dr.kernel_history_clear()
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        fn()
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    return [k for k in dr.kernel_history() if k.get("type") == dr.KernelType.JIT or True]
+
+
+def summarize_kernels(label, hist):
+    import drjit as dr
+    jit = [k for k in hist if k.get("type") == dr.KernelType.JIT]
+    other = [k for k in hist if k.get("type") != dr.KernelType.JIT]
+    compiled = [k for k in jit if not k.get("cache_hit", True)]
+    run_ms = sum(k.get("execution_time", 0.0) for k in jit)
+    print(f"{label}: {len(jit)} JIT kernels ({len(compiled)} compiled, "
+          f"{sum(k.get('codegen_time', 0) + k.get('backend_time', 0) for k in compiled):.0f} ms), "
+          f"{len(other)} other ops, kernel run time {run_ms:.1f} ms")
+    for k in jit:
+        print(f"    size {k.get('size', 0):>9d}  {k.get('execution_time', 0):7.2f} ms  "
+              f"ops {k.get('operation_count', 0):>6d}  {'compiled' if not k.get('cache_hit', True) else ''}")
+    for k in other:
+        print(f"    {str(k.get('type')).split('.')[-1]:>12s} size {k.get('size', 0)}")
+
+
+def bench_balls():
+    import drjit as dr
+    import mitsuba as mi
+    w, h, spp = (80, 60, 16) if QUICK else (160, 120, 64)
+    scene = mi.load_dict(scene_dict(w, h))
+    integs = {"path": mi.load_dict({"type": "path", "max_depth": 17}),
+              "mirror split_depth=0": mi.load_dict({"type": "mirror", "split_depth": 0}),
+              "mirror split_depth=2": mi.load_dict({"type": "mirror"})}
+    fns = [render_fn(scene, i, spp) for i in integs.values()]
+    for f in fns:
+        f()
+    times = dict(zip(integs, best_of_interleaved(fns)))
+    for name, t in times.items():
+        print(f"balls {w}x{h} {spp} spp: {name} {t:.3f} s")
+    report("mirror (default split_depth=2) vs path, same spp, mirror + glass",
+           times["mirror split_depth=2"], times["path"], target="<= 1.5")
+    report("mirror split_depth=0 vs path, same spp", times["mirror split_depth=0"], times["path"],
+           target="info")
+
+    # Rays traced: chain = sum of (bounces + 1); tree = its batches' widths.
+    ray = camera_rays(scene, spp)
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(0, dr.width(ray.o))
+    _, _, b = integs["mirror split_depth=0"].trace(scene, sampler, ray, primal=True)
+    n_chain = int(dr.sum(b + 1).array[0])
+    batches = tree_batches(scene, ray, 2, 16)
+    n_tree = sum(dr.width(x.o) for x in batches)
+    t0, t2 = times["mirror split_depth=0"], times["mirror split_depth=2"]
+    print(f"rays traced: chain {n_chain / 1e6:.2f} M, tree {n_tree / 1e6:.2f} M "
+          f"({n_tree / n_chain:.2f}x); levels: {[dr.width(x.o) for x in batches]}")
+    report("time per traced ray, split_depth=2 vs split_depth=0", t2 / n_tree, t0 / n_chain,
+           unit="s/ray", target="<= 1.4")
+
+    # Tree rays/s vs raw ray_intersect of the same batches.
+    integ = integs["mirror split_depth=2"]
+
+    def ours():
+        s = mi.load_dict({"type": "independent"})
+        s.seed(0, dr.width(ray.o))
+        L, _, bb = integ.trace(scene, s, ray, primal=True)
+        dr.eval(L, bb)
+        dr.sync_thread()
+    raw = raw_cast_fn(scene, batches)
+    ours(), raw()
+    t_ours, t_raw = best_of_interleaved([ours, raw])
+    report("tree rays/s vs raw ray_intersect of the same rays", n_tree / t_ours, n_tree / t_raw,
+           unit="rays/s", target=">= 0.7")
+
+    # Dr.Jit's view: kernels of one warm render, per level.
+    hist = kernels_of(fns[2])
+    summarize_kernels(f"mirror split_depth=2 render, {w}x{h}x{spp}", hist)
+    hist = kernels_of(fns[1])
+    summarize_kernels(f"mirror split_depth=0 render, {w}x{h}x{spp}", hist)
+
+
+SIZES_CHILD = r"""
+import sys, time, json
+sys.path.insert(0, sys.argv[1])
+import mirrorenv
+import drjit as dr, mitsuba as mi
+from bench_tree import scene_dict, render_fn
+w, h, spps, integ = int(sys.argv[2]), int(sys.argv[3]), json.loads(sys.argv[4]), sys.argv[5]
+scene = mi.load_dict(scene_dict(w, h, two_mirrors=True))
+it = mi.load_dict(json.loads(integ))
+out = []
+for spp in spps:
+    f = render_fn(scene, it, spp)
+    t0 = time.perf_counter(); f(); first = time.perf_counter() - t0
+    ts = []
+    for _ in range(int(sys.argv[6])):
+        t0 = time.perf_counter(); f(); ts.append(time.perf_counter() - t0)
+    out.append((spp, first, min(ts)))
+print(json.dumps(out))
+"""
+
+
+def sizes(integ, w, h, spps, repeat):
+    import json
+    r = subprocess.run([sys.executable, "-c", SIZES_CHILD, str(REPO / "bench"), str(w), str(h),
+                        json.dumps(spps), json.dumps(integ), str(repeat)],
+                       cwd=REPO, capture_output=True, text=True)
+    if r.returncode:
+        sys.exit(f"bench_tree: size sweep failed:\n{r.stderr}")
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def bench_sizes(plot_path):
+    w, h = (160, 120) if QUICK else (320, 240)
+    spps = [1, 2, 4, 8] if QUICK else [1, 2, 3, 4, 8, 16, 32, 64]
+    repeat = 2 if QUICK else 3
+    rows = {}
+    for name, integ in (("path", {"type": "path", "max_depth": 17}),
+                        ("mirror", {"type": "mirror"}),
+                        ("mirror split_depth=0", {"type": "mirror", "split_depth": 0})):
+        # Twice: the first run fills the on-disk kernel cache, the second measures
+        # "first call at a new size with the disk cache warm" honestly.
+        sizes(integ, w, h, spps[:2], 1)
+        rows[name] = sizes(integ, w, h, spps, repeat)
+    n = w * h
+    for name, r in rows.items():
+        per = [t / spp for spp, _, t in r]
+        steps = [b / a for a, b in zip(per, per[1:])]
+        print(f"{name}: time per sample (ms) at " +
+              ", ".join(f"{spp} spp ({n * spp / 2**20:.2f} M lanes) {t * 1e3:.1f}" for spp, t in
+                        zip([x[0] for x in r], per)))
+        report(f"{name}: largest step of time per sample between sizes (warm)",
+               max(steps), 1.0, unit="x", target="<= 1.2" if name == "mirror" else "info")
+        first = max(f / t for _, f, t in r[2:])
+        report(f"{name}: first call at a new size (disk cache warm) vs warm, worst size",
+               first, 1.0, unit="x", target="<= 2" if name == "mirror" else "info")
+    for spp in (3, 16):
+        if spp in [x[0] for x in rows["path"]]:
+            t_m = dict((x[0], x[2]) for x in rows["mirror"])[spp]
+            t_p = dict((x[0], x[2]) for x in rows["path"])[spp]
+            report(f"two mirrors {w}x{h} {spp} spp ({n * spp / 1e6:.2f} M lanes): mirror vs path",
+                   t_m, t_p, target="<= 1.5")
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("(matplotlib not installed: no plot)")
+        return
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, r in rows.items():
+        ax.plot([n * x[0] for x in r], [x[2] / x[0] * 1e3 for x in r], "o-", label=name)
+    ax.axvline(2 ** 20, color="grey", ls=":", label="2^20 lanes")
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("lanes per render call (pixels x spp)")
+    ax.set_ylabel("time per sample (ms, warm, best of runs)")
+    ax.set_title(f"two mirror spheres + glass sphere, {w}x{h}, LLVM")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(plot_path, dpi=100)
+    print(f"plot: {plot_path}")
+
+
+def main():
+    import mirrorenv
+    mirrorenv.set_variant("llvm_ad_rgb")
+    plot = os.path.join(tempfile.gettempdir(), "bench_tree_lanes.png")
+    if "--plot" in sys.argv:
+        plot = sys.argv[sys.argv.index("--plot") + 1]
+    only = [a for a in sys.argv[1:] if a in ("balls", "sizes")]
+    if not only or "balls" in only:
+        bench_balls()
+    if not only or "sizes" in only:
+        bench_sizes(plot)
+
+
+if __name__ == "__main__":
+    main()
