@@ -19,7 +19,7 @@ Scenes (lat-long ``envmap`` of a bundled HDRI, box filter, warm kernels unless s
 Also writes a time-per-sample vs lanes plot (2^16 to 2^24, log-log, labelled) to the
 path it prints (``$TMPDIR/bench_tree_lanes.png`` by default, ``--plot PATH``).
 
-    .venv/bin/python bench/bench_tree.py [--quick] [--plot PATH]
+    .venv/bin/python bench/bench_tree.py [--quick] [--cpu] [--plot PATH] [balls] [sizes]
 """
 
 from __future__ import annotations
@@ -38,15 +38,22 @@ MIRROR = {"type": "conductor", "material": "none"}
 GLASS = {"type": "glass", "eta": 1.5}
 
 
+#: ``--cpu``: time = CPU seconds of this process (all its threads), not wall seconds. On
+#: a machine shared with other jobs wall time counts the time the scheduler gives to
+#: others; CPU time counts the work (what the ratios are about). Default: wall time.
+CPU = "--cpu" in sys.argv
+clock = time.process_time if CPU else time.perf_counter
+
+
 def best_of_interleaved(fns, repeat=7):
-    """Smallest wall time of each function, calls interleaved, so that load from other
+    """Smallest time of each function, calls interleaved, so that load from other
     processes on a shared machine hits all alike."""
     times = [[] for _ in fns]
     for _ in range(repeat):
         for t, fn in zip(times, fns):
-            t0 = time.perf_counter()
+            t0 = clock()
             fn()
-            t.append(time.perf_counter() - t0)
+            t.append(clock() - t0)
     return [min(t) for t in times]
 
 
@@ -234,16 +241,25 @@ import mirrorenv
 import drjit as dr, mitsuba as mi
 from bench_tree import scene_dict, render_fn
 w, h, spps, integ = int(sys.argv[2]), int(sys.argv[3]), json.loads(sys.argv[4]), sys.argv[5]
+repeat = int(sys.argv[6])
+clock = time.process_time if sys.argv[7] == "cpu" else time.perf_counter
 scene = mi.load_dict(scene_dict(w, h, two_mirrors=True))
 it = mi.load_dict(json.loads(integ))
-out = []
+out, seen = [], set()
 for spp in spps:
     f = render_fn(scene, it, spp)
-    t0 = time.perf_counter(); f(); first = time.perf_counter() - t0
-    ts = []
-    for _ in range(int(sys.argv[6])):
-        t0 = time.perf_counter(); f(); ts.append(time.perf_counter() - t0)
-    out.append((spp, first, min(ts)))
+    dr.kernel_history_clear()
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    t0 = clock(); f(); first = clock() - t0
+    dr.set_flag(dr.JitFlag.KernelHistory, False)
+    hist = [k for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT]
+    new = [k for k in hist if k["hash"] not in seen]
+    compiled = sum(1 for k in hist if not k["cache_hit"] and not k["cache_disk"])
+    seen |= {k["hash"] for k in hist}
+    ts = [first]
+    for _ in range(repeat if spp * w * h < 2 ** 23 else min(repeat, 2)):
+        t0 = clock(); f(); ts.append(clock() - t0)
+    out.append((spp, first, min(ts[1:]) if len(ts) > 1 else first, len(new), compiled, len(hist)))
 print(json.dumps(out))
 """
 
@@ -251,7 +267,8 @@ print(json.dumps(out))
 def sizes(integ, w, h, spps, repeat):
     import json
     r = subprocess.run([sys.executable, "-c", SIZES_CHILD, str(REPO / "bench"), str(w), str(h),
-                        json.dumps(spps), json.dumps(integ), str(repeat)],
+                        json.dumps(spps), json.dumps(integ), str(repeat),
+                        "cpu" if CPU else "wall"],
                        cwd=REPO, capture_output=True, text=True)
     if r.returncode:
         sys.exit(f"bench_tree: size sweep failed:\n{r.stderr}")
@@ -260,32 +277,36 @@ def sizes(integ, w, h, spps, repeat):
 
 def bench_sizes(plot_path):
     w, h = (160, 120) if QUICK else (320, 240)
-    spps = [1, 2, 4, 8] if QUICK else [1, 2, 3, 4, 8, 16, 32, 64]
+    n = w * h
+    # 320x240 = 2^16.2 lanes per spp: 1 to 218 spp spans 2^16 to 2^24 lanes.
+    spps = [1, 2, 4, 8] if QUICK else [1, 2, 3, 4, 8, 13, 16, 32, 64, 128, 218]
     repeat = 2 if QUICK else 3
     rows = {}
     for name, integ in (("path", {"type": "path", "max_depth": 17}),
                         ("mirror", {"type": "mirror"}),
                         ("mirror split_depth=0", {"type": "mirror", "split_depth": 0})):
-        # Twice: the first run fills the on-disk kernel cache, the second measures
-        # "first call at a new size with the disk cache warm" honestly.
-        sizes(integ, w, h, spps[:2], 1)
+        # A first process fills the on-disk kernel cache at every size, so that the
+        # measured process's first call at a size finds its kernels on disk (the
+        # issue's "kernel cache on disk warm").
+        sizes(integ, w, h, spps, 0)
         rows[name] = sizes(integ, w, h, spps, repeat)
-    n = w * h
     for name, r in rows.items():
-        per = [t / spp for spp, _, t in r]
+        per = [x[2] / x[0] for x in r]
         steps = [b / a for a, b in zip(per, per[1:])]
-        print(f"{name}: time per sample (ms) at " +
-              ", ".join(f"{spp} spp ({n * spp / 2**20:.2f} M lanes) {t * 1e3:.1f}" for spp, t in
-                        zip([x[0] for x in r], per)))
+        print(f"{name}: time per sample (ms), [kernels new to the process / compiled / launched] "
+              f"at the first call of each size:")
+        for (spp, first, t, new, compiled, launched), p in zip(r, per):
+            print(f"    {spp:4d} spp {n * spp / 2**20:6.2f} M lanes  {p * 1e3:8.2f} ms/spp  "
+                  f"first call {first / t:5.2f}x warm  [{new} / {compiled} / {launched}]")
         report(f"{name}: largest step of time per sample between sizes (warm)",
                max(steps), 1.0, unit="x", target="<= 1.2" if name == "mirror" else "info")
-        first = max(f / t for _, f, t in r[2:])
+        first = max(x[1] / x[2] for x in r[1:])
         report(f"{name}: first call at a new size (disk cache warm) vs warm, worst size",
                first, 1.0, unit="x", target="<= 2" if name == "mirror" else "info")
     for spp in (3, 16):
-        if spp in [x[0] for x in rows["path"]]:
-            t_m = dict((x[0], x[2]) for x in rows["mirror"])[spp]
-            t_p = dict((x[0], x[2]) for x in rows["path"])[spp]
+        t_m = dict((x[0], x[2]) for x in rows["mirror"]).get(spp)
+        t_p = dict((x[0], x[2]) for x in rows["path"]).get(spp)
+        if t_m and t_p:
             report(f"two mirrors {w}x{h} {spp} spp ({n * spp / 1e6:.2f} M lanes): mirror vs path",
                    t_m, t_p, target="<= 1.5")
     try:
@@ -295,15 +316,15 @@ def bench_sizes(plot_path):
     except ImportError:
         print("(matplotlib not installed: no plot)")
         return
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
     for name, r in rows.items():
         ax.plot([n * x[0] for x in r], [x[2] / x[0] * 1e3 for x in r], "o-", label=name)
     ax.axvline(2 ** 20, color="grey", ls=":", label="2^20 lanes")
     ax.set_xscale("log", base=2)
     ax.set_yscale("log")
     ax.set_xlabel("lanes per render call (pixels x spp)")
-    ax.set_ylabel("time per sample (ms, warm, best of runs)")
-    ax.set_title(f"two mirror spheres + glass sphere, {w}x{h}, LLVM")
+    ax.set_ylabel("time per sample (ms; warm, best of runs)")
+    ax.set_title(f"two mirror spheres + glass sphere, {w}x{h}, {os.cpu_count()}-core LLVM")
     ax.legend()
     fig.tight_layout()
     fig.savefig(plot_path, dpi=100)

@@ -89,9 +89,10 @@ def put_ordered(block, film, pos, values, active=True) -> bool:
     channels = block.channel_count()
 
     # Sampling pixel of each sample (pixel-major: i // spp) in film coordinates.
-    idx = dr.arange(mi.UInt32, n_samples) // spp
-    px = mi.Int32(idx % gw) + origin[0]
-    py = mi.Int32(idx // gw) + origin[1]
+    # (Opaque: a new spp or image width compiles no new kernel.)
+    idx = dr.arange(mi.UInt32, n_samples) // dr.opaque(mi.UInt32, spp)
+    px = mi.Int32(idx % dr.opaque(mi.UInt32, gw)) + origin[0]
+    py = mi.Int32(idx // dr.opaque(mi.UInt32, gw)) + origin[1]
     active = mi.Bool(active) & dr.full(mi.Bool, True, n_samples)
     vals = [dr.select(active, mi.Float(v), 0.0) if not isinstance(v, (int, float))
             else dr.select(active, dr.full(mi.Float, float(v), n_samples), 0.0)
@@ -99,16 +100,91 @@ def put_ordered(block, film, pos, values, active=True) -> bool:
     dr.eval(pos, vals)
 
     n = int(math.ceil(rfilter.radius() - 0.5))
-    def wx_of(dx):
-        return rfilter.eval(mi.Float(px + dx) + 0.5 - pos.x)
-    def wy_of(dy):
-        return rfilter.eval(mi.Float(py + dy) + 0.5 - pos.y)
-
     # Target texels of the block buffer, in film coordinates.
     t = dr.arange(mi.UInt32, bw * bh)
     tx = mi.Int32(t % bw) + b_origin[0]
     ty = mi.Int32(t // bw) + b_origin[1]
-    out = [dr.zeros(mi.Float, bw * bh) for _ in range(channels)]
+    if any(dr.grad_enabled(v) for v in vals):
+        out = _ordered_offsets(rfilter, vals, pos, px, py, spp, n, tx, ty, origin, gw, gh)
+    else:
+        out = _ordered_loop(rfilter, vals, pos, spp, n, tx, ty, origin, gw, gh)
+    flat = dr.zeros(mi.Float, bw * bh * channels)
+    for k in range(channels):
+        dr.scatter(flat, out[k], t * channels + k)
+    tensor = mi.TensorXf(flat, shape=(bh, bw, channels))
+    block.put_block(mi.ImageBlock(tensor, offset=block.offset(), rfilter=block.rfilter(),
+                                  border=border > 0))
+    return True
+
+
+def _ordered_loop(rfilter, vals, pos, spp, n, tx, ty, origin, gw, gh):
+    """Primal renders: the footprint's ``(2n + 1)^2`` per-pixel sums of every channel in
+    one kernel over the sampling pixels, each lane adding its ``spp`` samples in
+    sample order (a symbolic loop; the sums are loop state), then one kernel over the
+    target texels adding their ``(2n + 1)^2`` neighbours' sums in a fixed order. Two
+    kernels whatever the footprint (the offset-by-offset reductions of
+    :func:`_ordered_offsets` launch ``(2n + 1)^2`` kernels and as many reductions per
+    channel and read every sample that many times: up to 2.5x ``mi.render`` on small
+    images). ``spp`` and the grid width enter the kernels as opaque values, so a new
+    spp compiles nothing."""
+    import drjit as dr
+    import mitsuba as mi
+    m = 2 * n + 1
+    channels = len(vals)
+    n_pix = gw * gh
+    spp_o, gw_o = dr.opaque(mi.UInt32, spp), dr.opaque(mi.UInt32, gw)
+    pix = dr.arange(mi.UInt32, n_pix)
+    px = mi.Float(mi.Int32(pix % gw_o) + origin[0])
+    py = mi.Float(mi.Int32(pix // gw_o) + origin[1])
+    acc0 = tuple(mi.Float(0.0) for _ in range(m * m * channels))
+
+    def cond(i, acc):
+        return i < spp_o
+
+    def body(i, acc):
+        j = pix * spp_o + i
+        p = dr.gather(mi.Point2f, pos, j)
+        v = [dr.gather(mi.Float, c, j) for c in vals]
+        wx = [rfilter.eval(px + (dx - n) + 0.5 - p.x) for dx in range(m)]
+        wy = [rfilter.eval(py + (dy - n) + 0.5 - p.y) for dy in range(m)]
+        acc = list(acc)
+        for dy in range(m):
+            for dx in range(m):
+                w = wx[dx] * wy[dy]
+                for k in range(channels):
+                    o = (dy * m + dx) * channels + k
+                    acc[o] = dr.fma(v[k], w, acc[o])
+        return i + 1, tuple(acc)
+
+    _, parts = dr.while_loop((mi.UInt32(0), acc0), cond, body, labels=("i", "acc"),
+                             label="ordered_splat")
+    dr.eval(parts)
+    out = [mi.Float(0.0) for _ in range(channels)]
+    for dy in range(-n, n + 1):
+        for dx in range(-n, n + 1):
+            # Texel t receives pixel p = t - d's part.
+            sx, sy = tx - dx - origin[0], ty - dy - origin[1]
+            ok = (sx >= 0) & (sx < gw) & (sy >= 0) & (sy < gh)
+            src = mi.UInt32(dr.select(ok, sy * gw + sx, 0))
+            o = ((dy + n) * m + dx + n) * channels
+            for k in range(channels):
+                out[k] = out[k] + dr.gather(mi.Float, parts[o + k], src, ok)
+    dr.eval(out)
+    return out
+
+
+def _ordered_offsets(rfilter, vals, pos, px, py, spp, n, tx, ty, origin, gw, gh):
+    """Differentiable renders: for each offset of the footprint in a fixed order, the
+    per-pixel sums of the weighted samples by ``dr.block_sum`` (evaluated: a fixed
+    reduction order), shift-added into the texels by gathers (adjoints: gathers and
+    scatters with unique indices)."""
+    import drjit as dr
+    import mitsuba as mi
+    def wx_of(dx):
+        return rfilter.eval(mi.Float(px + dx) + 0.5 - pos.x)
+    def wy_of(dy):
+        return rfilter.eval(mi.Float(py + dy) + 0.5 - pos.y)
+    out = [dr.zeros(mi.Float, dr.width(tx)) for _ in vals]
     for dy in range(-n, n + 1):
         wy = wy_of(dy)
         for dx in range(-n, n + 1):
@@ -120,16 +196,10 @@ def put_ordered(block, film, pos, values, active=True) -> bool:
             sx, sy = tx - dx - origin[0], ty - dy - origin[1]
             ok = (sx >= 0) & (sx < gw) & (sy >= 0) & (sy < gh)
             src = mi.UInt32(dr.select(ok, sy * gw + sx, 0))
-            for k in range(channels):
+            for k in range(len(vals)):
                 out[k] = out[k] + dr.gather(mi.Float, part[k], src, ok)
             dr.eval(out)
-    flat = dr.zeros(mi.Float, bw * bh * channels)
-    for k in range(channels):
-        dr.scatter(flat, out[k], t * channels + k)
-    tensor = mi.TensorXf(flat, shape=(bh, bw, channels))
-    block.put_block(mi.ImageBlock(tensor, offset=block.offset(), rfilter=block.rfilter(),
-                                  border=border > 0))
-    return True
+    return out
 
 
 def _splat_to_block_ordered(block, film, pos, value, weight, alpha, aovs, wavelengths):

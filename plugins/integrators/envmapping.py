@@ -55,12 +55,15 @@ Performance: the kernel is specialized on the scene at trace time (masked-off co
 still costs its arithmetic): direct lighting only if some BSDF has a smooth lobe, the
 transmitted lookup only if some BSDF transmits, area emitters only if present; the
 background and the reflected direction share one environment lookup (a lane needs one
-of them). The environment lookups dominate: on two analytic spheres (a mirror and a
-glass ball, ``bench/bench_envmapping.py``) bare ray casting is so cheap that a single
-bilinear lookup per ray already costs 2-3x the casting (stock ``envmap`` as well as
-mirrorenv's emitters, whose texel store reads one 2 x 2 block of 4-float texels per
-lookup), and the shader, with its two lookups and two BSDF samples per glass lane,
-3.4-5.5x (measured on a shared 2-core machine, figures vary with its load).
+of them). In primal renders a lane's second lookup (the transmitted ray) is the second
+iteration of a loop (:func:`_lookups`): Dr.Jit's LLVM backend runs masked-off code at
+full cost but leaves a loop as soon as no lane of a SIMD packet continues, so packets
+of background or mirror samples skip it (measured: the masked second lookup cost as
+much as the first). The environment lookups dominate: on two analytic spheres (a mirror
+and a glass ball, ``bench/bench_envmapping.py --cpu``, 256x256 x 16 spp, CPU time on a
+shared 2-core machine) one bilinear lookup per ray costs 1.4-1.5x the bare casting
+(stock ``envmap`` and mirrorenv's emitters alike); the shader, with its two BSDF
+samples and up to two lookups, 2.0-2.3x (was 2.0-3.2x with both lookups masked).
 
 .. tabs::
 
@@ -136,6 +139,33 @@ def _delta_environment(env, bsdf, si, sample1, active, scene_flags=None):
     return L
 
 
+def _lookups(env, lookups, wavelengths, loop=False):
+    """``sum over lookups of weight * E(d)`` (``mi.Spectrum``) for ``lookups`` a list of
+    ``(weight, d_world, ok)``. With ``loop`` and two lookups, a lane's lookups are the
+    iterations of a symbolic loop (as many as it needs: its ``ok`` count): Dr.Jit's
+    LLVM backend runs masked-off code at full cost, but leaves a loop as soon as no
+    lane of a packet continues, so packets without a second lookup (the background,
+    the mirror) skip its arithmetic. Measured on two spheres (256x256 x 16 spp): the
+    masked second lookup cost as much as the first."""
+    if not loop or len(lookups) != 2:
+        L = mi.Spectrum(0.0)
+        for weight, d, ok in lookups:
+            L += dr.select(ok, weight * _env_radiance(env, d, wavelengths, ok), 0.0)
+        return L
+    (w_0, d_0, ok_0), (w_1, d_1, ok_1) = lookups
+    count = mi.UInt32(ok_0) + mi.UInt32(ok_1)
+
+    def body(i, L):
+        first = (i == 0) & ok_0           # the first lookup a lane does: entry 0 if ok
+        d = dr.select(first, d_0, d_1)
+        L += dr.select(first, w_0, w_1) * _env_radiance(env, d, wavelengths, True)
+        return i + 1, L
+
+    _, L = dr.while_loop((mi.UInt32(0), mi.Spectrum(0.0)), lambda i, L: i < count, body,
+                         labels=("i", "L"), label="envmapping_lookups", max_iterations=2)
+    return L
+
+
 def _barycentrics(p, v0, v1, v2):
     """Barycentric coordinates ``(b0, b1, b2)`` of ``p`` in triangle ``v0 v1 v2``
     (``mi.Float`` each); a degenerate (zero-area) triangle gets ``(1/3, 1/3, 1/3)``."""
@@ -177,15 +207,18 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
                 f"hide_emitters={self.hide_emitters}]")
 
     def sample(self, mode, scene, sampler, ray, δL=None, state_in=None, active=True, **kwargs):
-        L, valid, _ = self.trace(scene, sampler, ray, active)
+        L, valid, _ = self.trace(scene, sampler, ray, active, primal=mode == dr.ADMode.Primal)
         return L, valid, [], None
 
-    def trace(self, scene, sampler, ray, active=True, **kwargs):
+    def trace(self, scene, sampler, ray, active=True, primal=False, **kwargs):
         """Radiance along a batch of rays ``ray`` (``mi.Ray3f``), the ray-batch entry
         point every mirrorenv integrator shares: ``(L, valid, bounces)``,
         ``mi.Spectrum`` radiance, ``mi.Bool`` (the ray hit something) and ``mi.UInt32``
         delta bounces (1 where the hit's delta lobes read the environment, else 0).
-        Extra keyword arguments (``mirror``'s ``primal=``) are accepted and ignored."""
+        ``primal=True`` (no derivatives wanted) makes a lane's second environment
+        lookup (the transmitted ray of a dielectric) a second iteration of a loop, so
+        that SIMD packets without such a lane skip it (see the module docstring).
+        Extra keyword arguments (``mirror``'s ``loop_mode=``) are accepted and ignored."""
         env = scene.environment()
         if env is None:
             raise MirrorenvError("scene: envmapping needs an environment emitter "
@@ -234,9 +267,7 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
                 w_r, d_r, ok_r = lobes.pop(0)
                 w_1, d_1, ok_1 = (dr.select(ok_r, w_r, w_1), dr.select(ok_r, d_r, d_1),
                                   ok_1 | ok_r)
-            L += dr.select(ok_1, w_1 * _env_radiance(env, d_1, ray.wavelengths, ok_1), 0.0)
-            for weight, d, ok in lobes:
-                L += dr.select(ok, weight * _env_radiance(env, d, ray.wavelengths, ok), 0.0)
+            L += _lookups(env, [(w_1, d_1, ok_1)] + lobes, ray.wavelengths, loop=primal)
         return L, valid, dr.select(delta, mi.UInt32(1), mi.UInt32(0))
 
     def _vertex_lookup(self, env, bsdf, si, ray, sample1, active, scene_flags, scene_meshes):

@@ -21,8 +21,8 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
      under total internal reflection); deeper vertices choose one lobe at random as
      with 0. 0 is a single chain per camera ray with the Fresnel coin, as stock
      ``path``. At most ``2^split_depth`` chains per camera ray. An integer in [0, 12].
-     (Default: 2, measured ~1.7-1.8x the time per sample of 0 on
-     ``scenes/refraction.xml``; 3 was 2.7x)
+     (Default: 2; ``bench/bench_tree.py``: ~1.2x stock ``path``'s time at equal spp on
+     a mirror and a glass ball, ~1.45x ``split_depth=0``'s time per traced ray)
  * - hide_emitters
    - |bool|
    - Hide directly visible emitters (area lights and the environment seen by camera
@@ -50,10 +50,13 @@ Whitted's ray tree (``split_depth``). Between the two delta lobes of a smooth
 dielectric (reflection and refraction), Whitted (1980) follows both and adds them with
 the Fresnel weights: ``L = F L(r) + (1 - F) L(t)``, no noise. ``split_depth = s``
 does so at the first ``s`` delta vertices of every path (tree levels ``0 .. s-1``);
-from depth ``s`` on, each of the tree's chains continues alone, choosing reflection
-with probability ``F`` (weight ``F / F``), as with ``split_depth = 0`` (exactly
-today's single chain, which also serves scenes without a two-lobe BSDF: a mirrors-only
-scene traces no tree). Both estimate the same expectation (unbiased), and the loop is
+from depth ``s`` on, each of the tree's chains continues alone, choosing one child at
+random from the same two one-lobe samples: the reflected one with probability
+``p = |w_r| / (|w_r| + |w_t|)`` (channel sums of the two weights; weight ``w / p``),
+so a glass vertex costs two BSDF calls whether it splits or not. ``split_depth = 0``
+is today's single chain with the BSDF's own Fresnel coin (probability ``F``, weight
+``F / F``), which also serves scenes without a two-lobe BSDF: a mirrors-only scene
+traces no tree. Both estimate the same expectation (unbiased), and the loop is
 bounded by ``max_depth``. With ``split_depth >= max_depth`` a scene of mirrors and
 glass in an environment is deterministic apart from the pixel jitter.
 
@@ -116,7 +119,13 @@ Performance (the kernel is specialized on the scene at trace time, because maske
 code in a Dr.Jit kernel still costs its arithmetic): direct lighting is left out when no
 BSDF of the scene has a smooth lobe, the loop is one iteration when none has a delta
 lobe, area emitters are evaluated only if the scene has some, and in primal renders the
-environment is read once after the loop for the rays that escaped. The chain's loop
+environment is read once after the loop for the rays that escaped (the chain) or in a
+symbolic ``dr.if_stmt`` (the tree, whose branches escape one after another): the LLVM
+backend skips a symbolic branch for a SIMD packet with no active lane, where masked
+code costs its full arithmetic (measured: the tree's in-loop lookup as a branch took
+its time from 1.2x to 1.1x stock ``path``'s). A value whose expression involves the
+lane count (``dr.mean`` over channels computed ``x * N / (3 N)``) becomes a literal in
+the kernel and a new kernel at every render size: channel sums instead. The chain's loop
 state is the sampler, the ray, the throughput, the radiance, the depth and one
 ``UInt32`` state (1 tracing, 0 done, 2 escaped). :func:`mirrorenv.rendering.tracing.trace` traces
 arbitrary ray batches with it; :meth:`MirrorIntegrator.escape_chains` lists the
@@ -200,6 +209,15 @@ class TreeRay:
     ray: mi.Ray3f
     beta: mi.Spectrum
     depth: mi.UInt32
+
+
+def _env_radiance(env, d_world, wavelengths):
+    """``env.eval`` for a ray leaving the scene along ``d_world`` (world frame)."""
+    si = dr.zeros(mi.SurfaceInteraction3f)
+    si.wi = -d_world
+    si.t = dr.inf
+    si.wavelengths = wavelengths
+    return env.eval(si)
 
 
 def _branch(parent, si, ray, weight):
@@ -372,7 +390,6 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         count). Masks in the loop state are ``UInt32`` (reverse mode)."""
         env, area_emitters, any_smooth = cfg["env"], cfg["area_emitters"], cfg["any_smooth"]
         max_depth, hide = cfg["max_depth"], self.hide_emitters
-        coin_ctx = delta_context()
         one, zero = mi.UInt32(1), mi.UInt32(0)
 
         # ------------------------------ Loop state ------------------------------
@@ -403,7 +420,14 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             # The previous vertex (if any) was a Dirac lobe: no MIS, weight 1.
             if env is not None:
                 show = escaped & (depth > 0) if hide else escaped
-                L = L + beta * env.eval(si, show)
+                if primal:
+                    # A symbolic branch: the LLVM backend skips it for a SIMD packet
+                    # without an escaped lane (masked code would run at full cost).
+                    L = dr.if_stmt((L, beta, si.wi, si.wavelengths), show,
+                                   lambda L, b, wi, wav: (L + b * _env_radiance(env, -wi, wav),),
+                                   lambda L, b, wi, wav: (L,), mode="symbolic")[0]
+                else:
+                    L = L + beta * env.eval(si, show)
             if area_emitters:
                 show = hit & (depth > 0) if hide else hit
                 L = L + beta * si.emitter(scene, show).eval(si, show)
@@ -414,21 +438,30 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                 smooth = hit & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
                 L = L + beta * direct_lighting(scene, sampler, si, bsdf, smooth)
 
-            # -------- Delta lobes: both children (tree) or one (Fresnel coin) ------
+            # -------- Delta lobes: both children (tree) or one (a coin) ------------
+            # The same two one-lobe samples serve both: at a split the lane follows the
+            # reflected child (else the transmitted one); below the splits it picks the
+            # reflected one with probability p_r = |w_r| / (|w_r| + |w_t|) (channel sums)
+            # (weight w / p, unbiased for any p; p detached: a sampling decision). Two
+            # BSDF calls per iteration instead of three.
             cont = hit & (depth < max_depth)
-            split_here = cont & (depth < split)
-            coin = cont & (depth >= split)
-            (ray_r, w_r, ok_r), (ray_t, w_t, ok_t) = _delta_children(si, bsdf, sampler, split_here)
-            bs, w_c = bsdf.sample(coin_ctx, si, sampler.next_1d(coin), sampler.next_2d(coin), coin)
-            ok_c = coin & (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
-            ray_c = si.spawn_ray(si.to_world(bs.wo))
-            # Followed now: the coin's child, else the reflected, else the transmitted.
-            nxt = _branch(cur, si, ray_c, w_c)
-            nxt = dr.select(ok_r, _branch(cur, si, ray_r, w_r), nxt)
-            nxt = dr.select(ok_t & ~ok_r, _branch(cur, si, ray_t, w_t), nxt)
-            go = (ok_c | ok_r | ok_t) & dr.any(nxt.beta != 0.0)
+            (ray_r, w_r, ok_r), (ray_t, w_t, ok_t) = _delta_children(si, bsdf, sampler, cont)
+            splits = depth < split
+            # (Channel sums: dr.mean would bake the lane count into the kernel as a
+            # literal, i.e. compile a new kernel at every render size.)
+            m_r = dr.select(ok_r, dr.sum(w_r, axis=0), 0.0)
+            m_t = dr.select(ok_t, dr.sum(w_t, axis=0), 0.0)
+            p_r = dr.detach(dr.select(ok_r & ok_t, m_r / (m_r + m_t), dr.select(ok_r, 1.0, 0.0)))
+            u = sampler.next_1d(cont & ~splits)
+            take_r = ok_r & (splits | (u < p_r))
+            take_t = ok_t & ~take_r
+            p = dr.select(take_r, p_r, 1.0 - p_r)
+            scale = dr.select(splits | (p <= 0.0), 1.0, dr.rcp(p))    # (finite: AD)
+            nxt = _branch(cur, si, dr.select(take_r, ray_r, ray_t),
+                          dr.select(take_r, w_r, w_t) * scale)
+            go = (take_r | take_t) & dr.any(nxt.beta != 0.0)
             # Pushed: the transmitted child when the reflected one is followed.
-            push = ok_r & ok_t
+            push = splits & ok_r & ok_t
             waiting = _branch(cur, si, ray_t, w_t)
             stack = list(stack)
             for j in range(split):
