@@ -25,6 +25,16 @@ images are shift-added into the block in a fixed order by gathers. No atomics ar
 involved, so the result does not depend on scheduling. The film's own ``put_block`` and
 ``develop`` then run unchanged (weight division, pixel formats, AOVs, alpha).
 
+Cost (``bench/bench_determinism.py --cpu``, CPU time, 16 spp, 32x24 to 400x300). The
+offset-by-offset reductions above launch ``(2n + 1)^2`` kernels and as many block
+reductions per channel, each reading every sample again: 1.15-1.5x ``mi.render``.
+Primal renders now use two kernels whatever the footprint (:func:`_ordered_loop`): one
+over the sampling pixels, each lane adding its ``spp`` samples, in sample order, into
+its ``(2n + 1)^2`` x channels sums (a symbolic loop; ``spp`` and the grid width are
+opaque, so a new spp compiles nothing), and one over the texels adding their
+neighbours' sums in a fixed order; differentiable renders keep the reductions (their
+adjoints are plain gathers and scatters with unique indices).
+
 :func:`render` is the reusable entry point (the same arguments as ``mi.render``). For
 Mitsuba's Python integrators (``mi.ad.common.ADIntegrator``: ``mirror``,
 ``envmapping``, ``prb``, ...) it swaps the ordered splat in for
