@@ -279,16 +279,18 @@ def bench_sizes(plot_path):
     w, h = (160, 120) if QUICK else (320, 240)
     n = w * h
     # 320x240 = 2^16.2 lanes per spp: 1 to 218 spp spans 2^16 to 2^24 lanes.
-    spps = [1, 2, 4, 8] if QUICK else [1, 2, 3, 4, 8, 13, 16, 32, 64, 128, 218]
-    repeat = 2 if QUICK else 3
+    spps = [1, 2, 4] if QUICK else [1, 2, 3, 4, 8, 13, 16, 32, 64, 128, 218]
+    repeat = 1 if QUICK else 3
     rows = {}
-    for name, integ in (("path", {"type": "path", "max_depth": 17}),
-                        ("mirror", {"type": "mirror"}),
-                        ("mirror split_depth=0", {"type": "mirror", "split_depth": 0})):
+    integrators = [("path", {"type": "path", "max_depth": 17}), ("mirror", {"type": "mirror"})]
+    if not QUICK:
+        integrators.append(("mirror split_depth=0", {"type": "mirror", "split_depth": 0}))
+    for name, integ in integrators:
         # A first process fills the on-disk kernel cache at every size, so that the
         # measured process's first call at a size finds its kernels on disk (the
         # issue's "kernel cache on disk warm").
-        sizes(integ, w, h, spps, 0)
+        if not QUICK:
+            sizes(integ, w, h, spps, 0)
         rows[name] = sizes(integ, w, h, spps, repeat)
     for name, r in rows.items():
         per = [x[2] / x[0] for x in r]

@@ -73,16 +73,18 @@ glass in an environment is deterministic apart from the pixel jitter.
   result depends on its own camera sample only, so a seed gives the same bits on
   every thread count and backend order. The same code runs on ``llvm_ad_*`` and
   ``cuda_ad_*``, at every lane count (one kernel, the same one at every size).
-* Why (``bench/bench_tree.py``, Dr.Jit's kernel history, 2-core LLVM, mirror + glass
-  ball, 160x120 x 64 spp = 1.2M lanes): the earlier wavefront (a batch per level,
-  compacted by prefix sums, children gathered back) launched 11 kernels and 50 other
-  operations per render; past 2^20 lanes it recomputed the camera rays' hits three
-  times (masks, children, film) to save memory, and its wide-level kernels were
-  different ones (compiled at the first wide call). Storing both children of every
-  lane (~100 B) cost as much as the lane's intersection and BSDF samples together.
-  With the stack the render is one kernel of ~1400 operations; the tree's rays cost
-  ~1.3x a chain's each (two BSDF samples at a split, the stack's selects), where the
-  wavefront's cost 3.7x.
+* Why (``bench/bench_tree.py --cpu``: Dr.Jit's kernel history, CPU time, 2-core LLVM,
+  a mirror and a glass ball, 160x120 x 64 spp = 1.2M lanes): the earlier wavefront (a
+  batch per level, compacted by prefix sums, children gathered back) launched 11
+  kernels and 54 other operations per render; past 2^20 lanes it recomputed the camera
+  rays' hits three times (masks, children, film) to save memory, and its wide-level
+  kernels were different ones (compiled at the first wide call). Storing both children
+  of every lane (~100 B) cost as much as the lane's intersection and BSDF samples
+  together. It took 2.7x stock ``path``'s time, 3.3x ``split_depth=0``'s per traced
+  ray, 0.19x raw ``ray_intersect``'s rays/s. The stack's loop is one kernel (~1400
+  operations): 1.1x ``path``, 1.3x the chain's time per ray, 0.4x raw rays/s (the
+  chain itself reaches 0.55x: two BSDF calls, the environment lookup and the
+  throughput bookkeeping per ray), and no new kernel at any lane count.
 * Memory: the loop state only (the stack: ``split_depth`` x ~12 floats per lane), no
   level is stored.
 
