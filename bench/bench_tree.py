@@ -325,7 +325,7 @@ def bench_sizes(plot_path):
     ax.set_xscale("log", base=2)
     ax.set_yscale("log")
     ax.set_xlabel("lanes per render call (pixels x spp)")
-    ax.set_ylabel("time per sample (ms; warm, best of runs)")
+    ax.set_ylabel(f"{'CPU' if CPU else 'wall'} time per sample (ms; warm, best of runs)")
     ax.set_title(f"two mirror spheres + glass sphere, {w}x{h}, {os.cpu_count()}-core LLVM")
     ax.legend()
     fig.tight_layout()
