@@ -21,8 +21,8 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
      under total internal reflection); deeper vertices choose one lobe at random as
      with 0. 0 is a single chain per camera ray with the Fresnel coin, as stock
      ``path``. At most ``2^split_depth`` chains per camera ray. An integer in [0, 12].
-     (Default: 2; ``bench/bench_tree.py``: ~1.2x stock ``path``'s time at equal spp on
-     a mirror and a glass ball, ~1.45x ``split_depth=0``'s time per traced ray)
+     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.1x stock ``path``'s time at equal
+     spp on a mirror and a glass ball, ~1.3x ``split_depth=0``'s time per traced ray)
  * - hide_emitters
    - |bool|
    - Hide directly visible emitters (area lights and the environment seen by camera
@@ -84,7 +84,11 @@ glass in an environment is deterministic apart from the pixel jitter.
   ray, 0.19x raw ``ray_intersect``'s rays/s. The stack's loop is one kernel (~1400
   operations): 1.1x ``path``, 1.3x the chain's time per ray, 0.4x raw rays/s (the
   chain itself reaches 0.55x: two BSDF calls, the environment lookup and the
-  throughput bookkeeping per ray), and no new kernel at any lane count.
+  throughput bookkeeping per ray), and no new kernel at any lane count. Across 2^16 to
+  2^24 lanes (two mirror balls and a glass ball, 320x240 x 1-218 spp) the time per
+  sample falls steadily (largest step 1.08x, was 1.22x at 2^20, where 5 new kernels
+  appeared), and a first call at a new size costs 1.2x a warm one (was 1.8x with the
+  kernel cache on disk warm, 10-13x without).
 * Memory: the loop state only (the stack: ``split_depth`` x ~12 floats per lane), no
   level is stored.
 
