@@ -21,8 +21,8 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
      under total internal reflection); deeper vertices choose one lobe at random as
      with 0. 0 is a single chain per camera ray with the Fresnel coin, as stock
      ``path``. At most ``2^split_depth`` chains per camera ray. An integer in [0, 12].
-     (Default: 2, measured ~1.7-1.8x the time per sample of 0 on
-     ``scenes/refraction.xml``; 3 was 2.7x)
+     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.1x stock ``path``'s time at equal
+     spp on a mirror and a glass ball, ~1.3x ``split_depth=0``'s time per traced ray)
  * - hide_emitters
    - |bool|
    - Hide directly visible emitters (area lights and the environment seen by camera
@@ -50,37 +50,47 @@ Whitted's ray tree (``split_depth``). Between the two delta lobes of a smooth
 dielectric (reflection and refraction), Whitted (1980) follows both and adds them with
 the Fresnel weights: ``L = F L(r) + (1 - F) L(t)``, no noise. ``split_depth = s``
 does so at the first ``s`` delta vertices of every path (tree levels ``0 .. s-1``);
-from depth ``s`` on, each of the tree's chains continues alone, choosing reflection
-with probability ``F`` (weight ``F / F``), as with ``split_depth = 0`` (exactly
-today's single chain, which also serves scenes without a two-lobe BSDF: a mirrors-only
-scene traces no tree). Both estimate the same expectation (unbiased), and the loop is
+from depth ``s`` on, each of the tree's chains continues alone, choosing one child at
+random from the same two one-lobe samples: the reflected one with probability
+``p = |w_r| / (|w_r| + |w_t|)`` (channel sums of the two weights; weight ``w / p``),
+so a glass vertex costs two BSDF calls whether it splits or not. ``split_depth = 0``
+is today's single chain with the BSDF's own Fresnel coin (probability ``F``, weight
+``F / F``), which also serves scenes without a two-lobe BSDF: a mirrors-only scene
+traces no tree. Both estimate the same expectation (unbiased), and the loop is
 bounded by ``max_depth``. With ``split_depth >= max_depth`` a scene of mirrors and
 glass in an environment is deterministic apart from the pixel jitter.
 
 * Ray budget per camera ray: at most ``2^s`` chains; at most ``2^s - 1`` rays in the
   tree's levels ``0 .. s-1`` (level ``j`` has at most ``2^j``) and
   ``2^s (max_depth - s + 1)`` in the chains.
-* Wavefront (Dr.Jit): one batch of rays per level. The children of a level are
-  compacted (their slots are the exclusive prefix sum of the per-parent child
-  counts, written with ``dr.scatter`` at unique indices, so dead lanes cost nothing
-  below and the layout does not depend on threads); each child carries its weight
-  relative to its parent and the seed of its own random stream. Radiance goes back up
-  level by level: a parent *gathers* its children's weighted radiance from their
-  slots. No float is ever scatter-added into a shared lane, so a seed gives the same
-  bits on every thread count and backend order (the adjoint of each gather is a
-  scatter-add with unique indices). The same code runs on ``llvm_ad_*`` and
-  ``cuda_ad_*``.
-* Memory: a level of up to 2^20 lanes is one kernel that stores its children per
-  parent lane, then compacts them (``dr.compress``). A wider level stores only its
-  child masks and its compacted children: the hit is recomputed by the kernel that
-  writes the children (at prefix-sum slots), and level 0's shading is fused into the
-  film's kernel (camera rays are never stored), at the cost of one or two extra
-  intersections per lane. Measured peak Dr.Jit memory
-  (``bench/bench_integrators.py``, mirror + glass balls over a diffuse floor,
-  512x512 x 16 spp, reverse mode to the environment texels): 136 MiB with
-  ``split_depth = 0``, 368 MiB with the default 2 (2.7x); primal 96 and 340 MiB. The
-  tree's share grows with the lanes of one render call (632 MiB at 512x512 x 32 spp);
-  :func:`mirrorenv.render` renders in passes of ~1M samples.
+* One kernel (Dr.Jit): each camera ray's tree is traced depth first in one symbolic
+  loop (:meth:`MirrorIntegrator._tree`). At a split the lane follows the reflected
+  child and pushes the transmitted one (a :class:`TreeRay`: ray, throughput, depth)
+  onto a stack of ``split_depth`` slots in its loop state; a branch that ends pops
+  the deepest waiting child. Each branch adds ``beta L`` (``beta`` the product of its
+  delta weights), one ray per iteration, so a lane's work is exactly its tree's rays.
+  Nothing is stored per level and no float is ever added across lanes: a lane's
+  result depends on its own camera sample only, so a seed gives the same bits on
+  every thread count and backend order. The same code runs on ``llvm_ad_*`` and
+  ``cuda_ad_*``, at every lane count (one kernel, the same one at every size).
+* Why (``bench/bench_tree.py --cpu``: Dr.Jit's kernel history, CPU time, 2-core LLVM,
+  a mirror and a glass ball, 160x120 x 64 spp = 1.2M lanes): the earlier wavefront (a
+  batch per level, compacted by prefix sums, children gathered back) launched 11
+  kernels and 54 other operations per render; past 2^20 lanes it recomputed the camera
+  rays' hits three times (masks, children, film) to save memory, and its wide-level
+  kernels were different ones (compiled at the first wide call). Storing both children
+  of every lane (~100 B) cost as much as the lane's intersection and BSDF samples
+  together. It took 2.7x stock ``path``'s time, 3.3x ``split_depth=0``'s per traced
+  ray, 0.19x raw ``ray_intersect``'s rays/s. The stack's loop is one kernel (~1400
+  operations): 1.1x ``path``, 1.3x the chain's time per ray, 0.4x raw rays/s (the
+  chain itself reaches 0.55x: two BSDF calls, the environment lookup and the
+  throughput bookkeeping per ray), and no new kernel at any lane count. Across 2^16 to
+  2^24 lanes (two mirror balls and a glass ball, 320x240 x 1-218 spp) the time per
+  sample falls steadily (largest step 1.08x, was 1.22x at 2^20, where 5 new kernels
+  appeared), and a first call at a new size costs 1.2x a warm one (was 1.8x with the
+  kernel cache on disk warm, 10-13x without).
+* Memory: the loop state only (the stack: ``split_depth`` x ~12 floats per lane), no
+  level is stored.
 
 Measured benefit (``bench/bench_integrators.py``, 2-core LLVM): on fixed rays through
 a glass ball the tree (``split_depth = max_depth``) reaches 1% error 20-50x sooner
@@ -115,7 +125,13 @@ Performance (the kernel is specialized on the scene at trace time, because maske
 code in a Dr.Jit kernel still costs its arithmetic): direct lighting is left out when no
 BSDF of the scene has a smooth lobe, the loop is one iteration when none has a delta
 lobe, area emitters are evaluated only if the scene has some, and in primal renders the
-environment is read once after the loop for the rays that escaped. The chain's loop
+environment is read once after the loop for the rays that escaped (the chain) or in a
+symbolic ``dr.if_stmt`` (the tree, whose branches escape one after another): the LLVM
+backend skips a symbolic branch for a SIMD packet with no active lane, where masked
+code costs its full arithmetic (measured: the tree's in-loop lookup as a branch took
+its time from 1.2x to 1.1x stock ``path``'s). A value whose expression involves the
+lane count (``dr.mean`` over channels computed ``x * N / (3 N)``) becomes a literal in
+the kernel and a new kernel at every render size: channel sums instead. The chain's loop
 state is the sampler, the ray, the throughput, the radiance, the depth and one
 ``UInt32`` state (1 tracing, 0 done, 2 escaped). :func:`mirrorenv.rendering.tracing.trace` traces
 arbitrary ray batches with it; :meth:`MirrorIntegrator.escape_chains` lists the
@@ -141,12 +157,13 @@ camera ray's wavelengths, so the same code serves ``*_rgb``, ``*_mono`` and
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import drjit as dr
 import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.runtime.errors import MirrorenvError
-from mirrorenv.rendering.props import props_int
 from mirrorenv.rendering.lighting import delta_context, direct_lighting, prepare_environment, scene_bsdf_flags
 from mirrorenv.rendering.props import props_bool, props_int
 
@@ -154,9 +171,6 @@ DEFAULT_MAX_DEPTH = 16
 DEFAULT_SPLIT_DEPTH = 2
 #: Upper bound of ``split_depth``: up to 2^12 = 4096 chains per camera ray.
 MAX_SPLIT_DEPTH = 12
-#: Tree levels up to this many lanes store their children (one kernel per level);
-#: wider ones recompute the hit to store only masks and compacted children (memory).
-STORE_LANES = 1 << 20
 
 
 #: Largest ``max_depth`` accepted. ``dr.while_loop`` takes at most 2^32 - 1 iterations,
@@ -185,6 +199,37 @@ def _transmission_context():
     under total internal reflection."""
     return mi.BSDFContext(mi.TransportMode.Radiance,
                           mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null)
+
+
+@dataclass
+class TreeRay:
+    """The state of one branch of a camera ray's tree: what a child inherits from the
+    delta vertex that spawned it, and what the integrator's stack holds for a child
+    that waits (:meth:`MirrorIntegrator._tree`). Every field is pushed, popped and
+    selected alike (``dr.select`` on the whole dataclass), so a field added here (ray
+    differentials, a per-wavelength mask) rides along once :func:`_branch` sets it.
+
+    ``ray``: ``mi.Ray3f`` to trace next; ``beta``: ``mi.Spectrum`` throughput from the
+    camera (product of the delta weights of the branch); ``depth``: ``mi.UInt32``
+    delta bounces so far."""
+    ray: mi.Ray3f
+    beta: mi.Spectrum
+    depth: mi.UInt32
+
+
+def _env_radiance(env, d_world, wavelengths):
+    """``env.eval`` for a ray leaving the scene along ``d_world`` (world frame)."""
+    si = dr.zeros(mi.SurfaceInteraction3f)
+    si.wi = -d_world
+    si.t = dr.inf
+    si.wavelengths = wavelengths
+    return env.eval(si)
+
+
+def _branch(parent, si, ray, weight):
+    """The :class:`TreeRay` of a child of ``parent`` at ``si``, leaving along
+    ``ray`` with ``weight`` relative to its parent."""
+    return TreeRay(ray, parent.beta * weight, parent.depth + 1)
 
 
 def _delta_children(si, bsdf, sampler, hit):
@@ -271,8 +316,12 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         # forward-propagate environment-texel derivatives read through the virtual call
         # of scene.eval_emitter_direction ("... edge ... lies outside of the current
         # dr.isolate_grad() scope"). With the environment alone it is called directly.
+        # The ray tree's loop (a stack of children) in forward mode: Dr.Jit 1.5 refused
+        # to forward-propagate the eta derivative of the pushed children in symbolic
+        # mode (same message); evaluated mode is exact.
         mixed_lights = scene.environment() is not None and len(scene.emitters()) > 1
-        loop_mode = "evaluated" if mode == dr.ADMode.Forward and mixed_lights else "symbolic"
+        forward_evaluated = mode == dr.ADMode.Forward and (mixed_lights or self._splits(scene))
+        loop_mode = "evaluated" if forward_evaluated else "symbolic"
         L, valid, _ = self.trace(scene, sampler, ray, active, loop_mode,
                                  primal=mode == dr.ADMode.Primal)
         return L, valid, [], None
@@ -294,6 +343,12 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                     area_emitters=any(shape.is_emitter() for shape in scene.shapes()),
                     any_smooth=bool(flags & int(mi.BSDFFlags.Smooth)),
                     max_depth=self.max_depth if flags & int(mi.BSDFFlags.Delta) else 0)
+
+    def _splits(self, scene):
+        """Whether :meth:`trace` builds a ray tree (``split_depth > 0`` and a BSDF with
+        two delta lobes) rather than single chains."""
+        cfg = self._configure(scene)
+        return cfg["two_lobes"] and min(self.split_depth, cfg["max_depth"]) > 0
 
     def _seeded_sampler(self, seeds):
         """An ``independent`` sampler with one lane per entry of ``seeds`` (``mi.UInt32``),
@@ -322,115 +377,121 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
 
     # ------------------------------------------------------------ the ray tree
     def _tree(self, scene, sampler, ray, active, split, cfg, loop_mode, primal):
-        """Whitted's ray tree as a wavefront: levels ``0 .. split - 1`` are traced one
-        batch per level, every delta vertex spawning all its children (reflected and
-        transmitted, with their Fresnel weights); the children alive at depth ``split``
-        continue as single chains (:meth:`_chain`). Radiance then flows back up, level
-        by level: every parent lane gathers its (at most two) children's weighted
-        radiance from their known positions, so no two values are ever added into one
-        lane by a scatter (bitwise deterministic on every backend; the adjoint of each
-        gather is a scatter-add with unique indices).
+        """Whitted's ray tree of each camera ray, depth first, in one symbolic loop: at
+        a delta vertex of depth ``< split`` with two children the lane follows the
+        reflected one and pushes the transmitted one (a :class:`TreeRay`) onto its
+        stack, slot = the vertex's depth (the slot is free: everything traced before
+        that child is pops is deeper in the reflected subtree); from depth ``split``
+        on a branch chooses one lobe at random (Fresnel coin, as :meth:`_chain`). A
+        branch that ends (escaped, no delta lobe, ``max_depth``, zero throughput) pops
+        the deepest waiting child; the lane is done when its stack is empty. Each
+        branch adds ``beta L`` with ``beta`` the product of the delta weights along
+        it, so the sum over a lane's branches is Whitted's ``F L(r) + (1 - F) L(t)``
+        recursion. Every iteration traces one ray; the loop is bounded by the rays of
+        one tree: ``2^s - 1 + 2^s (max_depth - s + 1)``.
 
-        A level of at most ``STORE_LANES`` lanes is one kernel (hit, shading, both
-        children per lane), compacted with ``dr.compress``. A wider level saves memory:
-        three kernels read the same lazily built expressions, and only masks and the
-        *compacted* children are stored: (1) the children masks,
-        (2) the children written with ``dr.scatter`` to their exclusive prefix-sum
-        positions (the hit is recomputed: one extra intersection per lane), (3) the
-        local radiance, evaluated with the back-up (at level 0 fused into the film's
-        kernel: the camera rays are never stored)."""
-        env, hide = cfg["env"], self.hide_emitters
-        ray, active = mi.Ray3f(ray), mi.Bool(active)
-        # Per-lane seeds of the chain samplers, drawn from the camera sample's sampler.
-        u = sampler.next_2d(active)
-        seed = mi.sample_tea_32(mi.UInt32(u.x * 16777216.0), mi.UInt32(u.y * 16777216.0))[0]
-        level_sampler, levels, leaves, valid = sampler, [], None, None
+        One kernel per render, whatever the width: no compaction, no child stored in
+        memory, no per-level kernels, nothing that depends on the lane count, and a
+        lane's result depends on its own camera sample only (same bits on every thread
+        count). Masks in the loop state are ``UInt32`` (reverse mode)."""
+        env, area_emitters, any_smooth = cfg["env"], cfg["area_emitters"], cfg["any_smooth"]
+        max_depth, hide = cfg["max_depth"], self.hide_emitters
+        one, zero = mi.UInt32(1), mi.UInt32(0)
 
-        for k in range(split):
-            # --------------------- One level of the tree ----------------------
-            si = scene.ray_intersect(ray, mi.RayFlags.All, k == 0, active)
-            hit = active & si.is_valid()
+        # ------------------------------ Loop state ------------------------------
+        # cur: the branch being traced; stack[j]: the transmitted child waiting from
+        # the split at depth j (bit j of ``pending``); ``alive`` 1 while the lane has a
+        # branch; ``valid`` 1 where the camera ray hit; ``bounces`` the deepest depth.
+        alive0 = dr.select(mi.Bool(active), one, zero)
+        cur = TreeRay(mi.Ray3f(ray), mi.Spectrum(1.0), mi.UInt32(0))
+        n = max(dr.width(ray), dr.width(active))
+        stack = tuple(TreeRay(dr.zeros(mi.Ray3f, n), dr.zeros(mi.Spectrum, n), dr.zeros(mi.UInt32, n))
+                      for _ in range(split))
+        state = (sampler, cur, stack, mi.UInt32(0), mi.Spectrum(0.0), alive0, mi.UInt32(0),
+                 mi.UInt32(0))
+
+        def cond(sampler, cur, stack, pending, L, alive, valid, bounces):
+            return alive == 1
+
+        def body(sampler, cur, stack, pending, L, alive, valid, bounces):
+            active = alive == 1
+            depth, beta = cur.depth, cur.beta
+            si = scene.ray_intersect(cur.ray, mi.RayFlags.All, depth == 0, active)
             escaped = active & ~si.is_valid()
-            if k == 0:
-                valid = hit
-            shown = not (hide and k == 0)
-            L = mi.Spectrum(0.0)
-            if env is not None and shown:
-                L += env.eval(si, escaped)
-            if cfg["area_emitters"] and shown:
-                L += si.emitter(scene, hit).eval(si, hit)
+            hit = active & si.is_valid()
+            valid = dr.select(hit & (depth == 0), one, valid)
+            bounces = dr.select(active, dr.maximum(bounces, depth), bounces)
+
+            # ---------- Emitters seen along the branch (env, area lights) ----------
+            # The previous vertex (if any) was a Dirac lobe: no MIS, weight 1.
+            if env is not None:
+                show = escaped & (depth > 0) if hide else escaped
+                if primal:
+                    # A symbolic branch: the LLVM backend skips it for a SIMD packet
+                    # without an escaped lane (masked code would run at full cost).
+                    L = dr.if_stmt((L, beta, si.wi, si.wavelengths), show,
+                                   lambda L, b, wi, wav: (L + b * _env_radiance(env, -wi, wav),),
+                                   lambda L, b, wi, wav: (L,), mode="symbolic")[0]
+                else:
+                    L = L + beta * env.eval(si, show)
+            if area_emitters:
+                show = hit & (depth > 0) if hide else hit
+                L = L + beta * si.emitter(scene, show).eval(si, show)
             bsdf = si.bsdf()
-            if cfg["any_smooth"]:
+
+            # ------------- Local shading of the smooth part of the BSDF ----------
+            if any_smooth:
                 smooth = hit & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-                L += direct_lighting(scene, level_sampler, si, bsdf, smooth)
-            children = _delta_children(si, bsdf, level_sampler, hit)
-            (ray_r, w_r, ok_r), (ray_t, w_t, ok_t) = children
+                L = L + beta * direct_lighting(scene, sampler, si, bsdf, smooth)
 
-            # --------- Compaction: children at prefix-sum positions -----------
-            # Kernel 1: the masks. Children of one parent are adjacent (reflected
-            # first), in parent order: a layout independent of the thread count.
-            # Below level 0 the local radiance is evaluated with them (compacted
-            # lanes, small); level 0's stays lazy (fused into the film's kernel).
-            count = mi.UInt32(ok_r) + mi.UInt32(ok_t)
-            if dr.width(ok_r) <= STORE_LANES:
-                # Narrow level: hit, shading and both children per lane in one kernel;
-                # the scatters below then only copy.
-                dr.eval(L, ok_r, ok_t, count, ray_r, w_r, ray_t, w_t, seed, valid)
-            elif k > 0:
-                dr.eval(L, ok_r, ok_t, count)
-            else:
-                dr.eval(ok_r, ok_t, count)
-            pos = dr.prefix_sum(count)
-            n_children = int(dr.sum(count).array[0]) if dr.width(count) else 0
-            pos = (pos, pos + mi.UInt32(ok_r))
-            levels.append((L, ok_r, ok_t, pos))
-            if n_children == 0:
-                break
-            # Kernel 2: the children, written to their slots (unique indices).
-            slot = pos
-            o, d = dr.zeros(mi.Point3f, n_children), dr.zeros(mi.Vector3f, n_children)
-            maxt, time = dr.zeros(mi.Float, n_children), dr.zeros(mi.Float, n_children)
-            wav = dr.zeros(type(ray.wavelengths), n_children)
-            w, child_seed = dr.zeros(mi.Spectrum, n_children), dr.zeros(mi.UInt32, n_children)
-            for kind, ((ray_c, w_c, ok_c), i) in enumerate(zip(children, slot)):
-                dr.scatter(o, ray_c.o, i, ok_c)
-                dr.scatter(d, ray_c.d, i, ok_c)
-                dr.scatter(maxt, ray_c.maxt, i, ok_c)
-                dr.scatter(time, ray_c.time, i, ok_c)
-                if len(wav):
-                    dr.scatter(wav, ray_c.wavelengths, i, ok_c)
-                dr.scatter(w, w_c, i, ok_c)
-                dr.scatter(child_seed, mi.sample_tea_32(seed, mi.UInt32(kind + 1))[0], i, ok_c)
-            ray = mi.Ray3f(o, d, maxt, time, wav)
-            dr.eval(ray, w, child_seed)
-            levels[-1] += (w,)
-            seed = child_seed
-            level_sampler = self._seeded_sampler(seed)
-            active = dr.full(mi.Bool, True, n_children)
-        else:
-            # --------- Leaves: single chains, stochastic Fresnel choice --------
-            L, depth, _ = self._chain(scene, level_sampler, ray, active, mi.UInt32(split), cfg,
-                                      loop_mode, primal)
-            leaves = (L, depth)
+            # -------- Delta lobes: both children (tree) or one (a coin) ------------
+            # The same two one-lobe samples serve both: at a split the lane follows the
+            # reflected child (else the transmitted one); below the splits it picks the
+            # reflected one with probability p_r = |w_r| / (|w_r| + |w_t|) (channel sums)
+            # (weight w / p, unbiased for any p; p detached: a sampling decision). Two
+            # BSDF calls per iteration instead of three.
+            cont = hit & (depth < max_depth)
+            (ray_r, w_r, ok_r), (ray_t, w_t, ok_t) = _delta_children(si, bsdf, sampler, cont)
+            splits = depth < split
+            # (Channel sums: dr.mean would bake the lane count into the kernel as a
+            # literal, i.e. compile a new kernel at every render size.)
+            m_r = dr.select(ok_r, dr.sum(w_r, axis=0), 0.0)
+            m_t = dr.select(ok_t, dr.sum(w_t, axis=0), 0.0)
+            p_r = dr.detach(dr.select(ok_r & ok_t, m_r / (m_r + m_t), dr.select(ok_r, 1.0, 0.0)))
+            u = sampler.next_1d(cont & ~splits)
+            take_r = ok_r & (splits | (u < p_r))
+            take_t = ok_t & ~take_r
+            p = dr.select(take_r, p_r, 1.0 - p_r)
+            scale = dr.select(splits | (p <= 0.0), 1.0, dr.rcp(p))    # (finite: AD)
+            nxt = _branch(cur, si, dr.select(take_r, ray_r, ray_t),
+                          dr.select(take_r, w_r, w_t) * scale)
+            go = (take_r | take_t) & dr.any(nxt.beta != 0.0)
+            # Pushed: the transmitted child when the reflected one is followed.
+            push = splits & ok_r & ok_t
+            waiting = _branch(cur, si, ray_t, w_t)
+            stack = list(stack)
+            for j in range(split):
+                here = push & (depth == j)
+                stack[j] = dr.select(here, waiting, stack[j])
+                pending = dr.select(here, pending | (1 << j), pending)
 
-        # ------------------- Radiance back up the tree -----------------------
-        # Level k's children (level k + 1 lanes) carry their weight w relative to
-        # their parent; a parent adds w L of each child it has.
-        for k in reversed(range(len(levels))):
-            L, ok_r, ok_t, pos = levels[k][:4]
-            depth = mi.UInt32(k)
-            if leaves is not None:
-                w = levels[k][4]
-                L_c, depth_c = leaves
-                wL = w * L_c
-                dr.eval(wL, depth_c)
-                for ok, i in ((ok_r, pos[0]), (ok_t, pos[1])):
-                    L += dr.gather(mi.Spectrum, wL, i, ok)
-                    depth = dr.select(ok, dr.maximum(depth, dr.gather(mi.UInt32, depth_c, i, ok)),
-                                      depth)
-            leaves = (L, depth)
-        L, depth = leaves
-        return L, valid, depth
+            # ------- Branch ended: pop the deepest waiting child, if any -------
+            popped = mi.Bool(False)
+            for j in reversed(range(split)):
+                take = active & ~go & ~popped & ((pending & (1 << j)) != 0)
+                nxt = dr.select(take, stack[j], nxt)
+                pending = dr.select(take, pending & ~mi.UInt32(1 << j), pending)
+                popped |= take
+            cur = dr.select(go | popped, nxt, cur)
+            alive = dr.select(active & (go | popped), one, zero)
+            return sampler, cur, tuple(stack), pending, L, alive, valid, bounces
+
+        n_rays = 2 ** split - 1 + 2 ** split * (max_depth - split + 1)
+        sampler, cur, stack, pending, L, alive, valid, bounces = dr.while_loop(
+            state, cond, body,
+            labels=("sampler", "cur", "stack", "pending", "L", "alive", "valid", "bounces"),
+            label="mirror_tree", mode=loop_mode, max_iterations=n_rays)
+        return L, valid == 1, bounces
 
     # ----------------------------------------------------------- single chains
     def _chain(self, scene, sampler, ray, active, depth, cfg, loop_mode, primal):
