@@ -3,6 +3,7 @@
 #   bash setup.sh demo    renders the flagship scene (the Utah teapot in a real HDRI) to out/teapot.png
 #   bash setup.sh test    runs the whole test suite (tests/ and every notebook)
 #   bash setup.sh notebooks   re-executes every notebook in place (outputs are committed)
+#   bash setup.sh docs    builds the documentation site into docs/_build/html (warnings are errors)
 #   bash setup.sh         installs only
 # Idempotent: a second run installs nothing and starts at once.
 set -euo pipefail
@@ -36,7 +37,7 @@ if [ ! -x .venv/bin/python ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; th
     echo "setup: installing mirrorenv into .venv"
     [ -x .venv/bin/python ] || "$PY" -m venv .venv
     log=$(mktemp)
-    if ! .venv/bin/python -m pip install -q -e ".[test,raster,batch]" >"$log" 2>&1; then
+    if ! .venv/bin/python -m pip install -q -e ".[test,raster,batch,docs]" >"$log" 2>&1; then
         cat "$log" >&2; rm -f "$log"; echo "setup: pip install failed" >&2; exit 1
     fi
     rm -f "$log"
@@ -58,11 +59,16 @@ case "${1:-install}" in
         .venv/bin/jupytext --sync notebooks/*.py >/dev/null
         .venv/bin/python tests/test_notebooks_outputs.py
         ;;
+    docs)
+        # The site's sources are docs/ (Sphinx + myst-nb; the notebooks are shown with
+        # their stored outputs, never executed here). -W: a warning fails the build.
+        .venv/bin/sphinx-build -W --keep-going -b html docs docs/_build/html
+        ;;
     install)
         .venv/bin/mirrorenv doctor
         ;;
     *)
-        echo "usage: bash setup.sh [demo|test|notebooks|install]" >&2
+        echo "usage: bash setup.sh [demo|test|notebooks|docs|install]" >&2
         exit 2
         ;;
 esac

@@ -1,5 +1,6 @@
-"""Every command of the README and of the gallery (scenes/README.md) works as printed,
-from a new empty folder outside the repository.
+"""Every command of the README, of the gallery (scenes/README.md) and of the documentation
+site's pages (docs/**/*.md) works as printed, from a new empty folder outside the
+repository.
 
 Each fenced ```bash block runs in ``bash -euo pipefail`` and each ```python block as a
 script, in its own fresh temporary folder, with this virtual environment's ``bin/``
@@ -17,6 +18,9 @@ Conventions for README authors (the test collects new blocks by itself):
 * Input files a block cannot reasonably make itself are *placeholders*: files named in
   :data:`PLACEHOLDERS` are made by this test in the folder before a block that names
   them runs (add yours there, with a maker function).
+* A file that a page shows in full (a scene in an ```xml block) is marked
+  ``<!-- readme-test: file NAME -->`` on the line above its fence: the block's text is
+  written as ``NAME`` into the folder of every block, of any page, that names ``NAME``.
 * Only a command that truly cannot run in CI (it installs software, runs this suite,
   needs hardware CI lacks) may be skipped, with an HTML comment on the line right
   above the fence, giving the reason: ``<!-- readme-test: skip (REASON) -->``.
@@ -37,9 +41,11 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-DOCS = [REPO / "README.md", REPO / "scenes" / "README.md"]
+DOCS = [REPO / "README.md", REPO / "scenes" / "README.md",
+        *sorted(p for p in (REPO / "docs").rglob("*.md") if "_build" not in p.parts)]
 RUN_LANGS = ("bash", "python")
 SKIP = re.compile(r"<!--\s*readme-test:\s*skip\s*\((?P<reason>[^)]+)\)\s*-->")
+FILE = re.compile(r"<!--\s*readme-test:\s*file\s+(?P<name>[\w.-]+)\s*-->")
 FENCE = re.compile(r"^(?P<indent> {0,3})(?P<fence>`{3,}|~{3,})(?P<lang>[\w+-]*)[^\n]*$")
 
 
@@ -50,6 +56,7 @@ class Block:
     lang: str
     code: str
     skip: str | None    # the reason, when marked skip
+    file: str | None = None   # the file name, when marked ``file NAME``
 
     @property
     def id(self) -> str:
@@ -70,9 +77,10 @@ def blocks(doc: Path) -> list[Block]:
         while j < len(lines) and not lines[j].strip().startswith(fence):
             j += 1
         above = next((lines[k] for k in range(start - 1, -1, -1) if lines[k].strip()), "")
-        skip = SKIP.search(above)
+        skip, file = SKIP.search(above), FILE.search(above)
         out.append(Block(doc, start + 1, lang, "\n".join(lines[start + 1:j]) + "\n",
-                         skip["reason"].strip() if skip else None))
+                         skip["reason"].strip() if skip else None,
+                         file["name"] if file else None))
         i = j + 1
     return out
 
@@ -89,27 +97,6 @@ def _venv_python() -> str:
     return sys.executable
 
 
-def _make_fit_inputs(folder: Path) -> None:
-    """``scene_with_mirror.xml`` (a mirror sphere seen by two 32 x 32 sensors in the
-    bundled courtyard HDRI) and its two renders ``view0.exr``, ``view1.exr``."""
-    views = "".join(f"""
-    <sensor type="perspective">
-        <transform name="to_world"><lookat origin="{x}, 0, {z}" target="0, 0, 0" up="0, 1, 0"/></transform>
-        <film type="hdrfilm"><integer name="width" value="32"/><integer name="height" value="32"/></film>
-    </sensor>""" for x, z in ((0, 4), (4, 0)))
-    (folder / "scene_with_mirror.xml").write_text(f"""<scene version="3.0.0">
-    <integrator type="mirror"/>
-    <shape type="sphere"><bsdf type="conductor"><string name="material" value="none"/></bsdf></shape>
-    <emitter type="envmap"><string name="filename" value="hdri/courtyard.exr"/></emitter>{views}
-</scene>
-""")
-    for i in (0, 1):
-        r = subprocess.run([_venv_python(), "-m", "mirrorenv", "render", "scene_with_mirror.xml",
-                            "--sensor", str(i), "--spp", "16", "-q", "-o", f"view{i}.exr"],
-                           cwd=folder, capture_output=True, text=True, timeout=600)
-        assert r.returncode == 0, r.stderr
-
-
 def _copy_notebook(name: str):
     """A stored notebook copied out of the repository, as a user would."""
     def make(folder: Path) -> None:
@@ -118,12 +105,18 @@ def _copy_notebook(name: str):
     return make
 
 
+def _shown_file(block: Block):
+    """A file a page shows in full (``<!-- readme-test: file NAME -->``), as printed."""
+    def make(folder: Path) -> None:
+        (folder / block.file).write_text(block.code)
+    make.__name__ = f"write_{block.file}"
+    return make
+
+
 #: File name -> function(folder) that makes it (and perhaps its companions).
 PLACEHOLDERS = {
-    "scene_with_mirror.xml": _make_fit_inputs,
-    "view0.exr": _make_fit_inputs,
-    "view1.exr": _make_fit_inputs,
     **{p.name: _copy_notebook(p.name) for p in sorted((REPO / "notebooks").glob("*.ipynb"))},
+    **{b.file: _shown_file(b) for b in ALL if b.file},
 }
 
 
@@ -176,6 +169,9 @@ def _exists(folder: Path, name: str, code: str) -> bool:
 def test01_docs_have_runnable_blocks_and_skips_give_reasons():
     assert all(d.is_file() for d in DOCS)
     assert len(RUNNABLE) >= 8, [b.id for b in RUNNABLE]
+    assert any(d.parent.name == "docs" for d in DOCS), "the site's pages are collected too"
+    names = [b.file for b in ALL if b.file]
+    assert len(names) == len(set(names)), f"two blocks make the same file: {names}"
     for b in ALL:
         if b.skip is not None:
             assert b.lang in RUN_LANGS and len(b.skip) >= 10, f"{b.id}: skip needs a reason"
@@ -214,4 +210,9 @@ def test03_the_parser_finds_fences_and_skip_marks(tmp_path):
     got = [(b.lang, b.code.strip(), b.skip) for b in blocks(doc)]
     assert got == [("bash", "nvidia-smi", "needs a GPU to run"), ("python", "print(1)", None),
                    ("bash", "echo ~", None), ("", "plain", None)]
+    doc.write_text("<!-- readme-test: file a.xml -->\n```xml\n<scene/>\n```\n```bash\ncat a.xml\n```\n")
+    shown = blocks(doc)
+    assert [(b.lang, b.file) for b in shown] == [("xml", "a.xml"), ("bash", None)]
+    _shown_file(shown[0])(tmp_path)
+    assert (tmp_path / "a.xml").read_text() == "<scene/>\n"
     assert _outputs("mirrorenv render teapot -o 't x.png' -q  # -o no.png\nfoo --output b.exr") == ["t x.png", "b.exr"]
