@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import sys
 
+from .options import add_output, add_quiet, add_threads
+
 NAME = "batch"
 ORDER = 60
 HELP = "render a job (scenes x views x environments x parameters) on Dask"
@@ -13,8 +15,8 @@ HELP = "render a job (scenes x views x environments x parameters) on Dask"
 
 def add_arguments(p) -> None:
     p.add_argument("job", help="job file (TOML), e.g. scenes/jobs/example.toml")
-    p.add_argument("-o", "--output", default=None,
-                   help="output folder (default: the job's 'output', else ./<job name>)")
+    add_output(p, "output folder (default: the job's 'output', else ./<job name>)",
+               required=False)
     p.add_argument("--format", choices=("images", "nerf"), default=None,
                    help="images (default) or a NeRF/Blender dataset (transforms_*.json)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
@@ -23,9 +25,8 @@ def add_arguments(p) -> None:
                    help="how long to wait for --scheduler to answer (default 10)")
     p.add_argument("--workers", type=int, default=None,
                    help="local cluster: worker processes (default: 2 on 2+ cores)")
-    p.add_argument("-t", "--threads", type=int, default=None,
-                   help="Dr.Jit threads per worker (default: cores / workers locally)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
+    add_threads(p, "Dr.Jit threads per worker (default: cores / workers locally)")
+    add_quiet(p)
 
 
 def run(args) -> int:

@@ -12,28 +12,29 @@ nothing is written unless both renders succeed.
 
 from __future__ import annotations
 
+from .options import (add_output, add_quiet, add_scene_options, add_seed, add_spp,
+                      apply_threads, parse_defines, quiet_mitsuba)
+
 NAME = "compare"
 ORDER = 20
 HELP = "render a scene with two integrators; write both, their difference and a side-by-side PNG"
 
 
 def add_arguments(p) -> None:
-    from .render import add_scene_options
     p.add_argument("scene", help="Mitsuba XML scene file")
     p.add_argument("--a", dest="a", required=True, metavar="TYPE",
                    help="first integrator type (e.g. mirror, path)")
     p.add_argument("--b", dest="b", required=True, metavar="TYPE",
                    help="second integrator type (e.g. envmapping, direct)")
-    p.add_argument("-o", "--output", default=None, metavar="DIR",
-                   help="output folder (created; default: compare_<scene>_<a>_vs_<b>)")
-    p.add_argument("--spp", type=int, default=None,
-                   help="samples per pixel of each of the two renders per integrator "
-                        "(default: the scene's); the saved images average both")
-    p.add_argument("--seed", type=int, default=0, help="base random seed (default 0)")
+    add_output(p, "output folder (created; default: compare_<scene>_<a>_vs_<b>)",
+               required=False, metavar="DIR")
+    add_spp(p, "samples per pixel of each of the two renders per integrator "
+               "(default: the scene's); the saved images average both")
+    add_seed(p, "base random seed (default 0)")
     p.add_argument("-k", type=float, default=None,
                    help="noise threshold in standard deviations (default 4)")
     add_scene_options(p)
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    add_quiet(p, "no progress bars")
 
 
 def _check_output_dir(out):
@@ -64,7 +65,6 @@ def run(args) -> int:
     from ..runtime.errors import MirrorenvError
     from ..io.images import atomic_output, write_image
     from ..rendering.registry import set_variant
-    from .render import apply_threads, parse_defines, quiet_mitsuba
 
     # Validation first: nothing is rendered or written for bad input.
     from ..data import find_scene

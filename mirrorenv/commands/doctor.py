@@ -13,13 +13,15 @@ import platform
 import sys
 from pathlib import Path
 
+from .options import add_variant
+
 NAME = "doctor"
 ORDER = 90
 HELP = "print versions, LLVM, variant, threads and kernel cache; non-zero if something would fail"
 
 
 def add_arguments(p) -> None:
-    p.add_argument("-m", "--variant", default=None, help="variant to check (default: llvm_ad_rgb)")
+    add_variant(p)
 
 
 def run(args) -> int:

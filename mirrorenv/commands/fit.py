@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .options import add_output, add_quiet, add_scene_options, apply_threads, parse_defines
+
 NAME = "fit"
 ORDER = 30
 HELP = "fit an environment map to reference images of a mirror/glass object"
@@ -21,7 +23,6 @@ HELP = "fit an environment map to reference images of a mirror/glass object"
 
 def add_arguments(p) -> None:
     from ..fitting.config import add_arguments as add_config
-    from .render import add_scene_options
     p.add_argument("scene", help="Mitsuba XML scene: the known object and one sensor per view")
     p.add_argument("--refs", nargs="+", required=True, metavar="IMAGE",
                    help="reference images, one per sensor, in sensor order (EXR linear; "
@@ -32,13 +33,12 @@ def add_arguments(p) -> None:
     p.add_argument("--val-refs", nargs="+", default=None, metavar="IMAGE",
                    help="held-out views for the last sensors: their re-render error is "
                         "reported per checkpoint and at the end")
-    p.add_argument("-o", "--output", required=True,
-                   help="recovered map, .exr (RGBA; A = observed)")
+    add_output(p, "recovered map, .exr (RGBA; A = observed)")
     p.add_argument("--plot", default=None, metavar="FILE.png",
                    help="loss-curve plot (default: OUT_loss.png next to the output)")
     add_config(p)
     add_scene_options(p)
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
+    add_quiet(p)
 
 
 def run(args) -> int:
@@ -46,7 +46,6 @@ def run(args) -> int:
     from ..runtime.errors import MirrorenvError
     from ..io.images import check_writable
     from ..rendering.registry import set_variant
-    from .render import apply_threads, parse_defines
 
     # Outputs first (cheap), then everything the fit needs, before the first render.
     out = check_writable(args.output, "-o")

@@ -227,12 +227,9 @@ def _run(args, parser) -> int:
     set_variant(args.mode or default_variant())
     import drjit as dr
     import mitsuba as mi
-    from ..render import parse_defines
+    from .options import apply_threads, parse_defines
     _set_log_level(args.verbose)
-    if args.threads is not None:
-        if args.threads < 1:
-            raise MirrorenvError(f"-t: thread count must be >= 1, got {args.threads}")
-        dr.set_thread_count(args.threads)
+    apply_threads(args.threads, "-t")
     defines = parse_defines(args.define)
     fr = mi.file_resolver()
     have = {str(fr[i]) for i in range(len(fr))}

@@ -8,17 +8,17 @@ Blinn-Phong. Takes the render command's ``-D``, ``-m`` and ``-t``.
 
 from __future__ import annotations
 
+from .options import add_output, add_quiet, add_scene_options, apply_threads, parse_defines
+
 NAME = "raster"
 ORDER = 15
 HELP = "draw a Mitsuba XML scene with OpenGL (environment-mapping shaders) to .exr or .png"
 
 
 def add_arguments(p) -> None:
-    from .render import add_scene_options
     from ..raster import LOOKUPS
     p.add_argument("scene", help="Mitsuba XML scene file")
-    p.add_argument("-o", "--output", required=True,
-                   help="output image: .exr (linear float), .png/.jpg (sRGB), .npy")
+    add_output(p, "output image: .exr (linear float), .png/.jpg (sRGB), .npy")
     p.add_argument("--lookup", choices=LOOKUPS, default="fragment",
                    help="where r is computed: fragment (per pixel, default) or vertex "
                         "(per vertex, colours interpolated)")
@@ -28,13 +28,12 @@ def add_arguments(p) -> None:
                    help="render S x S sub-pixels per pixel and average them (default 1)")
     add_scene_options(p)
     p.add_argument("--sensor", type=int, default=0, help="sensor index (default 0)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no summary line")
+    add_quiet(p, "no summary line")
 
 
 def run(args) -> int:
     import time
     import warnings
-    from .render import apply_threads, parse_defines
     from ..io.images import check_writable, write_image
     from ..raster import Renderer, create_context, gl_info
     from ..rendering.registry import set_variant

@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from ..runtime.errors import MirrorenvError
+from .options import (add_display_options, add_output, add_quiet, add_scene_options, add_seed,
+                      add_spp, apply_threads, parse_defines, quiet_mitsuba)
 
 NAME = "render"
 ORDER = 10
@@ -20,10 +22,9 @@ HELP = "render a Mitsuba XML scene to .exr, .png or .npy"
 def add_arguments(p) -> None:
     p.add_argument("scene", help="Mitsuba XML scene file, or a bundled scene by name "
                                  "(`mirrorenv data`: teapot, quiz, ...)")
-    p.add_argument("-o", "--output", required=True,
-                   help="output image: .exr/.pfm (linear float), .png/.jpg (sRGB), .npy")
-    p.add_argument("--spp", type=int, default=None, help="samples per pixel (default: the scene's)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    add_output(p, "output image: .exr/.pfm (linear float), .png/.jpg (sRGB), .npy")
+    add_spp(p)
+    add_seed(p)
     add_scene_options(p)
     p.add_argument("--integrator", default=None, metavar="TYPE",
                    help="replace the scene's integrator by a default-constructed TYPE")
@@ -31,19 +32,8 @@ def add_arguments(p) -> None:
                    help="sensor index (default 0), or 'all': one file per sensor, OUT_<id>")
     p.add_argument("--turntable", type=int, default=None, metavar="N",
                    help="N frames orbiting the target (OUT_000 ...; a .gif output is animated)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
+    add_quiet(p)
     add_display_options(p)
-
-
-def add_display_options(p) -> None:
-    """``--exposure EV`` and ``--tonemap OP`` for PNG/JPEG outputs (see
-    :func:`mirrorenv.io.images.tonemap`)."""
-    from ..io.images import TONEMAPS
-    p.add_argument("--exposure", type=float, default=0.0, metavar="EV",
-                   help="PNG/JPEG: scale by 2^EV before tone mapping (default 0)")
-    p.add_argument("--tonemap", choices=TONEMAPS, default="clip",
-                   help="PNG/JPEG: clip (default), reinhard (Reinhard et al. 2002, global) "
-                        "or aces (Narkowicz 2015 fit)")
 
 
 def _sensor_arg(text: str):
@@ -54,48 +44,6 @@ def _sensor_arg(text: str):
     except ValueError:
         import argparse
         raise argparse.ArgumentTypeError(f"expected an index or 'all', got '{text}'") from None
-
-
-def add_scene_options(p) -> None:
-    """The options every scene-rendering command shares, as Mitsuba's ``mitsuba``
-    command spells them: ``-D`` (read by :func:`parse_defines`), ``-m`` and ``-t``
-    (read by :func:`apply_threads`)."""
-    p.add_argument("-D", dest="defines", action="append", default=[], metavar="NAME=VALUE",
-                   help="set the scene parameter $NAME (repeatable)")
-    p.add_argument("-m", "--variant", default=None,
-                   help="Mitsuba variant (default: llvm_ad_rgb)")
-    p.add_argument("-t", "--threads", type=int, default=None,
-                   help="worker threads (default: all cores)")
-
-
-def parse_defines(items: list[str]) -> dict[str, str]:
-    from ..runtime.errors import MirrorenvError
-    out = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        if not sep or not name.strip():
-            raise MirrorenvError(f"-D '{item}': expected NAME=VALUE")
-        out[name.strip()] = value
-    return out
-
-
-def apply_threads(threads: int | None) -> None:
-    if threads is None:
-        return
-    from ..runtime.errors import MirrorenvError
-    if threads < 1:
-        raise MirrorenvError(f"--threads: must be at least 1, got {threads}")
-    import drjit as dr
-    dr.set_thread_count(threads)
-
-
-def quiet_mitsuba() -> None:
-    """``-q``: Mitsuba's own warnings (its log goes to stdout) are not shown; errors still
-    are, as mirrorenv's one line."""
-    import mitsuba as mi
-    logger = mi.Thread.thread().logger()
-    if logger is not None:
-        logger.set_log_level(mi.LogLevel.Error)
 
 
 def run(args) -> int:
