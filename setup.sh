@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # mirrorenv set-up. One command installs everything and then:
-#   bash setup.sh demo    renders the flagship scene (the Utah teapot in a real HDRI) to out/teapot.png
+#   bash setup.sh demo    renders the flagship scene (the Utah teapot on a table with neighbours) to out/teapot.png
 #   bash setup.sh test    runs the whole test suite (tests/ and every notebook)
 #   bash setup.sh notebooks   re-executes every notebook in place (outputs are committed)
 #   bash setup.sh docs    builds the documentation site into docs/_build/html (warnings are errors)
@@ -47,7 +47,7 @@ fi
 case "${1:-install}" in
     demo)
         mkdir -p out
-        .venv/bin/mirrorenv render scenes/teapot.xml -o out/teapot.png -D res=400 -D height=300 -D spp=64
+        .venv/bin/mirrorenv render scenes/teapot.xml -o out/teapot.png -D res=400 -D spp=64
         ;;
     test)
         shift

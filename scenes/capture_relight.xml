@@ -29,7 +29,7 @@
         </film>
     </sensor>
 
-    <emitter type="spheremap">
+    <emitter type="spheremap" id="env">
         <string name="filename" value="$spheremap"/>
     </emitter>
 

@@ -32,7 +32,7 @@
         </film>
     </sensor>
 
-    <emitter type="cubemap">
+    <emitter type="cubemap" id="env">
         <string name="filename" value="$cubemap"/>
     </emitter>
 

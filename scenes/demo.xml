@@ -25,7 +25,7 @@
         </film>
     </sensor>
 
-    <emitter type="envmap">
+    <emitter type="envmap" id="env">
         <string name="filename" value="$envmap"/>
     </emitter>
 

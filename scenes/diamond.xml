@@ -45,7 +45,7 @@
         </film>
     </sensor>
 
-    <emitter type="envmap">
+    <emitter type="envmap" id="env">
         <string name="filename" value="$envmap"/>
         <transform name="to_world">
             <rotate y="1" angle="120"/>

@@ -24,9 +24,6 @@ import mirrorenv  # noqa: E402
 #: preview name -> (scene, defines)
 PREVIEWS = {
     "mirror_sphere": ("mirror_sphere.xml", {"res": 320, "spp": 128}),
-    "teapot": ("teapot.xml", {"res": 320, "height": 240, "spp": 128}),
-    "teapot_envmapping": ("teapot.xml", {"res": 320, "height": 240, "spp": 128,
-                                         "integrator": "envmapping"}),
     "cubemap": ("cubemap.xml", {"res": 320, "spp": 64}),
     "quiz": ("quiz.xml", {"res": 320, "spp": 128}),
     "quiz_envmapping": ("quiz.xml", {"res": 320, "spp": 128, "integrator": "envmapping"}),
@@ -96,6 +93,49 @@ def _refraction_split(out: Path, quick: bool) -> Path:
 
 
 COMPARISONS["refraction_split"] = _refraction_split
+
+
+def _teapot_difference(out: Path, quick: bool) -> Path:
+    """The flagship's three previews from one pair of renders (320 x 240, 128 spp, as
+    ``mirrorenv render teapot -D res=320 --spp 128`` with each integrator):
+    ``teapot.png`` (``mirror``), ``teapot_envmapping.png`` (``envmapping``) and
+    ``teapot_difference.png``, the two side by side with their luminance difference
+    (colour bar) and the share of pixels where it exceeds 0.05, well above the Monte
+    Carlo noise of the table's shading at 128 spp (~0.01)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from mirrorenv.io.images import linear_to_srgb
+    spp = 32 if quick else 128
+    d = {"res": "320", "spp": str(spp)}
+    imgs = {k: mirrorenv.render(HERE / "teapot.xml", defines=d, integrator=k, numpy=True)[..., :3]
+            for k in ("mirror", "envmapping")}
+    mirrorenv.write_image(out / "teapot.png", imgs["mirror"])
+    mirrorenv.write_image(out / "teapot_envmapping.png", imgs["envmapping"])
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    diff = np.abs((imgs["mirror"] - imgs["envmapping"]) @ lum)
+    share = float(np.mean(diff > 0.05))
+    fig, ax = plt.subplots(1, 3, figsize=(12.6, 3.5), dpi=80,
+                           gridspec_kw={"width_ratios": [1, 1, 1.12]})
+    ax[0].imshow(np.clip(linear_to_srgb(imgs["mirror"]), 0, 1))
+    ax[0].set_title("ray traced (mirror): neighbours reflected", fontsize=10)
+    ax[1].imshow(np.clip(linear_to_srgb(imgs["envmapping"]), 0, 1))
+    ax[1].set_title("environment mapped (envmapping): room only", fontsize=10)
+    h = ax[2].imshow(diff, cmap="inferno", vmin=0, vmax=float(np.percentile(diff, 99.5)))
+    ax[2].set_title(f"|difference|: {100 * share:.0f} % of pixels > 0.05", fontsize=10)
+    fig.colorbar(h, ax=ax[2], fraction=0.046, label="linear luminance")
+    for a in ax:
+        a.axis("off")
+    fig.tight_layout()
+    path = out / "teapot_difference.png"
+    fig.savefig(path)
+    plt.close(fig)
+    print(f"teapot: {100 * share:.1f} % of pixels differ by more than 0.05")
+    return path
+
+
+COMPARISONS["teapot_difference"] = _teapot_difference
 
 
 def main(argv=None) -> int:

@@ -29,7 +29,7 @@
         </film>
     </sensor>
 
-    <emitter type="envmap">
+    <emitter type="envmap" id="env">
         <string name="filename" value="$envmap"/>
     </emitter>
 

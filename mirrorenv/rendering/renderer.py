@@ -32,7 +32,9 @@ def load_scene(scene, defines: dict | None = None, variant: str | None = None):
     ``scene``: a path to a Mitsuba XML file, an XML string (starting with ``<``), a
     scene dictionary for ``mi.load_dict``, or an already loaded ``mi.Scene``
     (returned as is). ``defines``: values for the XML's ``$name`` parameters
-    (Mitsuba's ``-D name=value``); a name the XML does not declare is an error.
+    (Mitsuba's ``-D name=value``); a name the XML does not declare is an error. In a
+    scene that declares both ``res`` (the width) and ``height``, a ``res`` given without
+    ``height`` keeps the scene's aspect ratio (:func:`follow_aspect`).
     """
     from .registry import set_variant
     set_variant(variant)
@@ -48,6 +50,7 @@ def load_scene(scene, defines: dict | None = None, variant: str | None = None):
     text = str(scene)
     if text.lstrip().startswith("<"):
         _check_defines(text, defines, "scene XML string")
+        defines = follow_aspect(text, defines)
         return attach_scene_bounds(_load(lambda: mi.load_string(text, parallel=False, **defines), "scene XML string"))
     from ..data import find_scene
     path = find_scene(text)          # a file, else a bundled scene by name ("teapot")
@@ -58,6 +61,7 @@ def load_scene(scene, defines: dict | None = None, variant: str | None = None):
     except (OSError, UnicodeDecodeError) as e:
         raise MirrorenvError(f"scene '{path}': unreadable ({e})") from None
     _check_defines(xml, defines, f"scene '{path}'")
+    defines = follow_aspect(xml, defines)
     return attach_scene_bounds(_load(lambda: mi.load_file(str(path), parallel=False, **defines), f"scene '{path}'"))
 
 
@@ -80,6 +84,27 @@ def attach_scene_bounds(scene):
     (:func:`mirrorenv.rendering.envemitter.attach_scene_bounds`, the one place that does it)."""
     from .envemitter import attach_scene_bounds as attach
     return attach(scene)
+
+
+def follow_aspect(xml: str, defines: dict) -> dict:
+    """``defines`` with ``height`` added when ``res`` is given without it and the scene
+    declares numeric defaults for both (``res`` the film's width, ``height`` its
+    height): the height follows the width at the scene's aspect ratio, rounded, at
+    least 1. ``{"res": "400"}`` on a 200 x 150 scene gives height 300. Otherwise
+    ``defines`` unchanged (a scene whose ``res`` sets width and height alike declares
+    no ``height``)."""
+    import re
+    if "res" not in defines or "height" in defines:
+        return defines
+    found = dict(re.findall(r'<default\s+name\s*=\s*"(res|height)"\s+value\s*=\s*"\s*(\d+)\s*"', xml))
+    try:
+        width = int(str(defines["res"]).strip())
+    except ValueError:
+        return defines               # Mitsuba names the bad value
+    if len(found) < 2 or int(found["res"]) < 1 or width < 1:
+        return defines
+    height = max(1, round(width * int(found["height"]) / int(found["res"])))
+    return {**defines, "height": str(height)}
 
 
 def _check_defines(xml: str, defines: dict, what: str) -> None:
