@@ -12,7 +12,8 @@ nothing is written unless both renders succeed.
 
 from __future__ import annotations
 
-from .options import (add_output, add_quiet, add_scene_options, add_seed, add_spp,
+from .options import (INTEGRATOR_SYNTAX, add_display_options, add_output, add_quiet,
+                      add_scene_options, add_seed, add_spp, make_integrator,
                       apply_threads, parse_defines, quiet_mitsuba)
 
 NAME = "compare"
@@ -22,10 +23,10 @@ HELP = "render a scene with two integrators; write both, their difference and a 
 
 def add_arguments(p) -> None:
     p.add_argument("scene", help="Mitsuba XML scene file")
-    p.add_argument("--a", dest="a", required=True, metavar="TYPE",
-                   help="first integrator type (e.g. mirror, path)")
-    p.add_argument("--b", dest="b", required=True, metavar="TYPE",
-                   help="second integrator type (e.g. envmapping, direct)")
+    p.add_argument("--a", dest="a", required=True, metavar="TYPE[:K=V,...]",
+                   help=f"first integrator (e.g. mirror, path): {INTEGRATOR_SYNTAX}")
+    p.add_argument("--b", dest="b", required=True, metavar="TYPE[:K=V,...]",
+                   help="second integrator (e.g. envmapping, direct), the same syntax")
     add_output(p, "output folder (created; default: compare_<scene>_<a>_vs_<b>)",
                required=False, metavar="DIR")
     add_spp(p, "samples per pixel of each of the two renders per integrator "
@@ -35,6 +36,12 @@ def add_arguments(p) -> None:
                    help="noise threshold in standard deviations (default 4)")
     add_scene_options(p)
     add_quiet(p, "no progress bars")
+    add_display_options(p, "side_by_side.png")
+
+
+def _slug(integrator: str) -> str:
+    """``mirror:max_depth=4`` -> ``mirror-max_depth=4``: a folder-name part."""
+    return integrator.replace(":", "-").replace(",", "-").replace("/", "-")
 
 
 def _check_output_dir(out):
@@ -63,7 +70,7 @@ def run(args) -> int:
     from ..rendering import renderer
     from ..tools import compare as cmp
     from ..runtime.errors import MirrorenvError
-    from ..io.images import atomic_output, write_image
+    from ..io.images import atomic_output, check_display_options, write_image
     from ..rendering.registry import set_variant
 
     # Validation first: nothing is rendered or written for bad input.
@@ -71,9 +78,10 @@ def run(args) -> int:
     scene_path = find_scene(args.scene)        # a file, else a bundled scene by name
     if not scene_path.is_file():
         raise MirrorenvError(f"scene '{scene_path}': file not found")
-    out = _check_output_dir(args.output or f"compare_{scene_path.stem}_{args.a}_vs_{args.b}")
+    out = _check_output_dir(args.output or f"compare_{scene_path.stem}_{_slug(args.a)}_vs_{_slug(args.b)}")
     if args.spp is not None and args.spp < 1:
         raise MirrorenvError(f"--spp: must be a positive integer, got {args.spp}")
+    check_display_options(out / "side_by_side.png", args.exposure, args.tonemap, "--tonemap")
     k = cmp.DEFAULT_K if args.k is None else args.k
     if not k > 0:
         raise MirrorenvError(f"-k: must be positive, got {k}")
@@ -82,7 +90,7 @@ def run(args) -> int:
     apply_threads(args.threads)
     if args.quiet:
         quiet_mitsuba()
-    integrators = {"a": renderer.make_integrator(args.a), "b": renderer.make_integrator(args.b)}
+    integrators = {"a": make_integrator(args.a, "--a"), "b": make_integrator(args.b, "--b")}
     scene = renderer.load_scene(str(scene_path), defines)
 
     images, noise, seconds = {}, {}, {}
@@ -104,7 +112,8 @@ def run(args) -> int:
     write_image(out / "b.exr", images["b"].astype("float32"))
     write_image(out / "diff.exr", (images["a"] - images["b"]).astype("float32"))
     cmp.side_by_side(out / "side_by_side.png", images["a"], images["b"], stats,
-                     f"a: {args.a}", f"b: {args.b}")
+                     f"a: {args.a}", f"b: {args.b}", exposure=args.exposure,
+                     tonemap=args.tonemap)
     record = {k_: v for k_, v in stats.items() if k_ not in ("beyond_noise", "abs_diff")}
     record.update(scene=str(scene_path), a=args.a, b=args.b, spp_per_render=spp,
                   renders_per_integrator=2, seconds={"a": seconds["a"], "b": seconds["b"]})

@@ -25,6 +25,19 @@ def add_output(p, help: str, required: bool = True, metavar: str | None = None) 
                    help=help)
 
 
+def default_output(scene: str, suffix: str = ".exr"):
+    """The output Mitsuba's ``mitsuba`` command would write for ``scene`` without
+    ``-o``: ``SCENE.exr`` next to a scene file; for a bundled scene named without a
+    file (``teapot``), ``NAME.exr`` in the working folder (the package's folder is not
+    the user's)."""
+    from pathlib import Path
+    from ..data import find_scene
+    given = Path(scene)
+    if given.is_file():
+        return given.with_suffix(suffix)
+    return Path(find_scene(scene).stem + suffix)      # raises for neither: file not found
+
+
 def add_defines(p) -> None:
     """``-D NAME=VALUE`` (repeatable): the scene's ``$NAME``; read by :func:`parse_defines`."""
     p.add_argument("-D", dest="defines", action="append", default=[], metavar="NAME=VALUE",
@@ -59,13 +72,13 @@ def add_seed(p, help: str = "random seed (default 0)") -> None:
     p.add_argument("--seed", type=int, default=0, help=help)
 
 
-def add_display_options(p) -> None:
-    """``--exposure EV`` and ``--tonemap OP`` for PNG/JPEG outputs (see
-    :func:`mirrorenv.io.images.tonemap`)."""
+def add_display_options(p, what: str = "PNG/JPEG") -> None:
+    """``--exposure EV`` and ``--tonemap OP`` for the display-referred outputs ``what``
+    names (see :func:`mirrorenv.io.images.tonemap`)."""
     p.add_argument("--exposure", type=float, default=0.0, metavar="EV",
-                   help="PNG/JPEG: scale by 2^EV before tone mapping (default 0)")
+                   help=f"{what}: scale by 2^EV before tone mapping (default 0)")
     p.add_argument("--tonemap", choices=TONEMAPS, default="clip",
-                   help="PNG/JPEG: clip (default), reinhard (Reinhard et al. 2002, global) "
+                   help=f"{what}: clip (default), reinhard (Reinhard et al. 2002, global) "
                         "or aces (Narkowicz 2015 fit)")
 
 
@@ -107,3 +120,69 @@ def quiet_mitsuba() -> None:
     if logger is not None:
         logger.set_log_level(mi.LogLevel.Error)
 
+
+
+# ------------------------------------------------------------------------------------
+# Integrators with parameters: TYPE[:NAME=VALUE,NAME=VALUE...]
+# ------------------------------------------------------------------------------------
+
+INTEGRATOR_SYNTAX = ("TYPE[:NAME=VALUE,...], e.g. mirror:max_depth=4,split_depth=3 "
+                     "(values: integers, floats, true/false, else strings)")
+
+
+def add_integrator(p, flag: str = "--integrator", dest: str | None = None,
+                   help: str = "replace the scene's integrator") -> None:
+    """``--integrator TYPE[:NAME=VALUE,...]``; read by :func:`parse_integrator`."""
+    kwargs = {"dest": dest} if dest else {}
+    p.add_argument(flag, default=None, metavar="TYPE[:K=V,...]",
+                   help=f"{help}: {INTEGRATOR_SYNTAX}", **kwargs)
+
+
+def _value(text: str):
+    low = text.strip().lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return text
+
+
+def parse_integrator(text: str, flag: str = "--integrator") -> tuple[str, dict]:
+    """``"mirror:max_depth=4,split_depth=3"`` -> ``("mirror", {"max_depth": 4,
+    "split_depth": 3})``: the plugin type and its properties, as Mitsuba's XML would
+    give them (``4`` an integer, ``0.5`` a float, ``true`` a boolean, anything else a
+    string). A bad name or value is the plugin's own error, raised when it is built."""
+    kind, sep, rest = text.partition(":")
+    kind = kind.strip()
+    if not kind or any(c in kind for c in "=, "):
+        raise MirrorenvError(f"{flag} '{text}': expected {INTEGRATOR_SYNTAX}")
+    props = {}
+    if sep:
+        for item in rest.split(","):
+            name, eq, value = item.partition("=")
+            name = name.strip()
+            if not eq or not name or not value.strip():
+                raise MirrorenvError(f"{flag} '{text}': '{item}' is not NAME=VALUE "
+                                     f"(expected {INTEGRATOR_SYNTAX})")
+            if name in props:
+                raise MirrorenvError(f"{flag} '{text}': '{name}' given twice")
+            if name == "type":
+                raise MirrorenvError(f"{flag} '{text}': the type goes before the colon")
+            props[name] = _value(value.strip())
+    return kind, props
+
+
+def make_integrator(text: str | None, flag: str = "--integrator"):
+    """The integrator ``--integrator`` names (``None`` when not given); errors name
+    the flag."""
+    if text is None:
+        return None
+    from ..rendering.renderer import make_integrator as make
+    kind, props = parse_integrator(text, flag)
+    try:
+        return make(kind, **props)
+    except MirrorenvError as e:
+        raise MirrorenvError(f"{flag} '{text}': {e}") from None

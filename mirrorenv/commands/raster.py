@@ -8,7 +8,8 @@ Blinn-Phong. Takes the render command's ``-D``, ``-m`` and ``-t``.
 
 from __future__ import annotations
 
-from .options import add_output, add_quiet, add_scene_options, apply_threads, parse_defines
+from .options import (add_display_options, add_output, add_quiet, add_scene_options,
+                      apply_threads, default_output, parse_defines)
 
 NAME = "raster"
 ORDER = 15
@@ -18,7 +19,9 @@ HELP = "draw a Mitsuba XML scene with OpenGL (environment-mapping shaders) to .e
 def add_arguments(p) -> None:
     from ..raster import LOOKUPS
     p.add_argument("scene", help="Mitsuba XML scene file")
-    add_output(p, "output image: .exr (linear float), .png/.jpg (sRGB), .npy")
+    add_output(p, "output image: .exr (linear float), .png/.jpg (sRGB), .npy (default: "
+                  "SCENE.exr next to a scene file, NAME.exr here for a bundled scene)",
+               required=False)
     p.add_argument("--lookup", choices=LOOKUPS, default="fragment",
                    help="where r is computed: fragment (per pixel, default) or vertex "
                         "(per vertex, colours interpolated)")
@@ -29,15 +32,17 @@ def add_arguments(p) -> None:
     add_scene_options(p)
     p.add_argument("--sensor", type=int, default=0, help="sensor index (default 0)")
     add_quiet(p, "no summary line")
+    add_display_options(p)
 
 
 def run(args) -> int:
     import time
     import warnings
-    from ..io.images import check_writable, write_image
+    from ..io.images import check_display_options, check_writable, write_image
     from ..raster import Renderer, create_context, gl_info
     from ..rendering.registry import set_variant
-    out = check_writable(args.output, "-o")
+    out = check_writable(args.output or default_output(args.scene), "-o")
+    check_display_options(out, args.exposure, args.tonemap, "-o")
     defines = parse_defines(args.defines)
     set_variant(args.variant)
     apply_threads(args.threads)
@@ -54,7 +59,7 @@ def run(args) -> int:
     import sys
     for w in caught:
         print(f"mirrorenv raster: warning: {w.message}", file=sys.stderr)
-    write_image(out, image)
+    write_image(out, image, exposure=args.exposure, tonemap=args.tonemap)
     ctx.release()
     if not args.quiet:
         h, w = image.shape[:2]

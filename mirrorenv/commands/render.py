@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from ..runtime.errors import MirrorenvError
-from .options import (add_display_options, add_output, add_quiet, add_scene_options, add_seed,
-                      add_spp, apply_threads, parse_defines, quiet_mitsuba)
+from .options import (add_display_options, add_integrator, add_output, add_quiet,
+                      add_scene_options, add_seed, add_spp, apply_threads, default_output,
+                      make_integrator, parse_defines, quiet_mitsuba)
 
 NAME = "render"
 ORDER = 10
@@ -22,12 +23,13 @@ HELP = "render a Mitsuba XML scene to .exr, .png or .npy"
 def add_arguments(p) -> None:
     p.add_argument("scene", help="Mitsuba XML scene file, or a bundled scene by name "
                                  "(`mirrorenv data`: teapot, quiz, ...)")
-    add_output(p, "output image: .exr/.pfm (linear float), .png/.jpg (sRGB), .npy")
+    add_output(p, "output image: .exr/.pfm (linear float), .png/.jpg (sRGB), .npy (default, "
+                  "as Mitsuba's: SCENE.exr next to a scene file, NAME.exr here for a "
+                  "bundled scene)", required=False)
     add_spp(p)
     add_seed(p)
     add_scene_options(p)
-    p.add_argument("--integrator", default=None, metavar="TYPE",
-                   help="replace the scene's integrator by a default-constructed TYPE")
+    add_integrator(p)
     p.add_argument("--sensor", type=_sensor_arg, default=0,
                    help="sensor index (default 0), or 'all': one file per sensor, OUT_<id>")
     p.add_argument("--turntable", type=int, default=None, metavar="N",
@@ -54,14 +56,14 @@ def run(args) -> int:
         return render_views(args)
     # Everything that can be checked before rendering is, so that bad input costs no
     # render time and leaves no output file.
-    out = check_writable(args.output, "-o")
+    out = check_writable(args.output or default_output(args.scene), "-o")
     check_display_options(out, args.exposure, args.tonemap, "-o")
     defines = parse_defines(args.defines)
     set_variant(args.variant)
     apply_threads(args.threads)
     if args.quiet:
         quiet_mitsuba()
-    integrator = renderer.make_integrator(args.integrator) if args.integrator else None
+    integrator = make_integrator(args.integrator)
     stats = []
     image = renderer.render(args.scene, spp=args.spp, seed=args.seed, integrator=integrator,
                        defines=defines, sensor=args.sensor, numpy=True,
@@ -86,7 +88,7 @@ def render_views(args) -> int:
                                    turntable_from)
     from ..io.images import check_writable, linear_to_srgb, write_image
     from ..rendering.registry import set_variant
-    out = Path(args.output)
+    out = Path(args.output or default_output(args.scene))
     gif = out.suffix.lower() == ".gif"
     if gif and not args.turntable:
         raise MirrorenvError(f"-o '{out}': .gif output is for --turntable only")
@@ -98,7 +100,7 @@ def render_views(args) -> int:
     defines = parse_defines(args.defines)
     set_variant(args.variant)
     apply_threads(args.threads)
-    integrator = renderer.make_integrator(args.integrator) if args.integrator else None
+    integrator = make_integrator(args.integrator)
     scene = renderer.load_scene(args.scene, defines)
     sensors = scene.sensors()
     jobs = []                                   # (sensor index, to_world or None, output)

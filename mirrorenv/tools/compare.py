@@ -156,9 +156,10 @@ def summary(stats: dict, label_a: str = "a", label_b: str = "b") -> str:
 
 
 def side_by_side(path, a, b, stats: dict, label_a: str = "a", label_b: str = "b",
-                 exposure: float = 1.0) -> None:
+                 exposure: float = 0.0, tonemap: str = "clip") -> None:
     """Write a PNG figure: ``a | b | |a - b|`` heat map with a colour bar. ``a`` and ``b``
-    are shown sRGB-encoded (clipped after ``exposure``); the heat map is the mean over
+    are shown sRGB-encoded after ``exposure`` (stops) and the ``tonemap`` operator
+    (:func:`mirrorenv.io.images.tonemap`); the heat map is the mean over
     channels of ``|a - b|`` on a linear scale up to its 99.5th percentile. The write is
     atomic (temporary file in the destination folder, then renamed)."""
     from pathlib import Path
@@ -167,11 +168,11 @@ def side_by_side(path, a, b, stats: dict, label_a: str = "a", label_b: str = "b"
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from ..io.images import atomic_output, linear_to_srgb
+    from ..io.images import atomic_output, linear_to_srgb, tonemap as tone
     path = Path(path)
     A, B = _as_image(a, "a"), _as_image(b, "b")
-    show = lambda x: linear_to_srgb(exposure * x[..., :3] if x.shape[2] >= 3  # noqa: E731
-                                    else np.repeat(exposure * x[..., :1], 3, axis=2))
+    show = lambda x: linear_to_srgb(tone(x[..., :3] if x.shape[2] >= 3  # noqa: E731
+                                         else np.repeat(x[..., :1], 3, axis=2), exposure, tonemap))
     heat = stats["abs_diff"]
     vmax = float(np.percentile(heat, 99.5)) or float(heat.max()) or 1.0
     h, w = A.shape[:2]
