@@ -71,6 +71,8 @@ def main(argv: list[str] | None = None) -> int:
         return mitsuba_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
+    from .commands.options import plain_mitsuba_log
+    plain_mitsuba_log()              # no ANSI colour codes in a pipe or a file
     from .runtime.errors import MirrorenvError
     from .runtime.llvm import LLVMError
     what = f"mirrorenv {args.command}"

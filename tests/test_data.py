@@ -98,7 +98,7 @@ def test05_mirrorenv_data_lists_with_licences_and_prints_paths(cli, tmp_path):
     r = cli("data", "teapot", cwd=tmp_path)
     assert r.returncode == 0 and Path(r.stdout.strip()) == data.scene("teapot")
     r = cli("data", "--folder", cwd=tmp_path)
-    assert Path(r.stdout.strip()) == data.DATA_DIR
+    assert r.stdout.strip().split(";") == [str(p) for p in data.search_paths()]
     r = cli("data", "nope", cwd=tmp_path)
     assert r.returncode == 1 and r.stderr.count("\n") == 1 and "courtyard" in r.stderr
 

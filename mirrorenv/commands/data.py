@@ -3,8 +3,9 @@
 ``mirrorenv data`` prints one line per item (kind, name, what it is) and the licences;
 ``mirrorenv data NAME`` prints the path of the bundled HDRI or scene ``NAME`` (for the
 shell: ``mirrorenv convert "$(mirrorenv data courtyard)" ...``); ``mirrorenv data
---folder`` prints the folder that scene files' ``hdri/NAME.exr`` resolve against (give
-it to Mitsuba's own executable as ``mitsuba -a FOLDER``). Scenes render by name:
+--folder`` prints every folder that scene files' bundled names (``hdri/NAME.exr``,
+``meshes/teapot.ply``, ``envmaps/...``) resolve against, joined by ``;`` as Mitsuba's
+own executable takes them: ``mitsuba -a "$(mirrorenv data --folder)" scene.xml``. Scenes render by name:
 ``mirrorenv render teapot -o teapot.png``.
 """
 
@@ -19,7 +20,8 @@ def add_arguments(p) -> None:
     p.add_argument("name", nargs="?", default=None,
                    help="print the path of this bundled HDRI or scene instead of the list")
     p.add_argument("--folder", action="store_true",
-                   help="print the data folder added to Mitsuba's file resolver")
+                   help="print the folders added to Mitsuba's file resolver, joined by ';' "
+                        "as `mitsuba -a` takes them")
 
 
 def run(args) -> int:
@@ -28,7 +30,7 @@ def run(args) -> int:
     if args.folder:
         if args.name is not None:
             raise MirrorenvError("--folder: takes no NAME")
-        print(data.DATA_DIR)
+        print(";".join(str(p) for p in data.search_paths()))
         return 0
     if args.name is not None:
         found = []

@@ -186,3 +186,37 @@ def make_integrator(text: str | None, flag: str = "--integrator"):
         return make(kind, **props)
     except MirrorenvError as e:
         raise MirrorenvError(f"{flag} '{text}': {e}") from None
+
+
+# ------------------------------------------------------------------------------------
+# Mitsuba's log without colour codes when it is not shown on a terminal
+# ------------------------------------------------------------------------------------
+
+def plain_mitsuba_log(stream=None) -> bool:
+    """Replace Mitsuba's log appender (which writes ANSI colour codes to stdout
+    whether or not it is a terminal) by one that writes the same lines without them,
+    when ``stream`` (default ``sys.stdout``) is not a terminal. Returns whether it did.
+    Progress bars are dropped there too (mirrorenv draws its own)."""
+    import sys
+    stream = sys.stdout if stream is None else stream
+    try:
+        if stream.isatty():
+            return False
+    except (AttributeError, ValueError):
+        pass
+    import mitsuba as mi
+    logger = mi.logger() if hasattr(mi, "logger") else mi.Thread.thread().logger()
+    if logger is None:
+        return False
+
+    class PlainAppender(mi.Appender):
+        def append(self, level, text):
+            stream.write(text + "\n")
+            stream.flush()
+
+        def log_progress(self, progress, name, formatted, eta, ptr=None):
+            pass
+
+    logger.clear_appenders()
+    logger.add_appender(PlainAppender())
+    return True
