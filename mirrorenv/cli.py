@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mirrorenv{' ' + words[0] if words else ''}: interrupted", file=sys.stderr)
         return 130
     if argv[:1] == ["mitsuba"]:     # Mitsuba's own options, parsed as `mitsuba` does
-        from .mitsuba import main as mitsuba_main
+        from .commands.mitsuba import main as mitsuba_main
         return mitsuba_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
