@@ -13,6 +13,8 @@ import importlib
 import pkgutil
 import sys
 
+from .runtime.errors import one_line
+
 
 def _commands():
     import mirrorenv.commands as pkg
@@ -49,16 +51,6 @@ def _interrupted(e: BaseException) -> bool:
     return False
 
 
-def _one_line(e: BaseException) -> str:
-    import re
-    msg = " ".join(str(e).split())
-    # C++ source positions ("[parser.cpp:1718]") mean nothing to a user.
-    msg = re.sub(r"\[[\w./\\-]+\.(?:cpp|cc|h|hpp|inl):\d+\]\s*", "", msg)
-    if "Traceback (most recent call last)" in msg:
-        msg = msg.rsplit("Traceback (most recent call last):", 1)[0].rstrip(": ") or msg
-    return msg or type(e).__name__
-
-
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     from .runtime import startup
@@ -67,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mirrorenv{' ' + words[0] if words else ''}: interrupted", file=sys.stderr)
         return 130
     if argv[:1] == ["mitsuba"]:     # Mitsuba's own options, parsed as `mitsuba` does
-        from .mitsuba import main as mitsuba_main
+        from .commands.mitsuba import main as mitsuba_main
         return mitsuba_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -84,11 +76,11 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{what}: interrupted", file=sys.stderr)
                 return 130
             if isinstance(e, (MirrorenvError, LLVMError)):
-                print(f"{what}: error: {_one_line(e)}", file=sys.stderr)
+                print(f"{what}: error: {one_line(e)}", file=sys.stderr)
                 return 1
             if isinstance(e, OSError):
                 where = f"'{e.filename}': " if getattr(e, "filename", None) else ""
-                print(f"{what}: error: {where}{e.strerror or _one_line(e)}", file=sys.stderr)
+                print(f"{what}: error: {where}{e.strerror or one_line(e)}", file=sys.stderr)
                 return 1
             if isinstance(e, MemoryError):
                 print(f"{what}: error: out of memory (use a smaller size or fewer "
@@ -105,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
                 if id(e) in seen:
                     break
                 seen.add(id(e))
-            print(f"{what}: internal error: {type(e).__name__}: {_one_line(e)} "
+            print(f"{what}: internal error: {type(e).__name__}: {one_line(e)} "
                   f"(MIRRORENV_DEBUG=1 shows the traceback)", file=sys.stderr)
             return 1
     except KeyboardInterrupt:      # a second Ctrl-C while reporting the first

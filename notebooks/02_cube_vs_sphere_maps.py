@@ -47,6 +47,7 @@ import drjit as dr
 import mitsuba as mi
 import mirrorenv
 from mirrorenv.forms import mapping
+from mirrorenv.io import cubelayouts
 from mirrorenv.tools import convert
 from mirrorenv.io.images import linear_to_srgb
 
@@ -137,7 +138,7 @@ fig, ax = plt.subplots(1, 1, figsize=(10, 7.8))
 ax.imshow(canvas, interpolation="nearest")
 for (rw, cl), f in CROSS.items():
     x0, y0 = cl * N, rw * N
-    ax.text(x0 + N / 2, y0 + N / 2, f"{mapping.CUBE_FACES[f]} (face {f})\n{GL_TEXT[f]}",
+    ax.text(x0 + N / 2, y0 + N / 2, f"{cubelayouts.FACES[f]} (face {f})\n{GL_TEXT[f]}",
             ha="center", va="center", fontsize=9, color="black",
             bbox=dict(facecolor="white", alpha=0.75, lw=0))
     ax.annotate("", xy=(x0 + 0.4 * N, y0 + 0.07 * N), xytext=(x0 + 0.05 * N, y0 + 0.07 * N),

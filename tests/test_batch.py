@@ -444,3 +444,20 @@ def test14_scheduler_without_workers_is_a_bounded_one_line_error(tmp_path):
         cluster.close()
     assert "no Dask worker joined within 2 s" in _one_line_error(res)
     assert not (tmp_path / "out").exists()
+
+
+def test15_a_jobs_environment_replaces_every_forms_emitter():
+    """Every environment emitter a scene may hold, each form's (the forms registry:
+    ``angularmap`` included) and Mitsuba's other infinite emitters, is replaced by the
+    job's ``envmap``; other emitters stay."""
+    import xml.etree.ElementTree as ET
+    from mirrorenv import forms
+    from mirrorenv.batch.tasks import replace_environment
+    plugins = [forms.form_class(n).plugin for n in forms.names()] + ["constant"]
+    assert "angularmap" in plugins
+    emitters = "".join(f'<emitter type="{p}"/>' for p in plugins)
+    xml = f'<scene version="3.0.0">{emitters}<emitter type="point"/><shape type="sphere"/></scene>'
+    out = ET.fromstring(replace_environment(xml, {"file": "sky.exr", "scale": 1.0,
+                                                  "to_world": np.eye(4)}))
+    assert [e.get("type") for e in out.iter("emitter")] == ["point", "envmap"]
+    assert out.find("emitter[@type='envmap']/string").get("value") == "sky.exr"

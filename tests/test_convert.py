@@ -123,7 +123,8 @@ def test06_common_tool_orientation(variant_llvm_ad_rgb):
 
 
 def test07_bad_input(variant_llvm_ad_rgb):
-    from mirrorenv.tools.convert import convert, check_env
+    from mirrorenv import forms
+    from mirrorenv.tools.convert import convert
     from mirrorenv.runtime.errors import MirrorenvError
     ll = np.ones((4, 8, 3), np.float32)
     with pytest.raises(MirrorenvError, match="src: unknown form 'equirect'"):
@@ -145,13 +146,13 @@ def test07_bad_input(variant_llvm_ad_rgb):
     with pytest.raises(MirrorenvError, match="sphere_orientation: unknown"):
         convert(ll, "latlong", "sphere", sphere_orientation="z-up")
     with pytest.raises(MirrorenvError, match="empty cube map"):
-        check_env(np.ones((6, 0, 0, 3)), "cube", "data")
+        forms.validate("cube", np.ones((6, 0, 0, 3)), "data")
     with pytest.raises(MirrorenvError, match="data: wrong channel count 2"):
-        check_env(np.ones((6, 2, 2, 2)), "cube", "data")
+        forms.validate("cube", np.ones((6, 2, 2, 2)), "data")
     with pytest.raises(MirrorenvError, match="data: .*texels? with negative values"):
-        check_env(-np.ones((6, 2, 2, 3)), "cube", "data")
+        forms.validate("cube", -np.ones((6, 2, 2, 3)), "data")
     # negative ringing of real HDRIs is clamped by convert, not rejected (the one
-    # negative-texel policy, mirrorenv.forms.NEGATIVE_TOLERANCE); a map that is
+    # negative-texel policy, mirrorenv.io.texels.NEGATIVE_TOLERANCE); a map that is
     # negative throughout is not ringing
     ringing = np.zeros_like(ll)
     ringing[0] = 1.0

@@ -8,7 +8,10 @@ import os
 import numpy as np
 import pytest
 
-from mirrorenv.io.cubelayouts import FACE_NAMES, FACES, detect_form, face_paths, join_layout, read_cube, read_sphere_map, split_layout, validate_faces, write_cube
+from mirrorenv.forms import Sphere
+from mirrorenv.forms.detect import detect_form
+from mirrorenv.forms.rim import read_sphere_map
+from mirrorenv.io.cubelayouts import FACE_NAMES, FACES, face_paths, join_layout, read_cube, split_layout, validate_faces, write_cube
 from mirrorenv.runtime.errors import MirrorenvError
 from mirrorenv.io.images import write_image
 
@@ -286,10 +289,10 @@ def test15_validate_faces():
 
 def test16_sphere_map_and_detect_form(tmp_path):
     write_image(tmp_path / "s.exr", np.ones((16, 16, 3), np.float32))
-    assert read_sphere_map(tmp_path / "s.exr").shape == (16, 16, 3)
+    assert read_sphere_map(tmp_path / "s.exr", Sphere).shape == (16, 16, 3)
     write_image(tmp_path / "r.exr", np.ones((16, 20, 3), np.float32))
     with pytest.raises(MirrorenvError, match=r"filename '.*r\.exr': non-square sphere map 20x16"):
-        read_sphere_map(tmp_path / "r.exr")
+        read_sphere_map(tmp_path / "r.exr", Sphere)
     assert detect_form((8, 16, 3)) == "latlong"
     assert detect_form((8, 8)) == "sphere"
     assert [detect_form(s) for s in [(6, 8), (8, 6), (2, 12), (12, 2), (6, 4, 4, 3)]] == ["cube"] * 5

@@ -144,7 +144,7 @@ def test03_fit_latlong_converges_and_marks_unobserved(variant_llvm_ad_rgb, tmp_p
     scene = _scene([[0, 0, 4]])
     truth = _truth("latlong", 8)
     refs = _references(scene, "latlong", truth)
-    r = _fit(scene, refs, parameterization="latlong", resolution=8,
+    r = _fit(scene, refs, form="latlong", resolution=8,
                             iterations=60, lr=0.08, spp=4, integrator="prb", progress=False)
     assert r.texels.shape == (8, 16, 3) and np.all(r.texels > 0)
     assert r.losses[0] / r.losses[-1] >= 10.0, r.losses[::10]
@@ -194,7 +194,7 @@ def test04_checkpoint_resume_is_exact(variant_llvm_ad_rgb, tmp_path):
     truth = _truth("latlong", 4)
     refs = _references(scene, "latlong", truth, spp=16)
     for levels in (1, 2):
-        kw = dict(parameterization="latlong", resolution=4, spp=2, integrator="prb",
+        kw = dict(form="latlong", resolution=4, spp=2, integrator="prb",
                   progress=False, lr=0.1, lr_final=0.02, coarse_to_fine=levels)
         full = _fit(scene, refs, iterations=6, **kw)
         ck = tmp_path / f"ck{levels}.npz"
@@ -219,7 +219,7 @@ def test05_bad_input_library(variant_llvm_ad_rgb, tmp_path):
     from mirrorenv import fit, write_image
     scene = _scene([[0, 0, 4], [4, 0, 0]])
     good = np.ones((RES, RES, 3), np.float32)
-    kw = dict(parameterization="latlong", resolution=4, iterations=1, integrator="prb",
+    kw = dict(form="latlong", resolution=4, iterations=1, integrator="prb",
               progress=False)
     E = fitting.MirrorenvError
     with pytest.raises(E, match=r"references: got 1 image\(s\) but the scene has 2 sensor"):
@@ -239,7 +239,7 @@ def test05_bad_input_library(variant_llvm_ad_rgb, tmp_path):
     with pytest.raises(E, match="ior_key: the scene has no parameter 'ball.bsdf.eta'"):
         _fit(scene, [good, good], fit_ior=1.4, ior_key="ball.bsdf.eta", **kw)
     with pytest.raises(E, match="form: unknown form 'octahedral'"):
-        _fit(scene, [good, good], **dict(kw, parameterization="octahedral"))
+        _fit(scene, [good, good], **dict(kw, form="octahedral"))
     with pytest.raises(E, match="lr: must be > 0"):
         _fit(scene, [good, good], **dict(kw, lr=-1))
     with pytest.raises(E, match="checkpoint '.*x.npz': file not found"):
@@ -359,7 +359,7 @@ def test08_fit_cube_mirror_integrator(variant_llvm_ad_rgb, tmp_path):
     scene = _scene([[0, 0, 4]])
     truth = _truth("cube", 4)
     refs = _references(scene, "cube", truth, integrator="mirror")
-    r = _fit(scene, refs, parameterization="cube", resolution=4, iterations=60,
+    r = _fit(scene, refs, form="cube", resolution=4, iterations=60,
                             lr=0.08, spp=4, integrator="mirror", transport="render",
                             progress=False)
     assert r.transport == "render"
@@ -391,7 +391,7 @@ def test09_fit_sphere_map(variant_llvm_ad_rgb, tmp_path):
     scene = _scene([[0, 0, 4]])
     truth = _truth("sphere", 8)
     refs = _references(scene, "sphere", truth, integrator="mirror")
-    r = _fit(scene, refs, parameterization="sphere", resolution=8,
+    r = _fit(scene, refs, form="sphere", resolution=8,
                             iterations=40, lr=0.08, spp=4, integrator="envmapping",
                             progress=False)
     assert r.transport == "render"
@@ -430,7 +430,7 @@ def test11_fit_ior_of_glass(variant_llvm_ad_rgb):
     truth = _truth("cube", 3)
     refs = _references(scene, "cube", truth, spp=128, integrator="mirror")
     scene["ball"]["bsdf"] = dict(glass, eta=1.3)
-    r = _fit(scene, refs, parameterization="cube", resolution=3, iterations=50,
+    r = _fit(scene, refs, form="cube", resolution=3, iterations=50,
                             lr=0.05, ior_lr=0.05, spp=4, integrator="mirror", fit_ior=1.3,
              progress=False)
     # IOR noise: the Fresnel choice is stochastic at 4 spp; Adam steps on log(eta - 1)
@@ -467,7 +467,7 @@ def test12_transport_cache_matches_the_integrator(variant_llvm_ad_rgb, bsdf):
 def test13_transport_choice(variant_llvm_ad_rgb):
     from mirrorenv import fit
     good = [np.ones((RES, RES, 3), np.float32)]
-    kw = dict(parameterization="latlong", resolution=4, iterations=2, integrator="mirror",
+    kw = dict(form="latlong", resolution=4, iterations=2, integrator="mirror",
               progress=False)
     # A diffuse ball: `auto` falls back to rendering, `cached` refuses.
     diffuse = _scene([[0, 0, 4]], bsdf={"type": "diffuse"})

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from mirrorenv.runtime.errors import MirrorenvError
-from mirrorenv.io.images import check_writable, linear_to_srgb, read_image, srgb_to_linear, validate_env, write_image
+from mirrorenv.io.images import check_writable, linear_to_srgb, read_image, srgb_to_linear, write_image
+from mirrorenv.io.texels import check_texels
 
 RNG = np.random.default_rng(0)
 
@@ -150,27 +151,27 @@ def test09_read_errors(tmp_path):
         read_image(tmp_path / "nan.exr")
 
 
-def test10_validate_env():
-    a = validate_env(np.ones((2, 3)), "data")
+def test10_check_texels():
+    a = check_texels(np.ones((2, 3)), "data")
     assert a.shape == (2, 3, 1) and a.dtype == np.float32 and a.flags.c_contiguous
     with pytest.raises(MirrorenvError, match=r"^data: wrong channel count 2 \(expected 1, 3 or 4\)$"):
-        validate_env(np.ones((2, 3, 2)), "data")
+        check_texels(np.ones((2, 3, 2)), "data")
     with pytest.raises(MirrorenvError, match=r"^filename 'e\.exr': wrong channel count 4 \(expected 3\)$"):
-        validate_env(np.ones((2, 3, 4)), "filename", "e.exr", channels=(3,))
+        check_texels(np.ones((2, 3, 4)), "filename", "e.exr", channels=(3,))
     b = np.ones((2, 3, 3))
     b[1, 0, 2] = -0.5
     with pytest.raises(MirrorenvError, match=r"^x 'p': 1 texel with negative values \(min -0\.5\), "
                                              r"first at row 1, column 0; radiance must be >= 0$"):
-        validate_env(b, "x", "p")
+        check_texels(b, "x", "p")
     # Compression ringing (Poly Haven's HDRIs go down to -1.4% of their mean) is clamped.
     b[1, 0, 2] = -0.04
-    assert validate_env(b).min() == 0.0
+    assert check_texels(b).min() == 0.0
     with pytest.raises(MirrorenvError, match=r"negative values \(min -0\.04\)"):
-        validate_env(b, negative_tolerance=0)
+        check_texels(b, negative_tolerance=0)
     with pytest.raises(MirrorenvError, match=r"zero-sized image \(shape \(2, 0, 3\)\)"):
-        validate_env(np.ones((2, 0, 3)))
+        check_texels(np.ones((2, 0, 3)))
     with pytest.raises(MirrorenvError, match=r"not a numeric image"):
-        validate_env([["a"]])
+        check_texels([["a"]])
 
 
 def test11_write_errors_leave_nothing(tmp_path):
@@ -199,5 +200,5 @@ def test12_project_hdris_are_valid_environments():
     # mean): they must load as valid environments, clamped to >= 0.
     from conftest import DATA
     for path in sorted((DATA / "hdri").glob("*.exr")):
-        a = validate_env(read_image(path, "filename"), "filename", path, channels=(3,))
+        a = check_texels(read_image(path, "filename"), "filename", path, channels=(3,))
         assert a.shape == (512, 1024, 3) and a.min() >= 0

@@ -470,7 +470,7 @@ def test14_rim_check(variant_llvm_ad_rgb, cli, tmp_path):
     """The statistical rim test in the regime its argument covers (an environment
     smooth across -z): rim slope ~1 for an angular map, ~1/2 for a sphere map; with
     ``--rim-check`` the CLI refuses the light probe read as a sphere map in one line."""
-    from mirrorenv.io.cubelayouts import rim_slope
+    from mirrorenv.forms.rim import rim_slope
     from mirrorenv.io.images import write_image
     n = 256
     probe = debevec_angular_image(n, f_env)

@@ -40,7 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
+from .. import data, forms
+from ..runtime.errors import MirrorenvError, one_line
 from ..rendering import views as V
 
 JOB_KEYS = ("scenes", "views", "environments", "defines", "integrators", "spp", "seed",
@@ -53,8 +54,10 @@ FORMATS = ("images", "nerf")
 IMAGE_FORMATS = ("exr", "png", "hdr", "npy", "jpg")
 AOVS = ("depth", "normal", "mask")
 HDRI_EXTENSIONS = (".exr", ".hdr", ".png", ".jpg", ".jpeg", ".npy", ".pfm")
-#: Environment-emitter plugin types a job's environment replaces in a scene.
-ENV_TYPES = ("envmap", "constant", "cubemap", "spheremap", "sunsky", "latlong", "angular")
+#: Environment-emitter plugin types a job's environment replaces in a scene: every
+#: form's emitter (the forms registry: envmap, cubemap, spheremap, angularmap, ...) and
+#: Mitsuba's other infinite emitters.
+ENV_TYPES = tuple(forms.form_class(name).plugin for name in forms.names()) + ("constant", "sunsky")
 
 
 @dataclass
@@ -104,7 +107,7 @@ def read_toml(path) -> dict:
     except (OSError, UnicodeDecodeError) as e:
         raise MirrorenvError(f"job '{path}': unreadable ({e})") from None
     except tomllib.TOMLDecodeError as e:
-        raise MirrorenvError(f"job '{path}': not valid TOML ({' '.join(str(e).split())})") from None
+        raise MirrorenvError(f"job '{path}': not valid TOML ({one_line(e)})") from None
 
 
 def _check_keys(table: dict, known, where: str) -> None:
@@ -123,21 +126,6 @@ def _as_list(value, where: str) -> list:
     return [value]
 
 
-def bundled_hdri(name: str) -> Path | None:
-    """The bundled HDRI ``name`` (``mirrorenv/data/hdri/<name>.exr``), or ``None``."""
-    folder = Path(__file__).resolve().parents[1] / "data" / "hdri"
-    for ext in (".exr", ".hdr"):
-        p = folder / f"{name}{ext}"
-        if p.is_file():
-            return p
-    return None
-
-
-def _bundled_names() -> list[str]:
-    folder = Path(__file__).resolve().parents[1] / "data" / "hdri"
-    return sorted(p.stem for p in folder.glob("*.exr"))
-
-
 def resolve_hdri(value: str, base: Path, where: str) -> Path:
     """A job's environment: a file (relative to the job file) or a bundled name."""
     if not isinstance(value, str) or not value:
@@ -149,11 +137,11 @@ def resolve_hdri(value: str, base: Path, where: str) -> Path:
         if not p.is_file():
             raise MirrorenvError(f"{where} '{value}': file not found")
         return p.resolve()
-    found = bundled_hdri(value)
-    if found is None:
+    try:
+        return data.hdri(value)
+    except MirrorenvError:
         raise MirrorenvError(f"{where} '{value}': no such file and no bundled HDRI of that "
-                             f"name (bundled: {', '.join(_bundled_names())})")
-    return found
+                             f"name (bundled: {', '.join(data.hdris())})") from None
 
 
 # ------------------------------------------------------------------------------------
@@ -390,6 +378,10 @@ def plan(job, *, output=None, format=None, base=None) -> Job:
                     views = [(n, "test" if k % 8 == 0 else "train", s_, m)
                              for k, (n, _, s_, m) in enumerate(views)]
                 for vname, split, s, pose in views:
+                    # The render's own checks (film size, spp, memory, Dr.Jit's lanes),
+                    # here: before the output folder exists.
+                    renderer.check_film(scene, s, p["spp"], f"scene '{sp.name}'"
+                                        + (f" ({p['label']})" if p["label"] else ""))
                     sensor = scene.sensors()[s]
                     size = [int(x) for x in sensor.film().crop_size()]
                     if pose is None:

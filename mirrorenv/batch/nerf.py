@@ -30,8 +30,7 @@ from pathlib import Path
 def write_transforms(job, entries: dict) -> list[Path]:
     """Write ``transforms_{train,test}.json`` for every group whose tasks are all done
     (atomically; rewritten on a re-run). Returns the files written."""
-    from . import _write_json
-    from ..io.images import atomic_output
+    from ..io.images import atomic_output, write_json
     written = []
     by_group: dict = {}
     for t in job.tasks:
@@ -80,6 +79,6 @@ def write_transforms(job, entries: dict) -> list[Path]:
             # nerfstudio's read for evaluation: it holds the test views.
             for name in (("test", "val") if split == "test" else (split,)):
                 path = folder / f"transforms_{name}.json"
-                _write_json(path, data)
+                write_json(path, data)
                 written.append(path)
     return written

@@ -10,7 +10,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..runtime.errors import MirrorenvError
+from ..io.images import write_json
+from ..runtime.errors import MirrorenvError, is_whole, number, one_line
 from .job import Job, Task, plan  # noqa: F401
 
 
@@ -36,17 +37,6 @@ class BatchResult:
 
 def _entry_path(out: Path, task_id: str) -> Path:
     return out / "manifest" / (task_id.replace("/", "__") + ".json")
-
-
-def _write_json(path: Path, data) -> None:
-    from ..io.images import atomic_output
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_output(path) as tmp:
-        with open(tmp, "w") as f:
-            json.dump(data, f, indent=1)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
 
 
 def complete_entry(out: Path, task: Task) -> dict | None:
@@ -88,6 +78,7 @@ def _remove_stray_temporaries(job: Job) -> None:
 def connect(scheduler: str | None, workers: int, threads: int, timeout: float = CONNECT_TIMEOUT):
     """A ``dask.distributed.Client``: to ``scheduler`` (waiting at most ``timeout``
     seconds for it to answer) or to a new LocalCluster of ``workers`` processes."""
+    timeout = check_timeout(timeout)
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
@@ -95,15 +86,15 @@ def connect(scheduler: str | None, workers: int, threads: int, timeout: float = 
     import logging
     if scheduler is not None:
         if not re.match(r"^(tcp|tls|inproc|ucx)://[^\s/]+$", scheduler):
-            raise MirrorenvError(f"--scheduler '{scheduler}': expected an address like "
+            raise MirrorenvError(f"scheduler '{scheduler}': expected an address like "
                                  f"tcp://host:8786")
         try:
             return Client(scheduler, timeout=f"{timeout}s")
         except (OSError, TimeoutError) as e:
-            raise MirrorenvError(f"--scheduler '{scheduler}': no Dask scheduler answered "
+            raise MirrorenvError(f"scheduler '{scheduler}': no Dask scheduler answered "
                                  f"within {timeout:g} s ({type(e).__name__})") from None
         except ValueError as e:
-            raise MirrorenvError(f"--scheduler '{scheduler}': {' '.join(str(e).split())}") from None
+            raise MirrorenvError(f"scheduler '{scheduler}': {one_line(e)}") from None
     import warnings
     with warnings.catch_warnings():
         # Dask's scheduler serves its HTTP routes on 8787 even without a dashboard, and
@@ -121,8 +112,26 @@ def _wait_for_workers(client, scheduler: str, timeout: float) -> None:
     try:
         client.wait_for_workers(1, timeout=timeout)
     except (TimeoutError, OSError):
-        raise MirrorenvError(f"--scheduler '{scheduler}': no Dask worker joined within "
+        raise MirrorenvError(f"scheduler '{scheduler}': no Dask worker joined within "
                              f"{timeout:g} s (start one with: dask worker {scheduler})") from None
+
+
+#: The longest wait for a scheduler or a worker: one day.
+MAX_TIMEOUT = 86400.0
+
+
+def check_timeout(seconds, param: str = "timeout") -> float:
+    """``seconds`` as a float: a positive, finite number of seconds up to
+    :data:`MAX_TIMEOUT` (Dask reads the timeout from its text: ``nan`` or ``-1`` would
+    reach it as nonsense)."""
+    try:
+        t = float(seconds)
+    except (TypeError, ValueError):
+        raise MirrorenvError(f"{param}: must be a number of seconds, got {seconds!r}") from None
+    if isinstance(seconds, bool) or not (0 < t <= MAX_TIMEOUT):
+        raise MirrorenvError(f"{param}: must be a number of seconds in (0, {MAX_TIMEOUT:g}], "
+                             f"got {number(seconds)}")
+    return t
 
 
 def default_workers(cores: int | None = None) -> tuple[int, int]:
@@ -144,12 +153,13 @@ def run(job, *, output=None, scheduler: str | None = None, workers: int | None =
     failed tasks are listed in it (and get no manifest entry, so a re-run retries them).
     """
     t0 = time.perf_counter()
-    if workers is not None and (isinstance(workers, bool) or int(workers) != workers or workers < 1):
-        raise MirrorenvError(f"--workers: must be a positive integer, got {workers}")
-    if threads is not None and (isinstance(threads, bool) or int(threads) != threads or threads < 1):
-        raise MirrorenvError(f"--threads: must be a positive integer, got {threads}")
+    if workers is not None and (not is_whole(workers) or workers < 1):
+        raise MirrorenvError(f"workers: must be a positive integer, got {number(workers)}")
+    if threads is not None and (not is_whole(threads) or threads < 1):
+        raise MirrorenvError(f"threads: must be a positive integer, got {number(threads)}")
     if scheduler is not None and workers is not None:
-        raise MirrorenvError("--workers: applies to the local cluster only, not with --scheduler")
+        raise MirrorenvError("workers: applies to the local cluster only, not with a scheduler")
+    check_timeout(connect_timeout, "connect_timeout")
     j = plan(job, output=output, format=format, base=base)
     if scheduler is None:
         w, t = default_workers()
@@ -187,7 +197,7 @@ def run(job, *, output=None, scheduler: str | None = None, workers: int | None =
     manifest = {"job": str(j.path) if j.path else None, "format": j.format,
                 "tasks": [entries[t.id] for t in j.tasks if t.id in entries],
                 "failed": [{"id": i, "reason": r} for i, r in result.failed]}
-    _write_json(result.manifest, manifest)
+    write_json(result.manifest, manifest)
     if j.format == "nerf":
         from .nerf import write_transforms
         write_transforms(j, entries)
@@ -211,10 +221,10 @@ def _execute(client, j: Job, todo: list, entries: dict, result: BatchResult, pro
             try:
                 res = fut.result()
             except Exception as e:  # a task that killed its workers (KilledWorker), cancelled
-                res = {"status": "failed", "reason": f"{type(e).__name__}: {' '.join(str(e).split())}"}
+                res = {"status": "failed", "reason": f"{type(e).__name__}: {one_line(e)}"}
             if res.get("status") == "done":
                 entry = _entry(j, task, res)
-                _write_json(_entry_path(j.output, task.id), entry)
+                write_json(_entry_path(j.output, task.id), entry)
                 entries[task.id] = entry
                 result.rendered += 1
             else:

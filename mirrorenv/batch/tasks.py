@@ -34,9 +34,9 @@ def render_task(spec: dict) -> dict:
 
 
 def _reason(e: BaseException) -> str:
-    from ..runtime.errors import MirrorenvError
-    msg = " ".join(str(e).split())
-    return msg if isinstance(e, MirrorenvError) else f"{type(e).__name__}: {msg}"
+    """A failed task's reason: the message of bad input, the type and message of a bug."""
+    from ..runtime.errors import MirrorenvError, one_line
+    return one_line(e) if isinstance(e, MirrorenvError) else f"{type(e).__name__}: {one_line(e)}"
 
 
 def _worker() -> str:
@@ -135,7 +135,7 @@ def replace_environment(xml: str, env: dict) -> str:
     """The scene XML with its top-level environment emitters (``ENV_TYPES``) replaced by
     an ``envmap`` of ``env["file"]`` with ``env["to_world"]`` and ``env["scale"]``."""
     from ..runtime.errors import MirrorenvError
-    from .job import ENV_TYPES
+    from .job import ENV_TYPES   # the forms' emitters and Mitsuba's other infinite ones
     try:
         root = ET.fromstring(xml)
     except ET.ParseError as e:

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import sys
 
+from ..batch.run import check_timeout
+from ..runtime.errors import MirrorenvError
 from .options import add_output, add_quiet, add_threads
 
 NAME = "batch"
@@ -31,6 +33,13 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from ..batch import run as run_job
+    # The flags in the command's words first; the library checks its parameters again.
+    check_timeout(args.timeout, "--timeout")
+    for flag, value in (("--workers", args.workers), ("--threads", args.threads)):
+        if value is not None and value < 1:
+            raise MirrorenvError(f"{flag}: must be at least 1, got {value}")
+    if args.scheduler is not None and args.workers is not None:
+        raise MirrorenvError("--workers: applies to the local cluster only, not with --scheduler")
     res = run_job(args.job, output=args.output, scheduler=args.scheduler, workers=args.workers,
                   threads=args.threads, format=args.format, progress=not args.quiet,
                   connect_timeout=args.timeout)

@@ -10,6 +10,9 @@ nothing is written.
 
 from __future__ import annotations
 
+from ..io.texels import check_texels
+from .options import add_output, add_quiet
+
 NAME = "capture"
 ORDER = 30
 HELP = "turn a photo of a mirror ball into a sphere map"
@@ -19,8 +22,7 @@ def add_arguments(p) -> None:
     p.add_argument("photo", metavar="PHOTO",
                    help="photo of the mirror ball (.exr/.hdr linear; .png/.jpg are "
                         "sRGB-decoded)")
-    p.add_argument("-o", "--output", required=True, metavar="OUT",
-                   help="sphere map to write (.exr, .hdr, .png, .jpg, .npy)")
+    add_output(p, "sphere map to write (.exr, .hdr, .png, .jpg, .npy)", metavar="OUT")
     p.add_argument("--center", default=None, metavar="X,Y",
                    help="ball centre in pixels, x right and y down from the photo's "
                         "top-left corner (default: detected)")
@@ -35,7 +37,7 @@ def add_arguments(p) -> None:
                    help="output form: sphere map (default) or Debevec's angular map (light "
                         "probe, HDRShop's mirror ball -> light probe: same centre, up and "
                         "right, radius linear in angle)")
-    p.add_argument("-q", "--quiet", action="store_true", help="print nothing")
+    add_quiet(p, "print nothing")
 
 
 def parse_center(text: str | None):
@@ -63,7 +65,7 @@ def run(args) -> int:
     from ..tools.capture import capture
     from ..io.cubelayouts import is_pattern
     from ..runtime.errors import MirrorenvError
-    from ..io.images import check_writable, read_image, validate_env, write_image
+    from ..io.images import check_writable, read_image, write_image
     # Validate everything before work: no output on any error.
     if is_pattern(args.output):
         raise MirrorenvError(f"-o '{args.output}': a sphere map is one image; {{face}} and * "
@@ -80,7 +82,7 @@ def run(args) -> int:
     if args.size is not None:       # refuse work that cannot fit before reading the photo
         check_capture(args.size, args.samples or 2, 4)
     param = f"photo '{args.photo}'"
-    photo = validate_env(read_image(args.photo, "photo"), "photo", args.photo)
+    photo = check_texels(read_image(args.photo, "photo"), "photo", args.photo)
     # The default size is the ball's diameter, at most the photo's larger side.
     check_capture(args.size or max(photo.shape[:2]), args.samples or 2, photo.shape[-1])
     smap, info = capture(photo, center=center, radius=args.radius, size=args.size,

@@ -15,14 +15,17 @@ checked before any work; on an error nothing is written.
 
 from __future__ import annotations
 
+from ..forms import names as form_names
+from ..io.cubelayouts import LAYOUTS
+from ..io.texels import check_texels
+from .options import add_output, add_quiet
+
 NAME = "convert"
 ORDER = 20
 HELP = "convert an environment map between lat-long, cube and sphere maps"
 
-from ..forms import names as _form_names
-FORMS = _form_names()   # the forms registry's names
-from ..io.cubelayouts import LAYOUTS as _LAYOUTS
-LAYOUTS = _LAYOUTS   # cross_h cross_v strip_h strip_v horizon faces list dice skylibs
+FORMS = form_names()   # the forms registry's names
+# LAYOUTS: cross_h cross_v strip_h strip_v horizon faces list dice skylibs
 
 
 def add_arguments(p) -> None:
@@ -31,9 +34,8 @@ def add_arguments(p) -> None:
                         "also be six files named by a pattern with {face} or * (quote it "
                         "so that the shell does not expand it), or a bundled HDRI by "
                         "name (`mirrorenv data`: courtyard, ...)")
-    p.add_argument("-o", "--output", required=True, metavar="OUT",
-                   help="output file (.exr, .hdr, .png, .jpg, .npy); for --to cube a "
-                        "pattern with {face} or * writes six files")
+    add_output(p, "output file (.exr, .hdr, .png, .jpg, .npy); for --to cube a "
+                  "pattern with {face} or * writes six files", metavar="OUT")
     p.add_argument("--to", required=True, choices=FORMS, help="output form")
     p.add_argument("--from", dest="src", choices=FORMS, default=None,
                    help="input form (default: from the aspect ratio: 2:1 latlong, 1:1 "
@@ -63,8 +65,8 @@ def add_arguments(p) -> None:
                         "(skylibs' sphere/angular: opengl mirrored left-right)")
     p.add_argument("--rim-check", action="store_true",
                    help="also refuse a square input read as a sphere map whose rim varies "
-                        "like an angular map's (a statistical hint, see cubeio.rim_slope)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
+                        "like an angular map's (a statistical hint, see mirrorenv.forms.rim.rim_slope)")
+    add_quiet(p)
 
 
 def _output_plan(args):
@@ -105,9 +107,11 @@ def read_env(path: str, src: str | None, in_layout: str = "auto", param: str = "
 
     import numpy as np
 
-    from ..io.cubelayouts import aspect_ratio, check_sphere_rim, detect_form, is_pattern, layout_of_shape, read_cube, read_npy_any, split_layout
+    from ..io.cubelayouts import aspect_ratio, is_pattern, layout_of_shape, read_cube, read_npy_any, split_layout
+    from ..forms.detect import detect_form
+    from ..forms.rim import check_sphere_rim
     from ..runtime.errors import MirrorenvError
-    from ..io.images import read_image, validate_env
+    from ..io.images import read_image
     if is_pattern(path) or in_layout == "faces":
         if src not in (None, "cube"):
             raise MirrorenvError(f"{param} '{path}': a pattern names six cube faces, not a "
@@ -122,7 +126,7 @@ def read_env(path: str, src: str | None, in_layout: str = "auto", param: str = "
                                      f"{src} map")
             return "cube", read_cube(path, in_layout, param)
     from ..forms import form_class
-    a = validate_env(read_image(path, param), param, path)
+    a = check_texels(read_image(path, param), param, path)
     h, w = a.shape[:2]
     form = src or detect_form(a.shape, param, path)
     kind = form_class(form)
@@ -172,10 +176,10 @@ def run(args) -> int:
     # nothing and leaves no output file.
     if args.samples < 1:
         raise MirrorenvError(f"--samples: must be at least 1, got {args.samples}")
-    from ..io.cubelayouts import _check_layout
+    from ..io.cubelayouts import check_layout
     if args.layout is not None:
-        _check_layout(args.layout, LAYOUTS, "--layout")
-    _check_layout(args.in_layout, ("auto",) + LAYOUTS, "--in-layout")
+        check_layout(args.layout, LAYOUTS, "--layout")
+    check_layout(args.in_layout, ("auto",) + LAYOUTS, "--in-layout")
     from ..forms import form_class
     to_form = form_class(args.to)
     if args.size is not None and args.size < to_form.min_resolution:

@@ -13,6 +13,7 @@ import platform
 import sys
 from pathlib import Path
 
+from ..runtime.errors import MirrorenvError, one_line
 from .options import add_variant
 
 NAME = "doctor"
@@ -84,7 +85,7 @@ def run(args) -> int:
             problems.append(f"mirrorenv: {type(e).__name__}: {e}")
     row("opengl", _opengl())
     for p in problems:
-        print(f"mirrorenv doctor: error: {' '.join(p.split())}", file=sys.stderr)
+        print(f"mirrorenv doctor: error: {one_line(p)}", file=sys.stderr)
     print("status        " + ("FAIL" if problems else "ok"))
     return 1 if problems else 0
 
@@ -92,9 +93,8 @@ def run(args) -> int:
 def _opengl() -> str:
     """The GL renderer mirrorenv.raster would use, or why there is none (never fails:
     OpenGL is the optional ``raster`` extra)."""
-    from ..runtime.errors import MirrorenvError
     try:
         from ..raster import gl_info
         return gl_info()
     except MirrorenvError as e:
-        return f"not available ({' '.join(str(e).split())})"
+        return f"not available ({one_line(e)})"

@@ -44,6 +44,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from ..rendering.envemitter import attach_scene_bounds
+from ..runtime.errors import one_line
+
 NAME = "mitsuba"
 ORDER = 15
 HELP = "Mitsuba's own command line and flags (-D, -s, -a, -v, -o ...), with the plugins"
@@ -151,10 +154,10 @@ def render_file(path: Path, out: Path, sensor: int, defines: dict) -> Path:
     from ..rendering import renderer
     from ..runtime.errors import MirrorenvError
     what = f"scene '{path}'"
-    scene = renderer._load(lambda: mi.load_file(str(path), **defines), what)
+    scene = renderer.load_guarded(lambda: mi.load_file(str(path), **defines), what)
     if not isinstance(scene, mi.Scene):
         raise MirrorenvError(f"{what}: root element must be a <scene> tag")
-    renderer.attach_scene_bounds(scene)
+    attach_scene_bounds(scene)
     sensors = scene.sensors()
     if not 0 <= sensor < len(sensors):
         raise MirrorenvError(f"-s: sensor index {sensor} is out of bounds "
@@ -166,7 +169,7 @@ def render_file(path: Path, out: Path, sensor: int, defines: dict) -> Path:
     except MirrorenvError:
         raise
     except Exception as e:
-        renderer._reraise_input_error(e)
+        renderer.reraise_input_error(e)
         raise
     return _write_film(sensors[sensor].film(), out)
 
@@ -183,7 +186,7 @@ def _write_film(film, out: Path) -> Path:
         try:
             film.write(str(Path(tmp) / out.name))
         except Exception as e:
-            raise MirrorenvError(f"-o '{out}': could not write ({' '.join(str(e).split())})") from None
+            raise MirrorenvError(f"-o '{out}': could not write ({one_line(e)})") from None
         written = sorted(Path(tmp).iterdir())
         if len(written) != 1:
             raise MirrorenvError(f"-o '{out}': the film wrote {len(written)} files")
@@ -207,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return _run(args, parser)
     except (MirrorenvError, LLVMError, OSError) as e:
-        msg = " ".join(str(e).split())
+        msg = one_line(e)
         print(f"{PROG}: error: {msg}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

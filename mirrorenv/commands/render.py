@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..rendering.views import MAX_VIEWS
 from ..runtime.errors import MirrorenvError
 from .options import (add_display_options, add_output, add_quiet, add_scene_options, add_seed,
                       add_spp, apply_threads, parse_defines, quiet_mitsuba)
@@ -90,8 +91,9 @@ def render_views(args) -> int:
     gif = out.suffix.lower() == ".gif"
     if gif and not args.turntable:
         raise MirrorenvError(f"-o '{out}': .gif output is for --turntable only")
-    if args.turntable is not None and args.turntable < 1:
-        raise MirrorenvError(f"--turntable: must be a positive number of frames, got {args.turntable}")
+    if args.turntable is not None and not 1 <= args.turntable <= MAX_VIEWS:
+        raise MirrorenvError(f"--turntable: must be a number of frames from 1 to {MAX_VIEWS}, "
+                             f"got {args.turntable}")
     if args.turntable and args.sensor == "all":
         raise MirrorenvError("--turntable: orbits one sensor; give --sensor INDEX, not all")
     check_writable(out.with_suffix(".png") if gif else out, "-o")

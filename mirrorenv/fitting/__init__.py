@@ -47,11 +47,11 @@ from __future__ import annotations
 
 from ..runtime.errors import MirrorenvError
 from .. import forms
-from .checkpoint import load_checkpoint, save_checkpoint
+from .checkpoint import Checkpointer, load_checkpoint, save_checkpoint
 from .config import FitConfig
 from .metrics import (clipped_metrics, compare_maps, evaluate_environment,
                       latlong_directions, psnr, relative_rmse)
-from .optimize import (Adam, Checkpointer, FitState, MemoryProbe, ProgressBar, Validation,
+from .optimize import (Adam, FitState, MemoryProbe, ProgressBar, Validation,
                        optimize)
 from .problem import FitProblem
 from .result import FitResult, plot_losses, rerender_error

@@ -10,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
+from ..io.images import atomic_output
+from ..runtime.errors import MirrorenvError, one_line
+from .optimize import FitState, report_validation
 
 #: Checkpoint format version (bumped when the contents change).
 CHECKPOINT_VERSION = 2
@@ -44,7 +46,6 @@ def save_checkpoint(path, problem, state) -> Path:
     for k, v in state.params.items():
         arrays[f"param_{k}"] = np.array(v, np.float32)
     arrays.update(state.adam.state_arrays())
-    from ..io.images import atomic_output
     with atomic_output(path) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **arrays)
@@ -55,13 +56,12 @@ def load_checkpoint(path, problem):
     """``(FitState, footprints)`` from a checkpoint written for the same problem
     (:data:`IDENTITY` options and view count); mismatches are errors."""
     import mitsuba as mi
-    from .optimize import FitState
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as f:
             ck = {k: f[k] for k in f.files}
     except Exception as e:
-        raise MirrorenvError(f"checkpoint '{path}': unreadable ({' '.join(str(e).split())})") from None
+        raise MirrorenvError(f"checkpoint '{path}': unreadable ({one_line(e)})") from None
     if int(ck.get("version", -1)) != CHECKPOINT_VERSION:
         raise MirrorenvError(f"checkpoint '{path}': not a mirrorenv fit checkpoint of version "
                              f"{CHECKPOINT_VERSION} (version {ck.get('version')})")
@@ -84,3 +84,22 @@ def load_checkpoint(path, problem):
         import math
         st.eta = 1.0 + math.exp(float(params["eta"][0]))
     return st, ck["footprint"]
+
+
+class Checkpointer:
+    """Writes the checkpoint every ``every`` iterations, at the end, and when the fit is
+    interrupted (the last completed iteration)."""
+
+    def __init__(self, problem, path, every, verbose=False):
+        self.problem, self.path, self.every, self.verbose = problem, path, every, verbose
+
+    def after(self, it, state):
+        if (it + 1) % self.every == 0 or it + 1 == self.problem.config.iterations:
+            report_validation(self.problem.validate(state), self.verbose)
+            self.save(state)
+
+    def interrupted(self, state):
+        self.save(state)
+
+    def save(self, state):
+        save_checkpoint(self.path, self.problem, state)

@@ -88,6 +88,10 @@ class FitConfig:
         _float(self.lr_final, "lr_final")
         _float(self.ior_lr, "ior_lr")
         _int(self.coarse_to_fine, "coarse_to_fine", 1)
+        if 2 ** (self.coarse_to_fine - 1) > self.resolution:    # each level halves it
+            raise MirrorenvError(f"coarse_to_fine: {self.coarse_to_fine} levels halve resolution "
+                                 f"{self.resolution} below one texel (at most "
+                                 f"{self.resolution.bit_length()} levels)")
         _int(self.spp, "spp", 1)
         _choice(self.transport, "transport", TRANSPORTS)
         _int(self.resample_every, "resample_every", 1)

@@ -9,11 +9,11 @@ import numpy as np
 
 from ..runtime.errors import MirrorenvError
 from .. import forms
-from .checkpoint import load_checkpoint, save_checkpoint
+from .checkpoint import Checkpointer, load_checkpoint, save_checkpoint
 from .config import FitConfig
 from .metrics import (clipped_metrics, compare_maps, evaluate_environment,
                       latlong_directions, psnr, relative_rmse)
-from .optimize import (Adam, Checkpointer, FitState, MemoryProbe, ProgressBar, Validation,
+from .optimize import (Adam, FitState, MemoryProbe, ProgressBar, Validation,
                        optimize)
 from .problem import FitProblem
 from .result import FitResult, plot_losses, rerender_error
@@ -98,14 +98,12 @@ def fit_environment(scene, references, config: FitConfig | None = None, *,
     environment is replaced). ``references``: K ``(H, W, 3|4)`` arrays or image paths,
     in sensor order (alpha: per-pixel weight). ``config``: a :class:`FitConfig`, or its
     fields as keyword ``options`` (``form``, ``resolution``, ``iterations``, ``lr``,
-    ... ; ``parameterization`` is accepted for ``form``); also ``masks``,
+    ...); also ``masks``,
     ``val_references`` (held-out views: the last sensors), ``init``, ``defines``,
     ``variant``. Every input is validated before the first render; returns a
     :class:`FitResult`; nothing is written but the checkpoint.
     """
     data = {k: options.pop(k) for k in _DATA if k in options}
-    if "parameterization" in options:
-        options["form"] = options.pop("parameterization")
     names = {f.name for f in fields(FitConfig)}
     unknown = sorted(set(options) - names)
     if unknown:

@@ -128,39 +128,20 @@ class ProgressBar:
         self.bar.close()
 
 
-class Checkpointer:
-    """Writes the checkpoint every ``every`` iterations, at the end, and when the fit is
-    interrupted (the last completed iteration)."""
-
-    def __init__(self, problem, path, every, verbose=False):
-        self.problem, self.path, self.every, self.verbose = problem, path, every, verbose
-
-    def after(self, it, state):
-        if (it + 1) % self.every == 0 or it + 1 == self.problem.config.iterations:
-            _report(self.problem.validate(state), self.verbose)
-            self.save(state)
-
-    def interrupted(self, state):
-        self.save(state)
-
-    def save(self, state):
-        from .checkpoint import save_checkpoint
-        save_checkpoint(self.path, self.problem, state)
-
-
 class Validation:
     """Held-out views' re-render error every ``every`` iterations (without a
-    checkpoint; with one, :class:`Checkpointer` validates before it saves)."""
+    checkpoint; with one, :class:`~mirrorenv.fitting.checkpoint.Checkpointer` validates before it saves)."""
 
     def __init__(self, problem, every, verbose=False):
         self.problem, self.every, self.verbose = problem, every, verbose
 
     def after(self, it, state):
         if (it + 1) % self.every == 0:
-            _report(self.problem.validate(state), self.verbose)
+            report_validation(self.problem.validate(state), self.verbose)
 
 
-def _report(row, verbose):
+def report_validation(row, verbose):
+    """Print a held-out validation row (``problem.validate``'s) above the progress bar."""
     if row is not None and verbose:
         from tqdm.auto import tqdm
         tqdm.write(f"iteration {row['iteration']}: held-out views rel rmse "

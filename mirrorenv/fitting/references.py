@@ -58,7 +58,8 @@ def load_references(references, sensors, *, masks=None, response="auto", gamma=2
     values and sizes other than the sensor's film are errors naming the input.
     Returns ``(images, weights)``: float32 ``(H, W, 3)`` linear radiance and ``(H, W)``.
     """
-    from ..io.images import check_finite, read_image
+    from ..io.images import read_image
+    from ..io.texels import check_finite
     if isinstance(references, (str, os.PathLike, np.ndarray)):
         references = [references]
     references = list(references)

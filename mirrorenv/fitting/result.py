@@ -53,10 +53,6 @@ class FitResult:
     key: str = ENV_ID + ".data"
 
     @property
-    def parameterization(self) -> str:      # the name of the form before 0.2
-        return self.form
-
-    @property
     def observed_fraction(self) -> float:
         """Fraction of the sphere's solid angle that the views observe."""
         w = self.solid_angle

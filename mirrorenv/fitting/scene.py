@@ -3,7 +3,7 @@ fitted (id :data:`ENV_ID`), the integrator, and the IOR parameter to fit."""
 
 from __future__ import annotations
 
-from ..runtime.errors import MirrorenvError
+from ..runtime.errors import MirrorenvError, one_line
 
 #: Id of the environment emitter installed in the fitting scene; its texels are the
 #: scene parameter ``ENV_ID + ".data"``.
@@ -16,7 +16,7 @@ def build_fit_scene(scene, emitter: dict):
     and non-environment emitters (shared, not copied), and the scene's own integrator.
     Returns ``mi.Scene``."""
     import mitsuba as mi
-    from ..rendering.renderer import attach_scene_bounds
+    from ..rendering.envemitter import attach_scene_bounds
     d = {"type": "scene"}
     used = set()
 
@@ -42,7 +42,7 @@ def build_fit_scene(scene, emitter: dict):
         out = mi.load_dict(d)
     except Exception as e:
         raise MirrorenvError(f"form: cannot install the '{emitter.get('type')}' "
-                             f"environment ({' '.join(str(e).split())})") from None
+                             f"environment ({one_line(e)})") from None
     return attach_scene_bounds(out)
 
 

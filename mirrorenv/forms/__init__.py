@@ -22,7 +22,7 @@ angular    Angular       angularmap         (r, r), Debevec's angular map (light
 =========  ============  =================  ===========================================
 
 What each offers (:class:`~mirrorenv.forms.base.Form`): ``grid``, ``validate`` (one
-negative-texel policy, :data:`~mirrorenv.forms.base.NEGATIVE_TOLERANCE`),
+negative-texel policy, :data:`~mirrorenv.io.texels.NEGATIVE_TOLERANCE`),
 ``directions``/``solid_angles``/``valid``/``neighbours`` (NumPy), the Dr.Jit hooks
 ``lookup_taps``, ``subtexel_directions`` and the emitter's sampling distribution
 (``sampling_pmf``, ``sample``, ``pdf``), ``read``/``write``, ``emitter_dict``/``to_data``.
@@ -42,7 +42,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..runtime.errors import MirrorenvError
-from .base import NEGATIVE_TOLERANCE, Form, check_texels
+from ..io.texels import NEGATIVE_TOLERANCE
+from .base import Form
 
 _REGISTRY: dict[str, type] = {}
 
@@ -101,5 +102,5 @@ from .angular import Angular  # noqa: E402
 for _cls in (LatLong, Cube, Sphere, Angular):
     register(_cls)
 
-__all__ = ["Form", "LatLong", "Cube", "Sphere", "Angular", "NEGATIVE_TOLERANCE", "check_texels",
+__all__ = ["Form", "LatLong", "Cube", "Sphere", "Angular",
            "register", "names", "form_class", "get", "validate", "of_array"]

@@ -34,36 +34,6 @@ from .latlong import _subpoints
 from .sphere import Sphere
 
 
-def angular_st(a):
-    """Unit direction in the map frame -> ``(u, v)`` (Debevec's formula above). The
-    singular rim direction ``-z`` goes to the rim point ``(1, 1/2)``."""
-    import drjit as dr
-    import mitsuba as mi
-    q = dr.sqrt(a.x * a.x + a.y * a.y)
-    rho = dr.atan2(q, a.z) * dr.inv_pi              # = acos(a.z)/pi, robust near the axis
-    inv = dr.select(q > 1e-12, 0.5 * rho / dr.maximum(q, 1e-30), 0.0)
-    rim = (q <= 1e-12) & (a.z < 0)
-    return mi.Point2f(dr.select(rim, 1.0, 0.5 + a.x * inv), dr.select(rim, 0.5, 0.5 + a.y * inv))
-
-
-def angular_direction(st):
-    """``(u, v)`` -> ``(a, valid)``: ``rho = |p|``, ``p = (2u - 1, 2v - 1)``,
-    ``alpha = pi rho``, ``a = (sin(alpha) p/rho, cos(alpha))``; ``valid``: ``rho <= 1``."""
-    import drjit as dr
-    import mitsuba as mi
-    px, py = 2.0 * st.x - 1.0, 2.0 * st.y - 1.0
-    rho = dr.sqrt(px * px + py * py)
-    s, c = dr.sincos(dr.pi * dr.minimum(rho, 1.0))
-    k = dr.select(rho > 1e-12, s / dr.maximum(rho, 1e-30), dr.pi)
-    return mi.Vector3f(k * px, k * py, c), rho <= 1.0
-
-
-def angular_disk_jacobian(rho):
-    """Solid angle per unit disk area, ``pi sin(pi rho) / rho`` (``pi^2`` at the centre)."""
-    import drjit as dr
-    return dr.select(rho > 1e-6, dr.pi * dr.sin(dr.pi * rho) / dr.maximum(rho, 1e-30), dr.pi * dr.pi)
-
-
 class Angular(Sphere):
     """``N x N`` texels, the map being the inscribed disk; ``resolution`` = N. Texel
     grid, disk mask, neighbours and the emitter's texel store are the sphere's (the
@@ -88,7 +58,7 @@ class Angular(Sphere):
         j, i = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
         st = mi.Point2f(((i + 0.5) / n).ravel().astype(np.float32),
                         mapping.sphere_texel_row_t(j, n).ravel().astype(np.float32))
-        a, _ = angular_direction(st)
+        a, _ = mapping.angular_direction(st)
         return np3(mapping.sphere_to_local(a, self.orientation)).reshape(self.grid + (3,))
 
     def solid_angles(self, samples: int = 8):
@@ -108,7 +78,7 @@ class Angular(Sphere):
     def _st(self, d_local):
         import drjit as dr
         a = mapping.local_to_sphere(d_local, self.orientation)
-        return angular_st(a / dr.maximum(dr.norm(a), 1e-30))
+        return mapping.angular_st(a / dr.maximum(dr.norm(a), 1e-30))
 
     def subtexel_directions(self, texel0, count, samples):
         """As the sphere's, stratified in the image (a box filter over the texel's own
@@ -120,13 +90,8 @@ class Angular(Sphere):
         texel, ox, oy = _subpoints(texel0, count, samples)
         col, row = texel % n, texel // n
         st = mi.Point2f((mi.Float(col) + ox) / n, 1.0 - (mi.Float(row) + oy) / n)
-        a, valid = angular_direction(st)
+        a, valid = mapping.angular_direction(st)
         return mapping.sphere_to_local(a, self.orientation), valid
 
-    @classmethod
-    def read(cls, path, param="filename"):
-        from ..io import cubelayouts
-        return cubelayouts.read_sphere_map(path, param=param, form="angular")
 
-
-__all__ = ["Angular", "angular_st", "angular_direction", "angular_disk_jacobian"]
+__all__ = ["Angular"]

@@ -1,4 +1,4 @@
-"""The :class:`Form` base class and the one texel check (:func:`check_texels`).
+"""The :class:`Form` base class.
 
 A *form* is one way of storing an environment (the radiance arriving from every
 direction) as an array of texels: lat-long, cube, sphere. A :class:`Form` instance is
@@ -12,6 +12,7 @@ its Jacobian) are in :mod:`mirrorenv.forms.mapping`; a form picks and combines t
 
 Arrays are NumPy, float32, linear radiance, channels last: ``grid + (C,)``. Dr.Jit
 arguments and results are arrays of the active Mitsuba variant (resolved at call time).
+Texel values are checked by :func:`mirrorenv.io.texels.check_texels`.
 
 Adding a form (e.g. Debevec's angular map): subclass :class:`Form`, set ``name``,
 ``plugin``, ``rank``, ``label`` and ``shape_error``, implement ``_grid``, ``resolution_of``,
@@ -25,54 +26,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
-
-#: THE negative-texel policy of mirrorenv (every reader, converter and emitter applies
-#: it through :func:`check_texels`): negative texels down to this fraction of the
-#: array's mean absolute value are the ringing that lossy HDR compression leaves (Poly
-#: Haven's HDRIs carry texels down to -1.4 % of their mean) and are clamped to 0;
-#: anything more negative is an error (radiance cannot be negative).
-NEGATIVE_TOLERANCE = 0.05
-
-
-def check_texels(a, param: str = "data", path=None, channels=(1, 3, 4),
-                 negative_tolerance: float = NEGATIVE_TOLERANCE) -> np.ndarray:
-    """Check texel values and return them as C-contiguous float32 (a copy if clamped).
-
-    ``a``: ``(H, W)``, ``(H, W, C)`` or ``(..., H, W, C)`` (cube faces ``(6, N, N, C)``).
-    A 2-D array gets a channel axis. Raises :class:`MirrorenvError`, naming ``param``
-    and ``path`` (when given), for a non-numeric or zero-sized array, a channel count
-    not in ``channels`` (``None``: any), NaN/Inf, and negative texels beyond the
-    policy of :data:`NEGATIVE_TOLERANCE` (those within it are clamped to 0;
-    ``negative_tolerance=0`` rejects every negative value). Shapes are the form's to
-    check (:meth:`Form.validate`)."""
-    from ..io.images import _count_phrase, _index_phrase, _one_line, _texels, _where, check_finite
-    where = _where(param, path)
-    try:
-        a = np.asarray(a, dtype=np.float32)
-    except (TypeError, ValueError) as e:
-        raise MirrorenvError(f"{where}: not a numeric image ({_one_line(e)})") from None
-    if a.ndim == 2:
-        a = a[..., None]
-    if a.ndim < 3:
-        raise MirrorenvError(f"{where}: expected an (H, W, C) image, got shape {a.shape}")
-    if a.size == 0:
-        raise MirrorenvError(f"{where}: zero-sized image (shape {a.shape})")
-    c = a.shape[-1]
-    if channels is not None and c not in tuple(channels):
-        raise MirrorenvError(f"{where}: wrong channel count {c} "
-                             f"(expected {_count_phrase(channels)})")
-    check_finite(a, param, path)
-    neg = a < 0
-    if neg.any():
-        lo = float(a.min())
-        if -lo > negative_tolerance * float(np.abs(a).mean()):
-            raise MirrorenvError(f"{where}: {_texels(neg)} with negative values (min {lo:.4g}), "
-                                 f"first at {_index_phrase(np.argwhere(neg)[0], a.ndim)}; "
-                                 f"radiance must be >= 0")
-        a = np.maximum(a, 0.0)
-    return np.ascontiguousarray(a)
-
+from ..io.images import read_image, write_image
+from ..io.texels import NEGATIVE_TOLERANCE, check_texels
+from ..runtime.errors import MirrorenvError, one_line, where
 
 def texels_ok(flat, negative_tolerance: float = NEGATIVE_TOLERANCE) -> tuple[bool, bool]:
     """Device-side check of a flat Dr.Jit ``mi.Float`` of texel values, reading back
@@ -149,7 +105,7 @@ class Form:
     #: Stored on disk in one of several *layouts* (cube: crosses, strips, six files).
     has_layouts = False
     #: A square image of this form is checked for being an angular map in disguise
-    #: (:func:`mirrorenv.io.cubelayouts.check_sphere_rim`).
+    #: (:func:`mirrorenv.forms.rim.check_sphere_rim`).
     rim_checked = False
 
     @classmethod
@@ -171,11 +127,6 @@ class Form:
         self.grid = self._grid()
 
     # -- shapes ------------------------------------------------------------------
-    @property
-    def res(self) -> int:
-        """Alias of ``resolution`` (the name ``fit._Layout`` used)."""
-        return self.resolution
-
     def _grid(self) -> tuple:
         raise NotImplementedError
 
@@ -199,20 +150,19 @@ class Form:
         """``a`` checked as this form's texels: shape (``shape_error``), then values
         by :func:`check_texels` (the one negative-texel policy). Returns float32 with
         a channel axis. Raises :class:`MirrorenvError` naming ``param``/``path``."""
-        from ..io.images import _where
-        where = _where(param, path)
+        subject = where(param, path)
         try:
             arr = np.asarray(a, dtype=np.float32)
         except (TypeError, ValueError) as e:
-            raise MirrorenvError(f"{where}: not a numeric array ({' '.join(str(e).split())})") from None
+            raise MirrorenvError(f"{subject}: not a numeric array ({one_line(e)})") from None
         if arr.ndim == cls.rank - 1:
             arr = arr[..., None]
         if arr.ndim != cls.rank:
-            raise MirrorenvError(f"{where}: {cls.shape_error}, got {arr.shape}")
+            raise MirrorenvError(f"{subject}: {cls.shape_error}, got {arr.shape}")
         if arr.size == 0:
-            raise MirrorenvError(f"{where}: empty {cls.label} map (shape {arr.shape})")
+            raise MirrorenvError(f"{subject}: empty {cls.label} map (shape {arr.shape})")
         if cls.resolution_of(arr.shape) is None:
-            raise MirrorenvError(f"{where}: {cls.shape_error}, got {arr.shape}")
+            raise MirrorenvError(f"{subject}: {cls.shape_error}, got {arr.shape}")
         return check_texels(arr, param, path, channels, negative_tolerance)
 
     @classmethod
@@ -328,12 +278,10 @@ class Form:
     @classmethod
     def read(cls, path, param: str = "filename", **options) -> np.ndarray:
         """Texels read from ``path`` (float32 linear, validated)."""
-        from ..io.images import read_image
         return cls.validate(read_image(path, param), param, path)
 
     def write(self, path, rgba: np.ndarray):
         """Write ``rgba`` (``grid + (C,)``) to ``path``; returns the path written."""
-        from ..io.images import write_image
         return write_image(path, rgba)
 
     def describe(self) -> str:

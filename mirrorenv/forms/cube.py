@@ -13,6 +13,7 @@ import numpy as np
 
 from . import mapping
 from .base import Form, np3, total
+from ..io import cubelayouts
 from .latlong import _subpoints
 
 
@@ -35,13 +36,12 @@ class Cube(Form):
 
     @classmethod
     def matches_image(cls, height, width):
-        from ..io import cubelayouts                # one image in a cube layout (which one, e.g.
-        return cubelayouts._is_cube_ratio(height, width)   # of a 6:1 strip, is the reader's question)
+        # one image in a cube layout (which one, e.g. of a 6:1 strip, is the reader's question)
+        return cubelayouts.is_cube_ratio(height, width)
 
     @classmethod
     def image_ratios(cls):
-        from ..io import cubelayouts                # the one-image layouts' ratios
-        return cubelayouts._expected_ratios()
+        return cubelayouts.expected_ratios()
 
     def _grid(self):
         return (6, self.resolution, self.resolution)
@@ -198,9 +198,7 @@ class Cube(Form):
 
     @classmethod
     def read(cls, path, param="filename", layout="auto"):
-        from ..io import cubelayouts
         return cubelayouts.read_cube(str(path), layout=layout, param=param)
 
     def write(self, path, rgba):
-        from ..io import cubelayouts
         return cubelayouts.write_cube(str(path), rgba)[0]

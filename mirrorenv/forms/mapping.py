@@ -1,4 +1,4 @@
-"""Direction <-> image mappings of the three environment-map forms, with their Jacobians.
+"""Direction <-> image mappings of the environment-map forms, with their Jacobians.
 
 Every mapping between a unit direction and a position in an environment image lives
 here, once, next to its Jacobian (the solid angle per unit image area), so that the
@@ -41,6 +41,8 @@ lat-long ``envmap`` (whose image centre is +Z).
   in Blender's Z-up world) after Mitsuba's frame is turned into Blender's
   (axes x, y, z -> Blender's y, z, x): centre local -X, top +Y, right +Z; ``"skylibs"`` is
   skylibs' ``sphere``, the OpenGL ball mirrored left-right.
+* **Angular** (``angular_st``): Debevec's angular map (light probe), in the sphere
+  frame: the disk radius is linear in the angle from +z (:mod:`mirrorenv.forms.angular`).
 
 Bilinear lookups
 ----------------
@@ -59,8 +61,6 @@ import math
 
 import numpy as np
 
-#: Names of the cube faces in storage order (OpenGL's).
-CUBE_FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
 #: Orientations accepted by :func:`local_to_sphere`.
 SPHERE_ORIENTATIONS = ("opengl", "blender", "skylibs")
 
@@ -545,6 +545,40 @@ def sphere_bilinear_taps(st, n: int):
     total = raw[0][1] + raw[1][1] + raw[2][1] + raw[3][1]
     inv = dr.select(total > 0, 1.0 / dr.maximum(total, 1e-30), 0.0)
     return [(idx, w * inv) for idx, w in raw]
+
+
+# ---------------------------------------------------------------------------
+# Angular map (Debevec's light probe; see mirrorenv.forms.angular for the law)
+# ---------------------------------------------------------------------------
+
+def angular_st(a):
+    """Unit direction in the map frame -> ``(u, v)`` (Debevec's formula above). The
+    singular rim direction ``-z`` goes to the rim point ``(1, 1/2)``."""
+    import drjit as dr
+    mi = _mi()
+    q = dr.sqrt(a.x * a.x + a.y * a.y)
+    rho = dr.atan2(q, a.z) * dr.inv_pi              # = acos(a.z)/pi, robust near the axis
+    inv = dr.select(q > 1e-12, 0.5 * rho / dr.maximum(q, 1e-30), 0.0)
+    rim = (q <= 1e-12) & (a.z < 0)
+    return mi.Point2f(dr.select(rim, 1.0, 0.5 + a.x * inv), dr.select(rim, 0.5, 0.5 + a.y * inv))
+
+
+def angular_direction(st):
+    """``(u, v)`` -> ``(a, valid)``: ``rho = |p|``, ``p = (2u - 1, 2v - 1)``,
+    ``alpha = pi rho``, ``a = (sin(alpha) p/rho, cos(alpha))``; ``valid``: ``rho <= 1``."""
+    import drjit as dr
+    mi = _mi()
+    px, py = 2.0 * st.x - 1.0, 2.0 * st.y - 1.0
+    rho = dr.sqrt(px * px + py * py)
+    s, c = dr.sincos(dr.pi * dr.minimum(rho, 1.0))
+    k = dr.select(rho > 1e-12, s / dr.maximum(rho, 1e-30), dr.pi)
+    return mi.Vector3f(k * px, k * py, c), rho <= 1.0
+
+
+def angular_disk_jacobian(rho):
+    """Solid angle per unit disk area, ``pi sin(pi rho) / rho`` (``pi^2`` at the centre)."""
+    import drjit as dr
+    return dr.select(rho > 1e-6, dr.pi * dr.sin(dr.pi * rho) / dr.maximum(rho, 1e-30), dr.pi * dr.pi)
 
 
 # ---------------------------------------------------------------------------

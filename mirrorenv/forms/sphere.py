@@ -19,6 +19,7 @@ import numpy as np
 from . import mapping
 from .base import Form, np3, total
 from .latlong import _subpoints
+from .rim import read_sphere_map
 
 
 class Sphere(Form):
@@ -200,8 +201,7 @@ class Sphere(Form):
 
     @classmethod
     def read(cls, path, param="filename"):
-        from ..io import cubelayouts
-        return cubelayouts.read_sphere_map(path, param=param)
+        return read_sphere_map(path, cls, param=param)
 
     def describe(self):
         return super().describe() + ("" if self.orientation == "opengl" else f" ({self.orientation})")

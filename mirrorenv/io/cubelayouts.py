@@ -73,11 +73,8 @@ face   short     long        position
 with ``top`` = ``+y`` up, the cross layouts' centre.) :func:`write_cube` writes the
 short names unless told otherwise.
 
-A sphere map on disk is a square image, the mirror ball being the inscribed disk
-(:func:`read_sphere_map`); so is an angular map (light probe), which a square image
-is only taken for when declared (``form="angular"``, ``--from angular``); a file
-recognisable as one and given as a sphere map is refused (:func:`check_sphere_rim`). :func:`detect_form` tells lat-long, cube and sphere maps apart
-by their shape.
+Sphere and angular maps (square images) are read by :mod:`mirrorenv.forms.rim`; the
+form of an image is told from its shape by :func:`mirrorenv.forms.detect.detect_form`.
 
 Every problem with the input raises :class:`~mirrorenv.runtime.errors.MirrorenvError` naming the
 parameter, the file and the problem, on one line.
@@ -91,9 +88,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
-from ..forms.base import check_texels as validate_env   # the one texel check
-from .images import _temp_beside, _where, _write_file, _as_hwc, check_writable, read_image
+from ..runtime.errors import MirrorenvError, one_line, where
+from .images import as_hwc, atomic_output, check_writable, read_image, temp_beside, write_file
+from .texels import check_texels
 
 #: Face order of the ``(6, N, N, C)`` array (OpenGL's).
 FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
@@ -147,7 +144,7 @@ def aspect_ratio(w: int, h: int) -> str:
     return f"{w // g}:{h // g}"
 
 
-def _check_layout(layout: str, allowed=LAYOUTS, param: str = "layout") -> str:
+def check_layout(layout: str, allowed=LAYOUTS, param: str = "layout") -> str:
     """``layout`` if it is in ``allowed``, a peer's alias resolved
     (:data:`LAYOUT_ALIASES`); otherwise a one-line error naming ``param``."""
     if layout not in allowed and LAYOUT_ALIASES.get(layout) not in allowed:
@@ -168,7 +165,7 @@ def layout_of_shape(height: int, width: int, param: str | None = None, path=None
             if param is None:
                 return None
             raise MirrorenvError(
-                f"{_where(param, path)}: a {cols}:{rows} strip ({width}x{height}) in unknown "
+                f"{where(param, path)}: a {cols}:{rows} strip ({width}x{height}) in unknown "
                 f"face order; say which: layout strip_h (+x -x +y -y +z -z) or horizon "
                 f"(py360convert: F R B L U D = +z +x -z -x +y -y)")
     for name, ((cols, rows), _) in _GRIDS.items():
@@ -177,11 +174,14 @@ def layout_of_shape(height: int, width: int, param: str | None = None, path=None
     return None
 
 
-def _is_cube_ratio(height: int, width: int) -> bool:
+def is_cube_ratio(height: int, width: int) -> bool:
+    """Whether a ``height`` x ``width`` image has the aspect ratio of a one-image cube
+    layout (4:3, 3:4, 6:1, 1:6)."""
     return any(width * r == height * c for (c, r), _ in _GRIDS.values())
 
 
-def _expected_ratios() -> str:
+def expected_ratios() -> str:
+    """The one-image cube layouts' ratios, for messages: ``"4:3 cross_h, ..."``."""
     return ", ".join(f"{c}:{r} {name}" for name, ((c, r), _) in _GRIDS.items())
 
 
@@ -219,19 +219,19 @@ def split_layout(image: np.ndarray, layout: str, param: str = "image", path=None
     faces in OpenGL order and orientation (a copy). Raises :class:`MirrorenvError` for a
     wrong aspect ratio or an unknown layout, naming ``param`` and ``path``.
     """
-    layout = _check_layout(layout, tuple(_GRIDS))
+    layout = check_layout(layout, tuple(_GRIDS))
     a = np.asarray(image)
     if a.ndim == 2:
         a = a[..., None]
-    where = _where(param, path)
+    subject = where(param, path)
     if a.ndim != 3:
-        raise MirrorenvError(f"{where}: expected an (H, W, C) image, got shape {a.shape}")
+        raise MirrorenvError(f"{subject}: expected an (H, W, C) image, got shape {a.shape}")
     h, w = a.shape[:2]
     if h == 0 or w == 0:
-        raise MirrorenvError(f"{where}: zero-sized image (shape {a.shape})")
+        raise MirrorenvError(f"{subject}: zero-sized image (shape {a.shape})")
     (cols, rows), cells = _GRIDS[layout]
     if w * rows != h * cols:
-        raise MirrorenvError(f"{where}: wrong aspect ratio {aspect_ratio(w, h)} ({w}x{h}) for "
+        raise MirrorenvError(f"{subject}: wrong aspect ratio {aspect_ratio(w, h)} ({w}x{h}) for "
                              f"layout {layout} (expected {cols}:{rows})")
     n = w // cols
     faces = np.empty((6, n, n, a.shape[2]), dtype=a.dtype)
@@ -245,7 +245,7 @@ def join_layout(faces: np.ndarray, layout: str, fill: float = 0.0) -> np.ndarray
     """Assemble ``(6, N, N, C)`` faces (OpenGL order and orientation) into one image in
     ``layout`` (``cross_h``, ``cross_v``, ``strip_h``, ``strip_v``); empty cells get
     ``fill``. Returns ``(rows N, columns N, C)`` float32."""
-    layout = _check_layout(layout, tuple(_GRIDS))
+    layout = check_layout(layout, tuple(_GRIDS))
     faces = validate_faces(faces, "faces", channels=None, check_values=False)
     n, c = faces.shape[1], faces.shape[3]
     (cols, rows), cells = _GRIDS[layout]
@@ -262,26 +262,26 @@ def validate_faces(faces, param: str = "data", path=None, channels=(1, 3, 4),
     Raises :class:`MirrorenvError` (naming ``param`` and ``path``) unless ``faces`` has
     shape ``(6, N, N, C)`` (``(6, N, N)`` gets a channel axis) with ``N > 0``, square
     faces and ``C`` in ``channels`` (``None``: any); with ``check_values`` also for
-    NaN/Inf and negative texels (:func:`mirrorenv.forms.check_texels`, the one policy).
+    NaN/Inf and negative texels (:func:`mirrorenv.io.texels.check_texels`, the one policy).
     """
-    where = _where(param, path)
+    subject = where(param, path)
     try:
         a = np.asarray(faces, dtype=np.float32)
     except (TypeError, ValueError) as e:
-        raise MirrorenvError(f"{where}: not a numeric array ({' '.join(str(e).split())})") from None
+        raise MirrorenvError(f"{subject}: not a numeric array ({one_line(e)})") from None
     if a.ndim == 3:
         a = a[..., None]
     if a.ndim != 4 or a.shape[0] != 6:
-        raise MirrorenvError(f"{where}: expected cube faces of shape (6, N, N, C), got {a.shape}")
+        raise MirrorenvError(f"{subject}: expected cube faces of shape (6, N, N, C), got {a.shape}")
     if a.size == 0:
-        raise MirrorenvError(f"{where}: zero-sized image (shape {a.shape})")
+        raise MirrorenvError(f"{subject}: zero-sized image (shape {a.shape})")
     if a.shape[1] != a.shape[2]:
-        raise MirrorenvError(f"{where}: non-square faces {a.shape[2]}x{a.shape[1]} "
+        raise MirrorenvError(f"{subject}: non-square faces {a.shape[2]}x{a.shape[1]} "
                              f"(cube faces must be N x N)")
     if check_values:
-        return validate_env(a, param, path, channels)
+        return check_texels(a, param, path, channels)
     if channels is not None and a.shape[3] not in tuple(channels):
-        validate_env(a[:, :1, :1], param, path, channels)   # raises the channel message
+        check_texels(a[:, :1, :1], param, path, channels)   # raises the channel message
     return np.ascontiguousarray(a)
 
 
@@ -333,7 +333,7 @@ def _read_six(pattern: str, param: str, channels) -> np.ndarray:
     _, paths = _find_face_files(pattern, param)
     faces = []
     for i, p in enumerate(paths):
-        a = validate_env(read_image(p, param), param, p, channels)
+        a = check_texels(read_image(p, param), param, p, channels)
         h, w = a.shape[:2]
         if h != w:
             raise MirrorenvError(f"{param} '{p}': non-square face {FACES[i]} of {w}x{h} "
@@ -370,7 +370,7 @@ def read_cube(path_or_pattern: str, layout: str = "auto", param: str = "filename
     faces of different sizes, channel count not in ``channels``, NaN/Inf or negative
     texels, zero-sized image, unknown layout.
     """
-    layout = _check_layout(layout, ("auto",) + LAYOUTS)
+    layout = check_layout(layout, ("auto",) + LAYOUTS)
     src = str(path_or_pattern)
     if is_pattern(src):
         if layout not in ("auto", "faces"):
@@ -391,13 +391,13 @@ def read_cube(path_or_pattern: str, layout: str = "auto", param: str = "filename
             if layout == "list":      # py360convert's F R B L U D -> OpenGL's order
                 a = np.ascontiguousarray(a[np.argsort(PY360_ORDER)])
             return a
-    a = validate_env(read_image(src, param), param, src, channels)
+    a = check_texels(read_image(src, param), param, src, channels)
     h, w = a.shape[:2]
     if layout == "auto":
         layout = layout_of_shape(h, w, param, src)
         if layout is None:
             raise MirrorenvError(f"{param} '{src}': wrong aspect ratio {aspect_ratio(w, h)} "
-                                 f"({w}x{h}) for a cube map (expected {_expected_ratios()}, "
+                                 f"({w}x{h}) for a cube map (expected {expected_ratios()}, "
                                  f"or six files)")
     return np.ascontiguousarray(split_layout(a, layout, param, src))
 
@@ -408,7 +408,7 @@ def read_npy_any(path, param: str) -> np.ndarray:
         a = np.load(path, allow_pickle=False)
     except Exception as e:
         raise MirrorenvError(f"{param} '{path}': unreadable image "
-                             f"({' '.join(str(e).split())})") from None
+                             f"({one_line(e)})") from None
     if a.dtype.kind not in "biuf":
         raise MirrorenvError(f"{param} '{path}': holds a {a.dtype} array, not numbers")
     return a
@@ -427,13 +427,12 @@ def write_cube(path_or_pattern: str, faces: np.ndarray, layout: str = "cross_h",
     a temporary name first and renamed into place only when all succeeded; if a rename
     fails, the files already replaced are restored.
     """
-    layout = _check_layout(layout)
+    layout = check_layout(layout)
     faces = validate_faces(faces, "faces", channels=None, check_values=False)
     dst = str(path_or_pattern)
     if layout == "list":              # py360convert's order, as one .npy
         if Path(dst).suffix.lower() != ".npy":
             raise MirrorenvError(f"output '{dst}': layout list writes a .npy of six faces")
-        from .images import atomic_output
         path = check_writable(dst, "output")
         with atomic_output(path) as tmp, open(tmp, "wb") as f:
             np.save(f, np.ascontiguousarray(faces[list(PY360_ORDER)]))
@@ -461,8 +460,8 @@ def write_all_atomic(paths: list[Path], images: list[np.ndarray]) -> None:
     temps: list[str] = []
     try:
         for p, img in zip(paths, images):
-            temps.append(_temp_beside(p))
-            _write_file(temps[-1], _as_hwc(img), p)
+            temps.append(temp_beside(p))
+            write_file(temps[-1], as_hwc(img), p)
     except BaseException:
         for t in temps:
             if os.path.exists(t):
@@ -474,7 +473,7 @@ def write_all_atomic(paths: list[Path], images: list[np.ndarray]) -> None:
     try:
         for p in paths:
             if p.exists():
-                b = _temp_beside(p)
+                b = temp_beside(p)
                 os.replace(p, b)
                 backups.append((p, b))
         for p, t in zip(paths, temps):
@@ -492,134 +491,3 @@ def write_all_atomic(paths: list[Path], images: list[np.ndarray]) -> None:
         raise
     for _, b in backups:
         os.unlink(b)
-
-
-def read_sphere_map(path, param: str = "filename", channels=(1, 3, 4),
-                    form: str = "sphere", check_rim: bool = True) -> np.ndarray:
-    """Read a sphere map (square image; the mirror ball is the inscribed disk) as
-    ``(N, N, C)`` float32 linear; ``form="angular"`` reads an angular map (light
-    probe, same disk). Raises :class:`MirrorenvError` naming ``param`` and the
-    file when it is missing, unreadable, zero-sized, not square, has a channel count
-    not in ``channels``, or holds NaN/Inf or negative texels; a sphere map also when
-    it is recognisably an angular map (:func:`check_sphere_rim`, unless
-    ``check_rim=False``)."""
-    from ..forms import form_class
-    a = validate_env(read_image(path, param), param, path, channels)
-    h, w = a.shape[:2]
-    if h != w:
-        label = f"{form_class(form).label} map"
-        raise MirrorenvError(f"{param} '{path}': non-square {label} {w}x{h} (aspect ratio "
-                             f"{aspect_ratio(w, h)}; a {label} is N x N)")
-    if form_class(form).rim_checked and check_rim:
-        check_sphere_rim(a, param, path)
-    return a
-
-
-#: :func:`rim_slope` above which a square map is taken for an angular map.
-ANGULAR_RIM_SLOPE = 0.75
-
-
-def rim_slope(a: np.ndarray) -> float | None:
-    """How the variation around the disk's rim grows with the distance from it: the
-    least-squares slope of ``log sigma(d)`` against ``log d``, where ``sigma(d)`` is the
-    standard deviation of the luminance (bilinear) along the circle ``d`` texels inside
-    the rim, ``d`` from 1.5 to ``N/16`` texels. ``None`` when it cannot tell (a map under
-    32 texels, or a rim region too uniform to measure).
-
-    Why it tells the forms apart. Both laws send the rim to the one direction ``-z``;
-    a circle ``d`` texels inside it is a small circle of angular radius ``beta`` around
-    ``-z``, ``beta = pi d / N`` for an angular map (radius linear in angle) but
-    ``beta ~ 2 sqrt(2 d / N)`` for a sphere map (``rho = sin(alpha/2)``). For an
-    environment that is smooth across ``-z`` at that scale (a gradient there),
-    ``sigma ~ beta``: slope 1 for an angular map, 1/2 for a sphere map; a sphere map's
-    rim circles also lie 7 to 30 degrees from ``-z`` already (N = 256 .. 4096), where
-    real scenes have texture rather than a gradient, which lowers its slope further."""
-    n = a.shape[0]
-    if n < 32:
-        return None
-    lum = a[..., :3].mean(-1) if a.shape[-1] >= 3 else a[..., 0]
-    lum = lum.astype(np.float64)
-    ds = np.geomspace(1.5, max(n / 16, 3.0), 8)
-    phi = (np.arange(720) + 0.5) * (2 * np.pi / 720)
-    sig = []
-    for d in ds:
-        rad = n / 2 - d                       # in texels from the centre
-        x = n / 2 + rad * np.cos(phi) - 0.5
-        y = n / 2 - rad * np.sin(phi) - 0.5
-        x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
-        fx, fy = x - x0, y - y0
-        x0, y0 = np.clip(x0, 0, n - 2), np.clip(y0, 0, n - 2)
-        v = ((1 - fx) * (1 - fy) * lum[y0, x0] + fx * (1 - fy) * lum[y0, x0 + 1]
-             + (1 - fx) * fy * lum[y0 + 1, x0] + fx * fy * lum[y0 + 1, x0 + 1])
-        sig.append(v.std())
-    sig = np.asarray(sig)
-    scale = float(np.abs(lum).mean())
-    if not scale > 0 or sig.min() <= 1e-4 * scale:
-        return None
-    return float(np.polyfit(np.log(ds), np.log(sig), 1)[0])
-
-
-def check_sphere_rim(a: np.ndarray, param: str = "filename", path=None,
-                     statistical: bool = False) -> None:
-    """Refuse an angular map (light probe) given as a sphere map, when detectable:
-    raises a one-line :class:`MirrorenvError` naming ``param``/``path`` and the way out.
-
-    What is detected. (1) The name: Debevec's light probes are published as
-    ``NAME_probe.hdr`` (``grace_probe``, ``stpeters_probe``, ...); a file whose stem
-    ends in ``_probe`` or ``_angular`` is refused as a sphere map. (2) With
-    ``statistical=True`` (``--rim-check``), the rim: :func:`rim_slope` above
-    :data:`ANGULAR_RIM_SLOPE`. Limits, measured on the eight bundled HDRIs converted
-    to both forms at N = 64 and 256 in two orientations: angular maps gave slopes
-    -1.0 .. 4.8, sphere maps -2.2 .. 11.6, because a sphere map's rim circles lie 7 to
-    30 degrees from ``-z``, where real scenes have texture, not the smooth gradient the
-    argument assumes. The statistic is therefore opt-in and a hint, not a proof: the
-    two laws are both bijections of the disk onto the sphere, so no test on the pixels
-    alone can be certain."""
-    stem = Path(str(path)).stem.lower() if path is not None else ""
-    if stem.endswith(("_probe", "_angular")):
-        raise MirrorenvError(
-            f"{_where(param, path)}: named like an angular map (light probe, Debevec's "
-            f"NAME_probe), not a sphere map; read it as angular (--from angular, emitter "
-            f"angularmap), or rename it if it is a sphere map")
-    if not statistical:
-        return
-    slope = rim_slope(a)
-    if slope is not None and slope > ANGULAR_RIM_SLOPE:
-        raise MirrorenvError(
-            f"{_where(param, path)}: looks like an angular map (light probe), not a sphere "
-            f"map: its rim varies as an angular map's (rim slope {slope:.2f} > "
-            f"{ANGULAR_RIM_SLOPE}); read it as angular (--from angular, emitter "
-            f"angularmap), or leave out --rim-check if it is a sphere map")
-
-
-def detect_form(shape, param: str = "image", path=None) -> str:
-    """The environment-map form of an array of ``shape`` (asked of every registered
-    form, :mod:`mirrorenv.forms`): ``"cube"`` for ``(6, N, N, C)`` or an image of
-    aspect ratio 4:3, 3:4, 6:1 or 1:6; ``"latlong"`` for 2:1; ``"sphere"`` for 1:1.
-    ``shape`` is ``(H, W)``, ``(H, W, C)`` or ``(6, N, N, C)``. Raises
-    :class:`MirrorenvError` for any other shape."""
-    from .. import forms
-    shape = tuple(int(s) for s in shape)
-    where = _where(param, path)
-    if len(shape) == 4:
-        for name in forms.names():
-            if forms.form_class(name).resolution_of(shape) is not None:
-                return name
-        raise MirrorenvError(f"{where}: shape {shape} is not cube faces (6, N, N, C)")
-    if len(shape) not in (2, 3):
-        raise MirrorenvError(f"{where}: expected an (H, W, C) image, got shape {shape}")
-    h, w = shape[:2]
-    if h == 0 or w == 0:
-        raise MirrorenvError(f"{where}: zero-sized image (shape {shape})")
-    for name in forms.names():
-        if forms.form_class(name).matches_image(h, w):
-            return name
-    raise MirrorenvError(f"{where}: aspect ratio {aspect_ratio(w, h)} ({w}x{h}) is not an "
-                         f"environment map (expected 2:1 latlong, 1:1 sphere, or a cube "
-                         f"layout {_expected_ratios()})")
-
-
-def expected_shape_phrase(form: str) -> str:
-    """The aspect ratio(s) a form needs as one image, for error messages."""
-    from .. import forms
-    return forms.form_class(form).image_ratios()

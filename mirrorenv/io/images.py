@@ -28,12 +28,13 @@ is renamed into place, so a failed write never leaves a partial file.
 Every reading error is a :class:`~mirrorenv.runtime.errors.MirrorenvError` with a one-line message
 that names the parameter and the file, e.g.
 ``filename 'sky.png': unreadable image (libpng: bad header)``.
-:func:`validate_env` is the check every environment-map reader applies on top: channel
-count, NaN/Inf and negative texels, zero size.
+:func:`mirrorenv.io.texels.check_texels` is the check every environment-map reader applies
+on top: channel count, NaN/Inf and negative texels, zero size.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import tempfile
@@ -43,7 +44,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
+from ..runtime.errors import MirrorenvError, number, one_line, where
+from .texels import check_finite
 
 #: Extensions :func:`write_image` writes.
 WRITE_EXTENSIONS = (".exr", ".hdr", ".pfm", ".png", ".jpg", ".jpeg", ".npy")
@@ -71,6 +73,9 @@ def linear_to_srgb(x: np.ndarray) -> np.ndarray:
 
 #: The operators of :func:`tonemap` (``--tonemap``).
 TONEMAPS = ("clip", "reinhard", "aces")
+#: The largest exposure in stops: 2^100 ~ 1.3e30 still scales float32 radiance (max
+#: ~3.4e38) without overflow; beyond it every texel would be white or black anyway.
+MAX_EXPOSURE = 100.0
 
 #: Rec. 709 / sRGB luminance weights (ITU-R BT.709), for Reinhard's luminance.
 LUMINANCE_709 = (0.2126, 0.7152, 0.0722)
@@ -97,8 +102,9 @@ def tonemap(image, exposure: float = 0.0, operator: str = "clip") -> np.ndarray:
     if operator not in TONEMAPS:
         raise MirrorenvError(f"tonemap: must be one of {', '.join(TONEMAPS)}, got {operator!r}")
     exposure = float(exposure)
-    if not np.isfinite(exposure):
-        raise MirrorenvError(f"exposure: must be a finite number of stops, got {exposure}")
+    if not (isinstance(exposure, (int, float, np.number)) and abs(exposure) <= MAX_EXPOSURE):
+        raise MirrorenvError(f"exposure: must be a number of stops in [-{MAX_EXPOSURE:g}, "
+                             f"{MAX_EXPOSURE:g}], got {number(exposure)}")
     x = np.maximum(np.asarray(image, dtype=np.float32), 0.0) * np.float32(2.0 ** exposure)
     if operator == "reinhard":
         lum = x @ np.float32(LUMINANCE_709) if x.shape[-1] == 3 else x[..., 0]
@@ -120,15 +126,6 @@ def check_display_options(path, exposure: float = 0.0, operator: str = "clip",
         raise MirrorenvError(f"{param} '{path}': exposure and tone mapping apply to "
                              f"{', '.join(DISPLAY_EXTENSIONS)} outputs; '{ext}' stores "
                              f"linear radiance")
-
-
-def _where(param: str, path) -> str:
-    """The subject of an error message: ``param 'path'`` or just ``param``."""
-    return f"{param} '{path}'" if path is not None else param
-
-
-def _one_line(e: BaseException) -> str:
-    return " ".join(str(e).split())
 
 
 def check_writable(path: str | os.PathLike, param: str = "output") -> Path:
@@ -158,59 +155,11 @@ def check_writable(path: str | os.PathLike, param: str = "output") -> Path:
 
 
 # ------------------------------------------------------------------------------------
-# Validation
-# ------------------------------------------------------------------------------------
-
-def _count_phrase(channels) -> str:
-    channels = tuple(channels)
-    if len(channels) == 1:
-        return str(channels[0])
-    return ", ".join(map(str, channels[:-1])) + f" or {channels[-1]}"
-
-
-def check_finite(a: np.ndarray, param: str = "image", path=None) -> None:
-    """Raise :class:`MirrorenvError` if ``a`` (``(..., H, W, C)``) holds NaN or Inf,
-    naming how many texels and where the first one is."""
-    bad = ~np.isfinite(a)
-    if bad.any():
-        kinds = [k for k, m in (("NaN", np.isnan(a)), ("Inf", np.isinf(a))) if m.any()]
-        raise MirrorenvError(f"{_where(param, path)}: {_texels(bad)} with {'/'.join(kinds)} "
-                             f"values, first at {_index_phrase(np.argwhere(bad)[0], a.ndim)}")
-
-
-def _texels(mask: np.ndarray) -> str:
-    n = int(mask.any(axis=-1).sum()) if mask.ndim >= 3 else int(mask.sum())
-    return f"{n} texel{'s' if n != 1 else ''}"
-
-
-def _index_phrase(idx, ndim: int) -> str:
-    idx = [int(i) for i in idx]
-    if ndim == 4:
-        return f"face {idx[0]}, row {idx[1]}, column {idx[2]}"
-    if ndim >= 2:
-        return f"row {idx[0]}, column {idx[1]}"
-    return f"index {idx[0]}"
-
-
-#: The negative-texel policy (defined in :mod:`mirrorenv.forms.base`): negatives down
-#: to this fraction of the mean absolute value are clamped, larger ones rejected.
-from ..forms.base import NEGATIVE_TOLERANCE  # noqa: E402
-
-
-def validate_env(a, param: str = "filename", path=None, channels=(1, 3, 4),
-                 negative_tolerance: float = NEGATIVE_TOLERANCE) -> np.ndarray:
-    """The one texel check, :func:`mirrorenv.forms.check_texels` (moved there; kept
-    here under its old name): zero-sized arrays, channel counts, NaN/Inf, and the
-    negative-texel policy of :data:`NEGATIVE_TOLERANCE`."""
-    from ..forms.base import check_texels
-    return check_texels(a, param, path, channels, negative_tolerance)
-
-
-# ------------------------------------------------------------------------------------
 # Writing
 # ------------------------------------------------------------------------------------
 
-def _as_hwc(image) -> np.ndarray:
+def as_hwc(image) -> np.ndarray:
+    """``image`` as an ``(H, W, C)`` float32 array (a 2-D one gets a channel axis)."""
     a = np.asarray(image, dtype=np.float32)
     if a.ndim == 2:
         a = a[..., None]
@@ -281,8 +230,8 @@ def _write_ldr(path: str, a: np.ndarray, final: Path, exposure: float = 0.0,
     mi.Bitmap(u8, pixel_format=fmt).write(path)
 
 
-def _write_file(tmp: str, a: np.ndarray, final: Path, exposure: float = 0.0,
-                operator: str = "clip") -> None:
+def write_file(tmp: str, a: np.ndarray, final: Path, exposure: float = 0.0,
+               operator: str = "clip") -> None:
     """Write ``a`` to ``tmp`` in the format of ``final``'s extension (no renaming)."""
     ext = final.suffix.lower()
     if ext == ".exr":
@@ -298,7 +247,7 @@ def _write_file(tmp: str, a: np.ndarray, final: Path, exposure: float = 0.0,
         _write_ldr(tmp, a, final, exposure, operator)
 
 
-def _temp_beside(path: Path) -> str:
+def temp_beside(path: Path) -> str:
     """A fresh temporary file in ``path``'s folder with ``path``'s extension (so that
     writers that pick the format from the name write the right one), with the
     permissions of a newly created file (mkstemp's are 0600)."""
@@ -317,7 +266,7 @@ def atomic_output(path: str | os.PathLike) -> Iterator[str]:
     extension) to write to; renamed onto ``path`` when the block succeeds, removed
     when it raises, so a failed write never leaves a partial file."""
     path = Path(path)
-    tmp = _temp_beside(path)
+    tmp = temp_beside(path)
     try:
         yield tmp
         os.replace(tmp, path)
@@ -325,6 +274,20 @@ def atomic_output(path: str | os.PathLike) -> Iterator[str]:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def write_json(path: str | os.PathLike, data) -> Path:
+    """Write ``data`` as indented JSON to ``path`` atomically (its folder created),
+    flushed to disk before it is renamed into place."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_output(path) as tmp:
+        with open(tmp, "w") as f:
+            json.dump(data, f, indent=1)
+            f.write("\n")
+            f.flush()
+            os.fsync(f.fileno())
+    return path
 
 
 def write_image(path: str | os.PathLike, image, *, exposure: float = 0.0,
@@ -342,9 +305,9 @@ def write_image(path: str | os.PathLike, image, *, exposure: float = 0.0,
     """
     path = check_writable(path)
     check_display_options(path, exposure, tonemap)
-    a = _as_hwc(image)
+    a = as_hwc(image)
     with atomic_output(path) as tmp:
-        _write_file(tmp, a, path, exposure, tonemap)
+        write_file(tmp, a, path, exposure, tonemap)
     return path
 
 
@@ -360,22 +323,22 @@ def read_image(path: str | os.PathLike, param: str = "image") -> np.ndarray:
     :class:`MirrorenvError` naming ``param`` and the file when it is missing, not an
     image format listed in :data:`READ_EXTENSIONS`, unreadable or corrupt, zero-sized,
     or holds NaN/Inf. Channel counts and signs are not checked here: see
-    :func:`validate_env`.
+    :func:`mirrorenv.io.texels.check_texels`.
     """
     path = Path(path)
     ext = path.suffix.lower()
-    where = _where(param, path)
+    subject = where(param, path)
     if path.is_dir():
-        raise MirrorenvError(f"{where}: is a folder, not an image file")
+        raise MirrorenvError(f"{subject}: is a folder, not an image file")
     if not path.is_file():
-        raise MirrorenvError(f"{where}: file not found")
+        raise MirrorenvError(f"{subject}: file not found")
     if ext not in READ_EXTENSIONS:
-        raise MirrorenvError(f"{where}: cannot read '{ext or 'no extension'}' files; "
+        raise MirrorenvError(f"{subject}: cannot read '{ext or 'no extension'}' files; "
                              f"use one of {', '.join(READ_EXTENSIONS)}")
     if not os.access(path, os.R_OK):
-        raise MirrorenvError(f"{where}: file is not readable (permission denied)")
+        raise MirrorenvError(f"{subject}: file is not readable (permission denied)")
     if path.stat().st_size == 0:
-        raise MirrorenvError(f"{where}: unreadable image (the file is empty)")
+        raise MirrorenvError(f"{subject}: unreadable image (the file is empty)")
     try:
         if ext == ".exr":
             a = _read_exr(path)
@@ -386,25 +349,24 @@ def read_image(path: str | os.PathLike, param: str = "image") -> np.ndarray:
         else:
             a = _read_bitmap(path, ext)
     except MirrorenvError as e:
-        raise MirrorenvError(f"{where}: {e}") from None
+        raise MirrorenvError(f"{subject}: {e}") from None
     except Exception as e:
-        raise MirrorenvError(f"{where}: unreadable image ({_reason(e)})") from None
+        raise MirrorenvError(f"{subject}: unreadable image ({_reader_reason(e)})") from None
     a = np.asarray(a, dtype=np.float32)
     if a.ndim == 2:
         a = a[..., None]
     if a.ndim != 3:
-        raise MirrorenvError(f"{where}: expected an (H, W) or (H, W, C) image, got shape {a.shape}")
+        raise MirrorenvError(f"{subject}: expected an (H, W) or (H, W, C) image, got shape {a.shape}")
     if a.size == 0:
-        raise MirrorenvError(f"{where}: zero-sized image (shape {a.shape})")
+        raise MirrorenvError(f"{subject}: zero-sized image (shape {a.shape})")
     check_finite(a, param, path)
     return np.ascontiguousarray(a)
 
 
-def _reason(e: BaseException) -> str:
+def _reader_reason(e: BaseException) -> str:
     """A short reason from a reader's exception: drop Mitsuba's ``[file.cpp:123]``
     prefixes and the repeated file name."""
-    msg = _one_line(e)
-    msg = re.sub(r"\[[\w./]+:\d+\]\s*", "", msg)
+    msg = one_line(e)
     msg = re.sub(r'"[^"]*"\s*:\s*', "", msg)
     return msg or type(e).__name__
 
@@ -517,7 +479,7 @@ def _read_exr(path: Path) -> np.ndarray:
             failed = e
     printed = out[0] if out else ""
     if failed is not None or "Exception raised" in printed or "EXR_ERR" in printed:
-        reason = _native_reason(printed) or (_reason(failed) if failed else "damaged file")
+        reason = _native_reason(printed) or (_reader_reason(failed) if failed else "damaged file")
         raise MirrorenvError(f"unreadable image (truncated or corrupt EXR: {reason})")
     if not ch:
         raise MirrorenvError("the EXR file has no channels")

@@ -8,7 +8,7 @@ from importlib import resources
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
+from ..runtime.errors import MirrorenvError, reason
 
 #: ``lookup`` values: where the reflection vector is computed.
 LOOKUPS = ("fragment", "vertex")
@@ -57,8 +57,7 @@ def create_context(threads: int | None = None):
     try:
         return moderngl.create_standalone_context(backend="egl", require=330)
     except Exception as e:
-        reason = " ".join(str(e).split()) or type(e).__name__
-        raise MirrorenvError(f"OpenGL: no context could be created ({reason}); "
+        raise MirrorenvError(f"OpenGL: no context could be created ({reason(e)}); "
                              f"{INSTALL_HINT}") from None
 
 
@@ -102,6 +101,12 @@ class Renderer:
             self.scene.environment = Environment("cube", np.zeros((6, 1, 1, 3), np.float32),
                                                  np.eye(3), 1.0, source="none (black)")
         self.msaa, self.supersample = int(msaa), int(supersample)
+        w, h = self.scene.camera.size
+        if w < 1 or h < 1:           # OpenGL would refuse the framebuffer, unexplained
+            subject = f"scene '{scene}'" if isinstance(scene, (str, os.PathLike)) \
+                and not str(scene).lstrip().startswith("<") else "scene"
+            raise MirrorenvError(f"{subject}: film size {w}x{h}: width and height must be "
+                                 f"at least 1")
         self.ctx = ctx or create_context(threads)
         self._own_ctx = ctx is None
         w, h = self.scene.camera.size

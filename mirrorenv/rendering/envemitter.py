@@ -415,6 +415,3 @@ def _make_base() -> type:
 
     return EnvironmentEmitter
 
-
-#: The old name of :func:`check_scale`.
-read_scale = check_scale

@@ -95,14 +95,6 @@ def delta_context():
     return mi.BSDFContext(mi.TransportMode.Radiance, +mi.BSDFFlags.Delta)
 
 
-def prepare_environment(scene):
-    """``scene.environment()`` (or ``None``). Integrators no longer mutate the scene
-    while rendering: scene bounds reach Python emitters in one place,
-    :func:`mirrorenv.rendering.envemitter.attach_scene_bounds` (called by
-    :func:`mirrorenv.load_scene`). Kept for callers of the old name."""
-    return scene.environment()
-
-
 def scene_bsdf_flags(scene) -> int:
     """Union of the flags of every shape's BSDF (host side, ``int``): lets an
     integrator leave out, at trace time, code no lane can need (masked-off code in a

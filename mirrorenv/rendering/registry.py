@@ -16,6 +16,8 @@ import warnings
 from contextlib import contextmanager
 from pathlib import Path
 
+from ..runtime.errors import one_line
+
 DEFAULT_VARIANT = "llvm_ad_rgb"
 KINDS = ("emitters", "bsdfs", "integrators")
 
@@ -173,11 +175,10 @@ def _register_unserved(kind: str, stem: str, reason: str) -> None:
 def take_plugin_error(exc: BaseException):
     """The :class:`MirrorenvError` behind Mitsuba exception ``exc`` if a plugin
     refused the variant (its message appears in ``exc``'s text), else ``None``."""
-    flat = lambda text: " ".join(str(text).split())
-    text = flat(exc)
+    text = one_line(exc)
     with _constructor_errors_lock:
         for err in reversed(constructor_errors):
-            if getattr(err, "refused_variant", False) and flat(err) in text:
+            if getattr(err, "refused_variant", False) and one_line(err) in text:
                 return err
     return None
 

@@ -16,8 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
+from ..runtime.errors import MirrorenvError, is_whole, number, one_line
+from ..runtime.resources import check_render
 from ..io.images import read_image, write_image  # noqa: F401  (re-exported)
+from .envemitter import attach_scene_bounds
 
 
 def _scalar(value: str):
@@ -44,11 +46,11 @@ def load_scene(scene, defines: dict | None = None, variant: str | None = None):
     defines = {k: _scalar(v) for k, v in (defines or {}).items()}
     if isinstance(scene, dict):
         scene = _tensors_in(scene)
-        return attach_scene_bounds(_load(lambda: mi.load_dict(scene, parallel=False), "scene dictionary"))
+        return attach_scene_bounds(load_guarded(lambda: mi.load_dict(scene, parallel=False), "scene dictionary"))
     text = str(scene)
     if text.lstrip().startswith("<"):
         _check_defines(text, defines, "scene XML string")
-        return attach_scene_bounds(_load(lambda: mi.load_string(text, parallel=False, **defines), "scene XML string"))
+        return attach_scene_bounds(load_guarded(lambda: mi.load_string(text, parallel=False, **defines), "scene XML string"))
     from ..data import find_scene
     path = find_scene(text)          # a file, else a bundled scene by name ("teapot")
     if not path.is_file():
@@ -58,7 +60,7 @@ def load_scene(scene, defines: dict | None = None, variant: str | None = None):
     except (OSError, UnicodeDecodeError) as e:
         raise MirrorenvError(f"scene '{path}': unreadable ({e})") from None
     _check_defines(xml, defines, f"scene '{path}'")
-    return attach_scene_bounds(_load(lambda: mi.load_file(str(path), parallel=False, **defines), f"scene '{path}'"))
+    return attach_scene_bounds(load_guarded(lambda: mi.load_file(str(path), parallel=False, **defines), f"scene '{path}'"))
 
 
 def _tensors_in(d):
@@ -75,13 +77,6 @@ def _tensors_in(d):
     return out
 
 
-def attach_scene_bounds(scene):
-    """Hand the scene's bounds to mirrorenv's environment emitters; returns ``scene``
-    (:func:`mirrorenv.rendering.envemitter.attach_scene_bounds`, the one place that does it)."""
-    from .envemitter import attach_scene_bounds as attach
-    return attach(scene)
-
-
 def _check_defines(xml: str, defines: dict, what: str) -> None:
     # Mitsuba ignores a -D name the XML never declares (a typo would go unnoticed):
     # every name must be a <default name="..."> or appear as $name.
@@ -94,7 +89,9 @@ def _check_defines(xml: str, defines: dict, what: str) -> None:
                              f"(the scene declares: {', '.join(sorted(declared)) or 'none'})")
 
 
-def _load(fn, what: str):
+def load_guarded(fn, what: str):
+    """``fn()`` (a Mitsuba scene or plugin load), its failures turned into one-line
+    :class:`MirrorenvError` naming ``what`` (:func:`input_error`)."""
     # parallel=False: Mitsuba's parallel loader constructs plugins on worker threads,
     # where a C++ exception (e.g. a truncated EXR read by the stock envmap) terminates
     # the process (std::terminate, exit 134) instead of reaching Python.
@@ -106,13 +103,10 @@ def _load(fn, what: str):
     except MirrorenvError:
         raise
     except Exception as e:
-        _reraise_input_error(e)
+        reraise_input_error(e)
         raise input_error(e, what) from None
 
 
-#: ``[parser.cpp:1718]``-style C++ (or Python) source positions in Mitsuba's messages:
-#: noise to a user, dropped from every message.
-_SOURCE_POSITION = re.compile(r"\[[\w./\\-]+\.(?:cpp|cc|h|hpp|inl|py):\d+\]\s*|\[[A-Z]\w*\]\s*")
 _AT_XML = re.compile(r'At (?P<file>.+?) \(line (?P<line>\d+), col (?P<col>\d+)\): failed to '
                      r'instantiate (?P<kind>\w+) plugin of type "(?P<type>[^"]*)"')
 _AT_DICT = re.compile(r'At dictionary node "(?P<node>[^"]*)": failed to instantiate '
@@ -133,10 +127,10 @@ def input_error(e: BaseException, what: str) -> MirrorenvError:
     """
     from .registry import constructor_errors
     text = str(e)
-    flat = " ".join(text.split())
+    flat = one_line(text, keep_traceback=True)
     message = None
     for err in reversed(list(constructor_errors)):
-        m = " ".join(str(err).split())
+        m = one_line(err)
         if m and m in flat:
             message = m
             break
@@ -153,7 +147,7 @@ def input_error(e: BaseException, what: str) -> MirrorenvError:
             message = last
     if message is None:
         message = flat
-    message = " ".join(_SOURCE_POSITION.sub("", message).split())
+    message = one_line(message, keep_traceback=True)
     message = re.sub(r'"([^"]+)": read (\d+) out of (\d+) bytes',
                      r"file '\1': truncated (read \2 of \3 bytes)", message)
     message = re.sub(r'"([^"]+)": I/O error while attempting to open file: (.*)',
@@ -197,7 +191,7 @@ def _exr_safe_threads():
         dr.set_thread_count(n)
 
 
-def _reraise_input_error(e: BaseException) -> None:
+def reraise_input_error(e: BaseException) -> None:
     """Mitsuba and Dr.Jit wrap exceptions raised inside plugins (``drjit.custom(...):
     error ...``); re-raise the plugin's own :class:`MirrorenvError`, if that is the
     cause, so that the user sees its message naming the parameter."""
@@ -266,27 +260,11 @@ def render(scene, *, spp: int | None = None, seed: int = 0, integrator=None,
         integrator = scene.integrator()
         if integrator is None:
             raise MirrorenvError("scene: has no integrator; add one or pass integrator=")
-    sensors = scene.sensors()
-    if not 0 <= sensor < len(sensors):
-        raise MirrorenvError(f"sensor: index {sensor} out of range (the scene has {len(sensors)})")
-    film = sensors[sensor].film()
-    w, h = (int(x) for x in film.crop_size())
-    if spp is None:
-        spp = int(sensors[sensor].sampler().sample_count())
-    if int(spp) != spp or spp < 1:
-        raise MirrorenvError(f"spp: must be a positive integer, got {spp}")
-    spp = int(spp)
-    if int(seed) != seed or not 0 <= seed < 2 ** 32:
-        raise MirrorenvError(f"seed: must be an integer in [0, 2^32), got {seed}")
-
-    if w < 1 or h < 1:
-        subject = f"scene '{scene_arg}'" if isinstance(scene_arg, (str, os.PathLike)) \
-            and not str(scene_arg).lstrip().startswith("<") else "scene"
-        raise MirrorenvError(f"{subject}: film size {w}x{h}: width and height must be at "
-                             f"least 1")
-    from ..runtime.resources import check_render
-    check_render(w, h, spp, _passes(spp, w * h, params is not None),
-                 channels=5)
+    subject = f"scene '{scene_arg}'" if isinstance(scene_arg, (str, os.PathLike)) \
+        and not str(scene_arg).lstrip().startswith("<") else "scene"
+    if not is_whole(seed) or not 0 <= seed < 2 ** 32:
+        raise MirrorenvError(f"seed: must be an integer in [0, 2^32), got {number(seed)}")
+    w, h, spp = check_film(scene, sensor, spp, subject, differentiable=params is not None)
 
     t0 = time.perf_counter()
     try:
@@ -295,12 +273,34 @@ def render(scene, *, spp: int | None = None, seed: int = 0, integrator=None,
     except MirrorenvError:
         raise
     except Exception as e:
-        _reraise_input_error(e)
+        reraise_input_error(e)
         raise
     dr.sync_thread()
     if stats is not None:
         stats.append(RenderStats((w, h), spp, time.perf_counter() - t0))
     return np.array(image) if numpy else image
+
+
+def check_film(scene, sensor: int = 0, spp: int | None = None, subject: str = "scene",
+               differentiable: bool = False) -> tuple[int, int, int]:
+    """Check a render of sensor ``sensor`` of ``scene`` (an ``mi.Scene``) before it
+    starts: the index, ``spp`` (default: the sensor's sampler), a film of at least
+    1 x 1 and the memory and kernel width it needs (:mod:`mirrorenv.runtime.resources`).
+    Returns ``(width, height, spp)``; raises :class:`MirrorenvError`."""
+    sensors = scene.sensors()
+    if not is_whole(sensor) or not 0 <= sensor < len(sensors):
+        raise MirrorenvError(f"sensor: index {sensor} out of range (the scene has {len(sensors)})")
+    w, h = (int(x) for x in sensors[sensor].film().crop_size())
+    if spp is None:
+        spp = int(sensors[sensor].sampler().sample_count())
+    if not is_whole(spp) or spp < 1:
+        raise MirrorenvError(f"spp: must be a positive integer, got {number(spp)}")
+    spp = int(spp)
+    if w < 1 or h < 1:
+        raise MirrorenvError(f"{subject}: film size {w}x{h}: width and height must be at "
+                             f"least 1")
+    check_render(w, h, spp, _passes(spp, w * h, differentiable), channels=5)
+    return w, h, spp
 
 
 def _render_passes(scene, integrator, sensor, spp, seed, params, pixels, progress,

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
+from ..runtime.errors import MirrorenvError, one_line
 
 INTEGRATORS = ("mirror", "envmapping")
 
@@ -93,7 +93,7 @@ def trace(scene, origins, directions, max_depth: int | None = None,
     except MirrorenvError:
         raise
     except Exception as e:
-        raise MirrorenvError(f"integrator '{integrator}': {' '.join(str(e).split())}") from None
+        raise MirrorenvError(f"integrator '{integrator}': {one_line(e)}") from None
 
     n = o.shape[0]
     sampler = mi.load_dict({"type": "independent"})

@@ -144,9 +144,14 @@ def turntable_from(to_world, bbox_min, bbox_max, n: int) -> list[np.ndarray]:
     return turntable(n, origin, orbit_target(to_world, bbox_min, bbox_max), world_up(to_world))
 
 
+#: The most views (turntable frames, sphere views) one call makes: more is a typo, not
+#: a render plan (10^4 frames of even 64 x 64 pixels take hours).
+MAX_VIEWS = 10000
+
+
 def _count(n, what: str) -> int:
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise MirrorenvError(f"{what}: must be a positive integer, got {n!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_VIEWS:
+        raise MirrorenvError(f"{what}: must be an integer from 1 to {MAX_VIEWS}, got {n!r}")
     return int(n)
 
 

@@ -448,7 +448,7 @@ def capture(photo: np.ndarray, center=None, radius=None, size=None, samples=None
     ``radius``, ``detected`` (which of them were detected), ``score`` (of the detection,
     see :func:`detect_ball`; ``None`` when both were given), ``size`` and ``samples``.
     """
-    from ..forms import check_texels
+    from ..io.texels import check_texels
     a = check_texels(photo, param, channels=None)
     if a.ndim != 3:
         raise MirrorenvError(f"{param}: expected an (H, W, C) image, got shape {a.shape}")

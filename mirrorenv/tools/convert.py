@@ -49,8 +49,6 @@ _CHUNK_SUBSAMPLES = 1 << 22
 
 
 # ---------------------------------------------------------------------------
-# Validation (the forms' own; kept under its old name)
-# ---------------------------------------------------------------------------
 
 def check_env(env, form: str, param: str = "env", channels=(1, 3, 4),
               allow_negative: bool = False) -> np.ndarray:
@@ -107,9 +105,9 @@ def convert(env: np.ndarray, src: str, dst: str, size: int | None = None, sample
     forms.form_class(src, "src")
     dst_cls = forms.form_class(dst, "dst")
     mapping.check_sphere_orientation(sphere_orientation, "sphere_orientation")
-    # The one negative-texel policy (forms.NEGATIVE_TOLERANCE): compression ringing
+    # The one negative-texel policy (io.texels.NEGATIVE_TOLERANCE): compression ringing
     # is clamped to 0, anything more negative is an error.
-    env = check_env(env, src, "env", channels=range(1, 1 << 16))
+    env = forms.validate(src, env, "env", channels=range(1, 1 << 16))
     src_form = _form(src, env.shape, sphere_orientation)
     if size is None:
         size = _default_size(src_form, dst)

@@ -31,7 +31,7 @@ Debevec's angular map [Debevec 1998; "Light Probe Image Gallery"]: for a unit di
 disk radius is linear in the angle from the centre (``+z``), the rim is ``-z``. It is
 not a sphere map (whose radius is ``sin(alpha/2)``): a light probe given to
 ``spheremap`` shows a distorted environment, so ``spheremap`` refuses files whose rim
-looks like an angular map's (:func:`mirrorenv.io.cubelayouts.check_sphere_rim`).
+looks like an angular map's (:func:`mirrorenv.forms.rim.check_sphere_rim`).
 
 Why its own plugin rather than a ``projection`` property of ``spheremap``: Mitsuba names
 an emitter after the data it reads (``envmap``, ``constant``), the form registry maps

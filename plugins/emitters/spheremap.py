@@ -62,7 +62,7 @@ or ``'to_world': mi.ScalarTransform4f([[0,0,1,0],[1,0,0,0],[0,1,0,0],[0,0,0,1]])
 
 **Not a light probe.** Debevec's angular map has the radius linear in angle (the
 ``angularmap`` emitter). A file named like one of his probes (``*_probe.*``) is refused
-here with a one-line error (:func:`mirrorenv.io.cubelayouts.check_sphere_rim`).
+here with a one-line error (:func:`mirrorenv.forms.rim.check_sphere_rim`).
 
 **Filtering.** Bilinear; texels that do not overlap the disk carry no light and are
 dropped from the four taps (the others renormalized), so the black outside never

@@ -147,7 +147,7 @@ import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.runtime.errors import MirrorenvError
 from mirrorenv.rendering.props import props_int
-from mirrorenv.rendering.lighting import delta_context, direct_lighting, prepare_environment, scene_bsdf_flags
+from mirrorenv.rendering.lighting import delta_context, direct_lighting, scene_bsdf_flags
 from mirrorenv.rendering.props import props_bool, props_int
 
 DEFAULT_MAX_DEPTH = 16
@@ -280,7 +280,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
     # ------------------------------------------------------------------ set-up
     def _configure(self, scene):
         """What the scene needs, decided on the host (masked code still costs)."""
-        env = prepare_environment(scene)
+        env = scene.environment()
         flags = scene_bsdf_flags(scene)
         # The tree differs from the chain only at a BSDF with two delta lobes (a
         # dielectric, a blend of a mirror and a null BSDF): without one, split levels
@@ -515,7 +515,6 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         ``max_depth`` delta bounces. So that ``sum over entries of beta E(d)`` per lane
         is the ``mirror`` estimate of an environment-only scene. Raises
         :class:`MirrorenvError` if a chain meets a BSDF with a smooth lobe."""
-        prepare_environment(scene)
         max_depth, split = self.max_depth, min(self.split_depth, self.max_depth)
         ray, active = mi.Ray3f(ray), mi.Bool(active)
         n = max(dr.width(ray), dr.width(active))
