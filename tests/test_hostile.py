@@ -158,7 +158,7 @@ def _cases(d: Path) -> list[dict]:
     cases = []
 
     def add(cmd, args, *needles, usage=False, existing=False, out_ext=".exr", out_opt="-o",
-            out_dir=False):
+            out_dir=False, stdout_ok=False):
         i = len(cases)
         folder = d / f"case{i:03d}"
         folder.mkdir()
@@ -169,6 +169,7 @@ def _cases(d: Path) -> list[dict]:
         if out_opt and "-o" not in args:
             argv += [out_opt, str(out)]
         cases.append({"argv": argv, "needles": [str(n) for n in needles], "usage": usage,
+                      "stdout_ok": stdout_ok,
                       "existing": existing, "out": str(out), "folder": str(folder),
                       "before": sorted(os.listdir(folder))})
 
@@ -319,6 +320,128 @@ def _cases(d: Path) -> list[dict]:
     add("fit", [msph, *small, "--refs", ref, "--iters", "1", "--spp", "100000000"], "100000000 spp",
         "2^32")
     add("fit", [msph, *small, "--refs", ref, "--iters", "1", "--lr", "nan"], "lr")
+    # every other flag of fit that takes a value
+    fit = [msph, *small, "--refs", ref, "--iters", "1"]
+    add("fit", [*fit, "--levels", "40", "--res", "4"], "coarse_to_fine", "40", "resolution 4")
+    add("fit", [*fit, "--levels", "0"], "coarse_to_fine")
+    add("fit", [*fit, "--form", "octahedral"], "octahedral")
+    add("fit", [*fit, "--mask", d / "missing_mask.exr"], "missing_mask.exr")
+    add("fit", [*fit, "--val-refs", d / "missing_val.exr"], "val_refs", "sensor")
+    add("fit", [*fit, "--lr-final", "-1"], "lr_final")
+    add("fit", [*fit, "--ior-lr", "inf"], "ior_lr")
+    add("fit", [*fit, "--spp", "0"], "spp")
+    add("fit", [*fit, "--integrator", "bogus"], "bogus")
+    add("fit", [*fit, "--transport", "bogus"], "transport", "bogus")
+    add("fit", [*fit, "--resample-every", "0"], "resample_every")
+    add("fit", [*fit, "--loss", "bogus"], "loss", "bogus")
+    add("fit", [*fit, "--tonemap", "bogus"], "tonemap", "bogus")
+    add("fit", [*fit, "--smoothness", "-1"], "smoothness")
+    add("fit", [*fit, "--fit-ior", "0.5"], "fit_ior")
+    add("fit", [*fit, "--ior-key", "x.eta"], "ior_key")
+    add("fit", [*fit, "--observed-min", "nan"], "observed_min")
+    add("fit", [*fit, "--mask-spp", "0"], "mask_spp")
+    add("fit", [*fit, "--exposure", "nan"], "exposure", "nan")
+    add("fit", [*fit, "--response", "bogus"], "response", "bogus")
+    add("fit", [*fit, "--gamma", "0"], "gamma")
+    add("fit", [*fit, "--seed", "-1"], "seed")
+    add("fit", [*fit, "--checkpoint-every", "0"], "checkpoint_every")
+    add("fit", [*fit, "--checkpoint", d / "no_such_folder" / "c.npz"], "no_such_folder")
+    add("fit", [*fit, "-t", "0"], "--threads")
+    add("fit", [*fit, "-m", "bogus_variant"], "bogus_variant")
+    add("fit", [*fit, "-D", "noequals"], "NAME=VALUE")
+    add("fit", [*fit, "--iters", "x"], "--iters", usage=True)
+    # --- render: absurd counts and the remaining flags -------------------------------
+    add("render", [cube, *small, "--exposure", "1e9"], "--exposure", "1000000000", out_ext=".png")
+    add("render", [cube, *small, "--exposure", "nan"], "--exposure", "nan", out_ext=".png")
+    add("render", [cube, *small, "--exposure", "1"], "exposure", ".exr")
+    add("render", [cube, *small, "--turntable", "10000000"], "--turntable", "10000")
+    add("render", [cube, *small, "--turntable", "0"], "--turntable")
+    add("render", [cube, *small, "--tonemap", "bogus"], "--tonemap", usage=True)
+    add("render", [cube, *small, "--sensor", "x"], "--sensor", usage=True)
+    add("render", [cube, *small, "--seed", "x"], "--seed", usage=True)
+    # --- compare: the remaining flags ------------------------------------------------
+    add("compare", [cube, "--a", "mirror", "--b", "bogus_b", *small], "bogus_b", out_dir=True)
+    add("compare", [cube, "--a", "mirror", "--b", "envmapping", "--seed", "-1", *small], "seed",
+        out_dir=True)
+    add("compare", [cube, "--a", "mirror", "--b", "envmapping", "-t", "0", *small], "--threads",
+        out_dir=True)
+    add("compare", [cube, "--a", "mirror", "--b", "envmapping", "-m", "bogus_variant", *small],
+        "bogus_variant", out_dir=True)
+    add("compare", [cube, "--a", "mirror", "--b", "envmapping", "-D", "noequals"], "NAME=VALUE",
+        out_dir=True)
+    # --- capture, convert: the remaining flags ---------------------------------------
+    add("capture", [SPHERE, "--to", "latlong"], "--to", usage=True)
+    add("capture", [SPHERE, "--radius", "nan"], "--radius")
+    add("convert", [HDRI, "--to", "cube", "--from", "bogus"], "--from", usage=True)
+    add("convert", [HDRI, "--to", "cube", "--layout", "bogus"], "--layout", "bogus")
+    add("convert", [HDRI, "--to", "cube", "--face-names", "bogus"], "--face-names", usage=True)
+    add("convert", [HDRI, "--to", "sphere", "--sphere-orientation", "bogus"],
+        "--sphere-orientation", usage=True)
+    add("convert", [HDRI, "--to", "sphere", "--from", "sphere"], "courtyard.exr")
+    # --- raster ----------------------------------------------------------------------
+    add("raster", [cube, "-D", "res=0"], "film size 0x0", out_ext=".png")
+    add("raster", [cube, *small, "--msaa", "3"], "msaa", "3")
+    add("raster", [cube, *small, "--msaa", "-1"], "msaa")
+    add("raster", [cube, *small, "--supersample", "0"], "supersample")
+    add("raster", [cube, *small, "--supersample", "100000"], "supersample")
+    add("raster", [cube, *small, "--sensor", "5"], "sensor", "out of range")
+    add("raster", [cube, *small, "--lookup", "bogus"], "--lookup", usage=True)
+    add("raster", [cube, *small, "-t", "0"], "--threads")
+    add("raster", [cube, *small, "-m", "bogus_variant"], "bogus_variant")
+    add("raster", [cube, *small, "-D", "noequals"], "NAME=VALUE")
+    add("raster", [cube, *small, "-D", "cubemap=nope.exr"], "nope.exr", "file not found")
+    add("raster", [d / "missing.xml"], "missing.xml", "file not found")
+    add("raster", [cube, *small], ".xyz", out_ext=".xyz")
+    # --- batch: every check before the output folder exists --------------------------
+    ball = SCENES / "jobs" / "shiny_ball.xml"
+
+    def job(name, text):
+        path = d / f"{name}.toml"
+        path.write_text(text)
+        return path
+    jobs = {
+        "res0": f'scenes = ["{ball.as_posix()}"]\ndefines = {{ res = "0" }}\n',
+        "lanes": f'scenes = ["{ball.as_posix()}"]\ndefines = {{ res = "200000" }}\n',
+        "define": f'scenes = ["{ball.as_posix()}"]\ndefines = {{ nonexistent = "1" }}\n',
+        "spp": f'scenes = ["{ball.as_posix()}"]\nspp = 0\n',
+        "env": f'scenes = ["{ball.as_posix()}"]\nenvironments = ["nowhere"]\n',
+        "integrator": f'scenes = ["{ball.as_posix()}"]\nintegrators = ["bogus"]\n',
+        "views": f'scenes = ["{ball.as_posix()}"]\n[[views]]\nturntable = 10000000\n',
+        "toml": "scenes = [\n",
+        "missing": 'scenes = ["no_such_scene.xml"]\n',
+    }
+    for name, needle in (("res0", "film size 0x0"), ("lanes", "2^32"), ("define", "nonexistent"),
+                         ("spp", "spp"), ("env", "nowhere"), ("integrator", "bogus"),
+                         ("views", "10000"), ("toml", "TOML"), ("missing", "no_such_scene.xml")):
+        add("batch", [job(name, jobs[name]), "-q"], needle, out_dir=True)
+    good = job("good", f'scenes = ["{ball.as_posix()}"]\ndefines = {{ res = "8" }}\n')
+    add("batch", [d / "missing_job.toml"], "missing_job.toml", out_dir=True)
+    add("batch", [good, "--timeout", "nan"], "--timeout", "nan", out_dir=True)
+    add("batch", [good, "--timeout", "-1"], "--timeout", "-1", out_dir=True)
+    add("batch", [good, "--timeout", "x"], "--timeout", usage=True, out_dir=True)
+    add("batch", [good, "--workers", "0"], "--workers", out_dir=True)
+    add("batch", [good, "-t", "0"], "--threads", out_dir=True)
+    add("batch", [good, "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--workers",
+        out_dir=True)
+    add("batch", [good, "--scheduler", "not an address"], "scheduler", "tcp://", out_dir=True)
+    add("batch", [good, "--format", "bogus"], "--format", usage=True, out_dir=True)
+    # --- mitsuba (Mitsuba's own flags; its log goes to stdout, as mitsuba's does) -----
+    mit = dict(stdout_ok=True)
+    add("mitsuba", [cube, *small, "-m", "bogus_variant"], "bogus_variant", **mit)
+    add("mitsuba", [cube, *small, "-t", "0"], "-t", **mit)
+    add("mitsuba", [cube, *small, "-D", "noequals"], "NAME=VALUE", **mit)
+    add("mitsuba", [cube, *small, "-D", "nonexistent=1"], "nonexistent", **mit)
+    add("mitsuba", [cube, *small, "-s", "9"], "-s", "9", **mit)
+    add("mitsuba", [cube, *small, "-O", "9"], "-O", **mit)
+    add("mitsuba", [cube, *small, "-V", "4"], "-V", **mit)
+    add("mitsuba", [cube, *small, "-o", d / "no_such_folder" / "m.exr"], "no_such_folder", **mit)
+    add("mitsuba", [d / "missing.xml"], "missing.xml", **mit)
+    add("mitsuba", [cube, *small, "-s", "x"], "-s", usage=True, **mit)
+    add("mitsuba", [cube, *small, "-a", d / "no_such_folder"], "-a", "no_such_folder", **mit)
+    # --- data, doctor ----------------------------------------------------------------
+    add("data", ["no_such_name"], "no_such_name", out_opt=None)
+    add("data", ["courtyard", "--folder"], "--folder", out_opt=None)
+    add("doctor", ["-m", "bogus_variant"], "bogus_variant", out_opt=None, stdout_ok=True)
     return cases
 
 
@@ -345,8 +468,10 @@ def _check(case, result):
     err, out, rc = result["stderr"], result["stdout"], result["rc"]
     lines = err.strip().splitlines()
     cmd = case["argv"][0]
-    assert not FORBIDDEN.search(err + out), f"{argv}\n{err}{out}"
-    assert out.strip() == "", f"{argv}: stdout {out!r}"
+    assert not FORBIDDEN.search(err), f"{argv}\n{err}"
+    assert "internal error" not in err, f"{argv}\n{err}"
+    if not case["stdout_ok"]:        # Mitsuba's own log (mitsuba), doctor's report
+        assert not FORBIDDEN.search(out) and out.strip() == "", f"{argv}: stdout {out!r}"
     if case["usage"]:
         assert rc == 2, f"{argv}: rc {rc}\n{err}"
         assert lines and lines[-1].startswith(f"mirrorenv {cmd}: error: "), err
@@ -365,11 +490,31 @@ def _check(case, result):
     assert sorted(os.listdir(case["folder"])) == case["before"], argv
 
 
+def _value_flags() -> dict:
+    """``{command: {flag: {its spellings}}}`` for every option that takes a value,
+    from the parsers themselves (mitsuba's own parser for ``mirrorenv mitsuba``)."""
+    import argparse
+    from mirrorenv.cli import build_parser
+    from mirrorenv.commands.mitsuba import _parser as mitsuba_parser
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    parsers = dict(sub.choices, mitsuba=mitsuba_parser())
+    out = {}
+    for cmd, parser in parsers.items():
+        out[cmd] = {a.option_strings[0]: set(a.option_strings) for a in parser._actions
+                    if a.option_strings and a.nargs != 0 and a.help != argparse.SUPPRESS}
+    return out
+
+
 def test01_bad_input_cli_batch(batch):
-    """At least 60 cases across render, convert, capture, fit, compare and the plugins'
-    XML parameters; every one must satisfy the four properties."""
+    """Cases for every command and every flag that takes a value (and the plugins' XML
+    parameters); every one must satisfy the four properties, and none may be an
+    "internal error" (a bug reached the user)."""
+    from mirrorenv.cli import _commands
     cmds = {c["argv"][0] for c, _ in batch}
-    assert len(batch) >= 60 and cmds == {"render", "convert", "capture", "compare", "fit"}
+    assert len(batch) >= 200 and cmds == {m.NAME for m in _commands()}
+    untried = [f"{cmd} {flag}" for cmd, flags in _value_flags().items() for flag in flags
+               if not any(c["argv"][0] == cmd and set(c["argv"]) & flags[flag] for c, _ in batch)]
+    assert not untried, f"flags that take a value and no case tries: {untried}"
     failures = []
     for case, result in batch:
         try:

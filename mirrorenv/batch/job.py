@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import data, forms
-from ..runtime.errors import MirrorenvError, one_line
+from ..runtime.errors import MirrorenvError, one_line, shown
 from ..rendering import views as V
 
 JOB_KEYS = ("scenes", "views", "environments", "defines", "integrators", "spp", "seed",
@@ -112,7 +112,7 @@ def read_toml(path) -> dict:
 
 def _check_keys(table: dict, known, where: str) -> None:
     if not isinstance(table, dict):
-        raise MirrorenvError(f"{where}: must be a table, got {table!r}")
+        raise MirrorenvError(f"{where}: must be a table, got {shown(table)}")
     unknown = [k for k in table if k not in known]
     if unknown:
         raise MirrorenvError(f"{where}: unknown key '{unknown[0]}' (known: {', '.join(known)})")
@@ -129,7 +129,7 @@ def _as_list(value, where: str) -> list:
 def resolve_hdri(value: str, base: Path, where: str) -> Path:
     """A job's environment: a file (relative to the job file) or a bundled name."""
     if not isinstance(value, str) or not value:
-        raise MirrorenvError(f"{where}: must be a bundled HDRI name or a file, got {value!r}")
+        raise MirrorenvError(f"{where}: must be a bundled HDRI name or a file, got {shown(value)}")
     p = Path(value)
     if not p.is_absolute():
         p = base / p
@@ -150,13 +150,13 @@ def resolve_hdri(value: str, base: Path, where: str) -> Path:
 
 def _int(value, where: str, low: int = 0, high: int = 2 ** 32) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not low <= value < high:
-        raise MirrorenvError(f"{where}: must be an integer in [{low}, {high}), got {value!r}")
+        raise MirrorenvError(f"{where}: must be an integer in [{low}, {high}), got {shown(value)}")
     return value
 
 
 def _choice(value, choices, where: str) -> str:
     if value not in choices:
-        raise MirrorenvError(f"{where}: must be one of {', '.join(choices)}, got {value!r}")
+        raise MirrorenvError(f"{where}: must be one of {', '.join(choices)}, got {shown(value)}")
     return value
 
 
@@ -176,7 +176,7 @@ def _environments(raw, base: Path) -> list[dict | None]:
         if "rotate" in item:
             r = item["rotate"]
             if not (isinstance(r, list) and len(r) == 4 and all(isinstance(x, (int, float)) for x in r)):
-                raise MirrorenvError(f"{where}.rotate: must be [x, y, z, degrees], got {r!r}")
+                raise MirrorenvError(f"{where}.rotate: must be [x, y, z, degrees], got {shown(r)}")
             m[:3, :3] = V.rotation(r[:3], float(r[3]))
         if "to_world" in item:
             try:
@@ -188,7 +188,7 @@ def _environments(raw, base: Path) -> list[dict | None]:
         scale = item.get("scale", 1.0)
         if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not scale > 0 \
                 or not math.isfinite(scale):
-            raise MirrorenvError(f"{where}.scale: must be a positive number, got {scale!r}")
+            raise MirrorenvError(f"{where}.scale: must be a positive number, got {shown(scale)}")
         name = V.safe_name(item.get("name") or path.stem +
                            (f"_r{item['rotate'][3]:g}" if "rotate" in item else ""))
         if name in names:
@@ -208,12 +208,12 @@ def _parameters(job: dict) -> list[dict]:
         vals = _as_list(v, f"defines.{k}")
         for x in vals:
             if isinstance(x, (dict, list)) or isinstance(x, bool):
-                raise MirrorenvError(f"defines.{k}: must be a string or a number, got {x!r}")
+                raise MirrorenvError(f"defines.{k}: must be a string or a number, got {shown(x)}")
         axes.append([("D", k, str(x)) for x in vals])
     integrators = _as_list(job.get("integrators", [None]), "integrators")
     for x in integrators:
         if x is not None and not isinstance(x, str):
-            raise MirrorenvError(f"integrators: must be plugin type names, got {x!r}")
+            raise MirrorenvError(f"integrators: must be plugin type names, got {shown(x)}")
     axes.append([("integrator", None, x) for x in integrators])
     spps = _as_list(job.get("spp", [None]), "spp")
     for x in spps:
@@ -269,14 +269,14 @@ def _views(raw, scene, where_scene: str) -> list[tuple[str, str, int, list | Non
             if "radius" in spec:
                 r = spec["radius"]
                 if isinstance(r, bool) or not isinstance(r, (int, float)) or not r > 0:
-                    raise MirrorenvError(f"{where}.radius: must be a positive number, got {r!r}")
+                    raise MirrorenvError(f"{where}.radius: must be a positive number, got {shown(r)}")
                 origin = target + float(r) * (origin - target) / np.linalg.norm(origin - target)
             poses = V.turntable(n, origin, target, up)
             stem = prefix or "turntable"
         elif kind == "sphere":
             if not isinstance(spec.get("hemisphere", False), bool):
                 raise MirrorenvError(f"{where}.hemisphere: must be true or false, "
-                                     f"got {spec['hemisphere']!r}")
+                                     f"got {shown(spec['hemisphere'])}")
             n = _int(spec["sphere"], f"{where}.sphere", 1, 100000)
             radius = spec.get("radius", float(np.linalg.norm(base[:3, 3] - target)))
             poses = V.sphere_views(n, target, radius, up=up, hemisphere=bool(spec.get("hemisphere", False)),
@@ -332,13 +332,13 @@ def plan(job, *, output=None, format=None, base=None) -> Job:
     seed = _int(raw.get("seed", 0), "seed")
     variant = raw.get("variant")
     if variant is not None and not isinstance(variant, str):
-        raise MirrorenvError(f"variant: must be a string, got {variant!r}")
+        raise MirrorenvError(f"variant: must be a string, got {shown(variant)}")
     if "scenes" not in raw:
         raise MirrorenvError(f"job '{path}': missing key 'scenes'" if path else "job: missing key 'scenes'")
     scenes = []
     for i, s in enumerate(_as_list(raw["scenes"], "scenes")):
         if not isinstance(s, str):
-            raise MirrorenvError(f"scenes[{i}]: must be a file name, got {s!r}")
+            raise MirrorenvError(f"scenes[{i}]: must be a file name, got {shown(s)}")
         p = Path(s) if Path(s).is_absolute() else base / s
         if not p.is_file():
             raise MirrorenvError(f"scenes[{i}] '{s}': file not found")

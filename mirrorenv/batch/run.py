@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..io.images import write_json
-from ..runtime.errors import MirrorenvError, is_whole, number, one_line
+from ..runtime.errors import MirrorenvError, is_whole, number, one_line, shown
 from .job import Job, Task, plan  # noqa: F401
 
 
@@ -127,7 +127,7 @@ def check_timeout(seconds, param: str = "timeout") -> float:
     try:
         t = float(seconds)
     except (TypeError, ValueError):
-        raise MirrorenvError(f"{param}: must be a number of seconds, got {seconds!r}") from None
+        raise MirrorenvError(f"{param}: must be a number of seconds, got {shown(seconds)}") from None
     if isinstance(seconds, bool) or not (0 < t <= MAX_TIMEOUT):
         raise MirrorenvError(f"{param}: must be a number of seconds in (0, {MAX_TIMEOUT:g}], "
                              f"got {number(seconds)}")

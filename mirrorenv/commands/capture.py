@@ -16,6 +16,7 @@ from .options import add_output, add_quiet
 NAME = "capture"
 ORDER = 30
 HELP = "turn a photo of a mirror ball into a sphere map"
+HINT = "lower --size or --samples"     # what to change when the work cannot fit
 
 
 def add_arguments(p) -> None:
@@ -80,11 +81,12 @@ def run(args) -> int:
         raise MirrorenvError(f"--samples: must be at least 1, got {args.samples}")
     from ..runtime.resources import check_capture
     if args.size is not None:       # refuse work that cannot fit before reading the photo
-        check_capture(args.size, args.samples or 2, 4)
+        check_capture(args.size, args.samples or 2, 4, hint=HINT)
     param = f"photo '{args.photo}'"
     photo = check_texels(read_image(args.photo, "photo"), "photo", args.photo)
     # The default size is the ball's diameter, at most the photo's larger side.
-    check_capture(args.size or max(photo.shape[:2]), args.samples or 2, photo.shape[-1])
+    check_capture(args.size or max(photo.shape[:2]), args.samples or 2, photo.shape[-1],
+                  hint=HINT)
     smap, info = capture(photo, center=center, radius=args.radius, size=args.size,
                          samples=args.samples, param=param, progress=not args.quiet)
     if args.to != "sphere":          # the photographed ball is a sphere map: convert it

@@ -158,7 +158,8 @@ def _check_resources(form: str, size: int, channels: int, samples: int) -> None:
     from ..runtime.resources import check_convert
     from ..forms import get
     texels = get(form, 2).texel_count / 4.0 * float(size) ** 2   # every grid grows as resolution^2
-    check_convert(texels, channels, samples, getattr(conv, "_CHUNK_SUBSAMPLES", 1 << 22))
+    check_convert(texels, channels, samples, conv.CHUNK_SUBSAMPLES,
+                  hint="lower --size or --samples")
 
 
 def _describe(form: str, a) -> str:

@@ -238,6 +238,8 @@ def _run(args, parser) -> int:
     have = {str(fr[i]) for i in range(len(fr))}
     for entry in args.paths:
         for p in filter(None, entry.split(";")):
+            if not Path(p).is_dir():
+                raise MirrorenvError(f"-a '{p}': folder not found")
             if p not in have:
                 fr.append(p)
                 have.add(p)

@@ -11,8 +11,8 @@ folder for ``compare``). The readers (:func:`parse_defines`, :func:`apply_thread
 
 from __future__ import annotations
 
-from ..io.images import TONEMAPS
-from ..runtime.errors import MirrorenvError
+from ..io.images import MAX_EXPOSURE, TONEMAPS, check_display_options
+from ..runtime.errors import MirrorenvError, number
 
 
 # ------------------------------------------------------------------------------------
@@ -97,6 +97,15 @@ def apply_threads(threads: int | None, flag: str = "--threads") -> None:
         raise MirrorenvError(f"{flag}: must be at least 1, got {threads}")
     import drjit as dr      # the variant's backend: imported once a variant is set
     dr.set_thread_count(threads)
+
+
+def check_display_flags(out, exposure: float, tonemap: str) -> None:
+    """``--exposure``/``--tonemap`` checked against the output ``-o`` (see
+    :func:`mirrorenv.io.images.check_display_options`), in the flags' words."""
+    if not abs(exposure) <= MAX_EXPOSURE:          # NaN too
+        raise MirrorenvError(f"--exposure: must be a number of stops in [-{MAX_EXPOSURE:g}, "
+                             f"{MAX_EXPOSURE:g}], got {number(exposure)}")
+    check_display_options(out, exposure, tonemap, "-o")
 
 
 def quiet_mitsuba() -> None:

@@ -13,7 +13,7 @@ import numpy as np
 from ..rendering.views import MAX_VIEWS
 from ..runtime.errors import MirrorenvError
 from .options import (add_display_options, add_output, add_quiet, add_scene_options, add_seed,
-                      add_spp, apply_threads, parse_defines, quiet_mitsuba)
+                      add_spp, apply_threads, check_display_flags, parse_defines, quiet_mitsuba)
 
 NAME = "render"
 ORDER = 10
@@ -49,14 +49,14 @@ def _sensor_arg(text: str):
 
 def run(args) -> int:
     from ..rendering import renderer
-    from ..io.images import check_display_options, check_writable, write_image
+    from ..io.images import check_writable, write_image
     from ..rendering.registry import set_variant
     if args.sensor == "all" or args.turntable is not None:
         return render_views(args)
     # Everything that can be checked before rendering is, so that bad input costs no
     # render time and leaves no output file.
     out = check_writable(args.output, "-o")
-    check_display_options(out, args.exposure, args.tonemap, "-o")
+    check_display_flags(out, args.exposure, args.tonemap)
     defines = parse_defines(args.defines)
     set_variant(args.variant)
     apply_threads(args.threads)

@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
+from ..runtime.errors import MirrorenvError, shown
 
 TRANSPORTS = ("auto", "render", "cached")
 LOSSES = ("l2rel", "l1", "logl1", "smape")
@@ -99,7 +99,7 @@ class FitConfig:
         _choice(self.tonemap, "tonemap", TONEMAPS)
         _float(self.smoothness, "smoothness", zero=True)
         if self.fit_ior is not None and _float(self.fit_ior, "fit_ior") <= 1.0:
-            raise MirrorenvError(f"fit_ior: initial IOR must be > 1, got {self.fit_ior!r}")
+            raise MirrorenvError(f"fit_ior: initial IOR must be > 1, got {shown(self.fit_ior)}")
         if self.ior_key is not None and self.fit_ior is None:
             raise MirrorenvError("ior_key: given without fit_ior")
         _float(self.observed_min, "observed_min", zero=True)
@@ -137,7 +137,7 @@ def _choice(value, name, choices):
 
 def _int(value, name, minimum):
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise MirrorenvError(f"{name}: must be an integer >= {minimum}, got {value!r}")
+        raise MirrorenvError(f"{name}: must be an integer >= {minimum}, got {shown(value)}")
     return int(value)
 
 
@@ -145,9 +145,9 @@ def _float(value, name, zero=False):
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise MirrorenvError(f"{name}: must be a number, got {value!r}") from None
+        raise MirrorenvError(f"{name}: must be a number, got {shown(value)}") from None
     if not math.isfinite(v) or v < 0 or (v == 0 and not zero):
-        raise MirrorenvError(f"{name}: must be {'>= 0' if zero else '> 0'}, got {value!r}")
+        raise MirrorenvError(f"{name}: must be {'>= 0' if zero else '> 0'}, got {shown(value)}")
     return v
 
 

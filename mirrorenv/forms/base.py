@@ -28,7 +28,7 @@ import numpy as np
 
 from ..io.images import read_image, write_image
 from ..io.texels import NEGATIVE_TOLERANCE, check_texels
-from ..runtime.errors import MirrorenvError, one_line, where
+from ..runtime.errors import MirrorenvError, one_line, shown, where
 
 def texels_ok(flat, negative_tolerance: float = NEGATIVE_TOLERANCE) -> tuple[bool, bool]:
     """Device-side check of a flat Dr.Jit ``mi.Float`` of texel values, reading back
@@ -73,7 +73,7 @@ def to_vector3f(d: np.ndarray):
 
 def _int_resolution(resolution) -> int:
     if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)):
-        raise MirrorenvError(f"resolution: must be an integer, got {resolution!r}")
+        raise MirrorenvError(f"resolution: must be an integer, got {shown(resolution)}")
     return int(resolution)
 
 

@@ -88,7 +88,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError, one_line, where
+from ..runtime.errors import MirrorenvError, one_line, shown, where
 from .images import as_hwc, atomic_output, check_writable, read_image, temp_beside, write_file
 from .texels import check_texels
 
@@ -207,7 +207,7 @@ def faces_from_py360(cube, cube_format: str | None = None, param: str = "cube") 
     layout = {"dice": "cross_h", "horizon": "horizon"}.get(cube_format)
     if layout is None:
         raise MirrorenvError(f"{param}: cube_format must be dice, horizon, list or dict, "
-                             f"got {cube_format!r}")
+                             f"got {shown(cube_format)}")
     return split_layout(cube, layout, param)
 
 

@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError, number, one_line, where
+from ..runtime.errors import MirrorenvError, number, one_line, shown, where
 from .texels import check_finite
 
 #: Extensions :func:`write_image` writes.
@@ -100,7 +100,7 @@ def tonemap(image, exposure: float = 0.0, operator: str = "clip") -> np.ndarray:
     the value as luminance; the channels beyond the first three (alpha) are the caller's.
     """
     if operator not in TONEMAPS:
-        raise MirrorenvError(f"tonemap: must be one of {', '.join(TONEMAPS)}, got {operator!r}")
+        raise MirrorenvError(f"tonemap: must be one of {', '.join(TONEMAPS)}, got {shown(operator)}")
     exposure = float(exposure)
     if not (isinstance(exposure, (int, float, np.number)) and abs(exposure) <= MAX_EXPOSURE):
         raise MirrorenvError(f"exposure: must be a number of stops in [-{MAX_EXPOSURE:g}, "

@@ -8,7 +8,7 @@ from importlib import resources
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError, reason
+from ..runtime.errors import MirrorenvError, reason, shown
 
 #: ``lookup`` values: where the reflection vector is computed.
 LOOKUPS = ("fragment", "vertex")
@@ -93,7 +93,7 @@ class Renderer:
         from .scene import extract
         for name, v, lo in (("msaa", msaa, 0), ("supersample", supersample, 1)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-                raise MirrorenvError(f"{name}: must be an integer >= {lo}, got {v!r}")
+                raise MirrorenvError(f"{name}: must be an integer >= {lo}, got {shown(v)}")
         self.scene = extract(load_scene(scene, defines), sensor=sensor, cube_size=cube_size)
         if self.scene.environment is None:
             # No environment: black (mirrors reflect nothing, lights still shade).

@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import forms
-from ..runtime.errors import MirrorenvError
+from ..runtime.errors import MirrorenvError, shown
 from .props import props_float, props_string
 
 #: Bounding-sphere radius assumed before :func:`attach_scene_bounds` is called.
@@ -100,7 +100,7 @@ def check_scale(value, param: str = "scale") -> float:
     try:
         s = float(value)
     except (TypeError, ValueError):
-        raise MirrorenvError(f"{param}: must be a number, got {value!r}") from None
+        raise MirrorenvError(f"{param}: must be a number, got {shown(value)}") from None
     if not np.isfinite(s) or s <= 0:
         raise MirrorenvError(f"{param}: must be positive and finite, got {s:g}")
     return s

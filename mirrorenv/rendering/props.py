@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from ..runtime.errors import MirrorenvError
+from ..runtime.errors import MirrorenvError, shown
 
 _MISSING = object()
 
@@ -49,7 +49,7 @@ def props_int(props, name: str, default, *, minimum=None, maximum=None,
     what = " ".join(("an integer", _bounds_text(minimum, maximum))).strip()
     if isinstance(value, bool) or not isinstance(value, (int, float)) \
             or not math.isfinite(value) or value != int(value):
-        raise MirrorenvError(f"{name}: must be {what}, got {value!r}")
+        raise MirrorenvError(f"{name}: must be {what}, got {shown(value)}")
     value = int(value)
     if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
         raise MirrorenvError(f"{name}: must be {what}, got {value}" + (f" ({note})" if note else ""))
@@ -65,7 +65,7 @@ def props_float(props, name: str, default, *, minimum=None, maximum=None,
     what = "a positive number" if positive else " ".join(
         ("a number", _bounds_text(minimum, maximum))).strip()
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise MirrorenvError(f"{name}: must be {what}, got {value!r}")
+        raise MirrorenvError(f"{name}: must be {what}, got {shown(value)}")
     value = float(value)
     if (positive and not value > 0) or (minimum is not None and value < minimum) \
             or (maximum is not None and value > maximum):
@@ -77,7 +77,7 @@ def props_bool(props, name: str, default, *, consume: bool = False) -> bool:
     """A boolean property."""
     value, given = _get(props, name, default, consume)
     if given and not isinstance(value, bool):
-        raise MirrorenvError(f"{name}: must be a boolean, got {value!r}")
+        raise MirrorenvError(f"{name}: must be a boolean, got {shown(value)}")
     return value
 
 
@@ -85,7 +85,7 @@ def props_string(props, name: str, default, *, consume: bool = False) -> str:
     """A string property."""
     value, given = _get(props, name, default, consume)
     if given and not isinstance(value, str):
-        raise MirrorenvError(f"{name}: must be a string, got {value!r}")
+        raise MirrorenvError(f"{name}: must be a string, got {shown(value)}")
     return value
 
 
@@ -95,5 +95,5 @@ def props_choice(props, name: str, default, choices, *, consume: bool = False):
     value = props_string(props, name, default, consume=consume)
     if value not in choices:
         raise MirrorenvError(f"{name}: must be one of {', '.join(map(repr, choices))}, "
-                             f"got {value!r}")
+                             f"got {shown(value)}")
     return choices[value] if isinstance(choices, dict) else value

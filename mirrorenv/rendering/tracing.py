@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError, one_line
+from ..runtime.errors import MirrorenvError, one_line, shown
 
 INTEGRATORS = ("mirror", "envmapping")
 
@@ -74,7 +74,7 @@ def trace(scene, origins, directions, max_depth: int | None = None,
         raise MirrorenvError(f"integrator: unknown {integrator!r} (expected one of: "
                              f"{', '.join(INTEGRATORS)})")
     if isinstance(spp, bool) or not isinstance(spp, (int, np.integer)) or spp < 1:
-        raise MirrorenvError(f"spp: must be a positive integer, got {spp!r}")
+        raise MirrorenvError(f"spp: must be a positive integer, got {shown(spp)}")
     o, d = _rays(origins, directions)
     if mi.is_spectral:
         raise MirrorenvError(f"variant: trace() returns RGB radiance of fixed rays; "
@@ -86,7 +86,7 @@ def trace(scene, origins, directions, max_depth: int | None = None,
             raise MirrorenvError("max_depth: only the mirror integrator follows bounces")
         if isinstance(max_depth, bool) or not isinstance(max_depth, (int, np.integer)) \
                 or max_depth < 0:
-            raise MirrorenvError(f"max_depth: must be an integer >= 0, got {max_depth!r}")
+            raise MirrorenvError(f"max_depth: must be an integer >= 0, got {shown(max_depth)}")
         props["max_depth"] = int(max_depth)
     try:
         integ = mi.load_dict({"type": integrator, **props})

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
+from ..runtime.errors import MirrorenvError, shown
 
 DISTRIBUTIONS = ("fibonacci", "uniform")
 
@@ -52,7 +52,7 @@ def vec3(value, what: str) -> np.ndarray:
     try:
         v = np.asarray(value, dtype=np.float64).reshape(3)
     except (TypeError, ValueError):
-        raise MirrorenvError(f"{what}: must be 3 numbers, got {value!r}") from None
+        raise MirrorenvError(f"{what}: must be 3 numbers, got {shown(value)}") from None
     if not np.all(np.isfinite(v)):
         raise MirrorenvError(f"{what}: must be finite, got {v.tolist()}")
     return v
@@ -151,7 +151,7 @@ MAX_VIEWS = 10000
 
 def _count(n, what: str) -> int:
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_VIEWS:
-        raise MirrorenvError(f"{what}: must be an integer from 1 to {MAX_VIEWS}, got {n!r}")
+        raise MirrorenvError(f"{what}: must be an integer from 1 to {MAX_VIEWS}, got {shown(n)}")
     return int(n)
 
 
@@ -172,9 +172,9 @@ def sphere_directions(n: int, *, hemisphere: bool = False, seed: int = 0,
     n = _count(n, "views")
     if distribution not in DISTRIBUTIONS:
         raise MirrorenvError(f"distribution: must be one of {', '.join(DISTRIBUTIONS)}, "
-                             f"got {distribution!r}")
+                             f"got {shown(distribution)}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2 ** 32:
-        raise MirrorenvError(f"seed: must be an integer in [0, 2^32), got {seed!r}")
+        raise MirrorenvError(f"seed: must be an integer in [0, 2^32), got {shown(seed)}")
     rng = np.random.default_rng(int(seed))
     i = np.arange(n, dtype=np.float64)
     if distribution == "fibonacci":
@@ -194,7 +194,7 @@ def sphere_views(n: int, target, radius: float, *, up=(0.0, 1.0, 0.0), hemispher
     :func:`sphere_directions`, each looking at ``target`` with ``up`` as up."""
     target = vec3(target, "target")
     if not (isinstance(radius, (int, float)) and math.isfinite(radius) and radius > 0):
-        raise MirrorenvError(f"radius: must be a positive number, got {radius!r}")
+        raise MirrorenvError(f"radius: must be a positive number, got {shown(radius)}")
     dirs = sphere_directions(n, hemisphere=hemisphere, seed=seed, distribution=distribution, up=up)
     return [look_at(target + radius * d, target, up) for d in dirs]
 

@@ -64,3 +64,22 @@ def is_whole(x) -> bool:
         return bool(float(x).is_integer() and int(x) == x)
     except (TypeError, ValueError, OverflowError):
         return False
+
+
+def shown(value) -> str:
+    """``value`` as a message shows it: numbers as written (:func:`number`), NumPy
+    scalars and arrays as the Python values they hold (never ``np.float64(nan)``),
+    sequences element by element, anything else as its ``repr``."""
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
+        try:
+            value = value.tolist()       # NumPy scalars and arrays
+        except Exception:
+            pass
+    if isinstance(value, bool) or value is None:
+        return str(value)
+    if isinstance(value, (int, float)):
+        return number(value)
+    if isinstance(value, (list, tuple)):
+        inner = ", ".join(shown(v) for v in value)
+        return f"[{inner}]" if isinstance(value, list) else f"({inner}{',' if len(value) == 1 else ''})"
+    return repr(value)

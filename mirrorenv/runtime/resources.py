@@ -133,18 +133,20 @@ def check_render(width: int, height: int, spp: int, passes: int, channels: int =
           hint="lower the resolution or the samples per pixel")
 
 
-def check_convert(texels: int, channels: int, samples: int, chunk_subsamples: int) -> float:
+def check_convert(texels: int, channels: int, samples: int, chunk_subsamples: int,
+                  hint: str = "lower the size or the samples") -> float:
     """Refuse a conversion to ``texels`` output texels at ``samples^2`` sub-samples
     each (chunks of ``chunk_subsamples``, at least one texel). Returns the bytes."""
     k = float(samples) ** 2
     chunk = max(float(chunk_subsamples), k)       # a chunk holds at least one texel
     nbytes = float(texels) * (BYTES_PER_TEXEL + 4 * channels) + chunk * BYTES_PER_SUBSAMPLE
     check(f"conversion to {texels:.3g} texels at {samples}x{samples} samples", nbytes,
-          lanes=chunk, hint="lower --size or --samples")
+          lanes=chunk, hint=hint)
     return nbytes
 
 
-def check_capture(size: int, samples: int, channels: int, photo_bytes: int = 0) -> float:
+def check_capture(size: int, samples: int, channels: int, photo_bytes: int = 0,
+                  hint: str = "lower the size or the samples") -> float:
     """Refuse a capture to an ``size x size`` map at ``samples^2`` sub-samples per
     texel (the resampler works on rows of ``size * samples^2`` sub-samples at least)."""
     n, s = float(size), float(samples)
@@ -152,5 +154,5 @@ def check_capture(size: int, samples: int, channels: int, photo_bytes: int = 0) 
     chunk = max(float(1 << 20), row)
     nbytes = n * n * (16 + 4 * channels) * 2 + chunk * (48 + 8 * channels) + photo_bytes
     check(f"capture to {size}x{size} at {samples}x{samples} samples", nbytes,
-          hint="lower --size or --samples")
+          hint=hint)
     return nbytes

@@ -74,7 +74,7 @@ import math
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
+from ..runtime.errors import MirrorenvError, shown
 
 #: Least rim score (:func:`_rim_score`) for a detection to be accepted.
 MIN_SCORE = 0.5
@@ -457,7 +457,7 @@ def capture(photo: np.ndarray, center=None, radius=None, size=None, samples=None
         try:
             center = (float(center[0]), float(center[1]))
         except (TypeError, ValueError, IndexError):
-            raise MirrorenvError(f"center: expected (x, y), got {center!r}") from None
+            raise MirrorenvError(f"center: expected (x, y), got {shown(center)}") from None
     if radius is not None:
         radius = float(radius)
     if radius is not None and not radius > 0:

@@ -45,7 +45,7 @@ from ..runtime.errors import MirrorenvError
 FORMS = forms.names()
 
 #: Texels converted per Dr.Jit launch (bounds memory: ~100 bytes per sub-sample).
-_CHUNK_SUBSAMPLES = 1 << 22
+CHUNK_SUBSAMPLES = 1 << 22
 
 
 # ---------------------------------------------------------------------------
@@ -126,7 +126,7 @@ def convert(env: np.ndarray, src: str, dst: str, size: int | None = None, sample
     planes = [mi.Float(np.ascontiguousarray(env[..., k]).ravel()) for k in range(c)]
     total = dst_form.texel_count
     k = samples * samples
-    chunk = max(1, _CHUNK_SUBSAMPLES // k)
+    chunk = max(1, CHUNK_SUBSAMPLES // k)
     out = np.zeros((total, c), np.float32)
     starts = range(0, total, chunk)
     from tqdm.auto import tqdm

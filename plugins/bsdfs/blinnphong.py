@@ -79,7 +79,7 @@ import math
 import drjit as dr
 import mitsuba as mi
 
-from mirrorenv.runtime.errors import MirrorenvError
+from mirrorenv.runtime.errors import MirrorenvError, shown
 
 
 def normalization(shininess):
@@ -143,7 +143,7 @@ class BlinnPhongBSDF(mi.BSDF):
         self.ks = _texture(props, "ks", 0.2)
         shininess = props.get("shininess", 32.0)
         if isinstance(shininess, bool) or not isinstance(shininess, (int, float)):
-            raise MirrorenvError(f"blinnphong: shininess must be a number >= 0, got {shininess!r}")
+            raise MirrorenvError(f"blinnphong: shininess must be a number >= 0, got {shown(shininess)}")
         self.shininess = mi.Float(float(shininess))
         self._rebuild()
 
