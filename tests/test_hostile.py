@@ -470,6 +470,7 @@ def _check(case, result):
     cmd = case["argv"][0]
     assert not FORBIDDEN.search(err), f"{argv}\n{err}"
     assert "internal error" not in err, f"{argv}\n{err}"
+    assert not re.search(r"\bnp\.\w+\(|array\(", err), f"{argv}: a NumPy repr\n{err}"
     if not case["stdout_ok"]:        # Mitsuba's own log (mitsuba), doctor's report
         assert not FORBIDDEN.search(out) and out.strip() == "", f"{argv}: stdout {out!r}"
     if case["usage"]:
@@ -716,35 +717,49 @@ def test10_one_thread_every_scene(tmp_path, scene):
     assert np.load(outs[0]).tobytes() == np.load(outs[1]).tobytes()
 
 
+def _cpu_seconds(pid: int) -> float:
+    """CPU time (user + system) process ``pid`` has used so far (Linux ``/proc``)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def test11_sigint_at_several_moments(tmp_path):
     """SIGINT during start-up and scene loading, during the first kernel trace and
     during later passes (a render of ~128 passes of 1M samples, far longer than the
-    last delay even on a fast machine): always `interrupted`, exit 130, one
-    line, no traceback, no output file (or, if the render finished first, exit 0 and
-    the file)."""
+    last moment even on a fast machine): always `interrupted`, exit 130, one line, no
+    traceback, no output file (or, if the render finished first, exit 0 and the file).
+
+    The moments are CPU time the process has used, not wall time: on a loaded machine
+    a wall-clock delay lands anywhere, and waiting on the process's own progress
+    (polled every 20 ms) costs no more than the work up to that moment."""
     exe = Path(sys.executable).with_name("mirrorenv")
-    delays = [0.3, 0.8, 1.2, 1.6, 2.0, 2.4, 2.8, 3.5, 4.5, 6.0]
+    moments = [0.1, 0.3, 0.8, 1.5, 2.5, 4.0]            # CPU seconds of the child
     interrupted = 0
-    for i, delay in enumerate(delays):
+    for i, moment in enumerate(moments):
         out = tmp_path / f"r{i}.exr"
         p = subprocess.Popen([str(exe), "render", str(SCENES / "cubemap.xml"), "-o", str(out),
                               "-D", "res=256", "-D", "spp=2048", "-q"], cwd=REPO,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(delay)
+        deadline = time.monotonic() + 120
+        try:
+            while p.poll() is None and _cpu_seconds(p.pid) < moment and time.monotonic() < deadline:
+                time.sleep(0.02)
+        except (OSError, IndexError):     # the process ended between poll and read
+            pass
         p.send_signal(signal.SIGINT)
         stdout, stderr = p.communicate(timeout=300)
         if p.returncode == 0:
             assert out.is_file()
             continue
-        assert p.returncode == 130, f"delay {delay}: rc {p.returncode}\n{stderr}"
+        assert p.returncode == 130, f"at {moment} CPU s: rc {p.returncode}\n{stderr}"
         assert stderr.strip().endswith("interrupted") and len(stderr.strip().splitlines()) == 1, \
-            f"delay {delay}: {stderr}"
+            f"at {moment} CPU s: {stderr}"
         assert not FORBIDDEN.search(stderr + stdout) and stdout == ""
         assert not out.exists()
         interrupted += 1
-    assert sorted(os.listdir(tmp_path)) == sorted(f"r{i}.exr" for i in range(len(delays))
+    assert sorted(os.listdir(tmp_path)) == sorted(f"r{i}.exr" for i in range(len(moments))
                                                   if (tmp_path / f"r{i}.exr").exists())
-    assert interrupted >= len(delays) - 2
+    assert interrupted >= len(moments) - 1
 
 
 @pytest.mark.parametrize("mode", ["symbolic", "evaluated"])
