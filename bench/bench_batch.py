@@ -29,12 +29,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from common import REPO, report
+from common import REPO, SMOKE, report
 
 
 def main() -> None:
     quick = "--quick" in sys.argv
-    n, res, spp = (6, 32, 4) if quick else (24, 96, 32)
+    n, res, spp = (2, 16, 1) if SMOKE else (6, 32, 4) if quick else (24, 96, 32)
+    reps = 1 if SMOKE else 2
     import mirrorenv.batch as batch
     from mirrorenv.batch.tasks import render_task
     job = {"scenes": [str(REPO / "scenes" / "jobs" / "shiny_ball.xml")],
@@ -72,9 +73,9 @@ def main() -> None:
                 task_seconds["w1"] = min(per, task_seconds.get("w1", per))
             return dt
 
-        t_one = min(in_process() for _ in range(2))
-        t_w1 = min(batched(1, cores) for _ in range(2))
-        t_w2 = min(batched(2, max(1, cores // 2)) for _ in range(2))
+        t_one = min(in_process() for _ in range(reps))
+        t_w1 = min(batched(1, cores) for _ in range(reps))
+        t_w2 = min(batched(2, max(1, cores // 2)) for _ in range(reps))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     report(f"batch {n} views: 2 workers x {max(1, cores // 2)} thread(s) vs 1 worker x {cores}",

@@ -14,7 +14,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from common import REPO, fresh_kernel_cache, report, run_timed
+from common import REPO, SMOKE, fresh_kernel_cache, report, run_timed
 
 # Prints the seconds spent in mi.render alone (load excluded).
 BASELINE = """
@@ -40,6 +40,8 @@ def main() -> None:
     with fresh_kernel_cache() as env:
         _, s = run_timed(base, env)
         t_base_cold = float(s.split()[-1])
+        if SMOKE:                                 # the first ratio is the smoke run's end
+            report("cli end-to-end vs mi.render, cold cache", t_cli_cold, t_base_cold)
         run_timed(cli, env)                       # fill the cache for the warm runs
         t_cli_warm = min(run_timed(cli, env)[0] for _ in range(3))
         t_base_warm = min(float(run_timed(base, env)[1].split()[-1]) for _ in range(3))

@@ -14,11 +14,19 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
+#: ``bench/run.py --smoke`` (the test suite's run): tiny sizes, and each benchmark ends
+#: after its first reported ratio: enough to show that it runs and measures.
+SMOKE = os.environ.get("MIRRORENV_BENCH_SMOKE") == "1"
+
+
 def report(name: str, ours: float, baseline: float, unit: str = "s", target: str = "") -> None:
-    """Print one benchmark line: ours, baseline and their ratio (ours / baseline)."""
+    """Print one benchmark line: ours, baseline and their ratio (ours / baseline). In a
+    smoke run (:data:`SMOKE`) the benchmark stops here."""
     ratio = ours / baseline if baseline else float("inf")
     t = f"  (target {target})" if target else ""
     print(f"{name}: ours {ours:.4g} {unit}, baseline {baseline:.4g} {unit}, ratio {ratio:.3f}{t}", flush=True)
+    if SMOKE:
+        raise SystemExit(0)      # unwinds: clusters, GL contexts and temporaries are closed
 
 
 def best_of(fn, repeat: int = 3) -> float:

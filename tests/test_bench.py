@@ -1,6 +1,7 @@
-"""The benchmarks still run: `bench/run.py --quick` (tiny sizes) exits 0 and every
-benchmark prints at least one ratio against its same-run baseline. No timing is
-asserted here: speed is reported by the benchmarks, never tested."""
+"""The benchmarks still run: `bench/run.py --smoke` (the `--quick` sizes, each benchmark
+ending after its first ratio) exits 0 and every benchmark prints a ratio against its
+same-run baseline. A smoke run, not a measurement: no timing is asserted here (speed is
+reported by the benchmarks, `bench/run.py` without `--smoke`, never tested)."""
 
 import re
 import subprocess
@@ -9,8 +10,8 @@ import sys
 from conftest import REPO
 
 
-def test01_quick_benchmarks_run_and_report_ratios():
-    res = subprocess.run([sys.executable, str(REPO / "bench" / "run.py"), "--quick"], cwd=REPO,
+def test01_every_benchmark_runs_and_reports_a_ratio():
+    res = subprocess.run([sys.executable, str(REPO / "bench" / "run.py"), "--smoke"], cwd=REPO,
                          capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     names = sorted(p.stem for p in (REPO / "bench").glob("bench_*.py"))
