@@ -64,12 +64,6 @@ def clipped_metrics(estimate, truth, *, weights=None, mask=None, percentile=99.0
             "rel_rmse": relative_rmse(e, t, weights=weights, mask=keep), "clip": clip}
 
 
-def _resolution(shape) -> int:
-    """The resolution of a texel array of ``shape``: cube ``(6, N, N, 3)`` -> N,
-    lat-long ``(H, 2H, 3)`` -> H, sphere ``(N, N, 3)`` -> N."""
-    return int(shape[1]) if len(shape) == 4 else int(shape[0])
-
-
 def evaluate_environment(form: str, texels, directions) -> np.ndarray:
     """Radiance of a map of ``form`` with ``texels`` in the world ``directions``
     ``(..., 3)`` (unit, pointing away from the scene), through the emitter plugin's own
@@ -77,7 +71,7 @@ def evaluate_environment(form: str, texels, directions) -> np.ndarray:
     import drjit as dr
     import mitsuba as mi
     texels = np.asarray(texels, np.float32)
-    f = forms.get(form, _resolution(texels.shape))
+    f = forms.get(form, forms.form_class(form).resolution_of(texels.shape))
     em = mi.load_dict(f.emitter_dict(texels))
     d = np.asarray(directions, np.float32).reshape(-1, 3)
     si = dr.zeros(mi.SurfaceInteraction3f, d.shape[0])

@@ -10,7 +10,6 @@ import numpy as np
 
 from ..runtime.errors import MirrorenvError
 from .. import forms
-from .metrics import _resolution
 from .scene import ENV_ID
 
 #: Footprint (pixels) above which the summary calls an observed texel well seen.
@@ -182,7 +181,7 @@ def rerender_error(result: FitResult, truth_form: str, truth_texels, sensors, *,
     base = load_scene(scene)
     integ = make_integrator(integrator) if isinstance(integrator, str) else integrator
     f = forms.get(result.form, result.resolution)
-    tf = forms.get(truth_form, _resolution(np.shape(truth_texels)))
+    tf = forms.get(truth_form, forms.form_class(truth_form).resolution_of(np.shape(truth_texels)))
     sensor_objs = [s if isinstance(s, mi.Sensor) else mi.load_dict(s) for s in sensors]
 
     def scene_with(env_dict):

@@ -30,7 +30,7 @@ import numpy as np
 
 from . import mapping
 from .base import np3
-from .latlong import _subpoints
+from .latlong import subpoints
 from .sphere import Sphere
 
 
@@ -87,7 +87,7 @@ class Angular(Sphere):
         order."""
         import mitsuba as mi
         n = self.resolution
-        texel, ox, oy = _subpoints(texel0, count, samples)
+        texel, ox, oy = subpoints(texel0, count, samples)
         col, row = texel % n, texel // n
         st = mi.Point2f((mi.Float(col) + ox) / n, 1.0 - (mi.Float(row) + oy) / n)
         a, valid = mapping.angular_direction(st)

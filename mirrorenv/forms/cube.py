@@ -14,7 +14,7 @@ import numpy as np
 from . import mapping
 from .base import Form, np3, total
 from ..io import cubelayouts
-from .latlong import _subpoints
+from .latlong import subpoints
 
 
 class Cube(Form):
@@ -90,7 +90,7 @@ class Cube(Form):
     def subtexel_directions(self, texel0, count, samples):
         import mitsuba as mi
         n = self.resolution
-        texel, ox, oy = _subpoints(texel0, count, samples)
+        texel, ox, oy = subpoints(texel0, count, samples)
         face, rem = texel // (n * n), texel % (n * n)
         uv = mi.Point2f((mi.Float(rem % n) + ox) / n, (mi.Float(rem // n) + oy) / n)
         return mapping.cube_to_local(mapping.cube_direction(face, uv)), mi.Bool(True)

@@ -81,7 +81,7 @@ class LatLong(Form):
         import drjit as dr
         import mitsuba as mi
         h, w = self.grid
-        texel, ox, oy = _subpoints(texel0, count, samples)
+        texel, ox, oy = subpoints(texel0, count, samples)
         x, y = texel % w, texel // w
         u = (mi.Float(x) + ox) / w
         # row y owns v in [(y - 1/2)/(H-1), (y + 1/2)/(H-1)] clipped to [0, 1];
@@ -93,7 +93,7 @@ class LatLong(Form):
         return mapping.latlong_direction(mi.Point2f(u, v)), mi.Bool(True)
 
 
-def _subpoints(texel0, count, samples):
+def subpoints(texel0, count, samples):
     """Flat texel index and in-texel offsets ``(ox, oy)`` in (0, 1) of ``samples^2``
     stratified sub-points per texel, texel-major (shared by every form)."""
     import mitsuba as mi

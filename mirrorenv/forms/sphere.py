@@ -18,7 +18,7 @@ import numpy as np
 
 from . import mapping
 from .base import Form, np3, total
-from .latlong import _subpoints
+from .latlong import subpoints
 from .rim import read_sphere_map
 
 
@@ -104,7 +104,7 @@ class Sphere(Form):
     def subtexel_directions(self, texel0, count, samples):
         import mitsuba as mi
         n = self.resolution
-        texel, ox, oy = _subpoints(texel0, count, samples)
+        texel, ox, oy = subpoints(texel0, count, samples)
         col, row = texel % n, texel // n
         st = mi.Point2f((mi.Float(col) + ox) / n, 1.0 - (mi.Float(row) + oy) / n)
         r, valid = mapping.sphere_map_direction(st)

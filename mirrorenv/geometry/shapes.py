@@ -163,10 +163,10 @@ def revolve(profile, segments: int = 64, *, close_axis: bool = True) -> Triangle
     tris = np.concatenate([np.stack([a, b, cc], -1).reshape(-1, 3),
                            np.stack([a, cc, dd], -1).reshape(-1, 3)])
     mesh = TriangleMesh(P.reshape(-1, 3), N.reshape(-1, 3), tris, T.reshape(-1, 2))
-    return _drop_degenerate(mesh)
+    return drop_degenerate(mesh)
 
 
-def _drop_degenerate(mesh: TriangleMesh, rel_tol: float = 1e-12) -> TriangleMesh:
+def drop_degenerate(mesh: TriangleMesh, rel_tol: float = 1e-12) -> TriangleMesh:
     # Triangles that collapse (a profile point on the axis, a collapsed patch edge)
     # have zero area: they add nothing and have no geometric normal.
     fn = mesh.face_normals()

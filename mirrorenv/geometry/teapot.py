@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .shapes import TriangleMesh, _drop_degenerate
+from .shapes import TriangleMesh, drop_degenerate
 
 #: The Newell teapot data shipped with the package.
 DATA_FILE = Path(__file__).resolve().parent / "data" / "teapot" / "newell_teapot.json"
@@ -173,7 +173,7 @@ def tessellate(n: int = 8, *, y_up: bool = True, vertical_scale: float = 1.0,
         faces.append(cell_tris + k * (n + 1) ** 2)
     mesh = TriangleMesh(np.concatenate(verts), np.concatenate(norms),
                         np.concatenate(faces), np.concatenate(uvs))
-    return _drop_degenerate(mesh)
+    return drop_degenerate(mesh)
 
 
 def surface_area(vertical_scale: float = 1.0, order: int = 24,
