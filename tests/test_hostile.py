@@ -632,13 +632,14 @@ def test06_memory_estimate_refuses_under_address_space_limit(tmp_path):
 # ------------------------------------------------------------------------------------
 
 def test07_two_processes_bit_identical(tmp_path):
-    """Two processes render scenes/teapot.xml (Gaussian pixel filter, `mirror`) with the
-    same seed: bit-identical, also with one thread against the default two; and stock
+    """Two processes render scenes/teapot.xml (Gaussian pixel filter, `mirror`; 96 x 72,
+    small enough for the suite) with the same seed: bit-identical, also with one thread against the default two; and stock
     `path` (scenes/demo.xml, a C++ integrator) likewise. Another seed differs."""
     teapot = SCENES / "teapot.xml"
     outs = [tmp_path / f"t{i}.npy" for i in range(3)]
     for out, extra in zip(outs, ([], ["-t", "1"], ["--seed", "5"])):
-        res = run_cli("render", teapot, "-o", out, "-q", "--seed", "3", *extra, timeout=600)
+        res = run_cli("render", teapot, "-o", out, "-q", "--seed", "3", "-D", "res=96",
+                      "-D", "height=72", "-D", "spp=8", *extra, timeout=600)
         assert res.returncode == 0, res.stderr
     a, b, c = (np.load(o) for o in outs)
     assert a.tobytes() == b.tobytes(), f"{np.mean(a != b):.1%} of the values differ"
@@ -704,17 +705,33 @@ def _small_defines(scene: Path) -> list[str]:
     return out
 
 
-@pytest.mark.parametrize("scene", sorted(p.name for p in SCENES.glob("*.xml")))
-def test10_one_thread_every_scene(tmp_path, scene):
+def _run_in_one_process(tmp_path, argvs: list[list[str]]) -> list[dict]:
+    """``mirrorenv.cli.main(argv)`` for each of ``argvs`` in one worker process (imports
+    and plugin registration paid once): ``[{"rc", "stdout", "stderr"}]``."""
+    (tmp_path / "cases.json").write_text(json.dumps([{"argv": [str(a) for a in argv]}
+                                                     for argv in argvs]))
+    (tmp_path / "worker.py").write_text(WORKER)
+    res = subprocess.run([sys.executable, str(tmp_path / "worker.py"), str(tmp_path / "cases.json"),
+                          str(tmp_path / "results.json")], cwd=REPO, capture_output=True,
+                         text=True, timeout=900)
+    assert res.returncode == 0, res.stdout + res.stderr
+    return json.loads((tmp_path / "results.json").read_text())
+
+
+def test10_one_thread_every_scene(tmp_path):
     """`-t 1` finishes on every scene (stock `envmap` reading an EXR used to deadlock
-    in OpenEXR's thread pool), with the same bits as two threads."""
-    path = SCENES / scene
-    outs = [tmp_path / "t1.npy", tmp_path / "t2.npy"]
-    for out, t in zip(outs, ("1", "2")):
-        res = run_cli("render", path, "-o", out, "-q", "-t", t, *_small_defines(path),
-                      timeout=240)
-        assert res.returncode == 0, res.stderr
-    assert np.load(outs[0]).tobytes() == np.load(outs[1]).tobytes()
+    in OpenEXR's thread pool), with the same bits as two threads. One process renders
+    them all (the thread count switches between renders, as `-t` sets it); that two
+    *processes* give the same bits is test07's."""
+    scenes = sorted(SCENES.glob("*.xml"))
+    argvs = [["render", path, "-o", tmp_path / f"{path.stem}_t{t}.npy", "-q", "-t", t,
+              *_small_defines(path)] for path in scenes for t in ("1", "2")]
+    results = _run_in_one_process(tmp_path, argvs)
+    for argv, r in zip(argvs, results):
+        assert r["rc"] == 0, f"{' '.join(map(str, argv))}\n{r['stderr']}"
+    for path in scenes:
+        a, b = (np.load(tmp_path / f"{path.stem}_t{t}.npy") for t in ("1", "2"))
+        assert a.tobytes() == b.tobytes(), path.name
 
 
 def _cpu_seconds(pid: int) -> float:
