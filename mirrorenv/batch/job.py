@@ -40,7 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
+from .. import data, forms
+from ..runtime.errors import MirrorenvError, one_line, shown
 from ..rendering import views as V
 
 JOB_KEYS = ("scenes", "views", "environments", "defines", "integrators", "spp", "seed",
@@ -53,8 +54,10 @@ FORMATS = ("images", "nerf")
 IMAGE_FORMATS = ("exr", "png", "hdr", "npy", "jpg")
 AOVS = ("depth", "normal", "mask")
 HDRI_EXTENSIONS = (".exr", ".hdr", ".png", ".jpg", ".jpeg", ".npy", ".pfm")
-#: Environment-emitter plugin types a job's environment replaces in a scene.
-ENV_TYPES = ("envmap", "constant", "cubemap", "spheremap", "sunsky", "latlong", "angular")
+#: Environment-emitter plugin types a job's environment replaces in a scene: every
+#: form's emitter (the forms registry: envmap, cubemap, spheremap, angularmap, ...) and
+#: Mitsuba's other infinite emitters.
+ENV_TYPES = tuple(forms.form_class(name).plugin for name in forms.names()) + ("constant", "sunsky")
 
 
 @dataclass
@@ -104,12 +107,12 @@ def read_toml(path) -> dict:
     except (OSError, UnicodeDecodeError) as e:
         raise MirrorenvError(f"job '{path}': unreadable ({e})") from None
     except tomllib.TOMLDecodeError as e:
-        raise MirrorenvError(f"job '{path}': not valid TOML ({' '.join(str(e).split())})") from None
+        raise MirrorenvError(f"job '{path}': not valid TOML ({one_line(e)})") from None
 
 
 def _check_keys(table: dict, known, where: str) -> None:
     if not isinstance(table, dict):
-        raise MirrorenvError(f"{where}: must be a table, got {table!r}")
+        raise MirrorenvError(f"{where}: must be a table, got {shown(table)}")
     unknown = [k for k in table if k not in known]
     if unknown:
         raise MirrorenvError(f"{where}: unknown key '{unknown[0]}' (known: {', '.join(known)})")
@@ -123,25 +126,10 @@ def _as_list(value, where: str) -> list:
     return [value]
 
 
-def bundled_hdri(name: str) -> Path | None:
-    """The bundled HDRI ``name`` (``mirrorenv/data/hdri/<name>.exr``), or ``None``."""
-    folder = Path(__file__).resolve().parents[1] / "data" / "hdri"
-    for ext in (".exr", ".hdr"):
-        p = folder / f"{name}{ext}"
-        if p.is_file():
-            return p
-    return None
-
-
-def _bundled_names() -> list[str]:
-    folder = Path(__file__).resolve().parents[1] / "data" / "hdri"
-    return sorted(p.stem for p in folder.glob("*.exr"))
-
-
 def resolve_hdri(value: str, base: Path, where: str) -> Path:
     """A job's environment: a file (relative to the job file) or a bundled name."""
     if not isinstance(value, str) or not value:
-        raise MirrorenvError(f"{where}: must be a bundled HDRI name or a file, got {value!r}")
+        raise MirrorenvError(f"{where}: must be a bundled HDRI name or a file, got {shown(value)}")
     p = Path(value)
     if not p.is_absolute():
         p = base / p
@@ -149,11 +137,11 @@ def resolve_hdri(value: str, base: Path, where: str) -> Path:
         if not p.is_file():
             raise MirrorenvError(f"{where} '{value}': file not found")
         return p.resolve()
-    found = bundled_hdri(value)
-    if found is None:
+    try:
+        return data.hdri(value)
+    except MirrorenvError:
         raise MirrorenvError(f"{where} '{value}': no such file and no bundled HDRI of that "
-                             f"name (bundled: {', '.join(_bundled_names())})")
-    return found
+                             f"name (bundled: {', '.join(data.hdris())})") from None
 
 
 # ------------------------------------------------------------------------------------
@@ -162,13 +150,13 @@ def resolve_hdri(value: str, base: Path, where: str) -> Path:
 
 def _int(value, where: str, low: int = 0, high: int = 2 ** 32) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not low <= value < high:
-        raise MirrorenvError(f"{where}: must be an integer in [{low}, {high}), got {value!r}")
+        raise MirrorenvError(f"{where}: must be an integer in [{low}, {high}), got {shown(value)}")
     return value
 
 
 def _choice(value, choices, where: str) -> str:
     if value not in choices:
-        raise MirrorenvError(f"{where}: must be one of {', '.join(choices)}, got {value!r}")
+        raise MirrorenvError(f"{where}: must be one of {', '.join(choices)}, got {shown(value)}")
     return value
 
 
@@ -188,7 +176,7 @@ def _environments(raw, base: Path) -> list[dict | None]:
         if "rotate" in item:
             r = item["rotate"]
             if not (isinstance(r, list) and len(r) == 4 and all(isinstance(x, (int, float)) for x in r)):
-                raise MirrorenvError(f"{where}.rotate: must be [x, y, z, degrees], got {r!r}")
+                raise MirrorenvError(f"{where}.rotate: must be [x, y, z, degrees], got {shown(r)}")
             m[:3, :3] = V.rotation(r[:3], float(r[3]))
         if "to_world" in item:
             try:
@@ -200,7 +188,7 @@ def _environments(raw, base: Path) -> list[dict | None]:
         scale = item.get("scale", 1.0)
         if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not scale > 0 \
                 or not math.isfinite(scale):
-            raise MirrorenvError(f"{where}.scale: must be a positive number, got {scale!r}")
+            raise MirrorenvError(f"{where}.scale: must be a positive number, got {shown(scale)}")
         name = V.safe_name(item.get("name") or path.stem +
                            (f"_r{item['rotate'][3]:g}" if "rotate" in item else ""))
         if name in names:
@@ -220,12 +208,12 @@ def _parameters(job: dict) -> list[dict]:
         vals = _as_list(v, f"defines.{k}")
         for x in vals:
             if isinstance(x, (dict, list)) or isinstance(x, bool):
-                raise MirrorenvError(f"defines.{k}: must be a string or a number, got {x!r}")
+                raise MirrorenvError(f"defines.{k}: must be a string or a number, got {shown(x)}")
         axes.append([("D", k, str(x)) for x in vals])
     integrators = _as_list(job.get("integrators", [None]), "integrators")
     for x in integrators:
         if x is not None and not isinstance(x, str):
-            raise MirrorenvError(f"integrators: must be plugin type names, got {x!r}")
+            raise MirrorenvError(f"integrators: must be plugin type names, got {shown(x)}")
     axes.append([("integrator", None, x) for x in integrators])
     spps = _as_list(job.get("spp", [None]), "spp")
     for x in spps:
@@ -281,14 +269,14 @@ def _views(raw, scene, where_scene: str) -> list[tuple[str, str, int, list | Non
             if "radius" in spec:
                 r = spec["radius"]
                 if isinstance(r, bool) or not isinstance(r, (int, float)) or not r > 0:
-                    raise MirrorenvError(f"{where}.radius: must be a positive number, got {r!r}")
+                    raise MirrorenvError(f"{where}.radius: must be a positive number, got {shown(r)}")
                 origin = target + float(r) * (origin - target) / np.linalg.norm(origin - target)
             poses = V.turntable(n, origin, target, up)
             stem = prefix or "turntable"
         elif kind == "sphere":
             if not isinstance(spec.get("hemisphere", False), bool):
                 raise MirrorenvError(f"{where}.hemisphere: must be true or false, "
-                                     f"got {spec['hemisphere']!r}")
+                                     f"got {shown(spec['hemisphere'])}")
             n = _int(spec["sphere"], f"{where}.sphere", 1, 100000)
             radius = spec.get("radius", float(np.linalg.norm(base[:3, 3] - target)))
             poses = V.sphere_views(n, target, radius, up=up, hemisphere=bool(spec.get("hemisphere", False)),
@@ -344,13 +332,13 @@ def plan(job, *, output=None, format=None, base=None) -> Job:
     seed = _int(raw.get("seed", 0), "seed")
     variant = raw.get("variant")
     if variant is not None and not isinstance(variant, str):
-        raise MirrorenvError(f"variant: must be a string, got {variant!r}")
+        raise MirrorenvError(f"variant: must be a string, got {shown(variant)}")
     if "scenes" not in raw:
         raise MirrorenvError(f"job '{path}': missing key 'scenes'" if path else "job: missing key 'scenes'")
     scenes = []
     for i, s in enumerate(_as_list(raw["scenes"], "scenes")):
         if not isinstance(s, str):
-            raise MirrorenvError(f"scenes[{i}]: must be a file name, got {s!r}")
+            raise MirrorenvError(f"scenes[{i}]: must be a file name, got {shown(s)}")
         p = Path(s) if Path(s).is_absolute() else base / s
         if not p.is_file():
             raise MirrorenvError(f"scenes[{i}] '{s}': file not found")
@@ -390,6 +378,10 @@ def plan(job, *, output=None, format=None, base=None) -> Job:
                     views = [(n, "test" if k % 8 == 0 else "train", s_, m)
                              for k, (n, _, s_, m) in enumerate(views)]
                 for vname, split, s, pose in views:
+                    # The render's own checks (film size, spp, memory, Dr.Jit's lanes),
+                    # here: before the output folder exists.
+                    renderer.check_film(scene, s, p["spp"], f"scene '{sp.name}'"
+                                        + (f" ({p['label']})" if p["label"] else ""))
                     sensor = scene.sensors()[s]
                     size = [int(x) for x in sensor.film().crop_size()]
                     if pose is None:

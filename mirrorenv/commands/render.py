@@ -10,10 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..rendering.views import MAX_VIEWS
 from ..runtime.errors import MirrorenvError
 from .options import (add_display_options, add_integrator, add_output, add_quiet,
-                      add_scene_options, add_seed, add_spp, apply_threads, default_output,
-                      make_integrator, parse_defines, quiet_mitsuba)
+                      add_scene_options, add_seed, add_spp, apply_threads, check_display_flags,
+                      default_output, make_integrator, parse_defines, quiet_mitsuba)
 
 NAME = "render"
 ORDER = 10
@@ -50,14 +51,14 @@ def _sensor_arg(text: str):
 
 def run(args) -> int:
     from ..rendering import renderer
-    from ..io.images import check_display_options, check_writable, write_image
+    from ..io.images import check_writable, write_image
     from ..rendering.registry import set_variant
     if args.sensor == "all" or args.turntable is not None:
         return render_views(args)
     # Everything that can be checked before rendering is, so that bad input costs no
     # render time and leaves no output file.
     out = check_writable(args.output or default_output(args.scene), "-o")
-    check_display_options(out, args.exposure, args.tonemap, "-o")
+    check_display_flags(out, args.exposure, args.tonemap)
     defines = parse_defines(args.defines)
     set_variant(args.variant)
     apply_threads(args.threads)
@@ -92,8 +93,9 @@ def render_views(args) -> int:
     gif = out.suffix.lower() == ".gif"
     if gif and not args.turntable:
         raise MirrorenvError(f"-o '{out}': .gif output is for --turntable only")
-    if args.turntable is not None and args.turntable < 1:
-        raise MirrorenvError(f"--turntable: must be a positive number of frames, got {args.turntable}")
+    if args.turntable is not None and not 1 <= args.turntable <= MAX_VIEWS:
+        raise MirrorenvError(f"--turntable: must be a number of frames from 1 to {MAX_VIEWS}, "
+                             f"got {args.turntable}")
     if args.turntable and args.sensor == "all":
         raise MirrorenvError("--turntable: orbits one sensor; give --sensor INDEX, not all")
     check_writable(out.with_suffix(".png") if gif else out, "-o")

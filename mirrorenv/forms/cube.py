@@ -13,7 +13,8 @@ import numpy as np
 
 from . import mapping
 from .base import Form, np3, total
-from .latlong import _subpoints
+from ..io import cubelayouts
+from .latlong import subpoints
 
 
 class Cube(Form):
@@ -35,13 +36,12 @@ class Cube(Form):
 
     @classmethod
     def matches_image(cls, height, width):
-        from ..io import cubelayouts                # one image in a cube layout (which one, e.g.
-        return cubelayouts._is_cube_ratio(height, width)   # of a 6:1 strip, is the reader's question)
+        # one image in a cube layout (which one, e.g. of a 6:1 strip, is the reader's question)
+        return cubelayouts.is_cube_ratio(height, width)
 
     @classmethod
     def image_ratios(cls):
-        from ..io import cubelayouts                # the one-image layouts' ratios
-        return cubelayouts._expected_ratios()
+        return cubelayouts.expected_ratios()
 
     def _grid(self):
         return (6, self.resolution, self.resolution)
@@ -90,7 +90,7 @@ class Cube(Form):
     def subtexel_directions(self, texel0, count, samples):
         import mitsuba as mi
         n = self.resolution
-        texel, ox, oy = _subpoints(texel0, count, samples)
+        texel, ox, oy = subpoints(texel0, count, samples)
         face, rem = texel // (n * n), texel % (n * n)
         uv = mi.Point2f((mi.Float(rem % n) + ox) / n, (mi.Float(rem // n) + oy) / n)
         return mapping.cube_to_local(mapping.cube_direction(face, uv)), mi.Bool(True)
@@ -198,9 +198,7 @@ class Cube(Form):
 
     @classmethod
     def read(cls, path, param="filename", layout="auto"):
-        from ..io import cubelayouts
         return cubelayouts.read_cube(str(path), layout=layout, param=param)
 
     def write(self, path, rgba):
-        from ..io import cubelayouts
         return cubelayouts.write_cube(str(path), rgba)[0]
