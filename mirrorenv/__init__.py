@@ -41,7 +41,7 @@ from .runtime import startup  # noqa: F401  (first: Ctrl-C while the command lin
 from .runtime.llvm import LLVMError, check_llvm, select_llvm
 
 select_llvm()  # before anything imports drjit
-from .rendering.registry import DEFAULT_VARIANT, register, set_variant
+from .rendering.registry import DEFAULT_VARIANT, register, set_variant, watch_variant_switches
 from .runtime.errors import MirrorenvError
 from .rendering.renderer import load_scene, render, write_image, read_image
 from . import data  # noqa: F401  (bundled HDRIs and scenes by name: mirrorenv.data.hdri("courtyard"))
@@ -55,5 +55,6 @@ __all__ = ["__version__", "LLVMError", "MirrorenvError", "DEFAULT_VARIANT", "che
 import_error: Exception | None = None
 try:
     set_variant()
+    watch_variant_switches()     # mi.set_variant(...) later registers the plugins too
 except LLVMError as e:
     import_error = e

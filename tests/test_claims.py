@@ -70,3 +70,17 @@ def test03_eta_gradients_flow_under_mirror(variant_llvm_ad_rgb):
     fd = (_mean(_ball({"type": "glass", "eta": 1.5 + h}), {"type": "mirror"})
           - _mean(_ball({"type": "glass", "eta": 1.5 - h}), {"type": "mirror"})) / (2 * h)
     assert np.sign(fd) == np.sign(g[0]), (g, fd)
+
+
+def test04_a_variant_switch_registers_the_plugins():
+    # What docs/guide/xml_scenes.md says: after `import mirrorenv`, Mitsuba's own
+    # mi.set_variant registers the plugins for the new variant (a fresh process: no
+    # fixture has switched for it).
+    import subprocess
+    import sys
+    code = ("import mirrorenv, mitsuba as mi\n"
+            "mi.set_variant('llvm_ad_mono')\n"
+            "print(type(mi.load_dict({'type': 'mirror', 'max_depth': 3})).__module__)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "_llvm_ad_mono.integrators.mirror" in r.stdout

@@ -164,3 +164,38 @@ def test09_no_colour_codes_in_a_pipe(tmp_path):
     r = run_cli("render", "diamond", "-o", tmp_path / "d.exr", "-D", "res=8", "--spp", "1")
     assert r.returncode == 0, r.stderr
     assert "WARN" in r.stdout and "\x1b[" not in r.stdout and "\x1b[" not in r.stderr
+
+
+def _tiny_job(tmp_path, extra: str = "") -> Path:
+    job = tmp_path / "job.toml"
+    job.write_text(f'scenes = ["{(SCENES / "jobs" / "shiny_ball.xml").as_posix()}"]\n'
+                   f'spp = 1\ndefines = {{ res = "16" }}\n{extra}\n[[views]]\nsensors = [0]\n')
+    return job
+
+
+def test10_batch_plans_display_options(tmp_path):
+    from mirrorenv.batch.job import plan
+    j = plan(_tiny_job(tmp_path, 'image_format = "png"\nexposure = 1.5\ntonemap = "aces"'),
+             output=tmp_path / "o")
+    assert [(t.spec["exposure"], t.spec["tonemap"]) for t in j.tasks] == [(1.5, "aces")]
+    assert j.tasks[0].spec["output"].endswith(".png")
+    j = plan(_tiny_job(tmp_path), output=tmp_path / "o", image_format="jpg", exposure=-1.0,
+             tonemap="reinhard")                    # the command's flags override the job
+    assert j.tasks[0].spec["output"].endswith(".jpg") and j.tasks[0].spec["tonemap"] == "reinhard"
+    with pytest.raises(MirrorenvError, match="linear radiance"):
+        plan(_tiny_job(tmp_path, "exposure = 1"), output=tmp_path / "o")     # exr
+    with pytest.raises(MirrorenvError, match="exposure"):
+        plan(_tiny_job(tmp_path, 'image_format = "png"\nexposure = "bright"'), output=tmp_path / "o")
+
+
+@pytest.mark.slow
+def test11_batch_writes_tone_mapped_pngs(tmp_path):
+    out = tmp_path / "out"
+    r = run_cli("batch", _tiny_job(tmp_path), "-o", out, "--workers", "1", "-q",
+                "--image-format", "png", "--exposure", "1", "--tonemap", "aces")
+    assert r.returncode == 0, r.stderr[-2000:]
+    pngs = list(out.rglob("*.png"))
+    assert len(pngs) == 1 and mirrorenv.read_image(pngs[0]).shape[:2] == (16, 16)
+    r = run_cli("batch", _tiny_job(tmp_path), "-o", tmp_path / "o2", "--exposure", "1")
+    _one_line_error(r, "image_format")
+    assert not (tmp_path / "o2").exists() or not any((tmp_path / "o2").rglob("*.exr"))

@@ -13,6 +13,8 @@ image. Paths in the job file are relative to the job file's folder. Keys::
     seed         = 0
     format       = "images"                            # or "nerf"
     image_format = "exr"                               # images: exr, png, hdr, npy, jpg
+    exposure     = 0.0                                 # png/jpg: stops before tone mapping
+    tonemap      = "clip"                              # png/jpg: clip, reinhard, aces
     aovs         = ["depth", "normal", "mask"]         # ground truth per view (optional)
     variant      = "llvm_ad_rgb"
     output       = "out"                               # default: ./<job name>
@@ -45,7 +47,7 @@ from ..runtime.errors import MirrorenvError, one_line, shown
 from ..rendering import views as V
 
 JOB_KEYS = ("scenes", "views", "environments", "defines", "integrators", "spp", "seed",
-            "format", "image_format", "aovs", "variant", "output")
+            "format", "image_format", "exposure", "tonemap", "aovs", "variant", "output")
 VIEW_KEYS = ("sensors", "turntable", "sphere", "look_at", "sensor", "target", "radius", "up",
              "hemisphere", "distribution", "seed", "name", "split")
 ENV_KEYS = ("hdri", "rotate", "to_world", "scale", "name")
@@ -303,9 +305,11 @@ def _views(raw, scene, where_scene: str) -> list[tuple[str, str, int, list | Non
     return out
 
 
-def plan(job, *, output=None, format=None, base=None) -> Job:
+def plan(job, *, output=None, format=None, base=None, image_format=None, exposure=None,
+         tonemap=None) -> Job:
     """Read and check ``job`` (a TOML path or a dict, paths relative to ``base``) and
-    expand it into tasks. Loads every scene once (a scene that does not load is an error
+    expand it into tasks. ``format``, ``image_format``, ``exposure`` and ``tonemap``,
+    when given, override the job's keys. Loads every scene once (a scene that does not load is an error
     here, before any work) and checks environments, integrators and the output folder."""
     from ..rendering import renderer
     from ..rendering.registry import set_variant
@@ -321,8 +325,14 @@ def plan(job, *, output=None, format=None, base=None) -> Job:
         raise MirrorenvError(f"job: must be a TOML file or a dict, got {type(job).__name__}")
     _check_keys(raw, JOB_KEYS, f"job '{path}'" if path else "job")
     fmt = _choice(format or raw.get("format", "images"), FORMATS, "format")
-    image_format = _choice(raw.get("image_format", "png" if fmt == "nerf" else "exr"),
+    image_format = _choice(image_format or raw.get("image_format", "png" if fmt == "nerf" else "exr"),
                            IMAGE_FORMATS, "image_format")
+    from ..io.images import check_display_options
+    exposure = raw.get("exposure", 0.0) if exposure is None else exposure
+    tonemap = raw.get("tonemap", "clip") if tonemap is None else tonemap
+    if isinstance(exposure, bool) or not isinstance(exposure, (int, float)):
+        raise MirrorenvError(f"exposure: must be a number of stops, got {exposure!r}")
+    check_display_options(f"image.{image_format}", float(exposure), tonemap, "image_format")
     if fmt == "nerf" and image_format != "png":
         raise MirrorenvError("image_format: format 'nerf' writes png images (NeRF loaders "
                              "append .png to the file paths)")
@@ -397,6 +407,7 @@ def plan(job, *, output=None, format=None, base=None) -> Job:
                     spec = {"scene": str(sp), "defines": p["defines"], "integrator": p["integrator"],
                             "spp": p["spp"], "seed": seed, "sensor": s, "to_world": pose,
                             "env": env, "variant": variant, "aovs": aovs,
+                            "exposure": float(exposure), "tonemap": tonemap,
                             "output": str(out_dir / group / f"{rel}.{image_format}"),
                             "threads": None}
                     tasks.append(Task(id=f"{group}/{rel}", group=group, view=vname, split=split,

@@ -145,7 +145,8 @@ def default_workers(cores: int | None = None) -> tuple[int, int]:
 
 def run(job, *, output=None, scheduler: str | None = None, workers: int | None = None,
         threads: int | None = None, format: str | None = None, progress: bool = True,
-        connect_timeout: float = CONNECT_TIMEOUT, base=None) -> BatchResult:
+        connect_timeout: float = CONNECT_TIMEOUT, base=None, image_format: str | None = None,
+        exposure: float | None = None, tonemap: str | None = None) -> BatchResult:
     """Run a batch job (a TOML file or a dict): every task not already complete, on a
     LocalCluster (``workers`` processes x ``threads`` Dr.Jit threads, default
     :func:`default_workers`) or on the Dask scheduler at ``scheduler``. Bad input raises
@@ -160,7 +161,8 @@ def run(job, *, output=None, scheduler: str | None = None, workers: int | None =
     if scheduler is not None and workers is not None:
         raise MirrorenvError("workers: applies to the local cluster only, not with a scheduler")
     check_timeout(connect_timeout, "connect_timeout")
-    j = plan(job, output=output, format=format, base=base)
+    j = plan(job, output=output, format=format, base=base, image_format=image_format,
+             exposure=exposure, tonemap=tonemap)
     if scheduler is None:
         w, t = default_workers()
         workers = workers or w

@@ -71,7 +71,7 @@ def _render(spec: dict) -> dict:
                        sensor=spec["sensor"], numpy=True, progress=False)
     out = Path(spec["output"])
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_image(out, image)
+    write_image(out, image, exposure=spec.get("exposure", 0.0), tonemap=spec.get("tonemap", "clip"))
     outputs = {"image": _record(out)}
     if spec["aovs"]:
         outputs.update(_write_aovs(xml, scene_path, spec, out))

@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import sys
 
+from ..batch.job import IMAGE_FORMATS
 from ..batch.run import check_timeout
 from ..runtime.errors import MirrorenvError
-from .options import add_output, add_quiet, add_threads
+from .options import add_display_options, add_output, add_quiet, add_threads
 
 NAME = "batch"
 ORDER = 60
@@ -27,6 +28,11 @@ def add_arguments(p) -> None:
                    help="how long to wait for --scheduler to answer (default 10)")
     p.add_argument("--workers", type=int, default=None,
                    help="local cluster: worker processes (default: 2 on 2+ cores)")
+    p.add_argument("--image-format", choices=IMAGE_FORMATS, default=None,
+                   help="format of the images (default: the job's image_format, else exr; "
+                        "png for --format nerf)")
+    add_display_options(p, "png/jpg images")
+    p.set_defaults(exposure=None, tonemap=None)     # unset: the job's keys, else 0 and clip
     add_threads(p, "Dr.Jit threads per worker (default: cores / workers locally)")
     add_quiet(p)
 
@@ -42,7 +48,8 @@ def run(args) -> int:
         raise MirrorenvError("--workers: applies to the local cluster only, not with --scheduler")
     res = run_job(args.job, output=args.output, scheduler=args.scheduler, workers=args.workers,
                   threads=args.threads, format=args.format, progress=not args.quiet,
-                  connect_timeout=args.timeout)
+                  connect_timeout=args.timeout, image_format=args.image_format,
+                  exposure=args.exposure, tonemap=args.tonemap)
     if not args.quiet:
         print(f"{res.rendered} rendered, {res.skipped} already done, {len(res.failed)} failed "
               f"of {res.total} in {res.seconds:.1f} s -> {res.output} (manifest {res.manifest.name})")

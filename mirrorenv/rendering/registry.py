@@ -262,3 +262,30 @@ def plugin_module(kind: str, stem: str):
     import mitsuba as mi
     register()
     return _registered[mi.variant()][f"{kind}/{stem}"]
+
+
+# ------------------------------------------------------------------ variant switches
+def _on_variant_change(old, new) -> None:
+    """Mitsuba's variant callback: after ``mi.set_variant(new)`` the plugins are
+    registered for ``new`` too, so that a scene naming ``mirror`` loads without
+    ``mirrorenv.register()`` (otherwise Mitsuba's ``Plugin "mirror" not found``, with
+    no hint). Failures stay where :func:`register` reports them (warnings, ``failed``,
+    ``mirrorenv doctor``); the switch itself never fails because of mirrorenv."""
+    if new is None or new == old:
+        return
+    try:
+        register()
+    except Exception:        # noqa: BLE001  (a variant switch must not fail here)
+        pass
+
+
+def watch_variant_switches() -> None:
+    """Register :func:`_on_variant_change` with Mitsuba (once per process)."""
+    import mitsuba as mi
+    global _watching
+    if not _watching:
+        mi.detail.add_variant_callback(_on_variant_change)
+        _watching = True
+
+
+_watching = False
