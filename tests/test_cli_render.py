@@ -75,8 +75,9 @@ def test04_bad_input(cli, tmp_path, args, message):
 
 
 def test05_usage_errors_exit_2(cli):
-    assert cli("render").returncode == 2
-    assert cli("render", DEMO).returncode == 2        # -o is required
+    assert cli("render").returncode == 2              # no scene
+    # -o is optional, as for Mitsuba's command (SCENE.exr next to the scene file):
+    # tests/test_cli_options.py::test04_default_output_as_mitsuba
 
 
 def test06_console_script(tmp_path):
