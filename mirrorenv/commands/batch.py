@@ -44,6 +44,10 @@ def run(args) -> int:
     for flag, value in (("--workers", args.workers), ("--threads", args.threads)):
         if value is not None and value < 1:
             raise MirrorenvError(f"{flag}: must be at least 1, got {value}")
+    if args.exposure is not None or args.tonemap is not None:      # the flags' range
+        from .options import check_display_flags
+        check_display_flags("image.png", 0.0 if args.exposure is None else args.exposure,
+                            args.tonemap or "clip")
     if args.scheduler is not None and args.workers is not None:
         raise MirrorenvError("--workers: applies to the local cluster only, not with --scheduler")
     res = run_job(args.job, output=args.output, scheduler=args.scheduler, workers=args.workers,

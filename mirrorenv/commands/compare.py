@@ -13,6 +13,7 @@ nothing is written unless both renders succeed.
 from __future__ import annotations
 
 from .options import (INTEGRATOR_SYNTAX, add_display_options, add_output, add_quiet,
+                      check_display_flags,
                       add_scene_options, add_seed, add_spp, make_integrator,
                       apply_threads, parse_defines, quiet_mitsuba)
 
@@ -70,7 +71,7 @@ def run(args) -> int:
     from ..rendering import renderer
     from ..tools import compare as cmp
     from ..runtime.errors import MirrorenvError
-    from ..io.images import atomic_output, check_display_options, write_image
+    from ..io.images import atomic_output, write_image
     from ..rendering.registry import set_variant
 
     # Validation first: nothing is rendered or written for bad input.
@@ -81,7 +82,7 @@ def run(args) -> int:
     out = _check_output_dir(args.output or f"compare_{scene_path.stem}_{_slug(args.a)}_vs_{_slug(args.b)}")
     if args.spp is not None and args.spp < 1:
         raise MirrorenvError(f"--spp: must be a positive integer, got {args.spp}")
-    check_display_options(out / "side_by_side.png", args.exposure, args.tonemap, "--tonemap")
+    check_display_flags(out / "side_by_side.png", args.exposure, args.tonemap)
     k = cmp.DEFAULT_K if args.k is None else args.k
     if not k > 0:
         raise MirrorenvError(f"-k: must be positive, got {k}")

@@ -9,7 +9,7 @@ Blinn-Phong. Takes the render command's ``-D``, ``-m`` and ``-t``.
 from __future__ import annotations
 
 from .options import (add_display_options, add_output, add_quiet, add_scene_options,
-                      apply_threads, default_output, parse_defines)
+                      apply_threads, check_display_flags, default_output, parse_defines)
 
 NAME = "raster"
 ORDER = 15
@@ -38,11 +38,11 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     import time
     import warnings
-    from ..io.images import check_display_options, check_writable, write_image
+    from ..io.images import check_writable, write_image
     from ..raster import Renderer, create_context, gl_info
     from ..rendering.registry import set_variant
     out = check_writable(args.output or default_output(args.scene), "-o")
-    check_display_options(out, args.exposure, args.tonemap, "-o")
+    check_display_flags(out, args.exposure, args.tonemap)
     defines = parse_defines(args.defines)
     set_variant(args.variant)
     apply_threads(args.threads)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .options import add_display_options, add_output, add_quiet
+from .options import add_display_options, add_output, add_quiet, check_display_flags
 
 NAME = "tonemap"
 ORDER = 45
@@ -27,8 +27,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ..io.images import (DISPLAY_EXTENSIONS, check_display_options, check_writable,
-                             read_image, write_image)
+    from ..io.images import DISPLAY_EXTENSIONS, check_writable, read_image, write_image
     from ..runtime.errors import MirrorenvError
     src = Path(args.input)
     out = Path(args.output) if args.output else src.with_suffix(".png")
@@ -38,7 +37,7 @@ def run(args) -> int:
     if out.resolve() == src.resolve():
         raise MirrorenvError(f"-o '{out}': same file as the input")
     check_writable(out, "-o")
-    check_display_options(out, args.exposure, args.tonemap, "-o")
+    check_display_flags(out, args.exposure, args.tonemap)
     if not src.is_file():
         raise MirrorenvError(f"input '{src}': file not found")
     image = read_image(src, "input")
