@@ -34,9 +34,9 @@ def render_task(spec: dict) -> dict:
 
 
 def _reason(e: BaseException) -> str:
-    from ..runtime.errors import MirrorenvError
-    msg = " ".join(str(e).split())
-    return msg if isinstance(e, MirrorenvError) else f"{type(e).__name__}: {msg}"
+    """A failed task's reason: the message of bad input, the type and message of a bug."""
+    from ..runtime.errors import MirrorenvError, one_line
+    return one_line(e) if isinstance(e, MirrorenvError) else f"{type(e).__name__}: {one_line(e)}"
 
 
 def _worker() -> str:
@@ -71,7 +71,7 @@ def _render(spec: dict) -> dict:
                        sensor=spec["sensor"], numpy=True, progress=False)
     out = Path(spec["output"])
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_image(out, image)
+    write_image(out, image, exposure=spec.get("exposure", 0.0), tonemap=spec.get("tonemap", "clip"))
     outputs = {"image": _record(out)}
     if spec["aovs"]:
         outputs.update(_write_aovs(xml, scene_path, spec, out))
@@ -135,7 +135,7 @@ def replace_environment(xml: str, env: dict) -> str:
     """The scene XML with its top-level environment emitters (``ENV_TYPES``) replaced by
     an ``envmap`` of ``env["file"]`` with ``env["to_world"]`` and ``env["scale"]``."""
     from ..runtime.errors import MirrorenvError
-    from .job import ENV_TYPES
+    from .job import ENV_TYPES   # the forms' emitters and Mitsuba's other infinite ones
     try:
         root = ET.fromstring(xml)
     except ET.ParseError as e:

@@ -13,13 +13,16 @@ import platform
 import sys
 from pathlib import Path
 
+from ..runtime.errors import MirrorenvError, one_line
+from .options import add_variant
+
 NAME = "doctor"
 ORDER = 90
 HELP = "print versions, LLVM, variant, threads and kernel cache; non-zero if something would fail"
 
 
 def add_arguments(p) -> None:
-    p.add_argument("-m", "--variant", default=None, help="variant to check (default: llvm_ad_rgb)")
+    add_variant(p)
 
 
 def run(args) -> int:
@@ -82,7 +85,7 @@ def run(args) -> int:
             problems.append(f"mirrorenv: {type(e).__name__}: {e}")
     row("opengl", _opengl())
     for p in problems:
-        print(f"mirrorenv doctor: error: {' '.join(p.split())}", file=sys.stderr)
+        print(f"mirrorenv doctor: error: {one_line(p)}", file=sys.stderr)
     print("status        " + ("FAIL" if problems else "ok"))
     return 1 if problems else 0
 
@@ -90,9 +93,8 @@ def run(args) -> int:
 def _opengl() -> str:
     """The GL renderer mirrorenv.raster would use, or why there is none (never fails:
     OpenGL is the optional ``raster`` extra)."""
-    from ..runtime.errors import MirrorenvError
     try:
         from ..raster import gl_info
         return gl_info()
     except MirrorenvError as e:
-        return f"not available ({' '.join(str(e).split())})"
+        return f"not available ({one_line(e)})"

@@ -10,7 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..rendering.views import MAX_VIEWS
 from ..runtime.errors import MirrorenvError
+from .options import (add_display_options, add_integrator, add_output, add_quiet,
+                      add_scene_options, add_seed, add_spp, apply_threads, check_display_flags,
+                      default_output, make_integrator, parse_defines, quiet_mitsuba)
 
 NAME = "render"
 ORDER = 10
@@ -20,30 +24,19 @@ HELP = "render a Mitsuba XML scene to .exr, .png or .npy"
 def add_arguments(p) -> None:
     p.add_argument("scene", help="Mitsuba XML scene file, or a bundled scene by name "
                                  "(`mirrorenv data`: teapot, quiz, ...)")
-    p.add_argument("-o", "--output", required=True,
-                   help="output image: .exr/.pfm (linear float), .png/.jpg (sRGB), .npy")
-    p.add_argument("--spp", type=int, default=None, help="samples per pixel (default: the scene's)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    add_output(p, "output image: .exr/.pfm (linear float), .png/.jpg (sRGB), .npy (default, "
+                  "as Mitsuba's: SCENE.exr next to a scene file, NAME.exr here for a "
+                  "bundled scene)", required=False)
+    add_spp(p)
+    add_seed(p)
     add_scene_options(p)
-    p.add_argument("--integrator", default=None, metavar="TYPE",
-                   help="replace the scene's integrator by a default-constructed TYPE")
+    add_integrator(p)
     p.add_argument("--sensor", type=_sensor_arg, default=0,
                    help="sensor index (default 0), or 'all': one file per sensor, OUT_<id>")
     p.add_argument("--turntable", type=int, default=None, metavar="N",
                    help="N frames orbiting the target (OUT_000 ...; a .gif output is animated)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
+    add_quiet(p)
     add_display_options(p)
-
-
-def add_display_options(p) -> None:
-    """``--exposure EV`` and ``--tonemap OP`` for PNG/JPEG outputs (see
-    :func:`mirrorenv.io.images.tonemap`)."""
-    from ..io.images import TONEMAPS
-    p.add_argument("--exposure", type=float, default=0.0, metavar="EV",
-                   help="PNG/JPEG: scale by 2^EV before tone mapping (default 0)")
-    p.add_argument("--tonemap", choices=TONEMAPS, default="clip",
-                   help="PNG/JPEG: clip (default), reinhard (Reinhard et al. 2002, global) "
-                        "or aces (Narkowicz 2015 fit)")
 
 
 def _sensor_arg(text: str):
@@ -56,64 +49,22 @@ def _sensor_arg(text: str):
         raise argparse.ArgumentTypeError(f"expected an index or 'all', got '{text}'") from None
 
 
-def add_scene_options(p) -> None:
-    """The options every scene-rendering command shares, as Mitsuba's ``mitsuba``
-    command spells them: ``-D`` (read by :func:`parse_defines`), ``-m`` and ``-t``
-    (read by :func:`apply_threads`)."""
-    p.add_argument("-D", dest="defines", action="append", default=[], metavar="NAME=VALUE",
-                   help="set the scene parameter $NAME (repeatable)")
-    p.add_argument("-m", "--variant", default=None,
-                   help="Mitsuba variant (default: llvm_ad_rgb)")
-    p.add_argument("-t", "--threads", type=int, default=None,
-                   help="worker threads (default: all cores)")
-
-
-def parse_defines(items: list[str]) -> dict[str, str]:
-    from ..runtime.errors import MirrorenvError
-    out = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        if not sep or not name.strip():
-            raise MirrorenvError(f"-D '{item}': expected NAME=VALUE")
-        out[name.strip()] = value
-    return out
-
-
-def apply_threads(threads: int | None) -> None:
-    if threads is None:
-        return
-    from ..runtime.errors import MirrorenvError
-    if threads < 1:
-        raise MirrorenvError(f"--threads: must be at least 1, got {threads}")
-    import drjit as dr
-    dr.set_thread_count(threads)
-
-
-def quiet_mitsuba() -> None:
-    """``-q``: Mitsuba's own warnings (its log goes to stdout) are not shown; errors still
-    are, as mirrorenv's one line."""
-    import mitsuba as mi
-    logger = mi.Thread.thread().logger()
-    if logger is not None:
-        logger.set_log_level(mi.LogLevel.Error)
-
-
 def run(args) -> int:
     from ..rendering import renderer
-    from ..io.images import check_display_options, check_writable, write_image
+    from ..io.images import check_writable, write_image
     from ..rendering.registry import set_variant
     if args.sensor == "all" or args.turntable is not None:
         return render_views(args)
     # Everything that can be checked before rendering is, so that bad input costs no
     # render time and leaves no output file.
-    out = check_writable(args.output, "-o")
-    check_display_options(out, args.exposure, args.tonemap, "-o")
+    out = check_writable(args.output or default_output(args.scene), "-o")
+    check_display_flags(out, args.exposure, args.tonemap)
     defines = parse_defines(args.defines)
     set_variant(args.variant)
     apply_threads(args.threads)
     if args.quiet:
         quiet_mitsuba()
-    integrator = renderer.make_integrator(args.integrator) if args.integrator else None
+    integrator = make_integrator(args.integrator)
     stats = []
     image = renderer.render(args.scene, spp=args.spp, seed=args.seed, integrator=integrator,
                        defines=defines, sensor=args.sensor, numpy=True,
@@ -138,19 +89,20 @@ def render_views(args) -> int:
                                    turntable_from)
     from ..io.images import check_writable, linear_to_srgb, write_image
     from ..rendering.registry import set_variant
-    out = Path(args.output)
+    out = Path(args.output or default_output(args.scene))
     gif = out.suffix.lower() == ".gif"
     if gif and not args.turntable:
         raise MirrorenvError(f"-o '{out}': .gif output is for --turntable only")
-    if args.turntable is not None and args.turntable < 1:
-        raise MirrorenvError(f"--turntable: must be a positive number of frames, got {args.turntable}")
+    if args.turntable is not None and not 1 <= args.turntable <= MAX_VIEWS:
+        raise MirrorenvError(f"--turntable: must be a number of frames from 1 to {MAX_VIEWS}, "
+                             f"got {args.turntable}")
     if args.turntable and args.sensor == "all":
         raise MirrorenvError("--turntable: orbits one sensor; give --sensor INDEX, not all")
     check_writable(out.with_suffix(".png") if gif else out, "-o")
     defines = parse_defines(args.defines)
     set_variant(args.variant)
     apply_threads(args.threads)
-    integrator = renderer.make_integrator(args.integrator) if args.integrator else None
+    integrator = make_integrator(args.integrator)
     scene = renderer.load_scene(args.scene, defines)
     sensors = scene.sensors()
     jobs = []                                   # (sensor index, to_world or None, output)

@@ -16,6 +16,8 @@ import warnings
 from contextlib import contextmanager
 from pathlib import Path
 
+from ..runtime.errors import one_line
+
 DEFAULT_VARIANT = "llvm_ad_rgb"
 KINDS = ("emitters", "bsdfs", "integrators")
 
@@ -173,11 +175,10 @@ def _register_unserved(kind: str, stem: str, reason: str) -> None:
 def take_plugin_error(exc: BaseException):
     """The :class:`MirrorenvError` behind Mitsuba exception ``exc`` if a plugin
     refused the variant (its message appears in ``exc``'s text), else ``None``."""
-    flat = lambda text: " ".join(str(text).split())
-    text = flat(exc)
+    text = one_line(exc)
     with _constructor_errors_lock:
         for err in reversed(constructor_errors):
-            if getattr(err, "refused_variant", False) and flat(err) in text:
+            if getattr(err, "refused_variant", False) and one_line(err) in text:
                 return err
     return None
 
@@ -261,3 +262,30 @@ def plugin_module(kind: str, stem: str):
     import mitsuba as mi
     register()
     return _registered[mi.variant()][f"{kind}/{stem}"]
+
+
+# ------------------------------------------------------------------ variant switches
+def _on_variant_change(old, new) -> None:
+    """Mitsuba's variant callback: after ``mi.set_variant(new)`` the plugins are
+    registered for ``new`` too, so that a scene naming ``mirror`` loads without
+    ``mirrorenv.register()`` (otherwise Mitsuba's ``Plugin "mirror" not found``, with
+    no hint). Failures stay where :func:`register` reports them (warnings, ``failed``,
+    ``mirrorenv doctor``); the switch itself never fails because of mirrorenv."""
+    if new is None or new == old:
+        return
+    try:
+        register()
+    except Exception:        # noqa: BLE001  (a variant switch must not fail here)
+        pass
+
+
+def watch_variant_switches() -> None:
+    """Register :func:`_on_variant_change` with Mitsuba (once per process)."""
+    import mitsuba as mi
+    global _watching
+    if not _watching:
+        mi.detail.add_variant_callback(_on_variant_change)
+        _watching = True
+
+
+_watching = False

@@ -74,7 +74,7 @@ import math
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
+from ..runtime.errors import MirrorenvError, shown
 
 #: Least rim score (:func:`_rim_score`) for a detection to be accepted.
 MIN_SCORE = 0.5
@@ -448,7 +448,7 @@ def capture(photo: np.ndarray, center=None, radius=None, size=None, samples=None
     ``radius``, ``detected`` (which of them were detected), ``score`` (of the detection,
     see :func:`detect_ball`; ``None`` when both were given), ``size`` and ``samples``.
     """
-    from ..forms import check_texels
+    from ..io.texels import check_texels
     a = check_texels(photo, param, channels=None)
     if a.ndim != 3:
         raise MirrorenvError(f"{param}: expected an (H, W, C) image, got shape {a.shape}")
@@ -457,7 +457,7 @@ def capture(photo: np.ndarray, center=None, radius=None, size=None, samples=None
         try:
             center = (float(center[0]), float(center[1]))
         except (TypeError, ValueError, IndexError):
-            raise MirrorenvError(f"center: expected (x, y), got {center!r}") from None
+            raise MirrorenvError(f"center: expected (x, y), got {shown(center)}") from None
     if radius is not None:
         radius = float(radius)
     if radius is not None and not radius > 0:
