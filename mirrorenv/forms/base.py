@@ -277,6 +277,80 @@ class Form:
         none of its sub-points does (``partial_texels`` forms)."""
         raise NotImplementedError
 
+    # -- mip levels (:mod:`mirrorenv.forms.pyramid`) ---------------------------------
+    def options(self) -> dict:
+        """The keyword options this instance was made with (:data:`option_names`)."""
+        return {k: getattr(self, k) for k in self.option_names}
+
+    def coarser(self):
+        """The same form at half the resolution (the next mip level), or ``None``
+        where the resolution is odd or would fall below :data:`min_resolution`."""
+        r = self.resolution
+        if r % 2 or r // 2 < self.min_resolution:
+            return None
+        return type(self)(r // 2, **self.options())
+
+    def downsample_sources(self, fine) -> tuple:
+        """How this (coarse) level's texels come from ``fine``'s (the level below):
+        ``(index, weight)`` NumPy arrays of shape ``(K, texel_count)``, flat indices
+        into ``fine``'s grid and weights summing to 1 per texel (0 for a texel that
+        stands for no direction). This default: grids ``(..., H, W)`` over
+        ``(..., 2H, 2W)``, each texel the 2 x 2 box of its children weighted by their
+        solid angles (exactly the mean radiance over the coarse texel); children of
+        zero solid angle carry no weight (the sphere map's rim)."""
+        fg = fine.grid
+        lead, (h, w) = fg[:-2], fg[-2:]
+        flat = np.arange(int(np.prod(fg))).reshape(fg)
+        omega = fine.solid_angles() * fine.valid()
+        kids = [flat[..., dy::2, dx::2].ravel() for dy in (0, 1) for dx in (0, 1)]
+        idx = np.stack(kids)
+        wt = omega.ravel()[idx]
+        tot = wt.sum(axis=0)
+        # a texel touching the domain at one point only: its valid children, equally
+        val = fine.valid().ravel()[idx].astype(np.float64)
+        wt = np.where(tot > 0, wt / np.where(tot > 0, tot, 1.0),
+                      val / np.maximum(val.sum(axis=0), 1.0))
+        assert idx.shape[1] == self.texel_count and lead + (h // 2, w // 2) == self.grid
+        return idx, wt
+
+    def level_taps(self, d_local, resolution):
+        """The bilinear lookup (:meth:`lookup_taps`) at a lane-varying resolution
+        (``mi.Int32``: a mip level per lane), indices into that level's grid."""
+        raise NotImplementedError
+
+    def texel_xy(self, d_local):
+        """Continuous level-0 texel coordinates ``mi.Point2f`` of ``d_local`` (unit) in
+        the chart the lookup reads (column, row), for :meth:`texel_jacobian`."""
+        raise NotImplementedError
+
+    def texel_period(self):
+        """Period of :meth:`texel_xy`'s x in texels (``None``: none); a difference
+        across the seam is wrapped."""
+        return None
+
+    def texel_jacobian(self, d_local, dd_x, dd_y):
+        """The footprint in level-0 texels: ``(J_x, J_y)``, ``mi.Vector2f`` each, the
+        change of :meth:`texel_xy` along the direction differentials ``dd_x``,
+        ``dd_y`` (``mi.Vector3f``, local frame, per pixel). This default: central
+        differences over 1e-3 rad along each differential (the chart is smooth
+        there; truncation O(1e-6) relative, float32 rounding about 1e-4), then
+        scaled back; zero differentials give exactly zero."""
+        import drjit as dr
+        import mitsuba as mi
+        period = self.texel_period()
+        out = []
+        for dd in (dd_x, dd_y):
+            m = dr.norm(dd)
+            h = dr.select(m > 0, 1e-3 / dr.maximum(m, 1e-30), 0.0)
+            p = self.texel_xy(dr.normalize(d_local + h * dd))
+            q = self.texel_xy(dr.normalize(d_local - h * dd))
+            dx, dy = p.x - q.x, p.y - q.y
+            if period is not None:
+                dx = dx - period * dr.round(dx / period)
+            s = dr.select(m > 0, 0.5 / dr.maximum(h, 1e-30), 0.0)
+            out.append(mi.Vector2f(dx * s, dy * s))
+        return out[0], out[1]
+
     # -- Dr.Jit: the emitter's texel store (a faster layout of the same lookup) ----------
     def texel_store(self, values, channels: int):
         """The texels laid out for :meth:`store_lookup`: a flat ``mi.Float`` with 4

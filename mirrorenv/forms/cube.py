@@ -87,6 +87,29 @@ class Cube(Form):
         face, uv = mapping.cube_face_uv(mapping.local_to_cube(d_local))
         return mapping.cube_bilinear_taps(face, uv, self.resolution)
 
+    def level_taps(self, d_local, resolution):
+        face, uv = mapping.cube_face_uv(mapping.local_to_cube(d_local))
+        return mapping.cube_bilinear_taps(face, uv, resolution)
+
+    def texel_jacobian(self, d_local, dd_x, dd_y):
+        """Analytic, on the face of ``d_local`` (as OpenGL takes cube derivatives,
+        §8.13.1): with ``q = d . n``, ``2s - 1 = (d . ds)/q``, so
+        ``d s = ((dd . ds) q - (d . ds)(dd . n)) / (2 q^2)`` (``t`` alike), times N."""
+        import drjit as dr
+        import mitsuba as mi
+        d = mapping.local_to_cube(d_local)
+        face, _ = mapping.cube_face_uv(d)
+        nrm, es, et = mapping.cube_face_frame(face)
+        q = dr.dot(d, nrm)
+        k = 0.5 * self.resolution / dr.maximum(dr.square(q), 1e-30)
+        out = []
+        for dd in (dd_x, dd_y):
+            e = mapping.local_to_cube(dd)
+            dq = dr.dot(e, nrm)
+            out.append(mi.Vector2f((dr.dot(e, es) * q - dr.dot(d, es) * dq) * k,
+                                   (dr.dot(e, et) * q - dr.dot(d, et) * dq) * k))
+        return out[0], out[1]
+
     def subtexel_directions(self, texel0, count, samples):
         import mitsuba as mi
         n = self.resolution

@@ -77,6 +77,45 @@ class LatLong(Form):
         h, w = self.grid
         return mapping.latlong_bilinear_taps(mapping.latlong_uv(d_local), w, h)
 
+    def level_taps(self, d_local, resolution):
+        return mapping.latlong_bilinear_taps(mapping.latlong_uv(d_local), 2 * resolution, resolution)
+
+    def texel_xy(self, d_local):
+        import mitsuba as mi
+        h, w = self.grid
+        uv = mapping.latlong_uv(d_local)
+        return mi.Point2f(uv.x * w, uv.y * (h - 1))
+
+    def texel_period(self):
+        return self.grid[1]
+
+    def downsample_sources(self, fine):
+        """Rows sit at ``v = y/(H - 1)`` (vertex-centred), so a coarse row's band
+        (half-way to its neighbours, as :meth:`solid_angles`) overlaps up to four fine
+        rows in part: each fine texel weighs the solid angle it shares with the coarse
+        texel (``cos`` differences of the overlapping band), columns ``2x``, ``2x+1``."""
+        hf, wf = fine.grid
+        hc, wc = self.grid
+
+        def bands(h):
+            y = np.arange(h, dtype=np.float64)
+            return (np.clip((y - 0.5) / (h - 1), 0, 1) * np.pi, np.clip((y + 0.5) / (h - 1), 0, 1) * np.pi)
+        c0, c1 = bands(hc)
+        f0, f1 = bands(hf)
+        lo = np.maximum(c0[:, None], f0[None, :])
+        hi = np.minimum(c1[:, None], f1[None, :])
+        share = np.where(hi > lo, np.cos(lo) - np.cos(hi), 0.0)          # (hc, hf)
+        r = int((share > 0).sum(axis=1).max())
+        rows = np.argsort(-(share > 0).astype(np.int8), axis=1, kind="stable")[:, :r]   # overlapping rows first
+        rw = np.take_along_axis(share, rows, 1)
+        rw = rw / rw.sum(axis=1, keepdims=True)
+        idx, wt = [], []
+        for k in range(r):
+            for dx in (0, 1):
+                idx.append((rows[:, k][:, None] * wf + 2 * np.arange(wc)[None, :] + dx).ravel())
+                wt.append(np.repeat(0.5 * rw[:, k], wc))
+        return np.stack(idx), np.stack(wt)
+
     def subtexel_directions(self, texel0, count, samples):
         import drjit as dr
         import mitsuba as mi

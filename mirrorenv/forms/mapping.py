@@ -74,6 +74,12 @@ def _mi():
 # Frame changes
 # ---------------------------------------------------------------------------
 
+def _as_float(n):
+    """A texel count (Python int, or ``mi.Int32`` per lane at varying mip levels) as a
+    factor of float coordinates."""
+    return n if isinstance(n, int) else _mi().Float(n)
+
+
 def local_to_cube(d_local):
     """Emitter-local (right-handed, +Y up) direction -> OpenGL cube frame: ``(-x, y, z)``.
 
@@ -166,15 +172,20 @@ def latlong_jacobian(uv):
 def latlong_bilinear_taps(uv, width: int, height: int):
     """Four bilinear taps ``[(index, weight)]`` of ``envmap``'s lookup at ``uv`` in a
     ``(height, width)`` image: columns texel-centred and periodic, rows at
-    ``y/(height - 1)`` and clamped. ``index`` = row * width + column."""
+    ``y/(height - 1)`` and clamped. ``index`` = row * width + column. ``width`` and
+    ``height`` are ints or, for lookups at lane-varying mip levels, ``mi.Int32``."""
     import drjit as dr
     mi = _mi()
-    x = uv.x * width - 0.5
-    y = uv.y * max(height - 1, 1)
+    if isinstance(height, int):
+        hm1, hm2 = max(height - 1, 1), max(height - 2, 0)
+    else:                                 # lane-varying sizes (mip levels): mi.Int32
+        hm1, hm2 = dr.maximum(height - 1, 1), dr.maximum(height - 2, 0)
+    x = uv.x * _as_float(width) - 0.5
+    y = uv.y * _as_float(hm1)
     x0f, y0f = dr.floor(x), dr.floor(y)
     fx, fy = x - x0f, y - y0f
     x0 = mi.Int32(x0f)
-    y0 = dr.clip(mi.Int32(y0f), 0, max(height - 2, 0))
+    y0 = dr.clip(mi.Int32(y0f), 0, hm2)
     fy = dr.select(y0f > y0, 1.0, dr.select(y0f < y0, 0.0, fy))
     y1 = dr.minimum(y0 + 1, height - 1)
     xs = [(x0 % width + width) % width, ((x0 + 1) % width + width) % width]
@@ -364,12 +375,15 @@ def cube_bilinear_taps(face, uv, n: int):
     corner no texel exists: its weight is shared equally by the three texels that
     meet at the cube corner, which makes the lookup continuous there too. (The folded
     taps sit up to half a texel along the edge from where the extended face grid
-    would put them, as in ARB_seamless_cube_map: continuous, first-order accurate.)"""
+    would put them, as in ARB_seamless_cube_map: continuous, first-order accurate.)
+    ``n``: an int, or ``mi.Int32`` per lane (lookups at lane-varying mip levels)."""
     import drjit as dr
     mi = _mi()
-    table = _edge_table_array(n)
-    x = uv.x * n - 0.5
-    y = uv.y * n - 0.5
+    # the packed table is the same for every n >= 2 (and right for n = 1, where the
+    # along-edge index is 0): lane-varying n (mip levels) reads the n = 2 one
+    table = _edge_table_array(n if isinstance(n, int) else 2)
+    x = uv.x * _as_float(n) - 0.5
+    y = uv.y * _as_float(n) - 0.5
     x0f, y0f = dr.floor(x), dr.floor(y)
     fx, fy = x - x0f, y - y0f
     x0, y0 = mi.Int32(x0f), mi.Int32(y0f)
@@ -514,7 +528,7 @@ def sphere_texel_in_disk(i, j, n: int):
     """Whether texel column ``i``, row ``j`` overlaps the open unit disk (Dr.Jit)."""
     import drjit as dr
     mi = _mi()
-    h = 1.0 / n
+    h = 1.0 / _as_float(n)
     xc = (2.0 * mi.Float(i) + 1.0) * h - 1.0
     yc = (2.0 * mi.Float(j) + 1.0) * h - 1.0
     dx = dr.maximum(dr.abs(xc) - h, 0.0)
@@ -530,8 +544,8 @@ def sphere_bilinear_taps(st, n: int):
     containing ``st`` always overlaps it, so the normalizer is at least 1/4)."""
     import drjit as dr
     mi = _mi()
-    x = st.x * n - 0.5
-    y = (1.0 - st.y) * n - 0.5
+    x = st.x * _as_float(n) - 0.5
+    y = (1.0 - st.y) * _as_float(n) - 0.5
     x0f, y0f = dr.floor(x), dr.floor(y)
     fx, fy = x - x0f, y - y0f
     x0, y0 = mi.Int32(x0f), mi.Int32(y0f)

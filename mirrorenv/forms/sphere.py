@@ -100,6 +100,14 @@ class Sphere(Form):
     def lookup_taps(self, d_local):
         return mapping.sphere_bilinear_taps(self._st(d_local), self.resolution)
 
+    def level_taps(self, d_local, resolution):
+        return mapping.sphere_bilinear_taps(self._st(d_local), resolution)
+
+    def texel_xy(self, d_local):
+        import mitsuba as mi
+        st, n = self._st(d_local), self.resolution
+        return mi.Point2f(st.x * n, (1.0 - st.y) * n)
+
     def subtexel_directions(self, texel0, count, samples):
         import mitsuba as mi
         n = self.resolution

@@ -41,7 +41,8 @@ import numpy as np
 
 from .. import forms
 from ..runtime.errors import MirrorenvError
-from .props import props_float, props_string
+from ..forms import pyramid
+from .props import props_bool, props_float, props_int, props_string
 
 #: Bounding-sphere radius assumed before :func:`attach_scene_bounds` is called.
 FALLBACK_RADIUS = 1e5
@@ -203,6 +204,11 @@ def _make_base() -> type:
             self._radius = FALLBACK_RADIUS
             self._bounds_set = False
             self._d65 = mi.Texture.D65(1.0) if spectral else None
+            # Filtered lookups (eval_footprint): the mip pyramid and its taps
+            self._mipmap = props_bool(props, "mipmap", True)
+            self._anisotropy = props_int(props, "anisotropy", pyramid.ANISOTROPY,
+                                         minimum=1, maximum=64)
+            self._pyramid = None
             self.form = None
             self._rebuild({"data", "scale", "to_world"})
 
@@ -256,12 +262,26 @@ def _make_base() -> type:
                 store = self.form.texel_store(dr.detach(rgb), 3)
             else:
                 self._texels = store = self.form.texel_store(dr.detach(rgb), 3)
+            if self._mipmap:
+                self._build_pyramid(rgb)
             # The sampling distribution (detached, like envmap's), on the device.
 
             def luminance(d_local):
                 v = self.form.store_lookup(store, d_local)
                 return mi.luminance(mi.Color3f(v.x, v.y, v.z))
             self._distr = mi.DiscreteDistribution(self.form.sampling_pmf(luminance))
+
+        def _build_pyramid(self, rgb):
+            """Every mip level from ``rgb`` (the flat texels, not detached: the
+            pyramid is a differentiable expression of ``data``); spectral variants
+            fit the sRGB model to every texel of every level (as for level 0)."""
+            if self._pyramid is None or self._pyramid.forms[0].grid != self.form.grid:
+                self._pyramid = pyramid.Pyramid(self.form)
+            self._pyr_rgb = self._pyramid.build(rgb, 3)
+            self._pyr_source = rgb
+            if spectral:
+                self._pyr_spec = self._spectral_texels(
+                    np.array(dr.detach(self._pyr_rgb)).reshape(-1, 3))
 
         @staticmethod
         def _spectral_texels(rgb: np.ndarray):
@@ -331,6 +351,50 @@ def _make_base() -> type:
                 else:
                     value = mi.Color3f(v.x, v.y, v.z) * self.scale
             return dr.select(active, value, 0.0)
+
+        def eval_footprint(self, d_world, dd_dx, dd_dy, active=True, wavelengths=None):
+            """The radiance ``eval`` gives for a ray leaving the scene along
+            ``d_world`` (world frame, unit), filtered over the footprint spanned by the
+            direction differentials ``dd_dx``, ``dd_dy`` (world frame, the change of
+            the unit direction per pixel step, already scaled for spp):
+            :mod:`mirrorenv.forms.pyramid`'s ``anisotropy`` trilinear taps along the
+            footprint's major axis at the level of ``max(minor, major / anisotropy)``.
+            Lanes with both differentials zero (and every lane with ``mipmap=false``)
+            get exactly the point lookup of ``eval``. ``wavelengths``: spectral
+            variants only (the ray's). Differentiable in ``data`` (through the
+            pyramid) in RGB and monochrome variants. Returns ``mi.Spectrum``."""
+            if spectral and wavelengths is None:
+                raise MirrorenvError(f"{self._plugin}: eval_footprint needs the wavelengths "
+                                     f"in spectral variants")
+            point = self._radiance(d_world, wavelengths, active)
+            if not self._mipmap:
+                return point
+            dd_dx, dd_dy = mi.Vector3f(dd_dx), mi.Vector3f(dd_dy)
+            zero = dr.all((dd_dx == 0) & (dd_dy == 0))
+            if dr.grad_enabled(self.data) and not dr.grad_enabled(self._pyr_rgb):
+                # gradients enabled after the last parameters_changed: rebuild from
+                # the parameter itself (outside symbolic loops only)
+                self._build_pyramid(dr.maximum(self.data.array, 0.0) if self._clamp
+                                    else self.data.array)
+            taps = self._pyramid.footprint_taps(self._local(d_world), self._local(dd_dx),
+                                                self._local(dd_dy), self._anisotropy)
+            on = active & ~zero
+            if spectral:
+                s = dr.zeros(mi.UnpolarizedSpectrum)
+                f = mi.Float(0.0)
+                for idx, w in taps:
+                    c = dr.gather(mi.Vector4f, self._pyr_spec, idx, on & (w > 0))
+                    s += w * mi.srgb_model_eval(mi.Vector3f(c.x, c.y, c.z), wavelengths)
+                    f += w * c.w
+                si = dr.zeros(mi.SurfaceInteraction3f)
+                si.wavelengths = wavelengths
+                value = s * (f * self.scale) * self._d65.eval(si, on)
+            else:
+                rgb = mi.Color3f(0.0)
+                for idx, w in taps:
+                    rgb += w * dr.gather(mi.Color3f, self._pyr_rgb, idx, on & (w > 0))
+                value = (mi.UnpolarizedSpectrum(mi.luminance(rgb)) if mono else rgb) * self.scale
+            return dr.select(zero, point, dr.select(active, value, 0.0))
 
         def eval(self, si, active=True):
             return self._radiance(-si.wi, si.wavelengths, active)

@@ -1,0 +1,155 @@
+"""Which filtered lookup: error of one lookup per pixel against a supersampled
+reference on a minified mirror ball, for OpenGL's isotropic rule and for
+:mod:`mirrorenv.forms.pyramid`'s footprint rule at several anisotropies and LOD biases.
+
+Scene: a unit mirror sphere seen by an orthographic camera (P x P pixels over
+[-1, 1]^2, rays along -z), reflecting a detailed HDRI (``courtyard``) stored as a cube
+map of N = 128 (``--form sphere``: a 256 sphere map). The reflected direction and its
+differentials per pixel step are analytic (the ray differentials that h24b's
+integrators carry, computed here in closed form: ``r = d - 2 (d.n) n`` at pixel
+offsets +-1e-3, central differences). Reference: 16 x 16 stratified point lookups per
+pixel (a box pixel filter). Error: RMSE over the pixels with ``rho = |(x, y)| < 0.9``
+(away from the silhouette), relative to the reference's mean there.
+
+Rows: ``point`` (one lookup at the pixel centre, what a 1-spp render without
+footprints sees; ``jitter`` one at a random point in the pixel), ``gl`` (trilinear at
+OpenGL's ``log2 max(|J_x|, |J_y|)``), ``fp N b`` (footprint rule, N taps, bias b).
+Cost: seconds per million lookups of each row relative to ``point``, same run.
+
+    .venv/bin/python bench/bench_footprint_filter.py [--quick] [--form cube|sphere]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def mirror_ball(p: int, sub: int = 1, jitter=None):
+    """Reflected directions ``(M, 3)`` at ``sub x sub`` stratified points per pixel (or
+    one at ``jitter`` offsets) and the pixel-step differentials at the pixel centres."""
+    idx = np.arange(p)
+    if jitter is not None:
+        ox, oy = jitter
+        x = (idx[None, :] + ox) * 2.0 / p - 1.0
+        y = 1.0 - (idx[:, None] + oy) * 2.0 / p
+    else:
+        o = (np.arange(sub) + 0.5) / sub
+        x = ((idx[:, None] + o[None, :]).ravel() * 2.0 / p - 1.0)[None, :]
+        y = (1.0 - (idx[:, None] + o[None, :]).ravel() * 2.0 / p)[:, None]
+    x, y = np.broadcast_arrays(x, y)
+    return reflect(x, y)
+
+
+def reflect(x, y):
+    rho2 = np.minimum(x * x + y * y, 1.0)
+    n = np.stack([x, y, np.sqrt(1.0 - rho2)], -1)
+    d = np.array([0.0, 0.0, -1.0])
+    return d - 2.0 * (n @ d)[..., None] * n
+
+
+def differentials(p: int):
+    idx = np.arange(p) + 0.5
+    x = (idx[None, :] * 2.0 / p - 1.0) * np.ones((p, 1))
+    y = (1.0 - idx[:, None] * 2.0 / p) * np.ones((1, p))
+    h = 1e-3
+    step = 2.0 / p                        # one pixel in image-plane units
+    r = reflect(x, y)
+    drx = (reflect(x + h, y) - reflect(x - h, y)) / (2 * h) * step
+    dry = (reflect(x, y - h) - reflect(x, y + h)) / (2 * h) * step   # +y pixel = down
+    return r, drx, dry, np.hypot(x, y)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--form", choices=("cube", "sphere"), default="cube")
+    args = ap.parse_args(argv)
+    import mirrorenv
+    mirrorenv.set_variant("llvm_ad_rgb")
+    import drjit as dr
+    import mitsuba as mi
+    from mirrorenv.forms import pyramid
+    from mirrorenv.io.images import read_image
+    from mirrorenv.tools import convert
+
+    p = 48 if args.quick else 96
+    sub = 8 if args.quick else 16
+    lat = np.maximum(read_image(Path(mirrorenv.__file__).parent / "data" / "hdri" / "courtyard.exr"), 0)
+    if args.form == "cube":
+        env = convert.latlong_to_cube(lat, size=64 if args.quick else 128)
+        em = mi.load_dict({"type": "cubemap", "data": mi.TensorXf(env.astype(np.float32))})
+    else:
+        env = convert.latlong_to_sphere(lat, size=128 if args.quick else 256)
+        em = mi.load_dict({"type": "spheremap", "data": mi.TensorXf(env.astype(np.float32))})
+
+    def v3(a):
+        a = np.asarray(a, np.float32).reshape(-1, 3)
+        return mi.Vector3f(a[:, 0], a[:, 1], a[:, 2])
+
+    def lum(c):
+        return np.array(c).T @ np.array([0.2126, 0.7152, 0.0722])
+
+    zero = dr.zeros(mi.Vector3f, 1)
+    ref = np.zeros(p * p * sub * sub)
+    dirs = mirror_ball(p, sub).reshape(-1, 3)
+    ref = lum(em.eval_footprint(v3(dirs), zero, zero))
+    ref = ref.reshape(p, sub, p, sub).mean(axis=(1, 3))
+    r, drx, dry, rho = differentials(p)
+    mask = rho < 0.9
+    scale = ref[mask].mean()
+
+    def err(img):
+        return float(np.sqrt(np.mean((img[mask] - ref[mask]) ** 2)) / scale)
+
+    R, DX, DY = v3(r), v3(drx), v3(dry)
+    pyr = em._pyramid
+
+    def trilinear(lam_fn, n=1, bias=0.0):
+        if lam_fn is None:
+            taps = pyr.footprint_taps(R, DX, DY, n, bias)
+        else:
+            taps = pyr.trilinear_taps(R, lam_fn())
+        c = mi.Color3f(0.0)
+        for i, w in taps:
+            c += w * dr.gather(mi.Color3f, em._pyr_rgb, i, w > 0)
+        return c
+
+    rows = []
+
+    def run(name, fn):
+        out = fn()
+        dr.eval(out)
+        t0 = time.perf_counter()
+        for _ in range(3):
+            out = fn()
+            dr.eval(out)
+        dt = (time.perf_counter() - t0) / 3
+        rows.append((name, err(lum(out).reshape(p, p)), dt))
+
+    run("point", lambda: em.eval_footprint(R, zero, zero))
+    rng = np.random.default_rng(1)
+    jit = mirror_ball(p, jitter=(rng.random((p, p)), rng.random((p, p))))
+    run("jitter", lambda: em.eval_footprint(v3(jit), zero, zero))
+    run("gl", lambda: trilinear(lambda: pyramid.gl_lod(pyr.forms[0], R, DX, DY)))
+    for n in ((1, 4, 8) if args.quick else (1, 2, 4, 8, 16)):
+        for b in (0.0, -0.5, pyramid.LOD_BIAS, -1.0):
+            run(f"fp {n:2d} {b:+.2f}", lambda n=n, b=b: trilinear(None, n, b))
+    t_point = rows[0][2]
+    print(f"{args.form}: mirror ball {p}x{p}, reference {sub}x{sub} per pixel, "
+          f"map {'x'.join(map(str, pyr.forms[0].grid))}, {pyr.levels} levels")
+    print(f"{'lookup':14s} {'rel. RMSE':>9s} {'vs point':>9s} {'cost x':>7s}")
+    for name, e, t in rows:
+        print(f"{name:14s} {e:9.4f} {e / rows[0][1]:9.3f} {t / t_point:7.2f}")
+    best = min(rows[2:], key=lambda x: x[1])
+    print(f"best: {best[0]} ({best[1]:.4f}; gl {rows[2][1]:.4f}, point {rows[0][1]:.4f})")
+
+
+if __name__ == "__main__":
+    main()

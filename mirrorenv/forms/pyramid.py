@@ -1,0 +1,210 @@
+"""Mip pyramids of every form, and lookups filtered over a pixel's footprint.
+
+A :class:`Pyramid` holds the forms of one environment at every level (level ``l`` is
+the same form at resolution ``r >> l``, so each level's lookup is the form's own
+bilinear lookup at that resolution: the cube's seamless taps, the sphere's disk mask)
+and builds the texels of every level from level 0 by a 2 x 2 box weighted by solid
+angle (:meth:`mirrorenv.forms.base.Form.downsample_sources`), differentiably: the
+pyramid is a Dr.Jit expression of the base texels, so derivatives of a filtered lookup
+reach them. Levels are halved while the resolution is even (a cube of 48 has levels
+48, 24, 12, 6, 3); the extra texels are below 1/3 of the base (a geometric series of
+ratio 1/4).
+
+Footprints (:func:`footprint`). The caller gives the direction ``d`` and its changes
+``dd_dx``, ``dd_dy`` per pixel step (ray differentials, Igehy 1999). The form's
+Jacobian turns them into the texel-space footprint ``J = [d(x,y)/dpx, d(x,y)/dpy]``
+(level-0 texels per pixel). Its singular values ``s1 >= s2`` are the axes of the
+ellipse the pixel covers. The level rule (not GL's ``max(|J_x|, |J_y|)``, which is at
+least ``s1`` and blurs a stretched footprint along its short axis)::
+
+    lambda = log2(max(s2, s1 / N)) + LOD_BIAS        N = anisotropy
+
+with ``N`` trilinear taps spread along the major axis over its length ``s1``, at
+``d + t_k D``, ``t_k = (k + 1/2)/N - 1/2``, ``D`` the direction change along the
+major axis (as GL_EXT_texture_filter_anisotropic does, but with the taps placed in
+*direction* space, so that each picks its own cube face). ``LOD_BIAS`` matches the
+widths: the pixel's box filter over ``s`` texels has standard deviation
+``s / sqrt(12)``; a trilinear tap at level ``lambda`` (a ``2^lambda`` box of the
+pyramid, then the bilinear tent of half-width ``2^lambda``) has about ``2^lambda / 2``;
+equal at ``lambda = log2(s) - 0.79``. The measured optimum on a minified mirror ball is
+the same (``bench/bench_footprint_filter.py``), see :data:`LOD_BIAS`.
+
+GL rules (:func:`gl_lod`) are here too, for the truth tests against a real OpenGL:
+``textureGrad``'s ``rho = max(|J_x|, |J_y|)`` (the spec's exact form, eq. 8.7-8.9).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Level-of-detail bias of :func:`footprint` (levels): ``-log2(sqrt(3))`` from the
+#: width match in the module docstring, confirmed by measurement.
+LOD_BIAS = -0.79
+
+#: Default number of anisotropic taps (:func:`footprint`'s ``N``), from the
+#: measurement in ``bench/bench_footprint_filter.py``.
+ANISOTROPY = 8
+
+
+class Pyramid:
+    """The levels of ``form`` (a :class:`mirrorenv.forms.base.Form` instance).
+
+    ``forms[l]``: the form at level ``l``; ``offsets[l]``: the flat index of level
+    ``l``'s first texel in :meth:`build`'s array; ``texel_count``: all levels.
+    """
+
+    def __init__(self, form):
+        self.forms = [form]
+        while True:
+            coarse = self.forms[-1].coarser()
+            if coarse is None:
+                break
+            self.forms.append(coarse)
+        counts = [f.texel_count for f in self.forms]
+        self.offsets = [int(x) for x in np.concatenate([[0], np.cumsum(counts)[:-1]])]
+        self.texel_count = int(sum(counts))
+        self.sources = [c.downsample_sources(f) for f, c in zip(self.forms, self.forms[1:])]
+        self._tables = None
+
+    @property
+    def levels(self) -> int:
+        return len(self.forms)
+
+    @property
+    def extra_fraction(self) -> float:
+        """Texels above the base as a fraction of the base's (at most 1/3)."""
+        return self.texel_count / self.forms[0].texel_count - 1.0
+
+    def build(self, values, channels: int):
+        """Every level's texels from level 0's: ``values`` is a flat ``mi.Float`` with
+        ``channels`` (1 or 3) per texel of ``forms[0].grid``; returns the flat array of
+        all levels (level 0 first, :attr:`offsets`). Differentiable: each coarse texel
+        is a fixed linear combination of its children (solid-angle weights)."""
+        import drjit as dr
+        import mitsuba as mi
+        dtype = mi.Float if channels == 1 else mi.Color3f
+        levels = [values]
+        for idx, w in self.sources:
+            fine = levels[-1]
+            out = dr.zeros(dtype, idx.shape[1])
+            for k in range(idx.shape[0]):
+                wk = mi.Float(w[k].astype(np.float32))
+                out += wk * dr.gather(dtype, fine, mi.UInt32(idx[k].astype(np.uint32)), wk > 0)
+            levels.append(out if channels == 1 else dr.ravel(out))
+        return dr.concat(levels) if len(levels) > 1 else values
+
+    def host_levels(self, flat: np.ndarray, channels: int) -> list:
+        """``flat`` (all levels, as :meth:`build` returns) split into per-level NumPy
+        arrays of shape ``forms[l].grid + (channels,)``."""
+        flat = np.asarray(flat).ravel()
+        out = []
+        for f, o in zip(self.forms, self.offsets):
+            out.append(flat[o * channels:(o + f.texel_count) * channels].reshape(f.grid + (channels,)))
+        return out
+
+    def _level_tables(self):
+        import mitsuba as mi
+        if self._tables is None:
+            self._tables = (mi.Int32(np.array([f.resolution for f in self.forms], np.int32)),
+                            mi.UInt32(np.array(self.offsets, np.uint32)))
+        return self._tables
+
+    def level_taps(self, d_local, level):
+        """Bilinear taps ``[(index, weight)]`` at lane-varying ``level`` (``mi.Int32``,
+        clamped to the pyramid), ``index`` into :meth:`build`'s array."""
+        import drjit as dr
+        import mitsuba as mi
+        res_t, off_t = self._level_tables()
+        level = mi.UInt32(dr.clip(level, 0, self.levels - 1))
+        res = dr.gather(mi.Int32, res_t, level)
+        off = dr.gather(mi.UInt32, off_t, level)
+        return [(idx + off, w) for idx, w in self.forms[0].level_taps(d_local, res)]
+
+    def trilinear_taps(self, d_local, lam):
+        """GL_LINEAR_MIPMAP_LINEAR at level of detail ``lam`` (``mi.Float``): bilinear
+        at ``floor(lam)`` and ``floor(lam) + 1`` mixed by ``frac(lam)``, ``lam`` clamped
+        to ``[0, levels - 1]`` (OpenGL 4.6 §8.14.2)."""
+        import drjit as dr
+        import mitsuba as mi
+        lam = dr.clip(lam, 0.0, float(self.levels - 1))
+        l0f = dr.floor(lam)
+        f = lam - l0f
+        l0 = mi.Int32(l0f)
+        taps = [(i, w * (1.0 - f)) for i, w in self.level_taps(d_local, l0)]
+        if self.levels > 1:
+            taps += [(i, w * f) for i, w in self.level_taps(d_local, dr.minimum(l0 + 1, self.levels - 1))]
+        return taps
+
+    def footprint_taps(self, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
+                       lod_bias: float = LOD_BIAS):
+        """All taps of the filtered lookup (:func:`footprint`): ``anisotropy`` trilinear
+        lookups, each weighted ``1/anisotropy``. Directions and differentials in the
+        form's local frame."""
+        import drjit as dr
+        lam, major = footprint(self.forms[0], d_local, dd_x, dd_y, anisotropy, lod_bias)
+        n = int(anisotropy)
+        taps = []
+        for k in range(n):
+            t = (k + 0.5) / n - 0.5
+            d = d_local if n == 1 else dr.normalize(d_local + t * major)
+            taps += [(i, w * (1.0 / n)) for i, w in self.trilinear_taps(d, lam)]
+        return taps
+
+
+def singular_axes(jx, jy):
+    """Singular values ``s1 >= s2`` of ``J = [jx jy]`` (``mi.Vector2f`` columns) and
+    the unit right singular vector ``(vx, vy)`` of ``s1`` (``J v`` is the ellipse's
+    major axis); an isotropic ``J`` gives ``(1, 0)``."""
+    import drjit as dr
+    a, b, c = dr.dot(jx, jx), dr.dot(jx, jy), dr.dot(jy, jy)
+    det = jx.x * jy.y - jx.y * jy.x
+    tr = a + c
+    disc = dr.safe_sqrt(dr.square(a - c) + 4.0 * b * b)
+    s1sq = 0.5 * (tr + disc)
+    s1 = dr.safe_sqrt(s1sq)
+    s2 = dr.select(s1 > 0, dr.abs(det) / dr.maximum(s1, 1e-30), 0.0)
+    # eigenvector of J^T J for s1^2: (b, s1^2 - a) or (s1^2 - c, b), the longer one
+    p = (b, s1sq - a)
+    q = (s1sq - c, b)
+    use_q = (q[0] * q[0] + q[1] * q[1]) > (p[0] * p[0] + p[1] * p[1])
+    vx = dr.select(use_q, q[0], p[0])
+    vy = dr.select(use_q, q[1], p[1])
+    m = dr.sqrt(vx * vx + vy * vy)
+    ok = m > 1e-20 * dr.maximum(s1sq, 1e-30)
+    vx = dr.select(ok, vx / dr.maximum(m, 1e-30), 1.0)
+    vy = dr.select(ok, vy / dr.maximum(m, 1e-30), 0.0)
+    return s1, s2, vx, vy
+
+
+def footprint(form, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY, lod_bias: float = LOD_BIAS):
+    """The level of detail and the major axis of the footprint (module docstring):
+    ``(lam mi.Float, major mi.Vector3f)``; ``major`` is the change of the direction
+    over the footprint's long axis (``J major`` has length ``s1`` texels)."""
+    import drjit as dr
+    jx, jy = form.texel_jacobian(d_local, dd_x, dd_y)
+    s1, s2, vx, vy = singular_axes(jx, jy)
+    width = dr.maximum(s2, s1 * (1.0 / int(anisotropy)))
+    lam = dr.log2(dr.maximum(width, 1e-30)) + lod_bias
+    return lam, dd_x * vx + dd_y * vy
+
+
+def gl_lod(form, d_local, dd_x, dd_y):
+    """OpenGL's ``textureGrad`` level of detail, ``log2(max(|J_x|, |J_y|))`` (OpenGL
+    4.6 §8.14.1, eq. 8.7-8.9, the exact ``rho``), ``J`` in level-0 texels."""
+    import drjit as dr
+    jx, jy = form.texel_jacobian(d_local, dd_x, dd_y)
+    rho = dr.maximum(dr.norm(jx), dr.norm(jy))
+    return dr.log2(dr.maximum(rho, 1e-30))
+
+
+def max_levels(resolution: int) -> int:
+    """How many levels halving an even resolution gives (``1`` for an odd one)."""
+    n, k = int(resolution), 1
+    while n % 2 == 0 and n > 1:
+        n //= 2
+        k += 1
+    return k
+
+
+__all__ = ["Pyramid", "footprint", "singular_axes", "gl_lod", "LOD_BIAS", "ANISOTROPY",
+           "max_levels"]
