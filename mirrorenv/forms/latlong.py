@@ -132,6 +132,71 @@ class LatLong(Form):
         return mapping.latlong_direction(mi.Point2f(u, v)), mi.Bool(True)
 
 
+    # -- sampling (mirrorenv's lat-long emitter ``latlongmap``; stock envmap has its own)
+    def _band_cos(self):
+        """``cos`` of every row band's edges (``(H,)`` each), float64."""
+        h = self.grid[0]
+        y = np.arange(h, dtype=np.float64)
+        return (np.cos(np.clip((y - 0.5) / (h - 1), 0, 1) * np.pi),
+                np.cos(np.clip((y + 0.5) / (h - 1), 0, 1) * np.pi))
+
+    def sampling_pmf(self, lookup_luminance):
+        """Texels by luminance (mean lookup at 4 points of the texel, equal solid
+        angle apart) times solid angle; an all-black map by solid angle."""
+        import drjit as dr
+        import mitsuba as mi
+        from .base import total
+        h, w = self.grid
+        with dr.suspend_grad():
+            lum = dr.zeros(mi.Float, h * w)
+            for ox, oy in ((0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75)):
+                d = self._texel_point(dr.arange(mi.UInt32, h * w), ox, oy)
+                lum += 0.25 * dr.maximum(lookup_luminance(d), 0.0)
+            omega = getattr(self, "_omega", None)
+            if omega is None:
+                omega = self._omega = mi.Float(self.solid_angles().ravel().astype(np.float32))
+            pmf = lum * omega
+            return pmf if total(pmf) > 0 else omega
+
+    def _texel_point(self, texel, ox, oy):
+        """The direction at offsets ``(ox, oy)`` in (0, 1) of flat texel ``texel``:
+        ``u`` linear, ``cos theta`` linear across the row's band (equal solid angle)."""
+        import drjit as dr
+        import mitsuba as mi
+        h, w = self.grid
+        c0, c1 = self._band_cos()
+        if getattr(self, "_cos_tables", None) is None:
+            self._cos_tables = (mi.Float(c0.astype(np.float32)), mi.Float(c1.astype(np.float32)))
+        y = texel // w
+        a = dr.gather(mi.Float, self._cos_tables[0], y)
+        b = dr.gather(mi.Float, self._cos_tables[1], y)
+        u = (mi.Float(texel % w) + ox) / w
+        v = dr.acos(dr.clip(a + (b - a) * oy, -1.0, 1.0)) * dr.inv_pi
+        return mapping.latlong_direction(mi.Point2f(u, v))
+
+    def sample(self, distr, sample, active):
+        import drjit as dr
+        import mitsuba as mi
+        h, w = self.grid
+        texel, rx = distr.sample_reuse(sample.x, active)
+        d = self._texel_point(texel, rx, sample.y)
+        return d, mapping.latlong_uv(d)
+
+    def pdf(self, distr, d_local, active):
+        """``P_texel / omega_texel``: uniform in solid angle inside the texel (its
+        row's band, one column)."""
+        import drjit as dr
+        import mitsuba as mi
+        h, w = self.grid
+        uv = mapping.latlong_uv(d_local)
+        x = dr.clip(mi.Int32(dr.floor(uv.x * w)), 0, w - 1)
+        y = dr.clip(mi.Int32(dr.floor(uv.y * (h - 1) + 0.5)), 0, h - 1)
+        texel = mi.UInt32(y * w + x)
+        pmf = distr.eval_pmf_normalized(texel, active)
+        omega = dr.gather(mi.Float, self._omega, texel, active)
+        return dr.select(active & (omega > 0), pmf / dr.maximum(omega, 1e-30), 0.0)
+
+
 def _subpoints(texel0, count, samples):
     """Flat texel index and in-texel offsets ``(ox, oy)`` in (0, 1) of ``samples^2``
     stratified sub-points per texel, texel-major (shared by every form)."""

@@ -43,7 +43,7 @@ LOD_BIAS = -0.79
 
 #: Default number of anisotropic taps (:func:`footprint`'s ``N``), from the
 #: measurement in ``bench/bench_footprint_filter.py``.
-ANISOTROPY = 8
+ANISOTROPY = 4
 
 
 class Pyramid:

@@ -175,12 +175,14 @@ def _make_base() -> type:
 
         #: The form's registry name (:func:`mirrorenv.forms.get`), set by the plugin.
         FORM = ""
+        #: The plugin's name where it is not the form's ``plugin`` (for messages).
+        PLUGIN = ""
 
         def __init__(self, props):
             super().__init__(props)
             self.m_flags = mi.EmitterFlags.Infinite | mi.EmitterFlags.SpatiallyVarying
             form_type = forms.form_class(self.FORM)
-            self._plugin = form_type.plugin
+            self._plugin = self.PLUGIN or form_type.plugin
             # (Scalar and polarized variants never get here: mirrorenv.rendering.registry refuses
             # them by the plugin's name, registry.unserved_reason.)
             has_file, has_data = "filename" in props, "data" in props
