@@ -138,7 +138,7 @@ def test05_weights_sum_to_one(variant_llvm_ad_rgb, name):
     a = np.where(f.valid()[..., None], 0.7, 0.0) * np.ones(shape, np.float32)
     d = _dirs(3000)
     ex, ey = _footprints(d, lo=-3, hi=0.3)
-    out = np.array(_emitter(name, a, anisotropy=8).eval_footprint(_v3(d), _v3(ex), _v3(ey)))
+    out = np.array(_emitter(name, a).eval_footprint(_v3(d), _v3(ex), _v3(ey)))
     np.testing.assert_allclose(out, 0.7, rtol=1e-5)
 
 

@@ -19,7 +19,12 @@ latlong    LatLong       envmap (stock)     (r, 2r), Mitsuba's equirectangular m
 cube       Cube          cubemap            (6, r, r), OpenGL faces +x -x +y -y +z -z
 sphere     Sphere        spheremap          (r, r), OpenGL GL_SPHERE_MAP mirror ball
 angular    Angular       angularmap         (r, r), Debevec's angular map (light probe)
+cylinder   Cylinder      cylindermap        (r, 3r), Blinn's cylindrical panorama
 =========  ============  =================  ===========================================
+
+Every form also has a mip pyramid and footprint-filtered lookups
+(:mod:`mirrorenv.forms.pyramid`; the emitters' ``eval_footprint``); the lat-long form's
+emitter with them is ``latlongmap`` (``envmap``'s lookup).
 
 What each offers (:class:`~mirrorenv.forms.base.Form`): ``grid``, ``validate`` (one
 negative-texel policy, :data:`~mirrorenv.forms.base.NEGATIVE_TOLERANCE`),
@@ -97,9 +102,10 @@ from .latlong import LatLong  # noqa: E402
 from .cube import Cube  # noqa: E402
 from .sphere import Sphere  # noqa: E402
 from .angular import Angular  # noqa: E402
+from .cylinder import Cylinder  # noqa: E402
 
-for _cls in (LatLong, Cube, Sphere, Angular):
+for _cls in (LatLong, Cube, Sphere, Angular, Cylinder):
     register(_cls)
 
-__all__ = ["Form", "LatLong", "Cube", "Sphere", "Angular", "NEGATIVE_TOLERANCE", "check_texels",
+__all__ = ["Form", "LatLong", "Cube", "Sphere", "Angular", "Cylinder", "NEGATIVE_TOLERANCE", "check_texels",
            "register", "names", "form_class", "get", "validate", "of_array"]

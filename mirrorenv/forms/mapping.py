@@ -562,6 +562,88 @@ def sphere_bilinear_taps(st, n: int):
 
 
 # ---------------------------------------------------------------------------
+# Cylinder (Blinn's cylindrical environment; central projection)
+# ---------------------------------------------------------------------------
+
+#: Half-height of the unit-radius cylinder the ``cylinder`` form stores: ``tan 60°``,
+#: so the stored band spans elevations -60° .. +60° (86.6 % of the sphere's solid
+#: angle); beyond it the top and bottom rows continue to the poles (the clamp rule).
+CYLINDER_HEIGHT = math.sqrt(3.0)
+
+
+def cylinder_uh(d_local):
+    """Unit direction (local frame) -> ``(u, height)``: ``u`` the azimuth around the
+    +Y axis as ``envmap``'s (``atan2(d.x, -d.z)/(2 pi)`` wrapped, 0.5 = +Z), ``height``
+    where the ray from the centre meets the unit cylinder, ``tan(elevation)``, clamped
+    to ``[-CYLINDER_HEIGHT, CYLINDER_HEIGHT]`` (directions above the top read the top
+    row, below the bottom the bottom row)."""
+    import drjit as dr
+    mi = _mi()
+    u = dr.atan2(d_local.x, -d_local.z) * dr.inv_two_pi
+    rho = dr.sqrt(dr.square(d_local.x) + dr.square(d_local.z))
+    e = dr.clip(dr.atan2(d_local.y, rho), -math.pi / 3, math.pi / 3)
+    return mi.Point2f(u - dr.floor(u), dr.tan(e))
+
+
+def cylinder_direction(uh):
+    """``(u, height)`` -> unit direction (inverse of :func:`cylinder_uh` on the
+    stored band): ``(sin phi, height, -cos phi) / sqrt(1 + height^2)``."""
+    import drjit as dr
+    mi = _mi()
+    s, c = dr.sincos(2.0 * dr.pi * uh.x)
+    k = dr.rsqrt(1.0 + dr.square(uh.y))
+    return mi.Vector3f(s * k, uh.y * k, -c * k)
+
+
+def cylinder_jacobian(uh):
+    """Solid angle per unit ``(u, height)`` area on the band: ``sin(e) = h /
+    sqrt(1 + h^2)`` and ``d omega = d phi d(sin e)``, so
+    ``d omega / (du dh) = 2 pi (1 + h^2)^(-3/2)``."""
+    import drjit as dr
+    q = 1.0 + dr.square(uh.y)
+    return 2.0 * dr.pi / (q * dr.sqrt(q))
+
+
+def cylinder_row_sin(height: int) -> tuple:
+    """``sin(elevation)`` at the lower and upper edge of every row's band, ``(H,)``
+    each, float64 (row 0 at the top): rows are texel-centred on the cylinder, the top
+    row's band reaching the north pole and the bottom row's the south pole."""
+    edges = CYLINDER_HEIGHT * (1.0 - 2.0 * np.arange(height + 1) / height)     # top .. bottom
+    sin_e = edges / np.sqrt(1.0 + edges * edges)
+    sin_e[0], sin_e[-1] = 1.0, -1.0
+    return sin_e[1:], sin_e[:-1]
+
+
+def cylinder_texel_solid_angle(height: int, width: int) -> np.ndarray:
+    """Solid angle (sr) of every ``cylinder`` texel, ``(height, width)``:
+    ``(2 pi / W)(sin e_top - sin e_bottom)`` of its row's band (caps included). Sums to
+    4 pi."""
+    lo, hi = cylinder_row_sin(height)
+    return np.repeat(((2 * np.pi / width) * (hi - lo))[:, None], width, axis=1)
+
+
+def cylinder_bilinear_taps(uh, width, height):
+    """Four bilinear taps ``[(index, weight)]`` at ``(u, height)``: columns
+    texel-centred and periodic (``u = (x + 1/2)/W``), rows texel-centred on the
+    cylinder (row ``y`` at ``height = CYLINDER_HEIGHT (1 - 2 (y + 1/2)/H)``), clamped
+    at the first and last row. ``width``/``height``: ints or ``mi.Int32`` per lane."""
+    import drjit as dr
+    mi = _mi()
+    x = uh.x * _as_float(width) - 0.5
+    y = (CYLINDER_HEIGHT - uh.y) / (2.0 * CYLINDER_HEIGHT) * _as_float(height) - 0.5
+    x0f, y0f = dr.floor(x), dr.floor(y)
+    fx, fy = x - x0f, y - y0f
+    x0, y0 = mi.Int32(x0f), mi.Int32(y0f)
+    xs = [(x0 % width + width) % width, ((x0 + 1) % width + width) % width]
+    ys = [dr.clip(y0, 0, height - 1), dr.clip(y0 + 1, 0, height - 1)]
+    taps = []
+    for a, wy in ((0, 1.0 - fy), (1, fy)):
+        for b, wx in ((0, 1.0 - fx), (1, fx)):
+            taps.append((mi.UInt32(ys[a] * width + xs[b]), wx * wy))
+    return taps
+
+
+# ---------------------------------------------------------------------------
 # Gathering
 # ---------------------------------------------------------------------------
 
