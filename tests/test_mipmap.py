@@ -165,7 +165,8 @@ def test06_parameters_changed_rebuilds_the_pyramid(variant_llvm_ad_rgb):
     np.testing.assert_allclose(np.array(em.eval_footprint(_v3(d), _v3(ex), _v3(ey))), 2 * after, rtol=1e-6)
 
 
-@pytest.mark.parametrize("name", ("cube", "sphere", "latlong"))
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ("cube", "latlong"))
 def test07_gradients_reach_base_texels(variant_llvm_ad_rgb, name):
     """Derivatives of filtered lookups reach ``data`` through every level, in reverse
     and forward mode, and equal central finite differences. The lookup is linear

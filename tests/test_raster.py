@@ -416,3 +416,82 @@ def test13_same_scene_same_bits(variant_llvm_ad_rgb):
     a = raster.render(scene, lookup="fragment", msaa=4)
     b = raster.render(scene, lookup="fragment", msaa=4)
     assert np.array_equal(a, b)
+
+
+# ----------------------------------------------------------------------------------------
+# Mip-mapped environments (issue 24)
+# ----------------------------------------------------------------------------------------
+
+def _minified_ball():
+    """A mirror ball minifying the cube map (a 6 x 256^2 map over ~1000 pixels), its
+    interior pixels (silhouettes excluded), and the raster images without mipmaps,
+    with mirrorenv's pyramid, with ``glGenerateMipmap``'s, and supersampled 8 x 8
+    without (the reference: a box filter of 64 point lookups per pixel)."""
+    from mirrorenv import raster
+    sc = _scene({"ball": {"type": "sphere", "center": [0, 0.8, 0], "radius": 0.9,
+                          "bsdf": {"type": "conductor", "material": "none"}}})
+    _, _, ids = _pixel_centre_rays(sc)
+    interior = (ids >= 0) & ~_silhouette(ids)
+    imgs = {m: raster.render(sc, mipmaps=m) for m in ("none", "pyramid", "gl")}
+    imgs["reference"] = raster.render(sc, supersample=8)
+    return sc, interior, imgs
+
+
+def _lum(x):
+    return np.asarray(x) @ np.array([0.2126, 0.7152, 0.0722])
+
+
+def test14_mipmapped_raster_pyramid_vs_gl(variant_llvm_ad_rgb):
+    """``raster`` with mirrorenv's pyramid uploaded and with GL's generated one, both
+    trilinear by GL's own level rule: on the minified ball their means agree with
+    each other and with the 8 x 8 supersampled reference to 1 % (a box filter
+    preserves the mean; without mipmaps the sparse point lookups miss it by ~4 %),
+    and both have a lower RMSE against the reference than no mipmaps. The two chains
+    differ only in the solid-angle weights (a few per cent per texel), so their
+    RMSEs are within 10 % of each other (measured: 0.692 vs 0.689, none 0.839)."""
+    _gl_or_skip()
+    _, inner, imgs = _minified_ball()
+    ref = _lum(imgs["reference"])[inner]
+    err = {}
+    for m in ("none", "pyramid", "gl"):
+        x = _lum(imgs[m])[inner]
+        err[m] = np.sqrt(np.mean((x - ref) ** 2)) / ref.mean()
+        if m != "none":
+            assert x.mean() == pytest.approx(ref.mean(), rel=0.01), m
+    assert _lum(imgs["pyramid"])[inner].mean() == pytest.approx(_lum(imgs["gl"])[inner].mean(), rel=0.01)
+    assert err["pyramid"] < err["none"] and err["gl"] < err["none"], err
+    assert err["pyramid"] == pytest.approx(err["gl"], rel=0.1), err
+
+
+def test15_perfragment_raster_vs_footprint_lookups(variant_llvm_ad_rgb):
+    """Per-fragment ``raster`` with the pyramid against the ``cubemap`` emitter's
+    ``eval_footprint`` at the same pixels: the reflected pixel-centre direction with
+    the differentials a ray differential carries (here central differences of the
+    neighbouring pixels' reflected directions, what ``envmapping`` with footprints
+    will compute). Means within 1 % (both are box-filter estimates); the emitter's
+    anisotropic footprint has less than half the RMSE of GL's isotropic trilinear
+    against the supersampled reference (measured 0.13 vs 0.69)."""
+    _gl_or_skip()
+    import mitsuba as mi
+    sc, inner, imgs = _minified_ball()
+    o, d, ids = _pixel_centre_rays(sc)
+    h, w = ids.shape
+    si = sc.ray_intersect(mi.Ray3f(mi.Point3f(*o.T.astype(np.float32)),
+                                   mi.Vector3f(*d.T.astype(np.float32))))
+    n = np.stack([np.array(si.sh_frame.n[k]) for k in range(3)], 1)
+    r = (d - 2 * (d * n).sum(1, keepdims=True) * n).reshape(h, w, 3)
+    drx, dry = np.zeros_like(r), np.zeros_like(r)
+    drx[:, 1:-1] = (r[:, 2:] - r[:, :-2]) / 2
+    dry[1:-1] = (r[2:] - r[:-2]) / 2
+
+    def v3(a):
+        a = a.reshape(-1, 3).astype(np.float32)
+        return mi.Vector3f(a[:, 0], a[:, 1], a[:, 2])
+    env = sc.environment()
+    f = _lum(np.array(env.eval_footprint(v3(r), v3(drx), v3(dry))).T.reshape(h, w, 3))[inner]
+    gl = _lum(imgs["pyramid"])[inner]
+    ref = _lum(imgs["reference"])[inner]
+    assert f.mean() == pytest.approx(gl.mean(), rel=0.01)
+    err_f = np.sqrt(np.mean((f - ref) ** 2))
+    err_gl = np.sqrt(np.mean((gl - ref) ** 2))
+    assert err_f < 0.5 * err_gl, (err_f / ref.mean(), err_gl / ref.mean())

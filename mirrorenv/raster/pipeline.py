@@ -12,6 +12,8 @@ from ..runtime.errors import MirrorenvError
 
 #: ``lookup`` values: where the reflection vector is computed.
 LOOKUPS = ("fragment", "vertex")
+#: Mip chains of the environment texture (:class:`Renderer`'s ``mipmaps``).
+MIPMAPS = ("none", "pyramid", "gl")
 #: The shader files of this package, in the order a reader meets them.
 SHADER_FILES = ("common.glsl", "pervertex.vert", "pervertex.frag", "perfragment.vert",
                 "perfragment.frag", "background.vert", "background.frag", "lookup.frag")
@@ -89,7 +91,7 @@ class Renderer:
 
     def __init__(self, scene, defines: dict | None = None, sensor: int = 0, msaa: int = 0,
                  supersample: int = 1, cube_size: int | None = None, ctx=None,
-                 threads: int | None = None):
+                 threads: int | None = None, mipmaps: str = "none"):
         from ..rendering.renderer import load_scene
         from .scene import extract
         for name, v, lo in (("msaa", msaa, 0), ("supersample", supersample, 1)):
@@ -101,6 +103,10 @@ class Renderer:
             from .scene import Environment
             self.scene.environment = Environment("cube", np.zeros((6, 1, 1, 3), np.float32),
                                                  np.eye(3), 1.0, source="none (black)")
+        if mipmaps not in MIPMAPS:
+            raise MirrorenvError(f"mipmaps: unknown value {mipmaps!r} (expected one of: "
+                                 f"{', '.join(MIPMAPS)})")
+        self.mipmaps = mipmaps
         self.msaa, self.supersample = int(msaa), int(supersample)
         self.ctx = ctx or create_context(threads)
         self._own_ctx = ctx is None
@@ -157,6 +163,8 @@ class Renderer:
                 env.data[::-1, :, :3], dtype=np.float32).tobytes(), dtype="f4")
             self.env_texture.repeat_x = self.env_texture.repeat_y = False
         self.env_texture.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        if self.mipmaps != "none":
+            self._mipmap_environment(env, n)
         self._dummy_cube = ctx.texture_cube((1, 1), 3, np.zeros(18, np.float32).tobytes(), dtype="f4")
         self._dummy_2d = ctx.texture((1, 1), 3, np.zeros(3, np.float32).tobytes(), dtype="f4")
         self.draws = []
@@ -194,6 +202,24 @@ class Renderer:
             self.fbo_msaa = ctx.framebuffer(
                 color_attachments=[ctx.renderbuffer(self.size, 4, samples=self.msaa, dtype="f4")],
                 depth_attachment=ctx.depth_renderbuffer(self.size, samples=self.msaa))
+
+    def _mipmap_environment(self, env, n: int) -> None:
+        """The environment texture's mip chain (:mod:`mirrorenv.raster.mipmaps`):
+        ``"pyramid"`` uploads mirrorenv's (the emitters' ``eval_footprint`` pyramid,
+        solid-angle weighted, the sphere map's rim excluded), ``"gl"`` lets
+        ``glGenerateMipmap`` make one (a plain 2 x 2 box). Fragment shaders then pick
+        levels from screen-space derivatives (GL's trilinear rule)."""
+        from .. import forms
+        from ..forms.pyramid import max_levels
+        from . import mipmaps as mm
+        if self.mipmaps == "gl":
+            mm.generate_levels(self.env_texture, max_levels(n))
+            return
+        form = forms.get(env.form, n)
+        levels = mm.pyramid_levels(form, np.ascontiguousarray(env.data[..., :3], np.float32))
+        if env.form != "cube":            # GL's first row is t = 0 (level 0 alike)
+            levels = [np.ascontiguousarray(a[::-1]) for a in levels]
+        mm.upload_levels(self.env_texture, levels)
 
     def _set_common(self, prog):
         sc, env = self.scene, self.scene.environment
