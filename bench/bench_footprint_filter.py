@@ -14,7 +14,10 @@ pixel (a box pixel filter). Error: RMSE over the pixels with ``rho = |(x, y)| < 
 Rows: ``point`` (one lookup at the pixel centre, what a 1-spp render without
 footprints sees; ``jitter`` one at a random point in the pixel), ``gl`` (trilinear at
 OpenGL's ``log2 max(|J_x|, |J_y|)``), ``fp N b`` (footprint rule, N taps, bias b).
-Cost: seconds per million lookups of each row relative to ``point``, same run.
+Cost: time of 2^20 lookups of each row relative to ``point`` (the emitter's
+``eval_footprint`` with zero differentials, i.e. ``eval``), same run, compiled first;
+``eval_footprint`` is the emitter's default (both the point and the filtered lookup,
+selected per lane).
 
     .venv/bin/python bench/bench_footprint_filter.py [--quick] [--form cube|sphere]
 """
@@ -109,13 +112,17 @@ def main(argv=None):
         return float(np.sqrt(np.mean((img[mask] - ref[mask]) ** 2)) / scale)
 
     R, DX, DY = v3(r), v3(drx), v3(dry)
+    # timing on 2^20 lanes (the ball's pixels repeated), error on the ball itself
+    reps = max(1, (1 << 20) // (p * p))
+    big = [v3(np.tile(np.asarray(a, np.float32).reshape(-1, 3), (reps, 1))) for a in (r, drx, dry)]
+    zero_big = dr.zeros(mi.Vector3f, p * p * reps)
     pyr = em._pyramid
 
-    def trilinear(lam_fn, n=1, bias=0.0):
-        if lam_fn is None:
-            taps = pyr.footprint_taps(R, DX, DY, n, bias)
+    def trilinear(R, DX, DY, gl=False, n=1, bias=0.0):
+        if gl:
+            taps = pyr.trilinear_taps(R, pyramid.gl_lod(pyr.forms[0], R, DX, DY))
         else:
-            taps = pyr.trilinear_taps(R, lam_fn())
+            taps = pyr.footprint_taps(R, DX, DY, n, bias)
         c = mi.Color3f(0.0)
         for i, w in taps:
             c += w * dr.gather(mi.Color3f, em._pyr_rgb, i, w > 0)
@@ -123,24 +130,29 @@ def main(argv=None):
 
     rows = []
 
-    def run(name, fn):
-        out = fn()
+    def run(name, fn, small=(R, DX, DY), timed=big):
+        out = fn(*small)
         dr.eval(out)
+        img = lum(out).reshape(p, p)
+        dr.eval(fn(*timed))                      # compile once
         t0 = time.perf_counter()
         for _ in range(3):
-            out = fn()
-            dr.eval(out)
-        dt = (time.perf_counter() - t0) / 3
-        rows.append((name, err(lum(out).reshape(p, p)), dt))
+            dr.eval(fn(*timed))
+        dr.sync_thread()
+        rows.append((name, err(img), (time.perf_counter() - t0) / 3))
 
-    run("point", lambda: em.eval_footprint(R, zero, zero))
+    run("point", lambda R, DX, DY: em.eval_footprint(R, DX * 0.0, DY * 0.0))
     rng = np.random.default_rng(1)
     jit = mirror_ball(p, jitter=(rng.random((p, p)), rng.random((p, p))))
-    run("jitter", lambda: em.eval_footprint(v3(jit), zero, zero))
-    run("gl", lambda: trilinear(lambda: pyramid.gl_lod(pyr.forms[0], R, DX, DY)))
+    jit_big = v3(np.tile(jit.reshape(-1, 3).astype(np.float32), (reps, 1)))
+    run("jitter", lambda R, DX, DY: em.eval_footprint(R, DX * 0.0, DY * 0.0),
+        small=(v3(jit), DX, DY), timed=(jit_big, big[1], big[2]))
+    run("gl", lambda R, DX, DY: trilinear(R, DX, DY, gl=True))
     for n in ((1, 4, 8) if args.quick else (1, 2, 4, 8, 16)):
         for b in (0.0, -0.5, pyramid.LOD_BIAS, -1.0):
-            run(f"fp {n:2d} {b:+.2f}", lambda n=n, b=b: trilinear(None, n, b))
+            run(f"fp {n:2d} {b:+.2f}", lambda R, DX, DY, n=n, b=b: trilinear(R, DX, DY, n=n, bias=b))
+    run("eval_footprint", lambda R, DX, DY: em.eval_footprint(R, DX, DY))
+    _ = zero_big
     t_point = rows[0][2]
     print(f"{args.form}: mirror ball {p}x{p}, reference {sub}x{sub} per pixel, "
           f"map {'x'.join(map(str, pyr.forms[0].grid))}, {pyr.levels} levels")

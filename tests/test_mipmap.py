@@ -414,3 +414,33 @@ def test11_footprint_rule_beats_opengl_on_a_minified_mirror_ball(variant_llvm_ad
         v += w * dr.gather(mi.Color3f, em._pyr_rgb, i, w > 0)
     glerr = err(lum(v))
     assert filt < 0.5 * glerr and filt < 0.5 * point, (filt, glerr, point)
+
+
+def test12_every_colour_mode(variants_all):
+    """RGB, monochrome and spectral variants: zero footprints give ``eval``'s bits
+    (spectral: at the ray's wavelengths), and a constant map filters to ``eval``'s
+    constant (spectral: every level's texels get the same sRGB-model fit; 1e-5).
+    One call, half the lanes with zero differentials, one tap (small kernels)."""
+    import drjit as dr
+    import mitsuba as mi
+    m = 500
+    d = _dirs(m)
+    ex, ey = _footprints(d, lo=-2, hi=-0.3)
+    ex[::2] = 0
+    ey[::2] = 0
+    em = _emitter("cube", np.full((6, 8, 8, 3), [0.2, 0.5, 0.9], np.float32), anisotropy=1)
+    si = dr.zeros(mi.SurfaceInteraction3f, m)
+    si.wi = -_v3(d)
+    wl = None
+    if mi.is_spectral:
+        si.wavelengths = mi.Spectrum(*[mi.Float(np.linspace(400 + 50 * k, 450 + 50 * k, m)
+                                                .astype(np.float32)) for k in range(4)])
+        wl = si.wavelengths
+    point = np.array(em.eval(si))
+    filt = np.array(em.eval_footprint(_v3(d), _v3(ex), _v3(ey), wavelengths=wl))
+    np.testing.assert_array_equal(filt[..., ::2], point[..., ::2])
+    np.testing.assert_allclose(filt, point, rtol=1e-5)
+    if mi.is_spectral:
+        from mirrorenv.runtime.errors import MirrorenvError
+        with pytest.raises(MirrorenvError, match="wavelengths"):
+            em.eval_footprint(_v3(d), _v3(ex), _v3(ey))

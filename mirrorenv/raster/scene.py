@@ -446,6 +446,17 @@ def _environment(scene, cube_size: int | None) -> Environment | None:
         return Environment("sphere", data, to_world, scale,
                            getattr(env, "orientation", "opengl"), source="spheremap")
     from ..tools import convert
+    form = getattr(env, "form", None)
+    if form is not None and "data" in keys and form.name != "latlong":
+        # any other mirrorenv form (angular, cylinder, ...): resampled onto a cube of
+        # comparable resolution, as envmap's lat-long below
+        data = np.array(params["data"], dtype=np.float32)
+        size = cube_size or max(16, form.resolution * form.rows_per_resolution // 2)
+        cube = convert.convert(data[..., :3], form.name, "cube", size=size, samples=1,
+                               sphere_orientation=getattr(form, "orientation", "opengl"),
+                               progress=False)
+        return Environment("cube", cube, to_world, scale,
+                           source=f"{form.plugin} {'x'.join(map(str, form.grid))} -> cube {size}")
     if "data" in keys:
         data = np.array(params["data"], dtype=np.float32)
         if data.ndim == 3 and data.shape[1] == 2 * data.shape[0] + 2:
@@ -467,7 +478,7 @@ def _environment(scene, cube_size: int | None) -> Environment | None:
         cube = np.broadcast_to(value, (6, 1, 1, 3)).astype(np.float32).copy()
         return Environment("cube", cube, np.eye(3), 1.0, source="constant")
     raise MirrorenvError(f"environment: cannot draw a '{kind}' emitter with OpenGL "
-                         f"(supported: envmap, constant, cubemap, spheremap)")
+                         f"(supported: envmap, constant, and mirrorenv's environment emitters)")
 
 
 def irradiance_sh(env: Environment | None) -> np.ndarray:

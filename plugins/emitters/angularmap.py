@@ -19,6 +19,15 @@ Angular-map (light probe) environment emitter (:monosp:`angularmap`)
  * - orientation
    - |string|
    - The map's frame: ``opengl`` (default), ``skylibs`` or ``blender`` (as ``spheremap``).
+ * - mipmap
+   - |bool|
+   - Build the mip pyramid of ``eval_footprint`` (default true): 2 x 2 boxes weighted
+     by solid angle, halving while the resolution is even (at most 1/3 more texels).
+ * - anisotropy
+   - |int|
+   - Trilinear taps of ``eval_footprint`` along a footprint's major axis, at the level
+     of ``max(minor, major / anisotropy)`` (default 4, 1 to 64;
+     :mod:`mirrorenv.forms.pyramid`).
  * - scale, to_world
    - |float|, |transform|
    - The environment-emitter base's, as for ``cubemap``: a positive radiance factor
@@ -48,6 +57,10 @@ frame). ``to_world`` rotates the result.
 the disk dropped; sampling by ``spheremap``'s ``N x N`` cells of equal solid angle,
 chosen by this map's luminance (``pdf_omega = P_cell N^2 / (4 pi)``, no singular pdf
 at the rim; :class:`mirrorenv.forms.Angular`); RGB, monochrome and spectral variants.
+
+**Filtered lookups.** ``eval_footprint(d_world, dd_dx, dd_dy)`` (the emitter base's;
+ray differentials in, per pixel step) reads the mip pyramid over the pixel's
+footprint; zero differentials give exactly ``eval``'s value.
 
 .. code-block:: xml
 

@@ -26,6 +26,15 @@ Cube-map environment emitter (:monosp:`cubemap`)
      (Mitsuba's ``Properties`` take Dr.Jit tensors, not NumPy arrays: wrap them).
      Exclusive with ``filename``.
    - |exposed|, |differentiable|
+ * - mipmap
+   - |bool|
+   - Build the mip pyramid of ``eval_footprint`` (default true): 2 x 2 boxes weighted
+     by solid angle, halving while the resolution is even (at most 1/3 more texels).
+ * - anisotropy
+   - |int|
+   - Trilinear taps of ``eval_footprint`` along a footprint's major axis, at the level
+     of ``max(minor, major / anisotropy)`` (default 4, 1 to 64;
+     :mod:`mirrorenv.forms.pyramid`).
  * - scale
    - |float|
    - Positive factor on the emitted radiance (default 1).
@@ -75,6 +84,10 @@ emitters are never told. ``set_scene_bounds`` takes it, called by
 :func:`mirrorenv.rendering.envemitter.attach_scene_bounds` (``mirrorenv.load_scene`` does). Until then,
 the emitter assumes a sphere of radius 1e5 around the origin: shadow rays then reach
 far enough for any reasonable scene, but ``ptracer`` wastes most of its light paths.
+
+**Filtered lookups.** ``eval_footprint(d_world, dd_dx, dd_dy)`` (the emitter base's;
+ray differentials in, per pixel step) reads the mip pyramid over the pixel's
+footprint; zero differentials give exactly ``eval``'s value.
 
 .. code-block:: xml
 

@@ -20,6 +20,15 @@ Sphere-map environment emitter (:monosp:`spheremap`)
  * - orientation
    - |string|
    - The ball's frame: ``opengl`` (default), ``blender`` or ``skylibs`` (below).
+ * - mipmap
+   - |bool|
+   - Build the mip pyramid of ``eval_footprint`` (default true): 2 x 2 boxes weighted
+     by solid angle, halving while the resolution is even (at most 1/3 more texels).
+ * - anisotropy
+   - |int|
+   - Trilinear taps of ``eval_footprint`` along a footprint's major axis, at the level
+     of ``max(minor, major / anisotropy)`` (default 4, 1 to 64;
+     :mod:`mirrorenv.forms.pyramid`).
  * - scale, to_world
    - |float|, |transform|
    - The environment-emitter base's, as for ``cubemap``: a positive radiance factor
@@ -87,6 +96,10 @@ spectra with Mitsuba's sRGB model times D65; :mod:`mirrorenv.rendering.envemitte
 **Scene bounds.** As for ``cubemap``: :func:`mirrorenv.rendering.envemitter.attach_scene_bounds`
 (``mirrorenv.load_scene`` calls it); until then a sphere of radius 1e5 around the origin is
 assumed.
+
+**Filtered lookups.** ``eval_footprint(d_world, dd_dx, dd_dy)`` (the emitter base's;
+ray differentials in, per pixel step) reads the mip pyramid over the pixel's
+footprint; zero differentials give exactly ``eval``'s value.
 
 .. code-block:: xml
 
