@@ -18,7 +18,10 @@ Adding a form (e.g. Debevec's angular map): subclass :class:`Form`, set ``name``
 ``directions``, ``solid_angles``, ``neighbours`` and the Dr.Jit hooks
 ``lookup_taps``, ``subtexel_directions`` and the sampling hooks, then decorate it with
 :func:`mirrorenv.forms.register`. Every generic piece (validation, conversion, the
-emitter base) then serves it unchanged.
+emitter base) then serves it unchanged. Its mip pyramid (:mod:`mirrorenv.forms.pyramid`)
+needs ``level_taps`` (the lookup at a lane-varying resolution) and ``texel_xy`` (or
+``texel_jacobian``); ``coarser`` and ``downsample_sources`` default to halving a
+``(..., H, W)`` grid by 2 x 2 boxes weighted by solid angle.
 """
 
 from __future__ import annotations
