@@ -198,3 +198,10 @@ def test07_convert_to_cylinder(cli, tmp_path):
     p = [float((forms.get(n, x.shape[0]).solid_angles()[..., None] * x).sum())
          for n, x in (("latlong", ll), ("cylinder", c))]
     assert p[1] == pytest.approx(p[0], rel=0.01)
+
+
+def test08_bad_shape(variant_llvm_ad_rgb):
+    """A map that is not 3:1 is refused naming the shape rule."""
+    import mitsuba as mi
+    with pytest.raises(Exception, match=r"\(H, 3H, C\)"):
+        mi.load_dict({"type": "cylindermap", "data": mi.TensorXf(np.ones((8, 16, 3), np.float32))})

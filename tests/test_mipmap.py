@@ -444,3 +444,17 @@ def test12_every_colour_mode(variants_all):
         from mirrorenv.runtime.errors import MirrorenvError
         with pytest.raises(MirrorenvError, match="wavelengths"):
             em.eval_footprint(_v3(d), _v3(ex), _v3(ey))
+
+
+def test13_bad_properties(variant_llvm_ad_rgb):
+    """``anisotropy`` outside 1..64 or not an integer, and a non-boolean ``mipmap``,
+    are one-line errors naming the property."""
+    import mitsuba as mi
+    a = np.ones((6, 4, 4, 3), np.float32)
+    for kw, word in (({"anisotropy": 0}, "anisotropy"), ({"anisotropy": 65}, "anisotropy"),
+                     ({"anisotropy": 2.5}, "anisotropy"), ({"mipmap": "maybe"}, "mipmap")):
+        with pytest.raises(Exception) as e:
+            _emitter("cube", a, **kw)
+        msg = str(e.value).strip().splitlines()
+        assert word in str(e.value) and len(msg[-1]) < 300, str(e.value)
+    _ = mi
