@@ -448,13 +448,12 @@ def test12_every_colour_mode(variants_all):
 
 def test13_bad_properties(variant_llvm_ad_rgb):
     """``anisotropy`` outside 1..64 or not an integer, and a non-boolean ``mipmap``,
-    are one-line errors naming the property."""
+    are one-line errors naming the property (through ``mirrorenv.load_scene``)."""
     import mitsuba as mi
-    a = np.ones((6, 4, 4, 3), np.float32)
-    for kw, word in (({"anisotropy": 0}, "anisotropy"), ({"anisotropy": 65}, "anisotropy"),
-                     ({"anisotropy": 2.5}, "anisotropy"), ({"mipmap": "maybe"}, "mipmap")):
-        with pytest.raises(Exception) as e:
-            _emitter("cube", a, **kw)
-        msg = str(e.value).strip().splitlines()
-        assert word in str(e.value) and len(msg[-1]) < 300, str(e.value)
-    _ = mi
+    import mirrorenv
+    a = mi.TensorXf(np.ones((6, 4, 4, 3), np.float32))
+    for kw in ({"anisotropy": 0}, {"anisotropy": 65}, {"anisotropy": 2.5}, {"mipmap": "maybe"}):
+        with pytest.raises(mirrorenv.MirrorenvError) as e:
+            mirrorenv.load_scene({"type": "scene", "env": {"type": "cubemap", "data": a, **kw}})
+        msg = str(e.value)
+        assert next(iter(kw)) in msg and "\n" not in msg.strip() and "Traceback" not in msg, msg
