@@ -457,3 +457,22 @@ def test13_bad_properties(variant_llvm_ad_rgb):
             mirrorenv.load_scene({"type": "scene", "env": {"type": "cubemap", "data": a, **kw}})
         msg = str(e.value)
         assert next(iter(kw)) in msg and "\n" not in msg.strip() and "Traceback" not in msg, msg
+
+
+@pytest.mark.parametrize("name", ("cube", "sphere", "angular"))
+def test14_padded_store_is_the_same_lookup(variant_llvm_ad_rgb, name):
+    """Without derivatives the emitter reads its per-level padded stores (a bilinear
+    lookup is one 2 x 2 block of 4-float texels, as its point lookup); with them, the
+    taps into the pyramid itself. Both are the same filtered lookup: 1e-5 on values
+    below 1 (float32 sums in another order)."""
+    import drjit as dr
+    import mitsuba as mi
+    a, _ = _random_texels(name)
+    em = _emitter(name, a)
+    d = _dirs(2000)
+    ex, ey = _footprints(d, lo=-3, hi=0)
+    fast = np.array(em.eval_footprint(_v3(d), _v3(ex), _v3(ey)))
+    v = mi.Color3f(0.0)
+    for i, w in em._pyramid.footprint_taps(_v3(d), _v3(ex), _v3(ey)):
+        v += w * dr.gather(mi.Color3f, em._pyr_rgb, i, w > 0)
+    np.testing.assert_allclose(fast, np.array(v), atol=1e-5)

@@ -321,6 +321,16 @@ class Form:
         (``mi.Int32``: a mip level per lane), indices into that level's grid."""
         raise NotImplementedError
 
+    #: Whether the form has :meth:`level_store_lookup` (a padded per-level store).
+    def has_level_store(self) -> bool:
+        return type(self).level_store_lookup is not Form.level_store_lookup
+
+    def level_store_lookup(self, store, d_local, resolution, base):
+        """:meth:`store_lookup` at a lane-varying level (``resolution`` ``mi.Int32``,
+        ``base`` ``mi.UInt32``: the level's first stored texel in ``store``, the
+        per-level :meth:`texel_store` layouts one after the other)."""
+        raise NotImplementedError
+
     def texel_xy(self, d_local):
         """Continuous level-0 texel coordinates ``mi.Point2f`` of ``d_local`` (unit) in
         the chart the lookup reads (column, row), for :meth:`texel_jacobian`."""

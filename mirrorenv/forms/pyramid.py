@@ -135,6 +135,53 @@ class Pyramid:
             taps += [(i, w * f) for i, w in self.level_taps(d_local, dr.minimum(l0 + 1, self.levels - 1))]
         return taps
 
+    # -- the fast layout: every level's padded texel store (forms that have one) --------
+    def build_store(self, flat_rgb):
+        """Every level's :meth:`~mirrorenv.forms.base.Form.texel_store` (4 floats per
+        stored texel, padded so that a bilinear lookup reads one 2 x 2 block) from
+        :meth:`build`'s array, one after the other; ``None`` where the form has no
+        per-level store lookup. Sets :attr:`store_offsets` (in stored texels)."""
+        import drjit as dr
+        import mitsuba as mi
+        if not self.forms[0].has_level_store():
+            return None
+        parts, offsets, o = [], [], 0
+        for f, off in zip(self.forms, self.offsets):
+            idx = dr.arange(mi.UInt32, 3 * f.texel_count) + 3 * off
+            s = f.texel_store(dr.gather(mi.Float, flat_rgb, idx), 3)
+            offsets.append(o)
+            o += dr.width(s) // 4
+            parts.append(s)
+        self.store_offsets = offsets
+        self._store_table = mi.UInt32(np.array(offsets, np.uint32))
+        return dr.concat(parts) if len(parts) > 1 else parts[0]
+
+    def store_footprint_lookup(self, store, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
+                               lod_bias: float = LOD_BIAS):
+        """:meth:`footprint_taps`' filtered value read from :meth:`build_store`'s
+        layout (the same lookup to float rounding): ``mi.Color3f``."""
+        import drjit as dr
+        import mitsuba as mi
+        res_t, _ = self._level_tables()
+        lam, major = footprint(self.forms[0], d_local, dd_x, dd_y, anisotropy, lod_bias)
+        lam = dr.clip(lam, 0.0, float(self.levels - 1))
+        l0f = dr.floor(lam)
+        f = lam - l0f
+        l0 = mi.UInt32(l0f)
+        l1 = dr.minimum(l0 + 1, self.levels - 1)
+        lv = [(l0, dr.gather(mi.Int32, res_t, l0), dr.gather(mi.UInt32, self._store_table, l0)),
+              (l1, dr.gather(mi.Int32, res_t, l1), dr.gather(mi.UInt32, self._store_table, l1))]
+        n = int(anisotropy)
+        out = mi.Color3f(0.0)
+        form = self.forms[0]
+        for k in range(n):
+            t = (k + 0.5) / n - 0.5
+            d = d_local if n == 1 else dr.normalize(d_local + t * major)
+            for (_, res, base), w in zip(lv, (1.0 - f, f)):
+                v = form.level_store_lookup(store, d, res, base)
+                out += (w * (1.0 / n)) * mi.Color3f(v.x, v.y, v.z)
+        return out
+
     def footprint_taps(self, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
                        lod_bias: float = LOD_BIAS):
         """All taps of the filtered lookup (:func:`footprint`): ``anisotropy`` trilinear

@@ -280,7 +280,9 @@ def _make_base() -> type:
             if self._pyramid is None or self._pyramid.forms[0].grid != self.form.grid:
                 self._pyramid = pyramid.Pyramid(self.form)
             self._pyr_rgb = self._pyramid.build(rgb, 3)
-            self._pyr_source = rgb
+            # the fast layout for lookups without derivatives (as the point lookup's)
+            self._pyr_store = self._pyramid.build_store(dr.detach(self._pyr_rgb)) \
+                if not spectral else None
             if spectral:
                 self._pyr_spec = self._spectral_texels(
                     np.array(dr.detach(self._pyr_rgb)).reshape(-1, 3))
@@ -378,8 +380,11 @@ def _make_base() -> type:
                 # the parameter itself (outside symbolic loops only)
                 self._build_pyramid(dr.maximum(self.data.array, 0.0) if self._clamp
                                     else self.data.array)
-            taps = self._pyramid.footprint_taps(self._local(d_world), self._local(dd_dx),
-                                                self._local(dd_dy), self._anisotropy)
+            if self._pyr_store is not None and not dr.grad_enabled(self._pyr_rgb):
+                taps = None              # the padded per-level store: 2 x 2 block reads
+            else:                        # derivatives wanted: taps into the pyramid itself
+                taps = self._pyramid.footprint_taps(self._local(d_world), self._local(dd_dx),
+                                                    self._local(dd_dy), self._anisotropy)
             on = active & ~zero
             if spectral:
                 s = dr.zeros(mi.UnpolarizedSpectrum)
@@ -392,9 +397,14 @@ def _make_base() -> type:
                 si.wavelengths = wavelengths
                 value = s * (f * self.scale) * self._d65.eval(si, on)
             else:
-                rgb = mi.Color3f(0.0)
-                for idx, w in taps:
-                    rgb += w * dr.gather(mi.Color3f, self._pyr_rgb, idx, on & (w > 0))
+                if taps is None:
+                    rgb = self._pyramid.store_footprint_lookup(
+                        self._pyr_store, self._local(d_world), self._local(dd_dx),
+                        self._local(dd_dy), self._anisotropy)
+                else:
+                    rgb = mi.Color3f(0.0)
+                    for idx, w in taps:
+                        rgb += w * dr.gather(mi.Color3f, self._pyr_rgb, idx, on & (w > 0))
                 value = (mi.UnpolarizedSpectrum(mi.luminance(rgb)) if mono else rgb) * self.scale
             return dr.select(zero, point, dr.select(active, value, 0.0))
 
