@@ -125,7 +125,7 @@ def main(argv=None):
             taps = pyr.footprint_taps(R, DX, DY, n, bias)
         c = mi.Color3f(0.0)
         for i, w in taps:
-            c += w * dr.gather(mi.Color3f, em._pyr_rgb, i, w > 0)
+            c += w * dr.gather(mi.Color3f, em.pyramid_values(), i, w > 0)
         return c
 
     rows = []

@@ -158,10 +158,10 @@ def test06_parameters_changed_rebuilds_the_pyramid(variant_llvm_ad_rgb):
     fresh = np.array(_emitter("cube", a[..., ::-1]).eval_footprint(_v3(d), _v3(ex), _v3(ey)))
     np.testing.assert_array_equal(after, fresh)
     assert np.abs(after - before).max() > 1e-2
-    pyr = em._pyr_rgb
+    pyr = em._pyr_store
     params["scale"] = 2.0
     params.update()
-    assert em._pyr_rgb is pyr
+    assert em._pyr_store is pyr
     np.testing.assert_allclose(np.array(em.eval_footprint(_v3(d), _v3(ex), _v3(ey))), 2 * after, rtol=1e-6)
 
 
@@ -411,7 +411,7 @@ def test11_footprint_rule_beats_opengl_on_a_minified_mirror_ball(variant_llvm_ad
     pyr = em._pyramid
     v = mi.Color3f(0.0)
     for i, w in pyr.trilinear_taps(_v3(r), pyramid.gl_lod(pyr.forms[0], _v3(r), _v3(dx), _v3(dy))):
-        v += w * dr.gather(mi.Color3f, em._pyr_rgb, i, w > 0)
+        v += w * dr.gather(mi.Color3f, em.pyramid_values(), i, w > 0)
     glerr = err(lum(v))
     assert filt < 0.5 * glerr and filt < 0.5 * point, (filt, glerr, point)
 
@@ -474,5 +474,5 @@ def test14_padded_store_is_the_same_lookup(variant_llvm_ad_rgb, name):
     fast = np.array(em.eval_footprint(_v3(d), _v3(ex), _v3(ey)))
     v = mi.Color3f(0.0)
     for i, w in em._pyramid.footprint_taps(_v3(d), _v3(ex), _v3(ey)):
-        v += w * dr.gather(mi.Color3f, em._pyr_rgb, i, w > 0)
+        v += w * dr.gather(mi.Color3f, em.pyramid_values(), i, w > 0)
     np.testing.assert_allclose(fast, np.array(v), atol=1e-5)

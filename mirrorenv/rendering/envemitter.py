@@ -279,13 +279,27 @@ def _make_base() -> type:
             fit the sRGB model to every texel of every level (as for level 0)."""
             if self._pyramid is None or self._pyramid.forms[0].grid != self.form.grid:
                 self._pyramid = pyramid.Pyramid(self.form)
-            self._pyr_rgb = self._pyramid.build(rgb, 3)
+            pyr_rgb = self._pyramid.build(rgb, 3)
             # the fast layout for lookups without derivatives (as the point lookup's)
-            self._pyr_store = self._pyramid.build_store(dr.detach(self._pyr_rgb)) \
+            self._pyr_store = self._pyramid.build_store(dr.detach(pyr_rgb)) \
                 if not spectral else None
+            if self._pyr_store is not None and not mono:
+                # its level 0 is the point lookup's store, bit for bit: one copy
+                self._texels = self._pyr_store
             if spectral:
-                self._pyr_spec = self._spectral_texels(
-                    np.array(dr.detach(self._pyr_rgb)).reshape(-1, 3))
+                self._pyr_spec = self._spectral_texels(np.array(dr.detach(pyr_rgb)).reshape(-1, 3))
+            # the RGB pyramid itself is kept only where lookups read it (derivatives,
+            # forms without a padded store); pyramid_values() rebuilds it on demand
+            keep = dr.grad_enabled(pyr_rgb) or (self._pyr_store is None and not spectral)
+            self._pyr_rgb = pyr_rgb if keep else None
+
+        def pyramid_values(self):
+            """The flat RGB texels of every mip level (:class:`mirrorenv.forms.pyramid.Pyramid`
+            layout), rebuilt from ``data`` when not kept."""
+            if self._pyr_rgb is None:
+                rgb = dr.maximum(self.data.array, 0.0) if self._clamp else self.data.array
+                return self._pyramid.build(rgb, 3)
+            return self._pyr_rgb
 
         @staticmethod
         def _spectral_texels(rgb: np.ndarray):
@@ -375,12 +389,14 @@ def _make_base() -> type:
                 return point
             dd_dx, dd_dy = mi.Vector3f(dd_dx), mi.Vector3f(dd_dy)
             zero = dr.all((dd_dx == 0) & (dd_dy == 0))
-            if dr.grad_enabled(self.data) and not dr.grad_enabled(self._pyr_rgb):
+            if dr.grad_enabled(self.data) and (self._pyr_rgb is None
+                                               or not dr.grad_enabled(self._pyr_rgb)):
                 # gradients enabled after the last parameters_changed: rebuild from
                 # the parameter itself (outside symbolic loops only)
                 self._build_pyramid(dr.maximum(self.data.array, 0.0) if self._clamp
                                     else self.data.array)
-            if self._pyr_store is not None and not dr.grad_enabled(self._pyr_rgb):
+            if self._pyr_store is not None and (self._pyr_rgb is None
+                                                or not dr.grad_enabled(self._pyr_rgb)):
                 taps = None              # the padded per-level store: 2 x 2 block reads
             else:                        # derivatives wanted: taps into the pyramid itself
                 taps = self._pyramid.footprint_taps(self._local(d_world), self._local(dd_dx),
