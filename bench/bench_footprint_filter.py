@@ -14,8 +14,8 @@ pixel (a box pixel filter). Error: RMSE over the pixels with ``rho = |(x, y)| < 
 Rows: ``point`` (one lookup at the pixel centre, what a 1-spp render without
 footprints sees; ``jitter`` one at a random point in the pixel), ``gl`` (trilinear at
 OpenGL's ``log2 max(|J_x|, |J_y|)``), ``fp N b`` (footprint rule, N taps, bias b).
-Cost: time of 2^20 lookups of each row relative to ``point`` (the emitter's
-``eval_footprint`` with zero differentials, i.e. ``eval``), same run, compiled first;
+Cost: time of 2^20 lookups of each row relative to ``point`` (the emitter's ``eval``),
+same run, compiled first (on a loaded 2-core machine the ratios vary by ~30 %);
 ``eval_footprint`` is the emitter's default (both the point and the filtered lookup,
 selected per lane).
 
@@ -141,11 +141,15 @@ def main(argv=None):
         dr.sync_thread()
         rows.append((name, err(img), (time.perf_counter() - t0) / 3))
 
-    run("point", lambda R, DX, DY: em.eval_footprint(R, DX * 0.0, DY * 0.0))
+    def point(R, DX, DY):                        # the emitter's eval (no footprint code)
+        si = dr.zeros(mi.SurfaceInteraction3f, dr.width(R))
+        si.wi = -R
+        return em.eval(si)
+    run("point", point)
     rng = np.random.default_rng(1)
     jit = mirror_ball(p, jitter=(rng.random((p, p)), rng.random((p, p))))
     jit_big = v3(np.tile(jit.reshape(-1, 3).astype(np.float32), (reps, 1)))
-    run("jitter", lambda R, DX, DY: em.eval_footprint(R, DX * 0.0, DY * 0.0),
+    run("jitter", point,
         small=(v3(jit), DX, DY), timed=(jit_big, big[1], big[2]))
     run("gl", lambda R, DX, DY: trilinear(R, DX, DY, gl=True))
     for n in ((1, 4, 8) if args.quick else (1, 2, 4, 8, 16)):
