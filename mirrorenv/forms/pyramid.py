@@ -38,11 +38,17 @@ from __future__ import annotations
 import numpy as np
 
 #: Level-of-detail bias of :func:`footprint` (levels): ``-log2(sqrt(3))`` from the
-#: width match in the module docstring, confirmed by measurement.
+#: width match in the module docstring, confirmed by measurement: on a 96 px mirror
+#: ball in a 6 x 128^2 cube map, RMSE against 16 x 16 supersampling 0.231 / 0.122 /
+#: 0.110 / 0.123 at bias 0 / -0.5 / -0.79 / -1 (4 taps; ``bench_footprint_filter``).
 LOD_BIAS = -0.79
 
-#: Default number of anisotropic taps (:func:`footprint`'s ``N``), from the
-#: measurement in ``bench/bench_footprint_filter.py``.
+#: Default number of anisotropic taps (:func:`footprint`'s ``N``), measured by
+#: ``bench/bench_footprint_filter.py``: relative RMSE on the minified ball (cube
+#: 6 x 128^2) point 0.434, OpenGL's isotropic rule 0.399, 1 / 2 / 4 / 8 / 16 taps
+#: 0.173 / 0.114 / 0.110 / 0.112 / 0.113 (sphere map 256^2: point 0.369, GL 0.318,
+#: 0.160 / 0.115 / 0.118 / 0.121 / 0.122). Four taps is within 3 % of the best on
+#: both, and costs half of eight.
 ANISOTROPY = 4
 
 
