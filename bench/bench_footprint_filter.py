@@ -117,6 +117,8 @@ def main(argv=None):
     big = [v3(np.tile(np.asarray(a, np.float32).reshape(-1, 3), (reps, 1))) for a in (r, drx, dry)]
     zero_big = dr.zeros(mi.Vector3f, p * p * reps)
     pyr = em._pyramid
+    values = em.pyramid_values()                 # every level's texels, built once
+    dr.eval(values)
 
     def trilinear(R, DX, DY, gl=False, n=1, bias=0.0):
         if gl:
@@ -125,7 +127,7 @@ def main(argv=None):
             taps = pyr.footprint_taps(R, DX, DY, n, bias)
         c = mi.Color3f(0.0)
         for i, w in taps:
-            c += w * dr.gather(mi.Color3f, em.pyramid_values(), i, w > 0)
+            c += w * dr.gather(mi.Color3f, values, i, w > 0)
         return c
 
     rows = []
