@@ -87,6 +87,29 @@ class Cube(Form):
         face, uv = mapping.cube_face_uv(mapping.local_to_cube(d_local))
         return mapping.cube_bilinear_taps(face, uv, self.resolution)
 
+    def level_taps(self, d_local, resolution):
+        face, uv = mapping.cube_face_uv(mapping.local_to_cube(d_local))
+        return mapping.cube_bilinear_taps(face, uv, resolution)
+
+    def texel_jacobian(self, d_local, dd_x, dd_y):
+        """Analytic, on the face of ``d_local`` (as OpenGL takes cube derivatives,
+        §8.13.1): with ``q = d . n``, ``2s - 1 = (d . ds)/q``, so
+        ``d s = ((dd . ds) q - (d . ds)(dd . n)) / (2 q^2)`` (``t`` alike), times N."""
+        import drjit as dr
+        import mitsuba as mi
+        d = mapping.local_to_cube(d_local)
+        face, _ = mapping.cube_face_uv(d)
+        nrm, es, et = mapping.cube_face_frame(face)
+        q = dr.dot(d, nrm)
+        k = 0.5 * self.resolution / dr.maximum(dr.square(q), 1e-30)
+        out = []
+        for dd in (dd_x, dd_y):
+            e = mapping.local_to_cube(dd)
+            dq = dr.dot(e, nrm)
+            out.append(mi.Vector2f((dr.dot(e, es) * q - dr.dot(d, es) * dq) * k,
+                                   (dr.dot(e, et) * q - dr.dot(d, et) * dq) * k))
+        return out[0], out[1]
+
     def subtexel_directions(self, texel0, count, samples):
         import mitsuba as mi
         n = self.resolution
@@ -159,6 +182,28 @@ class Cube(Form):
         v += fx * (1.0 - fy) * dr.gather(mi.Vector4f, store, base + 1, active)
         v += (1.0 - fx) * fy * dr.gather(mi.Vector4f, store, base + m, active)
         v += fx * fy * dr.gather(mi.Vector4f, store, base + m + 1, active)
+        return v
+
+    def level_store_lookup(self, store, d_local, resolution, base):
+        """:meth:`store_lookup` at a lane-varying level: ``resolution`` (``mi.Int32``)
+        and ``base`` (``mi.UInt32``, the level's first padded texel in ``store``)."""
+        import drjit as dr
+        import mitsuba as mi
+        n = resolution
+        m = n + 2
+        face, uv = mapping.cube_face_uv(mapping.local_to_cube(d_local))
+        nf = mi.Float(n)
+        x, y = uv.x * nf - 0.5, uv.y * nf - 0.5
+        x0f, y0f = dr.floor(x), dr.floor(y)
+        fx, fy = x - x0f, y - y0f
+        x0 = dr.clip(mi.Int32(x0f) + 1, 0, n)
+        y0 = dr.clip(mi.Int32(y0f) + 1, 0, n)
+        idx = base + mi.UInt32((mi.Int32(face) * m + y0) * m + x0)
+        mu = mi.UInt32(m)
+        v = (1.0 - fx) * (1.0 - fy) * dr.gather(mi.Vector4f, store, idx)
+        v += fx * (1.0 - fy) * dr.gather(mi.Vector4f, store, idx + 1)
+        v += (1.0 - fx) * fy * dr.gather(mi.Vector4f, store, idx + mu)
+        v += fx * fy * dr.gather(mi.Vector4f, store, idx + mu + 1)
         return v
 
     def sampling_pmf(self, lookup_luminance):

@@ -101,6 +101,14 @@ class Sphere(Form):
     def lookup_taps(self, d_local):
         return mapping.sphere_bilinear_taps(self._st(d_local), self.resolution)
 
+    def level_taps(self, d_local, resolution):
+        return mapping.sphere_bilinear_taps(self._st(d_local), resolution)
+
+    def texel_xy(self, d_local):
+        import mitsuba as mi
+        st, n = self._st(d_local), self.resolution
+        return mi.Point2f(st.x * n, (1.0 - st.y) * n)
+
     def subtexel_directions(self, texel0, count, samples):
         import mitsuba as mi
         n = self.resolution
@@ -155,6 +163,29 @@ class Sphere(Form):
         v += (1.0 - fx) * fy * dr.gather(mi.Vector4f, store, base + m, active)
         v += fx * fy * dr.gather(mi.Vector4f, store, base + m + 1, active)
         # renormalize by the interpolated validity (the disk-masked taps)
+        inv = dr.select(v.w > 0, dr.rcp(dr.maximum(v.w, 1e-30)), 0.0)
+        return mi.Vector4f(v.x * inv, v.y * inv, v.z * inv, v.w)
+
+    def level_store_lookup(self, store, d_local, resolution, base):
+        """:meth:`store_lookup` at a lane-varying level (``resolution`` ``mi.Int32``,
+        ``base`` the level's first padded texel), renormalized by validity."""
+        import drjit as dr
+        import mitsuba as mi
+        n = resolution
+        m = n + 2
+        st = self._st(d_local)
+        nf = mi.Float(n)
+        x, y = st.x * nf - 0.5, (1.0 - st.y) * nf - 0.5
+        x0f, y0f = dr.floor(x), dr.floor(y)
+        fx, fy = x - x0f, y - y0f
+        x0 = dr.clip(mi.Int32(x0f) + 1, 0, n)
+        y0 = dr.clip(mi.Int32(y0f) + 1, 0, n)
+        idx = base + mi.UInt32(y0 * m + x0)
+        mu = mi.UInt32(m)
+        v = (1.0 - fx) * (1.0 - fy) * dr.gather(mi.Vector4f, store, idx)
+        v += fx * (1.0 - fy) * dr.gather(mi.Vector4f, store, idx + 1)
+        v += (1.0 - fx) * fy * dr.gather(mi.Vector4f, store, idx + mu)
+        v += fx * fy * dr.gather(mi.Vector4f, store, idx + mu + 1)
         inv = dr.select(v.w > 0, dr.rcp(dr.maximum(v.w, 1e-30)), 0.0)
         return mi.Vector4f(v.x * inv, v.y * inv, v.z * inv, v.w)
 
