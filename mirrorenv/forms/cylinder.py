@@ -91,8 +91,8 @@ class Cylinder(LatLong):
         """Stratified in ``u`` and ``sin(elevation)`` over the texel's band (caps
         included for the first and last row): equal solid angle."""
         import mitsuba as mi
-        from .latlong import _subpoints
-        texel, ox, oy = _subpoints(texel0, count, samples)
+        from .latlong import subpoints
+        texel, ox, oy = subpoints(texel0, count, samples)
         return self._texel_point(texel, ox, oy), mi.Bool(True)
 
     def pdf(self, distr, d_local, active):
