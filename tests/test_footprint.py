@@ -1,0 +1,257 @@
+"""Ray footprints (mirrorenv/rendering/footprint.py) against finite differences of real
+rays: neighbouring rays are traced through Mitsuba's shapes and BSDFs (a mirror sphere,
+a glass sphere, a flat mirror, a mesh with smooth vertex normals), and the differences
+of their escaped directions are compared with the transferred differentials.
+
+Step and tolerance: the neighbours are ``h = 1e-3`` (scene units / radians) away. The
+central difference then differs from the derivative by O(h^2) relative to the
+curvature scale (~1e-6 on unit spheres), and float32 directions (~1e-7 over 2h) add
+~1e-4 relative; 1e-2 relative leaves room for both, and a wrong term of
+Igehy's formulas (a missing ``dn/du``, a sign) is off by O(1)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+H = 1e-3
+RTOL = 1e-2
+
+
+def _rays(n=24, seed=1, spread=0.35, origin=(0.0, 0.0, 4.0)):
+    """``n`` rays from ``origin`` towards -z, directions jittered over ``spread``, and a
+    random origin and direction change per axis (scaled by ``H`` at use)."""
+    rng = np.random.default_rng(seed)
+    o = np.tile(np.array(origin, np.float64), (n, 1))
+    d = np.column_stack([rng.uniform(-spread, spread, (n, 2)), -np.ones(n)])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    dirs = [rng.normal(size=(n, 3)) * 0.5 for _ in range(4)]    # dp_dx, dp_dy, dd_dx, dd_dy
+    for k in (2, 3):        # a direction change is tangent to the unit sphere
+        dirs[k] -= np.sum(dirs[k] * d, axis=1, keepdims=True) * d
+    return o, d, dirs
+
+
+def _vec(a):
+    import mitsuba as mi
+    return mi.Vector3f(*[np.ascontiguousarray(a[:, i], np.float32) for i in range(3)])
+
+
+def _np(v):
+    return np.stack([np.array(v[i]) for i in range(3)], axis=1).astype(np.float64)
+
+
+def _chain(scene, o, d, lobe, steps, fp=None):
+    """Follow ``steps`` delta vertices (``lobe``: 'r' reflection, 't' transmission)
+    from rays ``o + t d`` with Mitsuba's intersection and BSDF sampling; carry ``fp``
+    with footprint.through_vertex if given. Returns the escaped direction, the
+    footprint and a mask of lanes that hit at every step and escaped after."""
+    import drjit as dr
+    import mitsuba as mi
+    from mirrorenv.rendering import footprint as fpm
+    flags = mi.BSDFFlags.DeltaReflection if lobe == "r" else mi.BSDFFlags.DeltaTransmission
+    ctx = mi.BSDFContext(mi.TransportMode.Radiance, +flags)
+    surfaces = fpm.Surfaces(scene)
+    ray = mi.Ray3f(mi.Point3f(_vec(o)), _vec(d))
+    ok = dr.full(mi.Bool, True, len(o))
+    prims = []
+    for _ in range(steps):
+        si = scene.ray_intersect(ray)
+        ok &= si.is_valid()
+        bs, w = si.bsdf().sample(ctx, si, 0.5, mi.Point2f(0.5), ok)
+        ok &= (bs.pdf > 0) & dr.any(w != 0)
+        wo = si.to_world(bs.wo)
+        if fp is not None:
+            fp = fpm.through_vertex(surfaces, si, ray.d, fp, wo, bs.eta, ok)
+        prims.append(np.array(si.prim_index))
+        ray = si.spawn_ray(wo)
+    ok &= ~scene.ray_intersect(ray).is_valid()
+    return _np(ray.d), fp, np.array(ok), np.array(prims)
+
+
+def _check(scene, lobe, steps, origin=(0.0, 0.0, 4.0), spread=0.35, min_lanes=8):
+    """Finite differences of the escaped direction against the carried footprint, per
+    image axis. Returns the number of lanes compared."""
+    o, d, (dpx, dpy, ddx, ddy) = _rays(origin=origin, spread=spread)
+    fp0 = tuple(_vec(a) for a in (dpx, dpy, ddx, ddy))
+    d_out, fp, ok, prims = _chain(scene, o, d, lobe, steps, fp0)
+    n_cmp = 0
+    for axis, (dp, dd) in enumerate(((dpx, ddx), (dpy, ddy))):
+        # Central differences: O(h^2) from the curvature.
+        nb = []
+        for sgn in (1.0, -1.0):
+            d2 = d + sgn * H * dd
+            d2 /= np.linalg.norm(d2, axis=1, keepdims=True)
+            nb.append(_chain(scene, o + sgn * H * dp, d2, lobe, steps))
+        # Same triangles (a mesh's normal derivative jumps across an edge).
+        same = ok & nb[0][2] & nb[1][2] & np.all(prims == nb[0][3], axis=0) \
+            & np.all(prims == nb[1][3], axis=0)
+        fd = (nb[0][0] - nb[1][0]) / (2 * H)
+        carried = _np(fp[2 + axis])
+        err = np.linalg.norm(fd - carried, axis=1)
+        scale = np.maximum(np.linalg.norm(fd, axis=1), 1e-3)
+        assert same.sum() >= min_lanes, f"only {same.sum()} lanes to compare"
+        bad = same & (err > RTOL * scale)
+        assert not bad.any(), (f"axis {'xy'[axis]}: relative error up to "
+                               f"{(err / scale)[same].max():.3g}")
+        n_cmp += int(same.sum())
+    return n_cmp
+
+
+def _sphere(bsdf, radius=1.0, center=(0.0, 0.0, 0.0)):
+    return {"type": "sphere", "center": list(center), "radius": radius, "bsdf": bsdf}
+
+
+def _scene(**shapes):
+    import mitsuba as mi
+    return mi.load_dict({"type": "scene", **shapes})
+
+
+MIRROR = {"type": "conductor"}
+GLASS = {"type": "dielectric", "int_ior": 1.5, "ext_ior": 1.0}
+
+
+def test01_camera_footprint_is_one_pixel_and_scaled(variant_llvm_ad_rgb):
+    """Mitsuba's neighbouring camera rays are one pixel away: the differences equal the
+    change of ``sample_ray`` over one pixel (a perspective camera is smooth, so the
+    difference and the derivative agree to O(pixel^2)); 1/sqrt(spp) as pbrt, at most
+    1/8; a plain ray has none."""
+    import mitsuba as mi
+    from mirrorenv.rendering import footprint as fpm
+    res = 64
+    sensor = mi.load_dict({"type": "perspective", "fov": 40,
+                           "film": {"type": "hdrfilm", "width": res, "height": res}})
+    uv = mi.Point2f([0.3, 0.71], [0.52, 0.2])
+    ray, _ = sensor.sample_ray_differential(0.0, 0.5, uv, mi.Point2f(0.5))
+    fp = fpm.camera_footprint(ray, spp=1)
+    ray_x, _ = sensor.sample_ray(0.0, 0.5, uv + mi.Point2f(1.0 / res, 0.0), mi.Point2f(0.5))
+    ray_y, _ = sensor.sample_ray(0.0, 0.5, uv + mi.Point2f(0.0, 1.0 / res), mi.Point2f(0.5))
+    # float32 directions: differences of ~1/64 rad are good to ~1e-5 absolute.
+    assert np.allclose(_np(fp[2]), _np(ray_x.d) - _np(ray.d), atol=2e-5)
+    assert np.allclose(_np(fp[3]), _np(ray_y.d) - _np(ray.d), atol=2e-5)
+    assert np.abs(_np(fp[2])).max() > 1e-2            # a real pixel step (40 deg / 64)
+    fp16 = fpm.camera_footprint(ray, spp=16)
+    assert np.allclose(_np(fp16[2]), _np(fp[2]) / 4.0, rtol=1e-6)
+    assert fpm.spp_scale(4096) == 0.125 and fpm.spp_scale(1) == 1.0
+    assert fpm.camera_footprint(mi.Ray3f(ray), spp=1) is None
+
+
+def test02_mirror_sphere(variant_llvm_ad_rgb):
+    """One reflection off a mirror sphere (analytic dn/dp = (I - n n^T) / R)."""
+    _check(_scene(ball=_sphere(MIRROR, radius=1.3, center=(0.1, -0.1, 0.0))), "r", 1)
+
+
+def test03_glass_sphere_two_refractions(variant_llvm_ad_rgb):
+    """In through one interface and out of the other (Igehy's refraction twice, the
+    second from inside with mu = 1.5 and the flipped normal)."""
+    _check(_scene(ball=_sphere(GLASS)), "t", 2, spread=0.2)
+
+
+def test04_glass_sphere_internal_reflection(variant_llvm_ad_rgb):
+    """Refraction in, one internal reflection, refraction out: transmission and
+    reflection transfers chained, with transfer over the chord in between."""
+    import drjit as dr
+    import mitsuba as mi
+    from mirrorenv.rendering import footprint as fpm
+    scene = _scene(ball=_sphere(GLASS))
+    o, d, dirs = _rays(spread=0.2)
+    lobes = (mi.BSDFFlags.DeltaTransmission, mi.BSDFFlags.DeltaReflection,
+             mi.BSDFFlags.DeltaTransmission)
+
+    def run(o, d, fp):
+        surfaces = fpm.Surfaces(scene)
+        ray = mi.Ray3f(mi.Point3f(_vec(o)), _vec(d))
+        ok = dr.full(mi.Bool, True, len(o))
+        for lobe in lobes:
+            si = scene.ray_intersect(ray)
+            ctx = mi.BSDFContext(mi.TransportMode.Radiance, +lobe)
+            bs, w = si.bsdf().sample(ctx, si, 0.5, mi.Point2f(0.5), ok & si.is_valid())
+            ok &= si.is_valid() & (bs.pdf > 0) & dr.any(w != 0)
+            wo = si.to_world(bs.wo)
+            if fp is not None:
+                fp = fpm.through_vertex(surfaces, si, ray.d, fp, wo, bs.eta, ok)
+            ray = si.spawn_ray(wo)
+        return _np(ray.d), fp, np.array(ok)
+
+    d0, fp, ok = run(o, d, tuple(_vec(a) for a in dirs))
+    for axis in range(2):
+        nb = []
+        for sgn in (1.0, -1.0):
+            d2 = d + sgn * H * dirs[2 + axis]
+            d2 /= np.linalg.norm(d2, axis=1, keepdims=True)
+            nb.append(run(o + sgn * H * dirs[axis], d2, None))
+        m = ok & nb[0][2] & nb[1][2]
+        assert m.sum() >= 8
+        fd, carried = (nb[0][0] - nb[1][0]) / (2 * H), _np(fp[2 + axis])
+        err = np.linalg.norm(fd - carried, axis=1) / np.maximum(np.linalg.norm(fd, axis=1), 1e-3)
+        assert err[m].max() < RTOL, err[m].max()
+
+
+def test05_flat_mirror(variant_llvm_ad_rgb):
+    """A flat mirror (rectangle): dn/dp = 0, so the reflected direction's change is the
+    reflected direction change (an origin change does not turn the ray)."""
+    import mitsuba as mi
+    scene = _scene(plane={"type": "rectangle", "bsdf": MIRROR,
+                          "to_world": mi.ScalarTransform4f().scale(3.0)
+                          @ mi.ScalarTransform4f().rotate([1, 0, 0], 20.0)})
+    _check(scene, "r", 1)
+
+
+def test06_smooth_normal_mesh(variant_llvm_ad_rgb):
+    """A coarse mesh sphere with interpolated vertex normals: the shading normal turns
+    within each flat triangle, which only the differentiated interpolation (with the
+    normalisation) captures; the geometric transfer uses the flat face."""
+    import mitsuba as mi
+    from mirrorenv.geometry.shapes import revolve
+    a = np.linspace(-np.pi / 2, np.pi / 2, 9)
+    mesh = revolve(np.column_stack([np.cos(a), np.sin(a)]), segments=12)
+    m = mesh.to_mitsuba("ball", bsdf=mi.load_dict(MIRROR))
+    scene = mi.load_dict({"type": "scene", "ball": m})
+    n = _check(scene, "r", 1, min_lanes=6)
+    # The normal's turn matters: without it (as on a flat face) the result is far off.
+    assert n >= 12
+
+
+def test07_normal_derivative_matters(variant_llvm_ad_rgb):
+    """The test above can fail: on the mirror sphere, dropping dn/du (treating it as
+    flat) misses the sphere's divergence by O(1)."""
+    import mitsuba as mi
+    from mirrorenv.rendering import footprint as fpm
+    scene = _scene(ball=_sphere(MIRROR))
+    o, d, dirs = _rays()
+    fp0 = tuple(_vec(a) for a in dirs)
+    _, fp, ok, _ = _chain(scene, o, d, "r", 1, fp0)
+    flat = fpm.Surfaces(scene)
+    flat.spheres = []
+    si = scene.ray_intersect(mi.Ray3f(mi.Point3f(_vec(o)), _vec(d)))
+    bs, _ = si.bsdf().sample(mi.BSDFContext(), si, 0.5, mi.Point2f(0.5))
+    fp_flat = fpm.through_vertex(flat, si, _vec(d), fp0, si.to_world(bs.wo), bs.eta, si.is_valid())
+    diff = np.linalg.norm(_np(fp[2]) - _np(fp_flat[2]), axis=1)[ok]
+    assert np.median(diff / np.linalg.norm(_np(fp[2]), axis=1)[ok]) > 0.3
+
+
+def test08_environment_radiance_falls_back_to_point_eval(variant_llvm_ad_rgb):
+    """Stock ``envmap`` has no eval_footprint: the point lookup, bit for bit."""
+    import drjit as dr
+    import mitsuba as mi
+    from mirrorenv.rendering import footprint as fpm
+    env = mi.load_dict({"type": "envmap", "bitmap": mi.Bitmap(
+        np.random.default_rng(0).uniform(size=(8, 16, 3)).astype(np.float32))})
+    o, d, dirs = _rays()
+    dv = _vec(d)
+    a = fpm.environment_radiance(env, dv, _vec(dirs[2]), _vec(dirs[3]), mi.Ray3f().wavelengths, True)
+    si = dr.zeros(mi.SurfaceInteraction3f)
+    si.wi, si.t = -dv, dr.inf
+    b = env.eval(si)
+    assert np.array_equal(np.array(a), np.array(b))
+    assert not fpm.wants_footprint("footprint", env)
+
+
+def test09_filter_property(variant_llvm_ad_rgb):
+    """``filter`` is read once, with an error naming it."""
+    import mitsuba as mi
+    from mirrorenv.runtime.errors import MirrorenvError
+    for name in ("mirror", "envmapping"):
+        assert "filter=none" in str(mi.load_dict({"type": name, "filter": "none"}))
+        with pytest.raises(Exception, match="filter: unknown value 'box'"):
+            mi.load_dict({"type": name, "filter": "box"})
+    assert MirrorenvError
