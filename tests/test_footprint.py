@@ -255,3 +255,115 @@ def test09_filter_property(variant_llvm_ad_rgb):
         with pytest.raises(Exception, match="filter: unknown value 'box'"):
             mi.load_dict({"type": name, "filter": "box"})
     assert MirrorenvError
+
+
+# ------------------------------------------------------------------------------------
+# Through the integrators: a probe environment whose lookups return directions
+# ------------------------------------------------------------------------------------
+
+def _register_probe():
+    """``footprint_probe``: an environment emitter (mirrorenv's base) whose point eval
+    returns the escaped direction ``d`` as RGB and whose ``eval_footprint`` returns the
+    ``x`` (``axis=0``) or ``y`` (``axis=1``) direction differential it was handed, or
+    (``one=True``) 1 for both, so that a render's radiance is the throughput. Linear in
+    what the integrator hands it: ``L = beta * d`` and ``L = beta * dd_du``."""
+    import drjit as dr
+    import mitsuba as mi
+    from mirrorenv.rendering import envemitter
+
+    class Probe(envemitter.environment_emitter()):
+        FORM = "cube"
+
+        def __init__(self, props):
+            self.axis = props.get("axis", 0)
+            self.one = props.get("one", False)
+            super().__init__(props)
+
+        def eval(self, si, active=True):
+            return dr.select(active, mi.Spectrum(1.0) if self.one else mi.Spectrum(-si.wi), 0.0)
+
+        def eval_footprint(self, d_world, dd_dx, dd_dy, active=True, wavelengths=None):
+            return mi.Spectrum(1.0) if self.one else mi.Spectrum((dd_dx, dd_dy)[self.axis])
+
+    mi.register_emitter("footprint_probe", lambda props: Probe(props))
+    return mi.TensorXf(np.zeros((6, 2, 2, 3), np.float32))
+
+
+def _probe_scene(shapes, **probe):
+    import mitsuba as mi
+    data = _register_probe()
+    return mi.load_dict({"type": "scene", "env": {"type": "footprint_probe", "data": data, **probe},
+                         **shapes})
+
+
+def _integrator_rays(o, d, dirs, h):
+    """Rays with hand-made differentials: neighbours at ``h`` times the change."""
+    import mitsuba as mi
+    ray = mi.RayDifferential3f(mi.Ray3f(mi.Point3f(_vec(o)), _vec(d)))
+    nx, ny = d + h * dirs[2], d + h * dirs[3]
+    ray.o_x, ray.o_y = mi.Point3f(_vec(o + h * dirs[0])), mi.Point3f(_vec(o + h * dirs[1]))
+    ray.d_x = _vec(nx / np.linalg.norm(nx, axis=1, keepdims=True))
+    ray.d_y = _vec(ny / np.linalg.norm(ny, axis=1, keepdims=True))
+    ray.has_differentials = True
+    return ray
+
+
+@pytest.mark.parametrize("integrator, props, primal", [
+    ("mirror", {}, False),                       # the ray tree, environment in the loop
+    ("mirror", {"split_depth": 0}, True),        # single chains, environment after it
+    ("envmapping", {}, False)], ids=["mirror-tree", "mirror-chain", "envmapping"])
+def test10_integrators_carry_footprints(variant_llvm_ad_rgb, integrator, props, primal):
+    """What reaches the emitter's eval_footprint after ``mirror``'s chains and tree, and
+    after ``envmapping``'s one bounce, equals the finite difference of the escaped
+    directions of neighbouring rays traced by the same integrator (probe emitter above).
+    A mirror sphere, a flat mirror and a glass sphere that only transmits
+    (``specular_reflectance`` 0, so that every path is one chain: in through one
+    interface, out of the other for ``mirror``; ``envmapping`` stops at the first).
+    Weighted by the throughput ``beta``: dividing by the ``one`` probe's image leaves
+    the direction. Same step and tolerance as above (the integrator's ray offsets,
+    ~1e-4 scene units, are the same for the neighbours and cancel)."""
+    import drjit as dr
+    import mitsuba as mi
+    shapes = {"mirror_ball": _sphere(MIRROR, radius=0.8, center=(-1.0, 0.0, 0.0)),
+              "glass_ball": _sphere(dict(GLASS, specular_reflectance=0.0), radius=0.8,
+                                    center=(1.0, 0.0, 0.0)),
+              "floor": {"type": "rectangle", "bsdf": MIRROR,
+                        "to_world": mi.ScalarTransform4f().translate([0, -1.0, 0])
+                        @ mi.ScalarTransform4f().rotate([1, 0, 0], -90).scale(3.0)}}
+    o, d, dirs = _rays(n=64, spread=0.45)
+
+    def run(o, d, **probe):
+        scene = _probe_scene(shapes, **probe)
+        integ = mi.load_dict({"type": integrator, **props})
+        integ.footprint_spp = 1
+        sampler = mi.load_dict({"type": "independent"})
+        sampler.seed(0, len(o))
+        ray = _integrator_rays(o, d, dirs, H) if "axis" in probe else mi.Ray3f(
+            mi.Point3f(_vec(o)), _vec(d))
+        with dr.suspend_grad():
+            L, valid, bounces = integ.trace(scene, sampler, ray, primal=primal)
+        return _np(L), np.array(bounces)
+
+    beta, bounces = run(o, d, one=True)
+    ok = beta[:, 0] > 1e-3
+    assert (ok & (bounces > 0)).sum() >= 24        # most rays meet a mirror or the glass
+    direction = run(o, d)[0] / np.where(ok, beta[:, 0], 1.0)[:, None]
+    for axis in range(2):
+        # (the neighbours are H away: the differences are H times the derivatives)
+        carried = run(o, d, axis=axis)[0] / np.where(ok, beta[:, 0], 1.0)[:, None] / H
+        nb = []
+        for sgn in (1.0, -1.0):
+            d2 = d + sgn * H * dirs[2 + axis]
+            d2 /= np.linalg.norm(d2, axis=1, keepdims=True)
+            L2, b2 = run(o + sgn * H * dirs[axis], d2)
+            w2 = run(o + sgn * H * dirs[axis], d2, one=True)[0][:, 0]
+            nb.append((L2 / np.where(w2 > 1e-3, w2, 1.0)[:, None], b2 == bounces, w2 > 1e-3))
+        same = ok & nb[0][1] & nb[1][1] & nb[0][2] & nb[1][2]
+        fd = (nb[0][0] - nb[1][0]) / (2 * H)
+        err = np.linalg.norm(fd - carried, axis=1) / np.maximum(np.linalg.norm(fd, axis=1), 1e-3)
+        assert same.sum() >= 40
+        # Paths of several mirror bounces magnify ~50x: the neglected O(h^2) terms of
+        # the central difference then grow like h |fd| (relative), hence the allowance.
+        tol = RTOL + H * np.linalg.norm(fd, axis=1)
+        assert np.all((err < tol)[same]), (axis, (err / tol)[same].max())
+    assert np.allclose(np.linalg.norm(direction[ok], axis=1), 1.0, atol=1e-4)

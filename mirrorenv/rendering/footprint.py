@@ -222,11 +222,15 @@ def environment_radiance(env, d_world, dd_dx, dd_dy, wavelengths, active):
     """Radiance of the environment emitter ``env`` for rays leaving the scene along
     ``d_world`` (unit, world), filtered over the footprint spanned by ``dd_dx``,
     ``dd_dy`` (world, change of the unit direction per pixel step, spp-scaled) where
-    ``env`` has ``eval_footprint`` (contract 1; mirrorenv's emitters), else the point
-    lookup ``env.eval`` (stock emitters, and spectral variants: the contract carries no
-    wavelengths). ``dd_dx = dd_dy = None`` is the point lookup. ``mi.Spectrum``."""
-    if dd_dx is not None and hasattr(env, "eval_footprint") and not mi.is_spectral:
-        return env.eval_footprint(d_world, dd_dx, dd_dy, active)
+    ``env`` has ``eval_footprint`` (contract 1; mirrorenv's emitters, which take the
+    path's ``wavelengths`` as a keyword in spectral variants), else the point lookup
+    ``env.eval`` (stock emitters). ``dd_dx = dd_dy = None`` is the point lookup, the
+    same expression as before footprints existed. ``mi.Spectrum``."""
+    if dd_dx is not None and hasattr(env, "eval_footprint"):
+        kw = {"wavelengths": wavelengths} if mi.is_spectral else {}
+        value = env.eval_footprint(d_world, dd_dx, dd_dy, active, **kw)
+        # Inactive lanes read nothing (the integrators add the lookup unmasked).
+        return dr.select(active, value, 0.0)
     si = dr.zeros(mi.SurfaceInteraction3f)
     si.wi = -d_world
     si.t = dr.inf
@@ -238,8 +242,7 @@ def wants_footprint(filter_: str, env) -> bool:
     """Whether an integrator with ``filter=filter_`` should carry footprints for the
     environment emitter ``env``: only for ``"footprint"`` and an emitter that can use
     them (otherwise the point path runs unchanged, bit for bit)."""
-    return filter_ == "footprint" and env is not None and hasattr(env, "eval_footprint") \
-        and not mi.is_spectral
+    return filter_ == "footprint" and env is not None and hasattr(env, "eval_footprint")
 
 
 FILTERS = ("footprint", "none")

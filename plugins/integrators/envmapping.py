@@ -22,6 +22,11 @@ Environment mapping: the primary-hit-only mirror shader (:monosp:`envmapping`)
    - |bool|
    - Hide directly visible emitters (the environment behind the objects, area lights).
      (Default: |false|)
+ * - filter
+   - |string|
+   - Environment lookups: ``"footprint"`` filters each over the area of the pixel
+     sample's ray footprint (ray differentials, see below); ``"none"`` point-samples,
+     the same bits as before footprints existed. (Default: ``"footprint"``)
 
 The environment-mapping algorithm of Blinn and Newell (1976) as a Mitsuba integrator:
 only the camera ray is traced. At its hit the BSDF is split as in ``mirror``:
@@ -47,6 +52,22 @@ With ``lookup="vertex"`` only the delta lobes are computed per vertex (the verte
 position and normal, the direction from the camera to it, the BSDF's weights there);
 local shading of smooth lobes stays per fragment. Degenerate (zero-area) triangles and
 missing vertex normals fall back to the face or shading normal, never to NaN.
+
+Footprints (``filter="footprint"``). The camera ray's differentials
+(``Sensor.sample_ray_differential``, scaled by ``max(1/8, 1/sqrt(spp))`` as pbrt) are
+carried through the delta lobe at the hit with Igehy's (1999) transfer, reflection and
+refraction formulas (:mod:`mirrorenv.rendering.footprint`; the normal's derivative is
+analytic on spheres, from the interpolated vertex normals on meshes, zero on flat
+faces), and the emitter's ``eval_footprint`` filters the lookup over them. With
+``lookup="vertex"`` each vertex's lookup gets the footprint of the camera ray's
+differentials carried to that vertex (its position, normal and normal derivative).
+Emitters without ``eval_footprint`` (stock ``envmap``) are point-sampled either way.
+The bias: each sample averages the environment over its footprint, so the image is
+the pixel filter convolved with a second, direction-space filter (a blur of about
+``1/sqrt(spp)`` pixel that shrinks as spp grows, pbrt's rule); the mean of a region is
+kept, its detail below a pixel is smoothed. Silhouettes and total internal reflection
+boundaries are not filtered (the footprint is that of one side). Comparisons with stock
+``path`` use ``filter="none"``.
 
 A scene without an environment emitter is an error (there is nothing to look up).
 Differentiable like ``mirror`` (``mi.ad.common.ADIntegrator``; there is no loop).
@@ -83,6 +104,7 @@ import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.runtime.errors import MirrorenvError
+from mirrorenv.rendering import footprint
 from mirrorenv.rendering.lighting import direct_lighting, scene_bsdf_flags
 
 LOOKUPS = ("fragment", "vertex")
@@ -95,19 +117,16 @@ def _bool(props, name, default):
     return value
 
 
-def _env_radiance(env, d_world, wavelengths, active):
+def _env_radiance(env, d_world, wavelengths, active, dd=(None, None)):
     """Radiance ``E(d)`` of the environment emitter ``env`` arriving from world
     direction ``d_world`` (i.e. seen by a ray travelling along ``d_world``), at the
-    path's ``wavelengths`` (spectral variants; ignored otherwise)."""
-    si = dr.zeros(mi.SurfaceInteraction3f)
-    si.wi = -d_world
-    si.t = dr.inf
-    si.wavelengths = wavelengths
-    return env.eval(si, active)
+    path's ``wavelengths`` (spectral variants; ignored otherwise), filtered over the
+    direction differentials ``dd = (dd_dx, dd_dy)`` if given."""
+    return footprint.environment_radiance(env, d_world, dd[0], dd[1], wavelengths, active)
 
 
 def _delta_lobes(bsdf, si, sample1, active, scene_flags=None):
-    """The delta lobes at ``si`` as ``[(weight, d_world, ok), ...]`` (reflection first,
+    """The delta lobes at ``si`` as ``[(weight, d_world, ok, eta), ...]`` (reflection first,
     then transmission/null): the Fresnel-times-reflectance weight of the reflected
     direction, and ``(1 - F) T`` of the transmitted one (importance mode: no radiance
     compression, see the module docstring). Lobes no BSDF of the scene has
@@ -124,15 +143,20 @@ def _delta_lobes(bsdf, si, sample1, active, scene_flags=None):
         # One lobe enabled: dielectric/conductor/plastic sample it deterministically.
         bs, weight = bsdf.sample(ctx, si, sample1, mi.Point2f(0.5), active)
         ok = active & (bs.pdf > 0.0) & ((bs.sampled_type & mi.UInt32(+lobe)) != 0)
-        out.append((weight, si.to_world(bs.wo), ok))
+        out.append((weight, si.to_world(bs.wo), ok, bs.eta))
     return out
 
 
-def _delta_environment(env, bsdf, si, sample1, active, scene_flags=None):
-    """``sum over delta lobes of weight * E(direction)`` at ``si`` (``mi.Spectrum``)."""
+def _delta_environment(env, bsdf, si, sample1, active, scene_flags=None, fp=None):
+    """``sum over delta lobes of weight * E(direction)`` at ``si`` (``mi.Spectrum``);
+    ``fp = (surfaces, d, footprint)``: filter each lookup over the footprint of rays
+    along ``d`` carried through the lobe."""
     L = mi.Spectrum(0.0)
-    for weight, d, ok in _delta_lobes(bsdf, si, sample1, active, scene_flags):
-        L += dr.select(ok, weight * _env_radiance(env, d, si.wavelengths, ok), 0.0)
+    for weight, d, ok, eta in _delta_lobes(bsdf, si, sample1, active, scene_flags):
+        dd = (None, None)
+        if fp is not None:
+            dd = footprint.through_vertex(fp[0], si, fp[1], fp[2], d, eta, ok)[2:]
+        L += dr.select(ok, weight * _env_radiance(env, d, si.wavelengths, ok, dd), 0.0)
     return L
 
 
@@ -164,6 +188,7 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
                                  f"(expected one of: {', '.join(LOOKUPS)})")
         shadows = _bool(props, "shadows", True)
         hide = _bool(props, "hide_emitters", False)
+        filter_ = footprint.read_filter(props)
         if "max_depth" in props:
             raise MirrorenvError("max_depth: envmapping follows no ray beyond the primary "
                                  "hit; use the mirror integrator for multiple bounces")
@@ -171,10 +196,14 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
         self.lookup = lookup
         self.shadows = shadows
         self.hide_emitters = hide
+        self.filter = filter_
+        #: Samples per pixel the camera footprints are scaled for; None: the sampler's
+        #: (set by mirrorenv.render when it renders in passes).
+        self.footprint_spp = None
 
     def to_string(self):
         return (f"EnvMappingIntegrator[lookup={self.lookup}, shadows={self.shadows}, "
-                f"hide_emitters={self.hide_emitters}]")
+                f"hide_emitters={self.hide_emitters}, filter={self.filter}]")
 
     def sample(self, mode, scene, sampler, ray, δL=None, state_in=None, active=True, **kwargs):
         L, valid, _ = self.trace(scene, sampler, ray, active)
@@ -194,6 +223,12 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
         # Stages no BSDF of the scene needs are left out (masked code still runs).
         scene_flags = scene_bsdf_flags(scene)
         area_emitters = any(shape.is_emitter() for shape in scene.shapes())
+
+        # ---------------- Footprint of the camera ray (filter="footprint") ----------
+        fp = None
+        if footprint.wants_footprint(self.filter, env):
+            fp = footprint.camera_footprint(ray, self.footprint_spp or sampler.sample_count())
+            surfaces = footprint.Surfaces(scene) if fp is not None else None
 
         # ------------------------------ Primary hit ------------------------------
         ray = mi.Ray3f(ray)
@@ -218,31 +253,47 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
         sample1 = sampler.next_1d(valid) if has_delta else None
         if self.lookup == "vertex" and has_delta:
             delta = valid & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Delta)
-            L += env.eval(si, background)
+            if fp is None:
+                L += env.eval(si, background)
+            else:
+                L += _env_radiance(env, ray.d, ray.wavelengths, background, fp[2:])
             meshes = [m for m in scene.shapes() if m.is_mesh()]
-            L += self._vertex_lookup(env, bsdf, si, ray, sample1, delta, scene_flags, meshes)
+            L += self._vertex_lookup(env, bsdf, si, ray, sample1, delta, scene_flags, meshes,
+                                     None if fp is None else (surfaces, fp))
         else:
             # One environment lookup serves the background and the reflected ray (a
             # lane needs one of them), a second the transmitted ray if any BSDF has it.
             # (A BSDF without delta lobes returns invalid samples in these contexts.)
             lobes = _delta_lobes(bsdf, si, sample1, valid, scene_flags) if has_delta else []
             delta = mi.Bool(False)
-            for _, _, ok in lobes:
-                delta |= ok
+            for lobe in lobes:
+                delta |= lobe[2]
+            # Footprints: the camera ray's for the background, carried through the lobe
+            # for a reflected or transmitted lookup.
+            carried = (lambda d, eta, ok: (None, None)) if fp is None else \
+                (lambda d, eta, ok: footprint.through_vertex(surfaces, si, ray.d, fp, d, eta, ok)[2:])
             w_1, d_1, ok_1 = mi.Spectrum(1.0), ray.d, background
+            dd_1 = (None, None) if fp is None else fp[2:]
             if lobes and scene_flags & int(mi.BSDFFlags.DeltaReflection):
-                w_r, d_r, ok_r = lobes.pop(0)
+                w_r, d_r, ok_r, eta_r = lobes.pop(0)
                 w_1, d_1, ok_1 = (dr.select(ok_r, w_r, w_1), dr.select(ok_r, d_r, d_1),
                                   ok_1 | ok_r)
-            L += dr.select(ok_1, w_1 * _env_radiance(env, d_1, ray.wavelengths, ok_1), 0.0)
-            for weight, d, ok in lobes:
-                L += dr.select(ok, weight * _env_radiance(env, d, ray.wavelengths, ok), 0.0)
+                if fp is not None:
+                    dd_r = carried(d_r, eta_r, ok_r)
+                    dd_1 = tuple(dr.select(ok_r, a, b) for a, b in zip(dd_r, dd_1))
+            L += dr.select(ok_1, w_1 * _env_radiance(env, d_1, ray.wavelengths, ok_1, dd_1), 0.0)
+            for weight, d, ok, eta in lobes:
+                L += dr.select(ok, weight * _env_radiance(env, d, ray.wavelengths, ok,
+                                                          carried(d, eta, ok)), 0.0)
         return L, valid, dr.select(delta, mi.UInt32(1), mi.UInt32(0))
 
-    def _vertex_lookup(self, env, bsdf, si, ray, sample1, active, scene_flags, scene_meshes):
+    def _vertex_lookup(self, env, bsdf, si, ray, sample1, active, scene_flags, scene_meshes,
+                       fp=None):
         """Gouraud-style environment mapping: the delta colour computed at each vertex
         of the hit triangle (that vertex's position, normal and direction from the
-        camera), interpolated with the hit's barycentrics. Non-mesh shapes: fragment."""
+        camera), interpolated with the hit's barycentrics. Non-mesh shapes: fragment.
+        ``fp = (surfaces, footprint)``: the camera ray's footprint, carried to each
+        vertex (its distance, normal and normal derivative) to filter its lookup."""
         is_mesh = active & si.shape.is_mesh()
         mesh = mi.MeshPtr(si.shape)
         face = mesh.face_indices(si.prim_index, is_mesh)
@@ -269,8 +320,14 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
             si_k.p = p[k]
             si_k.sh_frame = mi.Frame3f(n_k)
             si_k.wi = si_k.to_local(-d_k)
-            L_vertex += b[k] * _delta_environment(env, bsdf, si_k, sample1, is_mesh, scene_flags)
-        L_fragment = _delta_environment(env, bsdf, si, sample1, active & ~is_mesh, scene_flags)
+            fp_k = None
+            if fp is not None:
+                si_k.t = dr.norm(p[k] - ray.o)
+                fp_k = (fp[0], d_k, fp[1])
+            L_vertex += b[k] * _delta_environment(env, bsdf, si_k, sample1, is_mesh, scene_flags,
+                                                  fp_k)
+        L_fragment = _delta_environment(env, bsdf, si, sample1, active & ~is_mesh, scene_flags,
+                                        None if fp is None else (fp[0], ray.d, fp[1]))
         return dr.select(is_mesh, L_vertex, L_fragment)
 
 

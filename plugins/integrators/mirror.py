@@ -27,6 +27,12 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
    - |bool|
    - Hide directly visible emitters (area lights and the environment seen by camera
      rays; emitters seen in mirrors stay). (Default: |false|)
+ * - filter
+   - |string|
+   - Environment lookups of escaped rays: ``"footprint"`` filters each over the ray's
+     footprint (ray differentials carried through every reflection and refraction, see
+     below); ``"none"`` point-samples, the same bits as before footprints existed.
+     (Default: ``"footprint"``)
 
 The ray-tracing algorithm of Whitted (1980) restricted to the transport the lecture's
 ray tracer handles, as a differentiable Dr.Jit integrator:
@@ -121,6 +127,23 @@ state is the sampler, the ray, the throughput, the radiance, the depth and one
 arbitrary ray batches with it; :meth:`MirrorIntegrator.escape_chains` lists the
 escaped leaves of the delta chains (for the fitting's cached transport).
 
+Footprints (``filter="footprint"``; Igehy 1999, "Tracing Ray Differentials"). Camera
+rays carry their differentials (``Sensor.sample_ray_differential``, scaled by
+``max(1/8, 1/sqrt(spp))`` as pbrt), transferred through every delta vertex of every
+chain and of every child of the ray tree (:mod:`mirrorenv.rendering.footprint`: the
+normal's derivative is analytic on spheres, from the interpolated vertex normals on
+meshes, zero on flat faces). An escaped ray's direction differentials reach the
+environment emitter's ``eval_footprint``, which filters the lookup over them; emitters
+without it (stock ``envmap``) and rays given without differentials
+(:func:`mirrorenv.rendering.tracing.trace`) are point-sampled, as is
+:meth:`escape_chains`. The bias: each sample averages the environment over a
+direction-space footprint of about ``1/sqrt(spp)`` pixel (pbrt's rule), so the image
+is the pixel filter convolved with that blur, which vanishes as spp grows; means are
+kept, detail below the pixel is smoothed. Silhouettes and total internal reflection
+boundaries are not filtered (a footprint is that of one side of them), and diffuse
+surfaces' direct lighting is not filtered. Footprints are detached (no derivatives
+through the filter width). Comparisons with stock ``path`` use ``filter="none"``.
+
 Variants: radiance and weights are ``mi.Spectrum`` and the child rays carry the
 camera ray's wavelengths, so the same code serves ``*_rgb``, ``*_mono`` and
 ``*_spectral`` (a BSDF that terminates some wavelengths does so in its weight).
@@ -146,6 +169,7 @@ import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.runtime.errors import MirrorenvError
+from mirrorenv.rendering import footprint
 from mirrorenv.rendering.props import props_int
 from mirrorenv.rendering.lighting import delta_context, direct_lighting, prepare_environment, scene_bsdf_flags
 from mirrorenv.rendering.props import props_bool, props_int
@@ -187,11 +211,12 @@ def _transmission_context():
                           mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null)
 
 
-def _delta_children(si, bsdf, sampler, hit):
+def _delta_children(si, bsdf, sampler, hit, with_eta=False):
     """Both delta children at ``si`` (Whitted's split): ``[(ray, weight, ok), ...]`` for
     the reflected and the transmitted lobe, weight relative to the parent (Fresnel and
     the lobe's scale; ``mi.Spectrum``). A conductor has only the first, a null BSDF only
-    the second, total internal reflection gives only the first. The 1D sample picks a
+    the second, total internal reflection gives only the first (``with_eta``: each entry
+    ends with the sample's relative index ``bs.eta``, for footprints). The 1D sample picks a
     ``blendbsdf``'s component (unbiased); one-lobe contexts of dielectrics, conductors
     and plastics ignore it."""
     out = []
@@ -199,7 +224,7 @@ def _delta_children(si, bsdf, sampler, hit):
         bs, w = bsdf.sample(ctx, si, sampler.next_1d(hit), sampler.next_2d(hit), hit)
         ok = hit & (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta) \
             & dr.any(w != 0.0)
-        out.append((si.spawn_ray(si.to_world(bs.wo)), w, ok))
+        out.append((si.spawn_ray(si.to_world(bs.wo)), w, ok) + ((bs.eta,) if with_eta else ()))
     return out
 
 
@@ -254,16 +279,21 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                                 maximum=MAX_SPLIT_DEPTH,
                                 note=f"at most 2^split_depth chains per camera ray")
         hide = props_bool(props, "hide_emitters", False)
+        filter_ = footprint.read_filter(props)
         super().__init__(props)
         self.max_depth = max_depth
         self.split_depth = split_depth
         self.hide_emitters = hide
+        self.filter = filter_
+        #: Samples per pixel the camera footprints are scaled for; None: the sampler's
+        #: (set by mirrorenv.render when it renders in passes).
+        self.footprint_spp = None
         # Samplers of the wavefronts below the camera rays (one lane per chain).
         self._chain_sampler = mi.load_dict({"type": "independent"})
 
     def to_string(self):
         return (f"MirrorIntegrator[max_depth={self.max_depth}, split_depth={self.split_depth}, "
-                f"hide_emitters={self.hide_emitters}]")
+                f"hide_emitters={self.hide_emitters}, filter={self.filter}]")
 
     def sample(self, mode, scene, sampler, ray, δL=None, state_in=None, active=True, **kwargs):
         # Forward-mode AD with an environment *and* other emitters runs the loop in
@@ -312,16 +342,21 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         differentiate it in reverse mode ("jit_var_schedule(): not permitted") when a
         loop output other than ``L`` carries derivatives."""
         cfg = self._configure(scene)
+        # Footprints (filter="footprint"): None keeps the point path unchanged.
+        fp = None
+        if footprint.wants_footprint(self.filter, cfg["env"]):
+            fp = footprint.camera_footprint(ray, self.footprint_spp or sampler.sample_count())
+            cfg["surfaces"] = footprint.Surfaces(scene) if fp is not None else None
         split = min(self.split_depth, cfg["max_depth"]) if cfg["two_lobes"] else 0
         if split == 0:
             # Today's single chain per camera ray (stochastic Fresnel choice).
             L, depth, escaped = self._chain(scene, sampler, ray, active, mi.UInt32(0), cfg,
-                                            loop_mode, primal)
+                                            loop_mode, primal, fp)
             return L, mi.Bool(active) & ~(escaped & (depth == 0)), depth
-        return self._tree(scene, sampler, ray, active, split, cfg, loop_mode, primal)
+        return self._tree(scene, sampler, ray, active, split, cfg, loop_mode, primal, fp)
 
     # ------------------------------------------------------------ the ray tree
-    def _tree(self, scene, sampler, ray, active, split, cfg, loop_mode, primal):
+    def _tree(self, scene, sampler, ray, active, split, cfg, loop_mode, primal, fp=None):
         """Whitted's ray tree as a wavefront: levels ``0 .. split - 1`` are traced one
         batch per level, every delta vertex spawning all its children (reflected and
         transmitted, with their Fresnel weights); the children alive at depth ``split``
@@ -338,7 +373,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         (2) the children written with ``dr.scatter`` to their exclusive prefix-sum
         positions (the hit is recomputed: one extra intersection per lane), (3) the
         local radiance, evaluated with the back-up (at level 0 fused into the film's
-        kernel: the camera rays are never stored)."""
+        kernel: the camera rays are never stored). ``fp``: the rays' footprints
+        (:data:`mirrorenv.rendering.footprint.Footprint`) or None (point lookups)."""
         env, hide = cfg["env"], self.hide_emitters
         ray, active = mi.Ray3f(ray), mi.Bool(active)
         # Per-lane seeds of the chain samplers, drawn from the camera sample's sampler.
@@ -356,14 +392,23 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             shown = not (hide and k == 0)
             L = mi.Spectrum(0.0)
             if env is not None and shown:
-                L += env.eval(si, escaped)
+                if fp is None:
+                    L += env.eval(si, escaped)
+                else:
+                    L += footprint.environment_radiance(env, ray.d, fp[2], fp[3],
+                                                        ray.wavelengths, escaped)
             if cfg["area_emitters"] and shown:
                 L += si.emitter(scene, hit).eval(si, hit)
             bsdf = si.bsdf()
             if cfg["any_smooth"]:
                 smooth = hit & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
                 L += direct_lighting(scene, level_sampler, si, bsdf, smooth)
-            children = _delta_children(si, bsdf, level_sampler, hit)
+            children = _delta_children(si, bsdf, level_sampler, hit, with_eta=fp is not None)
+            if fp is not None:
+                # Each child's footprint, through its lobe at this vertex.
+                fp_c = [footprint.through_vertex(cfg["surfaces"], si, ray.d, fp, c[0].d, c[3], c[2])
+                        for c in children]
+                children = [c[:3] for c in children]
             (ray_r, w_r, ok_r), (ray_t, w_t, ok_t) = children
 
             # --------- Compaction: children at prefix-sum positions -----------
@@ -401,6 +446,13 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                     dr.scatter(wav, ray_c.wavelengths, i, ok_c)
                 dr.scatter(w, w_c, i, ok_c)
                 dr.scatter(child_seed, mi.sample_tea_32(seed, mi.UInt32(kind + 1))[0], i, ok_c)
+            if fp is not None:
+                fp_next = tuple(dr.zeros(mi.Vector3f, n_children) for _ in range(4))
+                for (ray_c, w_c, ok_c), i, f_c in zip(children, slot, fp_c):
+                    for a, b in zip(fp_next, f_c):
+                        dr.scatter(a, b, i, ok_c)
+                fp = fp_next
+                dr.eval(fp)
             ray = mi.Ray3f(o, d, maxt, time, wav)
             dr.eval(ray, w, child_seed)
             levels[-1] += (w,)
@@ -410,7 +462,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         else:
             # --------- Leaves: single chains, stochastic Fresnel choice --------
             L, depth, _ = self._chain(scene, level_sampler, ray, active, mi.UInt32(split), cfg,
-                                      loop_mode, primal)
+                                      loop_mode, primal, fp)
             leaves = (L, depth)
 
         # ------------------- Radiance back up the tree -----------------------
@@ -433,10 +485,11 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         return L, valid, depth
 
     # ----------------------------------------------------------- single chains
-    def _chain(self, scene, sampler, ray, active, depth, cfg, loop_mode, primal):
+    def _chain(self, scene, sampler, ray, active, depth, cfg, loop_mode, primal, fp=None):
         """One delta chain per lane from depth ``depth`` (``mi.UInt32``) on, choosing
         between a dielectric's lobes at random (probability F, weight F / F): the
-        symbolic loop. Returns ``(L, depth, escaped)``."""
+        symbolic loop. ``fp``: the rays' footprints, carried in the loop state (None:
+        point lookups, the loop state of before). Returns ``(L, depth, escaped)``."""
         env, area_emitters, any_smooth = cfg["env"], cfg["area_emitters"], cfg["any_smooth"]
         max_depth = cfg["max_depth"]
         ctx = delta_context()
@@ -450,17 +503,24 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         env_in_loop = not primal and env is not None
         state = (sampler, mi.Ray3f(ray), mi.Spectrum(1.0), mi.Spectrum(0.0), mi.UInt32(depth),
                  dr.select(mi.Bool(active), mi.UInt32(1), mi.UInt32(0)))
+        labels = ("sampler", "ray", "beta", "L", "depth", "alive")
+        if fp is not None:
+            state, labels = state + (fp,), labels + ("footprint",)
 
-        def cond(sampler, ray, beta, L, depth, alive):
+        def cond(sampler, ray, beta, L, depth, alive, *fp):
             return alive == 1
 
-        def body(sampler, ray, beta, L, depth, alive):
+        def body(sampler, ray, beta, L, depth, alive, *fp):
             active = alive == 1
             si = scene.ray_intersect(ray, mi.RayFlags.All, depth == 0, active)
             escaped = active & ~si.is_valid()
             if env_in_loop:
                 show = escaped & (depth > 0) if hide else escaped
-                L = L + beta * env.eval(si, show)
+                if fp:
+                    L = L + beta * footprint.environment_radiance(
+                        env, ray.d, fp[0][2], fp[0][3], ray.wavelengths, show)
+                else:
+                    L = L + beta * env.eval(si, show)
             active &= si.is_valid()
 
             # -------------- Area emitters hit by a camera ray or a chain ---------
@@ -483,13 +543,16 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             cont &= (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
             beta = dr.select(cont, beta * weight, beta)
             cont &= dr.any(beta != 0.0)
+            if fp:
+                fp = (footprint.through_vertex(cfg["surfaces"], si, ray.d, fp[0],
+                                               si.to_world(bs.wo), bs.eta, cont),)
             ray = dr.select(cont, si.spawn_ray(si.to_world(bs.wo)), ray)
             depth = dr.select(cont, depth + 1, depth)
             alive = dr.select(cont, mi.UInt32(1), dr.select(escaped, mi.UInt32(2), mi.UInt32(0)))
-            return sampler, ray, beta, L, depth, alive
+            return (sampler, ray, beta, L, depth, alive) + fp
 
-        sampler, ray, beta, L, depth, alive = dr.while_loop(
-            state, cond, body, labels=("sampler", "ray", "beta", "L", "depth", "alive"),
+        sampler, ray, beta, L, depth, alive, *fp = dr.while_loop(
+            state, cond, body, labels=labels,
             label="mirror", mode=loop_mode, max_iterations=max_depth + 1)
 
         # -------------------- Escaped rays: the environment --------------------
@@ -500,7 +563,11 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             si_env.wi = -ray.d
             si_env.t = dr.inf
             si_env.wavelengths = ray.wavelengths      # spectral variants
-            L = L + dr.select(show, beta * env.eval(si_env, show), 0.0)
+            if fp:
+                L = L + dr.select(show, beta * footprint.environment_radiance(
+                    env, ray.d, fp[0][2], fp[0][3], ray.wavelengths, show), 0.0)
+            else:
+                L = L + dr.select(show, beta * env.eval(si_env, show), 0.0)
         return L, depth, escaped
 
     # ------------------------------------------------- delta chains (fitting)
