@@ -367,3 +367,81 @@ def test10_integrators_carry_footprints(variant_llvm_ad_rgb, integrator, props, 
         tol = RTOL + H * np.linalg.norm(fd, axis=1)
         assert np.all((err < tol)[same]), (axis, (err / tol)[same].max())
     assert np.allclose(np.linalg.norm(direction[ok], axis=1), 1.0, atol=1e-4)
+
+
+# ------------------------------------------------------------------------------------
+# filter="none": the bits of before
+# ------------------------------------------------------------------------------------
+
+#: The last commit before footprints: its integrators are "today's code path".
+BASE_COMMIT = "0388d52396bd4ce608cf8855ca63393bf659ddc3"
+
+
+def _base_integrator(name):
+    """The ``name`` integrator class as of :data:`BASE_COMMIT`, read from git (the test
+    is skipped outside a git checkout that has it)."""
+    import subprocess
+    import types
+    from pathlib import Path
+    repo = Path(__file__).resolve().parents[1]
+    try:
+        src = subprocess.run(["git", "show", f"{BASE_COMMIT}:plugins/integrators/{name}.py"],
+                             cwd=repo, capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip(f"git history with {BASE_COMMIT[:7]} not available")
+    module = types.ModuleType(f"base_{name}")
+    exec(compile(src, f"{BASE_COMMIT[:7]}:{name}.py", "exec"), module.__dict__)
+    return module
+
+
+@pytest.mark.parametrize("integrator, props", [
+    ("mirror", {}), ("mirror", {"split_depth": 0}), ("envmapping", {}),
+    ("envmapping", {"lookup": "vertex"})],
+    ids=["mirror-tree", "mirror-chain", "envmapping", "envmapping-vertex"])
+def test11_filter_none_is_the_old_code_path(variant_llvm_ad_rgb, integrator, props):
+    """A seed-fixed render with ``filter="none"`` has the same bits as the same render
+    by the integrator of before footprints (its source from git), on mirrors, glass, a
+    smooth mesh and a diffuse floor in a mirrorenv cube map (an emitter footprints
+    apply to once it has ``eval_footprint``). Also ``filter="footprint"`` on stock
+    ``envmap`` (no ``eval_footprint``): the point path, bit for bit."""
+    import mitsuba as mi
+    from mirrorenv.geometry.shapes import revolve
+    old = _base_integrator(integrator)
+    cls = old.MirrorIntegrator if integrator == "mirror" else old.EnvMappingIntegrator
+    a = np.linspace(-np.pi / 2, np.pi / 2, 7)
+    mesh = revolve(np.column_stack([0.5 * np.cos(a), 0.5 * np.sin(a)]), segments=10)
+    rng = np.random.default_rng(3)
+    cube = {"type": "cubemap", "data": mi.TensorXf(rng.uniform(0, 2, (6, 8, 8, 3)).astype(np.float32))}
+    stock = {"type": "envmap", "bitmap": mi.Bitmap(rng.uniform(0, 2, (8, 16, 3)).astype(np.float32))}
+
+    def scene(env):
+        return mi.load_dict({
+            "type": "scene", "env": env,
+            "sensor": {"type": "perspective", "fov": 50, "to_world": mi.ScalarTransform4f().look_at(
+                [0, 0.5, 4], [0, 0, 0], [0, 1, 0]),
+                "film": {"type": "hdrfilm", "width": 16, "height": 12, "rfilter": {"type": "box"}}},
+            "mirror": _sphere(MIRROR, radius=0.6, center=(-0.9, 0, 0)),
+            "glass": _sphere(GLASS, radius=0.6, center=(0.5, 0, 0.3)),
+            "ball": mesh.to_mitsuba("ball", bsdf=mi.load_dict(MIRROR)),
+            "floor": {"type": "rectangle", "bsdf": {"type": "diffuse"},
+                      "to_world": mi.ScalarTransform4f().translate([0, -0.6, 0])
+                      @ mi.ScalarTransform4f().rotate([1, 0, 0], -90).scale(3.0)}})
+
+    s = scene(cube)
+    before = np.array(mi.render(s, integrator=cls(_props(props)), spp=3, seed=7))
+    now = np.array(mi.render(s, integrator=mi.load_dict({"type": integrator, "filter": "none",
+                                                         **props}), spp=3, seed=7))
+    assert np.isfinite(before).all() and before.max() > 0.1
+    assert np.array_equal(before, now)
+    s = scene(stock)
+    before = np.array(mi.render(s, integrator=cls(_props(props)), spp=3, seed=7))
+    now = np.array(mi.render(s, integrator=mi.load_dict({"type": integrator, **props}), spp=3, seed=7))
+    assert np.array_equal(before, now)
+
+
+def _props(d):
+    import mitsuba as mi
+    p = mi.Properties()
+    for k, v in d.items():
+        p[k] = v
+    return p

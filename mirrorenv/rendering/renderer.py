@@ -317,6 +317,10 @@ def _render_passes(scene, integrator, sensor, spp, seed, params, pixels, progres
         from tqdm.auto import tqdm
         per = [spp // passes + (i < spp % passes) for i in range(passes)]
         image = None
+        # Ray footprints shrink with the render's spp, not a pass's (footprint.spp_scale).
+        integ = integrator if integrator is not None else scene.integrator()
+        if hasattr(integ, "footprint_spp"):
+            integ.footprint_spp = spp
         with tqdm(total=spp, unit="spp", desc="render", delay=1.0, disable=not progress,
                   leave=False) as bar:
             for i, n in enumerate(per):
@@ -326,6 +330,8 @@ def _render_passes(scene, integrator, sensor, spp, seed, params, pixels, progres
                 dr.eval(image)
                 dr.sync_thread()      # kernels run asynchronously: wait, so the bar is true
                 bar.update(n)
+        if hasattr(integ, "footprint_spp"):
+            integ.footprint_spp = None
     return image
 
 
