@@ -179,9 +179,14 @@ def normal_derivative(surfaces, si, dp_du, active):
     zero on every other shape (flat: rectangles, face-normal meshes; disks and
     cylinders are taken as flat). ``mi.Vector3f``."""
     dn = dr.zeros(mi.Vector3f, dr.width(dp_du))
-    for ptr, center in surfaces.spheres:
-        sel = active & (si.shape == ptr)
-        dn = dr.select(sel, sphere_normal_derivative(si.sh_frame.n, si.p, dp_du, center), dn)
+    if surfaces.spheres:
+        # The lane's sphere centre first, then one evaluation (not one per sphere).
+        on_sphere, center = mi.Bool(False), mi.Point3f(0.0)
+        for ptr, c in surfaces.spheres:
+            sel = active & (si.shape == ptr)
+            on_sphere |= sel
+            center = dr.select(sel, c, center)
+        dn = dr.select(on_sphere, sphere_normal_derivative(si.sh_frame.n, si.p, dp_du, center), dn)
     for mesh in surfaces.meshes:
         sel = active & (si.shape == mi.ShapePtr(mesh))
         dn = dr.select(sel, mesh_normal_derivative(mesh, si, dp_du, sel), dn)
@@ -192,12 +197,14 @@ def normal_derivative(surfaces, si, dp_du, active):
 # One delta vertex, and the lookup at the end
 # ------------------------------------------------------------------------------------
 
-def through_vertex(surfaces, si, d, fp, wo_world, eta, active):
+def through_vertex(surfaces, si, d, fp, wo_world, eta, active, lobe=None):
     """The :data:`Footprint` ``fp`` of rays with direction ``d`` (unit, world) that hit
     ``si`` (``mi.SurfaceInteraction3f``, world frame) and continue as the delta child
     with unit world direction ``wo_world``: reflected where it leaves on the incoming
     side, refracted otherwise, with ``eta`` the BSDF sample's relative index along the
     ray (``BSDFSample3f.eta``: ``eta_t / eta_i``, 1 for reflection and null passes).
+    ``lobe``: ``"r"`` or ``"t"`` where the caller knows the child is reflected or
+    transmitted (only that formula is traced), ``None`` to tell by ``wo_world``.
     Lanes not ``active`` keep ``fp``. Detached."""
     with dr.suspend_grad():
         si = dr.detach(si)
@@ -211,9 +218,13 @@ def through_vertex(surfaces, si, d, fp, wo_world, eta, active):
         for dp_du, dd_du in ((fp[0], fp[2]), (fp[1], fp[3])):
             dp_hit = transfer(dp_du, dd_du, d, si.t, si.n)
             dn_du = side * normal_derivative(surfaces, si, dp_hit, active)
-            dd_r = reflect_differential(d, dd_du, n_f, dn_du)
-            dd_t = refract_differential(d, dd_du, n_f, dn_du, mu)
-            dd_new = dr.select(reflected, dd_r, dd_t)
+            if lobe == "r":
+                dd_new = reflect_differential(d, dd_du, n_f, dn_du)
+            elif lobe == "t":
+                dd_new = refract_differential(d, dd_du, n_f, dn_du, mu)
+            else:
+                dd_new = dr.select(reflected, reflect_differential(d, dd_du, n_f, dn_du),
+                                   refract_differential(d, dd_du, n_f, dn_du, mu))
             out.append((dr.select(active, dp_hit, dp_du), dr.select(active, dd_new, dd_du)))
         return (out[0][0], out[1][0], out[0][1], out[1][1])
 

@@ -270,8 +270,9 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
                 delta |= lobe[2]
             # Footprints: the camera ray's for the background, carried through the lobe
             # for a reflected or transmitted lookup.
-            carried = (lambda d, eta, ok: (None, None)) if fp is None else \
-                (lambda d, eta, ok: footprint.through_vertex(surfaces, si, ray.d, fp, d, eta, ok)[2:])
+            carried = (lambda d, eta, ok, lobe: (None, None)) if fp is None else \
+                (lambda d, eta, ok, lobe: footprint.through_vertex(surfaces, si, ray.d, fp, d, eta,
+                                                                   ok, lobe)[2:])
             w_1, d_1, ok_1 = mi.Spectrum(1.0), ray.d, background
             dd_1 = (None, None) if fp is None else fp[2:]
             if lobes and scene_flags & int(mi.BSDFFlags.DeltaReflection):
@@ -279,12 +280,12 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
                 w_1, d_1, ok_1 = (dr.select(ok_r, w_r, w_1), dr.select(ok_r, d_r, d_1),
                                   ok_1 | ok_r)
                 if fp is not None:
-                    dd_r = carried(d_r, eta_r, ok_r)
+                    dd_r = carried(d_r, eta_r, ok_r, "r")
                     dd_1 = tuple(dr.select(ok_r, a, b) for a, b in zip(dd_r, dd_1))
             L += dr.select(ok_1, w_1 * _env_radiance(env, d_1, ray.wavelengths, ok_1, dd_1), 0.0)
             for weight, d, ok, eta in lobes:
                 L += dr.select(ok, weight * _env_radiance(env, d, ray.wavelengths, ok,
-                                                          carried(d, eta, ok)), 0.0)
+                                                          carried(d, eta, ok, "t")), 0.0)
         return L, valid, dr.select(delta, mi.UInt32(1), mi.UInt32(0))
 
     def _vertex_lookup(self, env, bsdf, si, ray, sample1, active, scene_flags, scene_meshes,

@@ -406,8 +406,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             children = _delta_children(si, bsdf, level_sampler, hit, with_eta=fp is not None)
             if fp is not None:
                 # Each child's footprint, through its lobe at this vertex.
-                fp_c = [footprint.through_vertex(cfg["surfaces"], si, ray.d, fp, c[0].d, c[3], c[2])
-                        for c in children]
+                fp_c = [footprint.through_vertex(cfg["surfaces"], si, ray.d, fp, c[0].d, c[3], c[2],
+                                                 lobe) for c, lobe in zip(children, "rt")]
                 children = [c[:3] for c in children]
             (ray_r, w_r, ok_r), (ray_t, w_t, ok_t) = children
 
