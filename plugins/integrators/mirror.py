@@ -420,7 +420,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             if dr.width(ok_r) <= STORE_LANES:
                 # Narrow level: hit, shading and both children per lane in one kernel;
                 # the scatters below then only copy.
-                dr.eval(L, ok_r, ok_t, count, ray_r, w_r, ray_t, w_t, seed, valid)
+                dr.eval(L, ok_r, ok_t, count, ray_r, w_r, ray_t, w_t, seed, valid,
+                        fp_c if fp is not None else ())
             elif k > 0:
                 dr.eval(L, ok_r, ok_t, count)
             else:
@@ -452,9 +453,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                     for a, b in zip(fp_next, f_c):
                         dr.scatter(a, b, i, ok_c)
                 fp = fp_next
-                dr.eval(fp)
             ray = mi.Ray3f(o, d, maxt, time, wav)
-            dr.eval(ray, w, child_seed)
+            dr.eval(ray, w, child_seed, fp if fp is not None else ())
             levels[-1] += (w,)
             seed = child_seed
             level_sampler = self._seeded_sampler(seed)
