@@ -42,11 +42,14 @@ import numpy as np
 from common import REPO, best_of, report
 
 QUICK = "--quick" in sys.argv
-RES = (48, 36) if QUICK else (128, 96)
-FACE = 64 if QUICK else 256
-REF_SPP = 64 if QUICK else 1024
-PASS_SPP = 32 if QUICK else 64
-SEEDS = 2 if QUICK else 4
+# --quick: a smoke test of the benchmark itself (tiny sizes, figures meaningless).
+RES = (24, 18) if QUICK else (128, 96)
+FACE = 32 if QUICK else 256
+REF_SPP = 16 if QUICK else 1024
+PASS_SPP = 8 if QUICK else 64
+SEEDS = 1 if QUICK else 4
+HIGH_SPP = 8 if QUICK else 64           # the "64 spp" of the targets
+TTE_SPP = (4,) if QUICK else (16, 64)   # time to equal error
 HDRI = REPO / "mirrorenv" / "data" / "hdri" / "courtyard.exr"
 
 MIRROR = {"type": "conductor", "material": "none"}
@@ -65,7 +68,7 @@ def cube_faces(face=FACE):
     return convert(read_image(str(HDRI)), "latlong", "cube", size=face, samples=2, progress=False)
 
 
-def scene(faces, res=RES):
+def scene(faces, res=RES, **env_props):
     import mitsuba as mi
     T = mi.ScalarTransform4f
     return mi.load_dict({
@@ -75,7 +78,7 @@ def scene(faces, res=RES):
                    "film": {"type": "hdrfilm", "width": res[0], "height": res[1],
                             "rfilter": {"type": "box"}},
                    "sampler": {"type": "independent"}},
-        "env": {"type": "cubemap", "data": mi.TensorXf(faces)},
+        "env": {"type": "cubemap", "data": mi.TensorXf(faces), **env_props},
         "m": {"type": "sphere", "center": [-0.75, 0.6, 0], "radius": 0.6, "bsdf": MIRROR},
         "g": {"type": "sphere", "center": [0.75, 0.6, 0], "radius": 0.6, "bsdf": GLASS},
         "g2": {"type": "sphere", "center": [0.0, 0.35, 1.1], "radius": 0.35, "bsdf": GLASS},
@@ -176,52 +179,70 @@ def bench_clean_samples(sc, refs, mask):
                         share=at / tot if tot > 0 else 0.0, mean=mean)
 
         f1, n1 = stats(default, 1), stats(none, 1)
-        f64, n64 = stats(default, 64), stats(none, 64)
+        f64, n64 = stats(default, HIGH_SPP), stats(none, HIGH_SPP)
         print(f"{name}: RMSE away from boundaries ({(~mask).mean():.0%} of pixels): "
               f"footprint 1 spp {f1['away']:.4f}, none 1 spp {n1['away']:.4f}, "
-              f"none 64 spp {n64['away']:.4f}, footprint 64 spp {f64['away']:.4f}; whole image: "
-              f"footprint 1 spp {f1['full']:.4f}, none 64 spp {n64['full']:.4f}")
-        report(f"{name} clean single samples: RMSE of 1 spp (defaults) vs 64 spp filter=none, "
+              f"none {HIGH_SPP} spp {n64['away']:.4f}, footprint {HIGH_SPP} spp {f64['away']:.4f}; whole image: "
+              f"footprint 1 spp {f1['full']:.4f}, none {HIGH_SPP} spp {n64['full']:.4f}")
+        report(f"{name} clean single samples: RMSE of 1 spp (defaults) vs {HIGH_SPP} spp filter=none, "
                f"away from boundaries", f1["away"], n64["away"], unit="", target="<= 1")
         report(f"  {name} 1 spp: RMSE defaults vs filter=none, away from boundaries",
                f1["away"], n1["away"], unit="", target="info")
         report(f"  {name} image mean, 1 spp defaults vs the reference (|ratio - 1|)",
                1.0 + f1["mean"], 1.0, unit="", target="within 1%")
-        report(f"  {name} image mean, 64 spp defaults vs the reference (|ratio - 1|)",
+        report(f"  {name} image mean, {HIGH_SPP} spp defaults vs the reference (|ratio - 1|)",
                1.0 + f64["mean"], 1.0, unit="", target="within 0.5%")
         print(f"  {name} share of the 1-spp squared error at silhouettes/TIR boundaries "
               f"({mask.mean():.0%} of pixels): defaults {f1['share']:.0%}, filter=none "
-              f"{n1['share']:.0%}; at 64 spp defaults {f64['share']:.0%}")
+              f"{n1['share']:.0%}; at {HIGH_SPP} spp defaults {f64['share']:.0%}")
 
 
-def bench_time_to_error(sc, refs):
+def bench_time_to_error(sc, refs, faces):
     ref, ref_var = refs["mirror"]
-    names = {"mirror": integrator("mirror"), "mirror filter=none": integrator("mirror", filter="none"),
-             "path": integrator("path")}
-    for spp in (16, 64):
-        t = {n: best_of(lambda i=i: render(sc, i, spp, 1), 2) for n, i in names.items()}
+    names = {"mirror": (sc, integrator("mirror")),
+             "mirror filter=none": (sc, integrator("mirror", filter="none")),
+             "path": (sc, integrator("path"))}
+    try:       # for information: the emitter's isotropic trilinear lookups (cheaper)
+        names["mirror, emitter anisotropy=1"] = (scene(faces, anisotropy=1), integrator("mirror"))
+    except Exception:
+        pass
+    for spp in TTE_SPP:
+        t = {n: best_of(lambda s=s, i=i: render(s, i, spp, 1), 2) for n, (s, i) in names.items()}
         err = {}
-        for n, i in names.items():
-            e = np.mean([np.mean((render(sc, i, spp, 20 + s) - ref) ** 2) for s in range(SEEDS)])
+        for n, (s, i) in names.items():
+            e = np.mean([np.mean((render(s, i, spp, 20 + k) - ref) ** 2) for k in range(SEEDS)])
             err[n] = max(float(e - ref_var.mean()), 1e-12)
         print(f"time to equal error at {spp} spp: " + "; ".join(
             f"{n} {t[n]:.3f} s RMSE {np.sqrt(err[n]):.4f}" for n in names))
         report(f"mirror defaults vs path, time to equal error, {spp} spp",
                t["mirror"] * err["mirror"], t["path"] * err["path"], unit="s", target="<= 0.2")
-        report(f"  mirror filter=none vs path, time to equal error, {spp} spp",
-               t["mirror filter=none"] * err["mirror filter=none"], t["path"] * err["path"],
-               unit="s", target="info")
+        for n in names:
+            if n not in ("mirror", "path"):
+                report(f"  {n} vs path, time to equal error, {spp} spp",
+                       t[n] * err[n], t["path"] * err["path"], unit="s", target="info")
 
 
-def bench_cost(sc):
+def bench_cost(sc, faces):
+    # The same scene with the emitter's lookup options (issue 24's mip-mapped forms):
+    # mipmap=false (the differentials carried, the lookup a point one: the integrators'
+    # share of the cost) and anisotropy=1 (isotropic trilinear), where the emitter has them.
+    variants = [("defaults", sc)]
+    for label, props in (("emitter mipmap=false", {"mipmap": False}),
+                         ("emitter anisotropy=1", {"anisotropy": 1})):
+        try:
+            variants.append((label, scene(faces, **props)))
+        except Exception:
+            pass
+    spp = 2 if QUICK else 16
     for name in ("envmapping", "mirror"):
         a, b = integrator(name), integrator(name, filter="none")
-        spp = 4 if QUICK else 16
-        render(sc, a, spp, 0), render(sc, b, spp, 0)
-        ta = best_of(lambda: render(sc, a, spp, 0), 3)
-        tb = best_of(lambda: render(sc, b, spp, 0), 3)
-        report(f"{name} cost of a sample, defaults vs filter=none ({spp} spp)", ta, tb,
-               target="<= 1.3")
+        for label, s in variants:
+            render(s, a, spp, 0), render(s, b, spp, 0)
+            ta = best_of(lambda: render(s, a, spp, 0), 3)
+            tb = best_of(lambda: render(s, b, spp, 0), 3)
+            report(f"{'' if label == 'defaults' else '  '}{name} cost of a sample, footprint vs "
+                   f"filter=none ({spp} spp, {label})", ta, tb,
+                   target="<= 1.3" if label == "defaults" else "info")
 
 
 MEMORY_CHILD = r"""
@@ -246,7 +267,7 @@ print(json.dumps(dr.detail.malloc_watermark(dr.JitBackend.LLVM) / 2**20))
 
 
 def bench_memory():
-    w, h, spp = (48, 36, 2) if QUICK else (128, 96, 16)
+    w, h, spp = (24, 18, 1) if QUICK else (128, 96, 16)
     for name in ("envmapping", "mirror"):
         mib = {}
         for filt in ("footprint", "none"):
@@ -273,8 +294,8 @@ def main():
     mask = boundary_mask(sc)
     refs = {n: reference(sc, n) for n in ("envmapping", "mirror")}
     bench_clean_samples(sc, refs, mask)
-    bench_time_to_error(sc, refs)
-    bench_cost(sc)
+    bench_time_to_error(sc, refs, faces)
+    bench_cost(sc, faces)
     bench_memory()
     print(f"total {time.perf_counter() - t0:.1f} s")
 
