@@ -76,12 +76,15 @@ Performance: the kernel is specialized on the scene at trace time (masked-off co
 still costs its arithmetic): direct lighting only if some BSDF has a smooth lobe, the
 transmitted lookup only if some BSDF transmits, area emitters only if present; the
 background and the reflected direction share one environment lookup (a lane needs one
-of them). The environment lookups dominate: on two analytic spheres (a mirror and a
-glass ball, ``bench/bench_envmapping.py``) bare ray casting is so cheap that a single
-bilinear lookup per ray already costs 2-3x the casting (stock ``envmap`` as well as
-mirrorenv's emitters, whose texel store reads one 2 x 2 block of 4-float texels per
-lookup), and the shader, with its two lookups and two BSDF samples per glass lane,
-3.4-5.5x (measured on a shared 2-core machine, figures vary with its load).
+of them). In primal renders a lane's second lookup (the transmitted ray) is the second
+iteration of a loop (:func:`_lookups`): Dr.Jit's LLVM backend runs masked-off code at
+full cost but leaves a loop as soon as no lane of a SIMD packet continues, so packets
+of background or mirror samples skip it (measured: the masked second lookup cost as
+much as the first). The environment lookups dominate: on two analytic spheres (a mirror
+and a glass ball, ``bench/bench_envmapping.py --cpu``, 256x256 x 16 spp, CPU time on a
+shared 2-core machine) one bilinear lookup per ray costs 1.4-1.5x the bare casting
+(stock ``envmap`` and mirrorenv's emitters alike); the shader, with its two BSDF
+samples and up to two lookups, 2.0-2.3x (was 2.0-3.2x with both lookups masked).
 
 .. tabs::
 
@@ -117,12 +120,17 @@ def _bool(props, name, default):
     return value
 
 
-def _env_radiance(env, d_world, wavelengths, active, dd=(None, None)):
+def _env_radiance(env, d_world, wavelengths, active, dd=()):
     """Radiance ``E(d)`` of the environment emitter ``env`` arriving from world
     direction ``d_world`` (i.e. seen by a ray travelling along ``d_world``), at the
-    path's ``wavelengths`` (spectral variants; ignored otherwise), filtered over the
-    direction differentials ``dd = (dd_dx, dd_dy)`` if given."""
-    return footprint.environment_radiance(env, d_world, dd[0], dd[1], wavelengths, active)
+    path's ``wavelengths`` (spectral variants; ignored otherwise)."""
+    si = dr.zeros(mi.SurfaceInteraction3f)
+    si.wi = -d_world
+    si.t = dr.inf
+    si.wavelengths = wavelengths
+    if dd:      # filtered over the direction differentials dd = (dd_dx, dd_dy)
+        return footprint.environment_radiance(env, d_world, dd[0], dd[1], wavelengths, active)
+    return env.eval(si, active)
 
 
 def _delta_lobes(bsdf, si, sample1, active, scene_flags=None):
@@ -153,10 +161,39 @@ def _delta_environment(env, bsdf, si, sample1, active, scene_flags=None, fp=None
     along ``d`` carried through the lobe."""
     L = mi.Spectrum(0.0)
     for weight, d, ok, eta in _delta_lobes(bsdf, si, sample1, active, scene_flags):
-        dd = (None, None)
+        dd = ()
         if fp is not None:
             dd = footprint.through_vertex(fp[0], si, fp[1], fp[2], d, eta, ok)[2:]
         L += dr.select(ok, weight * _env_radiance(env, d, si.wavelengths, ok, dd), 0.0)
+    return L
+
+
+def _lookups(env, lookups, wavelengths, loop=False):
+    """``sum over lookups of weight * E(d)`` (``mi.Spectrum``) for ``lookups`` a list of
+    ``(weight, d_world, ok, dd)`` (``dd``: ``()`` or the direction differentials
+    ``(dd_dx, dd_dy)`` to filter over). With ``loop`` and two lookups, a lane's lookups are the
+    iterations of a symbolic loop (as many as it needs: its ``ok`` count): Dr.Jit's
+    LLVM backend runs masked-off code at full cost, but leaves a loop as soon as no
+    lane of a packet continues, so packets without a second lookup (the background,
+    the mirror) skip its arithmetic. Measured on two spheres (256x256 x 16 spp): the
+    masked second lookup cost as much as the first."""
+    if not loop or len(lookups) != 2:
+        L = mi.Spectrum(0.0)
+        for weight, d, ok, dd in lookups:
+            L += dr.select(ok, weight * _env_radiance(env, d, wavelengths, ok, dd), 0.0)
+        return L
+    (w_0, d_0, ok_0, dd_0), (w_1, d_1, ok_1, dd_1) = lookups
+    count = mi.UInt32(ok_0) + mi.UInt32(ok_1)
+
+    def body(i, L):
+        first = (i == 0) & ok_0           # the first lookup a lane does: entry 0 if ok
+        d = dr.select(first, d_0, d_1)
+        dd = dr.select(first, dd_0, dd_1)
+        L += dr.select(first, w_0, w_1) * _env_radiance(env, d, wavelengths, True, dd)
+        return i + 1, L
+
+    _, L = dr.while_loop((mi.UInt32(0), mi.Spectrum(0.0)), lambda i, L: i < count, body,
+                         labels=("i", "L"), label="envmapping_lookups", max_iterations=2)
     return L
 
 
@@ -206,15 +243,18 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
                 f"hide_emitters={self.hide_emitters}, filter={self.filter}]")
 
     def sample(self, mode, scene, sampler, ray, δL=None, state_in=None, active=True, **kwargs):
-        L, valid, _ = self.trace(scene, sampler, ray, active)
+        L, valid, _ = self.trace(scene, sampler, ray, active, primal=mode == dr.ADMode.Primal)
         return L, valid, [], None
 
-    def trace(self, scene, sampler, ray, active=True, **kwargs):
+    def trace(self, scene, sampler, ray, active=True, primal=False, **kwargs):
         """Radiance along a batch of rays ``ray`` (``mi.Ray3f``), the ray-batch entry
         point every mirrorenv integrator shares: ``(L, valid, bounces)``,
         ``mi.Spectrum`` radiance, ``mi.Bool`` (the ray hit something) and ``mi.UInt32``
         delta bounces (1 where the hit's delta lobes read the environment, else 0).
-        Extra keyword arguments (``mirror``'s ``primal=``) are accepted and ignored."""
+        ``primal=True`` (no derivatives wanted) makes a lane's second environment
+        lookup (the transmitted ray of a dielectric) a second iteration of a loop, so
+        that SIMD packets without such a lane skip it (see the module docstring).
+        Extra keyword arguments (``mirror``'s ``loop_mode=``) are accepted and ignored."""
         env = scene.environment()
         if env is None:
             raise MirrorenvError("scene: envmapping needs an environment emitter "
@@ -269,23 +309,20 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
             for lobe in lobes:
                 delta |= lobe[2]
             # Footprints: the camera ray's for the background, carried through the lobe
-            # for a reflected or transmitted lookup.
-            carried = (lambda d, eta, ok, lobe: (None, None)) if fp is None else \
-                (lambda d, eta, ok, lobe: footprint.through_vertex(surfaces, si, ray.d, fp, d, eta,
-                                                                   ok, lobe)[2:])
+            # for a reflected or transmitted lookup ("r"/"t": the formula needed).
+            def carried(d, eta, ok, kind):
+                if fp is None:
+                    return ()
+                return footprint.through_vertex(surfaces, si, ray.d, fp, d, eta, ok, kind)[2:]
             w_1, d_1, ok_1 = mi.Spectrum(1.0), ray.d, background
-            dd_1 = (None, None) if fp is None else fp[2:]
+            dd_1 = () if fp is None else fp[2:]
             if lobes and scene_flags & int(mi.BSDFFlags.DeltaReflection):
                 w_r, d_r, ok_r, eta_r = lobes.pop(0)
                 w_1, d_1, ok_1 = (dr.select(ok_r, w_r, w_1), dr.select(ok_r, d_r, d_1),
                                   ok_1 | ok_r)
-                if fp is not None:
-                    dd_r = carried(d_r, eta_r, ok_r, "r")
-                    dd_1 = tuple(dr.select(ok_r, a, b) for a, b in zip(dd_r, dd_1))
-            L += dr.select(ok_1, w_1 * _env_radiance(env, d_1, ray.wavelengths, ok_1, dd_1), 0.0)
-            for weight, d, ok, eta in lobes:
-                L += dr.select(ok, weight * _env_radiance(env, d, ray.wavelengths, ok,
-                                                          carried(d, eta, ok, "t")), 0.0)
+                dd_1 = dr.select(ok_r, carried(d_r, eta_r, ok_r, "r"), dd_1)
+            lobes = [(w, d, ok, carried(d, eta, ok, "t")) for w, d, ok, eta in lobes]
+            L += _lookups(env, [(w_1, d_1, ok_1, dd_1)] + lobes, ray.wavelengths, loop=primal)
         return L, valid, dr.select(delta, mi.UInt32(1), mi.UInt32(0))
 
     def _vertex_lookup(self, env, bsdf, si, ray, sample1, active, scene_flags, scene_meshes,
