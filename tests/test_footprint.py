@@ -308,6 +308,7 @@ def _integrator_rays(o, d, dirs, h):
     return ray
 
 
+@pytest.mark.slow          # ~10-25 s each on 2 shared cores (seven renders' kernels)
 @pytest.mark.parametrize("integrator, props, primal", [
     ("mirror", {}, False),                       # the ray tree, environment in the loop
     ("mirror", {"split_depth": 0}, True),        # single chains, environment after it
@@ -344,37 +345,39 @@ def test10_integrators_carry_footprints(variant_llvm_ad_rgb, integrator, props, 
             L, valid, bounces = integ.trace(scene, sampler, ray, primal=primal)
         return _np(L), np.array(bounces)
 
-    beta, bounces = run(o, d, one=True)
-    ok = beta[:, 0] > 1e-3
+    # The throughput is grey here (a perfect mirror's 1, a dielectric's scalar weight),
+    # so with |d| = 1 it is the norm of the direction probe's radiance.
+    L, bounces = run(o, d)
+    beta = np.linalg.norm(L, axis=1)
+    ok = beta > 1e-3
     assert (ok & (bounces > 0)).sum() >= 24        # most rays meet a mirror or the glass
-    direction = run(o, d)[0] / np.where(ok, beta[:, 0], 1.0)[:, None]
     for axis in range(2):
         # (the neighbours are H away: the differences are H times the derivatives)
-        carried = run(o, d, axis=axis)[0] / np.where(ok, beta[:, 0], 1.0)[:, None] / H
+        carried = run(o, d, axis=axis)[0] / np.where(ok, beta, 1.0)[:, None] / H
         nb = []
         for sgn in (1.0, -1.0):
             d2 = d + sgn * H * dirs[2 + axis]
             d2 /= np.linalg.norm(d2, axis=1, keepdims=True)
             L2, b2 = run(o + sgn * H * dirs[axis], d2)
-            w2 = run(o + sgn * H * dirs[axis], d2, one=True)[0][:, 0]
+            w2 = np.linalg.norm(L2, axis=1)
             nb.append((L2 / np.where(w2 > 1e-3, w2, 1.0)[:, None], b2 == bounces, w2 > 1e-3))
         same = ok & nb[0][1] & nb[1][1] & nb[0][2] & nb[1][2]
         fd = (nb[0][0] - nb[1][0]) / (2 * H)
-        err = np.linalg.norm(fd - carried, axis=1) / np.maximum(np.linalg.norm(fd, axis=1), 1e-3)
+        err = np.linalg.norm(fd - carried, axis=1)
         assert same.sum() >= 40
         # Paths of several mirror bounces magnify ~50x: the neglected O(h^2) terms of
         # the central difference then grow like h |fd| (relative), hence the allowance.
-        tol = RTOL + H * np.linalg.norm(fd, axis=1)
+        tol = RTOL * np.maximum(np.linalg.norm(fd, axis=1), 1e-3) + H * np.linalg.norm(fd, axis=1) ** 2
         assert np.all((err < tol)[same]), (axis, (err / tol)[same].max())
-    assert np.allclose(np.linalg.norm(direction[ok], axis=1), 1.0, atol=1e-4)
 
 
 # ------------------------------------------------------------------------------------
 # filter="none": the bits of before
 # ------------------------------------------------------------------------------------
 
-#: The last commit before footprints: its integrators are "today's code path".
-BASE_COMMIT = "0388d52396bd4ce608cf8855ca63393bf659ddc3"
+#: The integrators as last changed before footprints (h25's ray tree, merged): "today's
+#: code path". Update it when a later change to the integrators' point path is merged.
+BASE_COMMIT = "7f2cec332668392a56055cc648f37f094ec4f402"
 
 
 def _base_integrator(name):
@@ -389,7 +392,9 @@ def _base_integrator(name):
                              cwd=repo, capture_output=True, text=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError):
         pytest.skip(f"git history with {BASE_COMMIT[:7]} not available")
+    import sys
     module = types.ModuleType(f"base_{name}")
+    sys.modules[module.__name__] = module      # (dataclass type hints resolve through it)
     exec(compile(src, f"{BASE_COMMIT[:7]}:{name}.py", "exec"), module.__dict__)
     return module
 
