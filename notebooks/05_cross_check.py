@@ -69,7 +69,8 @@ scene = mirrorenv.load_scene({
     "gold_floor": {"type": "rectangle", "bsdf": {"type": "conductor", "material": "Au"},
                    "to_world": T().translate([0, -0.9, 0]).rotate([1, 0, 0], -90).scale(3)},
 })
-ours = mi.load_dict({"type": "mirror", "max_depth": MAX_DEPTH})
+# filter="none": point lookups, as stock path reads the environment
+ours = mi.load_dict({"type": "mirror", "max_depth": MAX_DEPTH, "filter": "none"})
 stock = mi.load_dict({"type": "path", "max_depth": MAX_DEPTH + 1, "rr_depth": 10 * MAX_DEPTH})
 control = mi.load_dict({"type": "path", "max_depth": 3, "rr_depth": 10 * MAX_DEPTH})  # biased
 
@@ -208,7 +209,7 @@ for k, (slope, sd, _) in fits.items():
 single = mirrorenv.load_scene({"type": "scene", "sensor": sensor([0, 0, 4], [0, 0, 0], 36),
                                "env": {"type": "envmap", "filename": HDRI},
                                "ball": {"type": "sphere", "bsdf": MIRROR}})
-em_integrator = mi.load_dict({"type": "envmapping"})
+em_integrator = mi.load_dict({"type": "envmapping", "filter": "none"})
 SPP_EM = SPP_REF // 4
 em, em_sigma = noise_pair(*[render(single, em_integrator, SPP_EM, s) for s in (5, 6)])
 pt, pt_sigma = noise_pair(*[render(single, stock, SPP_EM, s) for s in (7, 8)])

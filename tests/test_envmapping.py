@@ -348,7 +348,9 @@ def test13_mono_and_spectral_match_stock_path(variants_all, env):
         img = np.array(img)[..., :3]
         return img.reshape(res // 4, 4, res // 4, 4, -1).mean(axis=(1, 3))
 
-    a = blocks(mi.render(scene, spp=spp, seed=1))         # the scene's own envmapping
+    # envmapping with point lookups, as path's (footprints would blur the texels)
+    a = blocks(mi.render(scene, integrator=mi.load_dict({"type": "envmapping", "filter": "none"}),
+                         spp=spp, seed=1))
     b, c = blocks(mi.render(scene, integrator=path, spp=spp, seed=2)), \
         blocks(mi.render(scene, integrator=path, spp=spp, seed=3))
     assert np.all(np.isfinite(a)) and a.mean() > 0

@@ -112,7 +112,8 @@ def test04_equals_path_mirrors_and_glass(variant_llvm_ad_rgb):
     scene = _scene({"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR),
                     "g": _sphere((0.7, 0.6, 0), 0.6, GLASS),
                     "g2": _sphere((0.0, 1.4, -1.0), 0.4, GLASS)})
-    a = _renders(scene, _integrator("mirror", max_depth=64))
+    # (filter="none": point lookups, as path's; footprints would blur the texels)
+    a = _renders(scene, _integrator("mirror", max_depth=64, filter="none"))
     b = _renders(scene, _integrator("path", max_depth=65), seed0=100)
     z = _block_z(a, b)
     assert z.max() < 5.0, f"max block z = {z.max():.2f}"
@@ -132,7 +133,7 @@ def test05_equals_direct_without_mirrors(variant_llvm_ad_rgb):
                         "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 4.0}}},
               "point": {"type": "point", "position": [2, 2, 2], "intensity": {"type": "rgb", "value": 5.0}}}
     scene = _scene(shapes)
-    a = _renders(scene, _integrator("mirror"))
+    a = _renders(scene, _integrator("mirror", filter="none"))
     b = _renders(scene, _integrator("direct"), seed0=100)
     z = _block_z(a, b)
     assert z.max() < 5.0, f"max block z = {z.max():.2f}"
@@ -148,7 +149,7 @@ def test06_mixed_bsdfs_equal_path(variant_llvm_ad_rgb):
                   "a": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.8, 0.2, 0.2]}},
                   "b": MIRROR}):
         scene = _scene({"s": _sphere((0, 0.6, 0), 0.9, bsdf)})
-        a = _renders(scene, _integrator("mirror"))
+        a = _renders(scene, _integrator("mirror", filter="none"))
         b = _renders(scene, _integrator("path", max_depth=8), seed0=100)
         z = _block_z(a, b)
         assert z.max() < 5.0, f"{bsdf['type']}: max block z = {z.max():.2f}"
