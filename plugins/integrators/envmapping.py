@@ -67,7 +67,11 @@ the pixel filter convolved with a second, direction-space filter (a blur of abou
 ``1/sqrt(spp)`` pixel that shrinks as spp grows, pbrt's rule); the mean of a region is
 kept, its detail below a pixel is smoothed. Silhouettes and total internal reflection
 boundaries are not filtered (the footprint is that of one side). Comparisons with stock
-``path`` use ``filter="none"``.
+``path`` use ``filter="none"``. Measured (``bench/bench_footprint.py``, mirror and glass
+balls over a mirror floor in a 256^2-face cube map, 128x96): a 1-spp sample's RMSE away
+from silhouettes is 0.65x that of point lookups, the image mean within 0.2%; a sample
+costs 2.9x a point one with the emitter's default anisotropic lookup, 0.94-1.0x with
+``mipmap=false`` (the differentials alone).
 
 A scene without an environment emitter is an error (there is nothing to look up).
 Differentiable like ``mirror`` (``mi.ad.common.ADIntegrator``; there is no loop).

@@ -155,6 +155,11 @@ kept, detail below the pixel is smoothed. Silhouettes and total internal reflect
 boundaries are not filtered (a footprint is that of one side of them), and diffuse
 surfaces' direct lighting is not filtered. Footprints are detached (no derivatives
 through the filter width). Comparisons with stock ``path`` use ``filter="none"``.
+Measured (``bench/bench_footprint.py``, mirror and glass balls over a mirror floor in a
+cube-mapped HDRI, 256^2 faces, 128x96, 2-core LLVM): a 1-spp sample's RMSE away from
+silhouettes is 0.72x that of point lookups (5.8x that of 64 point samples), the image
+mean within 0.4%; a filtered sample costs 2.3x a point one with the emitter's default
+anisotropic lookup, 1.07x with ``mipmap=false`` (the differentials alone).
 
 Variants: radiance and weights are ``mi.Spectrum`` and the child rays carry the
 camera ray's wavelengths, so the same code serves ``*_rgb``, ``*_mono`` and
