@@ -37,6 +37,8 @@ import math
 import drjit as dr
 import mitsuba as mi
 
+from ..runtime.errors import MirrorenvError
+
 #: ``(dp_dx, dp_dy, dd_dx, dd_dy)``: ``mi.Vector3f`` each, world frame, per one-pixel
 #: step already scaled for spp. A plain tuple so that it rides along in Dr.Jit loop
 #: state and in ``dr.gather``/``dr.scatter`` of the ray tree.
@@ -261,7 +263,6 @@ FILTERS = ("footprint", "none")
 
 def read_filter(props) -> str:
     """The integrators' ``filter`` property (``"footprint"``, default, or ``"none"``)."""
-    from ..runtime.errors import MirrorenvError
     value = props.get("filter", "footprint")
     if value not in FILTERS:
         raise MirrorenvError(f"filter: unknown value {value!r} (expected one of: "
