@@ -27,6 +27,12 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
    - |bool|
    - Hide directly visible emitters (area lights and the environment seen by camera
      rays; emitters seen in mirrors stay). (Default: |false|)
+ * - filter
+   - |string|
+   - Environment lookups of escaped rays: ``"footprint"`` filters each over the ray's
+     footprint (ray differentials carried through every reflection and refraction, see
+     below); ``"none"`` point-samples, the same bits as before footprints existed.
+     (Default: ``"footprint"``)
 
 The ray-tracing algorithm of Whitted (1980) restricted to the transport the lecture's
 ray tracer handles, as a differentiable Dr.Jit integrator:
@@ -137,6 +143,28 @@ state is the sampler, the ray, the throughput, the radiance, the depth and one
 arbitrary ray batches with it; :meth:`MirrorIntegrator.escape_chains` lists the
 escaped leaves of the delta chains (for the fitting's cached transport).
 
+Footprints (``filter="footprint"``; Igehy 1999, "Tracing Ray Differentials"). Camera
+rays carry their differentials (``Sensor.sample_ray_differential``, scaled by
+``max(1/8, 1/sqrt(spp))`` as pbrt), transferred through every delta vertex of every
+chain and of every branch of the ray tree (:mod:`mirrorenv.rendering.footprint`; they
+ride in :class:`TreeRay`; the normal's derivative is analytic on spheres, from the
+interpolated vertex normals on meshes, zero on flat faces). An escaped ray's direction
+differentials reach the environment emitter's ``eval_footprint``, which filters the
+lookup over them; emitters without it (stock ``envmap``) and rays given without
+differentials (:func:`mirrorenv.rendering.tracing.trace`) are point-sampled, as is
+:meth:`escape_chains`. The bias: each sample averages the environment over a
+direction-space footprint of about ``1/sqrt(spp)`` pixel (pbrt's rule), so the image
+is the pixel filter convolved with that blur, which vanishes as spp grows; means are
+kept, detail below the pixel is smoothed. Silhouettes and total internal reflection
+boundaries are not filtered (a footprint is that of one side of them), and diffuse
+surfaces' direct lighting is not filtered. Footprints are detached (no derivatives
+through the filter width). Comparisons with stock ``path`` use ``filter="none"``.
+Measured (``bench/bench_footprint.py``, mirror and glass balls over a mirror floor in a
+cube-mapped HDRI, 256^2 faces, 128x96, 2-core LLVM): a 1-spp sample's RMSE away from
+silhouettes is 0.72x that of point lookups (5.8x that of 64 point samples), the image
+mean within 0.4%; a filtered sample costs 2.3x a point one with the emitter's default
+anisotropic lookup, 1.07x with ``mipmap=false`` (the differentials alone).
+
 Variants: radiance and weights are ``mi.Spectrum`` and the child rays carry the
 camera ray's wavelengths, so the same code serves ``*_rgb``, ``*_mono`` and
 ``*_spectral`` (a BSDF that terminates some wavelengths does so in its weight).
@@ -164,6 +192,7 @@ import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.runtime.errors import MirrorenvError
+from mirrorenv.rendering import footprint
 from mirrorenv.rendering.lighting import delta_context, direct_lighting, scene_bsdf_flags
 from mirrorenv.rendering.props import props_bool, props_int
 
@@ -211,14 +240,19 @@ class TreeRay:
 
     ``ray``: ``mi.Ray3f`` to trace next; ``beta``: ``mi.Spectrum`` throughput from the
     camera (product of the delta weights of the branch); ``depth``: ``mi.UInt32``
-    delta bounces so far."""
+    delta bounces so far; ``footprint``: ``()`` (point lookups) or the ray's
+    :data:`mirrorenv.rendering.footprint.Footprint` (``filter="footprint"``)."""
     ray: mi.Ray3f
     beta: mi.Spectrum
     depth: mi.UInt32
+    footprint: tuple = ()
 
 
-def _env_radiance(env, d_world, wavelengths):
-    """``env.eval`` for a ray leaving the scene along ``d_world`` (world frame)."""
+def _env_radiance(env, d_world, wavelengths, dd=()):
+    """``env.eval`` for a ray leaving the scene along ``d_world`` (world frame);
+    filtered over the direction differentials ``dd = (dd_dx, dd_dy)`` if given."""
+    if dd:
+        return footprint.environment_radiance(env, d_world, dd[0], dd[1], wavelengths, True)
     si = dr.zeros(mi.SurfaceInteraction3f)
     si.wi = -d_world
     si.t = dr.inf
@@ -226,17 +260,18 @@ def _env_radiance(env, d_world, wavelengths):
     return env.eval(si)
 
 
-def _branch(parent, si, ray, weight):
+def _branch(parent, si, ray, weight, fp=()):
     """The :class:`TreeRay` of a child of ``parent`` at ``si``, leaving along
-    ``ray`` with ``weight`` relative to its parent."""
-    return TreeRay(ray, parent.beta * weight, parent.depth + 1)
+    ``ray`` with ``weight`` relative to its parent (and footprint ``fp``)."""
+    return TreeRay(ray, parent.beta * weight, parent.depth + 1, fp)
 
 
-def _delta_children(si, bsdf, sampler, hit):
+def _delta_children(si, bsdf, sampler, hit, with_eta=False):
     """Both delta children at ``si`` (Whitted's split): ``[(ray, weight, ok), ...]`` for
     the reflected and the transmitted lobe, weight relative to the parent (Fresnel and
     the lobe's scale; ``mi.Spectrum``). A conductor has only the first, a null BSDF only
-    the second, total internal reflection gives only the first. The 1D sample picks a
+    the second, total internal reflection gives only the first (``with_eta``: each entry
+    ends with the sample's relative index ``bs.eta``, for footprints). The 1D sample picks a
     ``blendbsdf``'s component (unbiased); one-lobe contexts of dielectrics, conductors
     and plastics ignore it."""
     out = []
@@ -244,7 +279,7 @@ def _delta_children(si, bsdf, sampler, hit):
         bs, w = bsdf.sample(ctx, si, sampler.next_1d(hit), sampler.next_2d(hit), hit)
         ok = hit & (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta) \
             & dr.any(w != 0.0)
-        out.append((si.spawn_ray(si.to_world(bs.wo)), w, ok))
+        out.append((si.spawn_ray(si.to_world(bs.wo)), w, ok) + ((bs.eta,) if with_eta else ()))
     return out
 
 
@@ -299,16 +334,21 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                                 maximum=MAX_SPLIT_DEPTH,
                                 note=f"at most 2^split_depth chains per camera ray")
         hide = props_bool(props, "hide_emitters", False)
+        filter_ = footprint.read_filter(props)
         super().__init__(props)
         self.max_depth = max_depth
         self.split_depth = split_depth
         self.hide_emitters = hide
+        self.filter = filter_
+        #: Samples per pixel the camera footprints are scaled for; None: the sampler's
+        #: (set by mirrorenv.render when it renders in passes).
+        self.footprint_spp = None
         # Samplers of the wavefronts below the camera rays (one lane per chain).
         self._chain_sampler = mi.load_dict({"type": "independent"})
 
     def to_string(self):
         return (f"MirrorIntegrator[max_depth={self.max_depth}, split_depth={self.split_depth}, "
-                f"hide_emitters={self.hide_emitters}]")
+                f"hide_emitters={self.hide_emitters}, filter={self.filter}]")
 
     def sample(self, mode, scene, sampler, ray, δL=None, state_in=None, active=True, **kwargs):
         # Forward-mode AD with an environment *and* other emitters runs the loop in
@@ -367,16 +407,21 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         differentiate it in reverse mode ("jit_var_schedule(): not permitted") when a
         loop output other than ``L`` carries derivatives."""
         cfg = self._configure(scene)
+        # Footprints (filter="footprint"): None keeps the point path unchanged.
+        fp = None
+        if footprint.wants_footprint(self.filter, cfg["env"]):
+            fp = footprint.camera_footprint(ray, self.footprint_spp or sampler.sample_count())
+            cfg["surfaces"] = footprint.Surfaces(scene) if fp is not None else None
         split = min(self.split_depth, cfg["max_depth"]) if cfg["two_lobes"] else 0
         if split == 0:
             # Today's single chain per camera ray (stochastic Fresnel choice).
             L, depth, escaped = self._chain(scene, sampler, ray, active, mi.UInt32(0), cfg,
-                                            loop_mode, primal)
+                                            loop_mode, primal, fp)
             return L, mi.Bool(active) & ~(escaped & (depth == 0)), depth
-        return self._tree(scene, sampler, ray, active, split, cfg, loop_mode, primal)
+        return self._tree(scene, sampler, ray, active, split, cfg, loop_mode, primal, fp)
 
     # ------------------------------------------------------------ the ray tree
-    def _tree(self, scene, sampler, ray, active, split, cfg, loop_mode, primal):
+    def _tree(self, scene, sampler, ray, active, split, cfg, loop_mode, primal, fp=None):
         """Whitted's ray tree of each camera ray, depth first, in one symbolic loop: at
         a delta vertex of depth ``< split`` with two children the lane follows the
         reflected one and pushes the transmitted one (a :class:`TreeRay`) onto its
@@ -393,7 +438,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         One kernel per render, whatever the width: no compaction, no child stored in
         memory, no per-level kernels, nothing that depends on the lane count, and a
         lane's result depends on its own camera sample only (same bits on every thread
-        count). Masks in the loop state are ``UInt32`` (reverse mode)."""
+        count). Masks in the loop state are ``UInt32`` (reverse mode). ``fp``: the
+        camera rays' footprints (carried in :class:`TreeRay`) or None (point lookups)."""
         env, area_emitters, any_smooth = cfg["env"], cfg["area_emitters"], cfg["any_smooth"]
         max_depth, hide = cfg["max_depth"], self.hide_emitters
         one, zero = mi.UInt32(1), mi.UInt32(0)
@@ -403,9 +449,10 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         # the split at depth j (bit j of ``pending``); ``alive`` 1 while the lane has a
         # branch; ``valid`` 1 where the camera ray hit; ``bounces`` the deepest depth.
         alive0 = dr.select(mi.Bool(active), one, zero)
-        cur = TreeRay(mi.Ray3f(ray), mi.Spectrum(1.0), mi.UInt32(0))
+        cur = TreeRay(mi.Ray3f(ray), mi.Spectrum(1.0), mi.UInt32(0), fp if fp is not None else ())
         n = max(dr.width(ray), dr.width(active))
-        stack = tuple(TreeRay(dr.zeros(mi.Ray3f, n), dr.zeros(mi.Spectrum, n), dr.zeros(mi.UInt32, n))
+        stack = tuple(TreeRay(dr.zeros(mi.Ray3f, n), dr.zeros(mi.Spectrum, n), dr.zeros(mi.UInt32, n),
+                              tuple(dr.zeros(mi.Vector3f, n) for _ in range(4)) if fp is not None else ())
                       for _ in range(split))
         state = (sampler, cur, stack, mi.UInt32(0), mi.Spectrum(0.0), alive0, mi.UInt32(0),
                  mi.UInt32(0))
@@ -426,12 +473,16 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             # The previous vertex (if any) was a Dirac lobe: no MIS, weight 1.
             if env is not None:
                 show = escaped & (depth > 0) if hide else escaped
+                dd = cur.footprint[2:]                    # () for point lookups
                 if primal:
                     # A symbolic branch: the LLVM backend skips it for a SIMD packet
                     # without an escaped lane (masked code would run at full cost).
-                    L = dr.if_stmt((L, beta, si.wi, si.wavelengths), show,
-                                   lambda L, b, wi, wav: (L + b * _env_radiance(env, -wi, wav),),
-                                   lambda L, b, wi, wav: (L,), mode="symbolic")[0]
+                    L = dr.if_stmt((L, beta, si.wi, si.wavelengths, dd), show,
+                                   lambda L, b, wi, wav, dd: (L + b * _env_radiance(env, -wi, wav, dd),),
+                                   lambda L, b, wi, wav, dd: (L,), mode="symbolic")[0]
+                elif dd:
+                    L = L + beta * footprint.environment_radiance(env, cur.ray.d, dd[0], dd[1],
+                                                                  si.wavelengths, show)
                 else:
                     L = L + beta * env.eval(si, show)
             if area_emitters:
@@ -451,7 +502,14 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             # (weight w / p, unbiased for any p; p detached: a sampling decision). Two
             # BSDF calls per iteration instead of three.
             cont = hit & (depth < max_depth)
-            (ray_r, w_r, ok_r), (ray_t, w_t, ok_t) = _delta_children(si, bsdf, sampler, cont)
+            children = _delta_children(si, bsdf, sampler, cont, with_eta=fp is not None)
+            fp_r = fp_t = ()
+            if fp is not None:
+                # Each child's footprint, through its lobe at this vertex.
+                fp_r, fp_t = (footprint.through_vertex(cfg["surfaces"], si, cur.ray.d, cur.footprint,
+                                                       c[0].d, c[3], c[2], lobe)
+                              for c, lobe in zip(children, "rt"))
+            (ray_r, w_r, ok_r), (ray_t, w_t, ok_t) = (c[:3] for c in children)
             splits = depth < split
             # (Channel sums: dr.mean would bake the lane count into the kernel as a
             # literal, i.e. compile a new kernel at every render size.)
@@ -464,11 +522,11 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             p = dr.select(take_r, p_r, 1.0 - p_r)
             scale = dr.select(splits | (p <= 0.0), 1.0, dr.rcp(p))    # (finite: AD)
             nxt = _branch(cur, si, dr.select(take_r, ray_r, ray_t),
-                          dr.select(take_r, w_r, w_t) * scale)
+                          dr.select(take_r, w_r, w_t) * scale, dr.select(take_r, fp_r, fp_t))
             go = (take_r | take_t) & dr.any(nxt.beta != 0.0)
             # Pushed: the transmitted child when the reflected one is followed.
             push = splits & ok_r & ok_t
-            waiting = _branch(cur, si, ray_t, w_t)
+            waiting = _branch(cur, si, ray_t, w_t, fp_t)
             stack = list(stack)
             for j in range(split):
                 here = push & (depth == j)
@@ -494,10 +552,11 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         return L, valid == 1, bounces
 
     # ----------------------------------------------------------- single chains
-    def _chain(self, scene, sampler, ray, active, depth, cfg, loop_mode, primal):
+    def _chain(self, scene, sampler, ray, active, depth, cfg, loop_mode, primal, fp=None):
         """One delta chain per lane from depth ``depth`` (``mi.UInt32``) on, choosing
         between a dielectric's lobes at random (probability F, weight F / F): the
-        symbolic loop. Returns ``(L, depth, escaped)``."""
+        symbolic loop. ``fp``: the rays' footprints, carried in the loop state (None:
+        point lookups, the loop state of before). Returns ``(L, depth, escaped)``."""
         env, area_emitters, any_smooth = cfg["env"], cfg["area_emitters"], cfg["any_smooth"]
         max_depth = cfg["max_depth"]
         ctx = delta_context()
@@ -511,17 +570,24 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         env_in_loop = not primal and env is not None
         state = (sampler, mi.Ray3f(ray), mi.Spectrum(1.0), mi.Spectrum(0.0), mi.UInt32(depth),
                  dr.select(mi.Bool(active), mi.UInt32(1), mi.UInt32(0)))
+        labels = ("sampler", "ray", "beta", "L", "depth", "alive")
+        if fp is not None:
+            state, labels = state + (fp,), labels + ("footprint",)
 
-        def cond(sampler, ray, beta, L, depth, alive):
+        def cond(sampler, ray, beta, L, depth, alive, *fp):
             return alive == 1
 
-        def body(sampler, ray, beta, L, depth, alive):
+        def body(sampler, ray, beta, L, depth, alive, *fp):
             active = alive == 1
             si = scene.ray_intersect(ray, mi.RayFlags.All, depth == 0, active)
             escaped = active & ~si.is_valid()
             if env_in_loop:
                 show = escaped & (depth > 0) if hide else escaped
-                L = L + beta * env.eval(si, show)
+                if fp:
+                    L = L + beta * footprint.environment_radiance(
+                        env, ray.d, fp[0][2], fp[0][3], ray.wavelengths, show)
+                else:
+                    L = L + beta * env.eval(si, show)
             active &= si.is_valid()
 
             # -------------- Area emitters hit by a camera ray or a chain ---------
@@ -544,13 +610,16 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             cont &= (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
             beta = dr.select(cont, beta * weight, beta)
             cont &= dr.any(beta != 0.0)
+            if fp:
+                fp = (footprint.through_vertex(cfg["surfaces"], si, ray.d, fp[0],
+                                               si.to_world(bs.wo), bs.eta, cont),)
             ray = dr.select(cont, si.spawn_ray(si.to_world(bs.wo)), ray)
             depth = dr.select(cont, depth + 1, depth)
             alive = dr.select(cont, mi.UInt32(1), dr.select(escaped, mi.UInt32(2), mi.UInt32(0)))
-            return sampler, ray, beta, L, depth, alive
+            return (sampler, ray, beta, L, depth, alive) + fp
 
-        sampler, ray, beta, L, depth, alive = dr.while_loop(
-            state, cond, body, labels=("sampler", "ray", "beta", "L", "depth", "alive"),
+        sampler, ray, beta, L, depth, alive, *fp = dr.while_loop(
+            state, cond, body, labels=labels,
             label="mirror", mode=loop_mode, max_iterations=max_depth + 1)
 
         # -------------------- Escaped rays: the environment --------------------
@@ -561,7 +630,11 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             si_env.wi = -ray.d
             si_env.t = dr.inf
             si_env.wavelengths = ray.wavelengths      # spectral variants
-            L = L + dr.select(show, beta * env.eval(si_env, show), 0.0)
+            if fp:
+                L = L + dr.select(show, beta * footprint.environment_radiance(
+                    env, ray.d, fp[0][2], fp[0][3], ray.wavelengths, show), 0.0)
+            else:
+                L = L + dr.select(show, beta * env.eval(si_env, show), 0.0)
         return L, depth, escaped
 
     # ------------------------------------------------- delta chains (fitting)
