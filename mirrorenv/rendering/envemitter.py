@@ -293,6 +293,14 @@ def _make_base() -> type:
             keep = dr.grad_enabled(pyr_rgb) or (self._pyr_store is None and not spectral)
             self._pyr_rgb = pyr_rgb if keep else None
 
+        def prepare_footprint(self):
+            """Rebuild the pyramid from ``data`` itself when ``data`` carries
+            gradients (:func:`mirrorenv.rendering.footprint.prepare`, called by the
+            integrators before their loops): forward-mode derivatives then reach it."""
+            if self._mipmap and dr.grad_enabled(self.data):
+                self._build_pyramid(dr.maximum(self.data.array, 0.0) if self._clamp
+                                    else self.data.array)
+
         def pyramid_values(self):
             """The flat RGB texels of every mip level (:class:`mirrorenv.forms.pyramid.Pyramid`
             layout), rebuilt from ``data`` when not kept."""

@@ -258,6 +258,16 @@ def wants_footprint(filter_: str, env) -> bool:
     return filter_ == "footprint" and env is not None and hasattr(env, "eval_footprint")
 
 
+def prepare(env) -> None:
+    """Before an integrator's loops, inside the render's AD scope: lets ``env`` rebuild
+    what its filtered lookups read from its parameters, so that forward-mode
+    derivatives (which ``mi.render``'s op starts from ``data`` inside an isolated
+    scope) reach them; a pyramid built earlier, in ``parameters_changed``, has its
+    edges outside that scope."""
+    if hasattr(env, "prepare_footprint"):
+        env.prepare_footprint()
+
+
 FILTERS = ("footprint", "none")
 
 

@@ -271,6 +271,7 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
         # ---------------- Footprint of the camera ray (filter="footprint") ----------
         fp = None
         if footprint.wants_footprint(self.filter, env):
+            footprint.prepare(env)
             fp = footprint.camera_footprint(ray, self.footprint_spp or sampler.sample_count())
             surfaces = footprint.Surfaces(scene) if fp is not None else None
 

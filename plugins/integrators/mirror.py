@@ -410,6 +410,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         # Footprints (filter="footprint"): None keeps the point path unchanged.
         fp = None
         if footprint.wants_footprint(self.filter, cfg["env"]):
+            footprint.prepare(cfg["env"])
             fp = footprint.camera_footprint(ray, self.footprint_spp or sampler.sample_count())
             cfg["surfaces"] = footprint.Surfaces(scene) if fp is not None else None
         split = min(self.split_depth, cfg["max_depth"]) if cfg["two_lobes"] else 0
