@@ -676,3 +676,203 @@ def test24_polarized_mueller_weights_equal_stock_dielectric(variant_polarized):
     assert a.mean() > 0.05 and np.allclose(a, b, rtol=1e-4, atol=1e-5)
     c = render({"type": "blinnphong", "kd": 0.3, "ks": 0.5}, {"type": "glass", "eta": "bk7"})
     assert np.all(np.isfinite(c)) and c.mean() > 0.05
+
+
+# ---------------------------------------------------------------------------------------
+# Derivatives with respect to eta (issue 23): every factor that depends on the IOR, each
+# against an implementation written here in numpy (float64), not mirrorenv's own
+# refract/fresnel, so that a bug shared by the plugin and its helpers still shows.
+# ---------------------------------------------------------------------------------------
+
+def _fresnel_np(cos_i, eta):
+    """Unpolarized Fresnel reflectance of a dielectric (Hecht, Optics, eq. 4.42-4.43) and
+    the transmitted cosine; ``cos_i < 0``: from inside (relative index 1 / eta)."""
+    cos_i = np.asarray(cos_i, np.float64)
+    e = np.where(cos_i >= 0, eta, 1.0 / eta)
+    c = np.abs(cos_i)
+    sin2_t = (1.0 - c * c) / (e * e)
+    tir = sin2_t >= 1.0
+    cos_t = np.sqrt(np.maximum(1.0 - sin2_t, 0.0))
+    rs = (c - e * cos_t) / (c + e * cos_t)
+    rp = (e * c - cos_t) / (e * c + cos_t)
+    return np.where(tir, 1.0, 0.5 * (rs * rs + rp * rp)), cos_t, e
+
+
+def _refract_np(wi, eta):
+    """Snell's law in the local frame (normal +z): the transmitted direction of the
+    incident ``-wi`` (``(n, 3)``), ``t = -wi / e + (cos_i / e - cos_t) n sign(cos_i)``."""
+    F, cos_t, e = _fresnel_np(wi[:, 2], eta)
+    s = np.sign(wi[:, 2])
+    t = -wi / e[:, None]
+    t[:, 2] = -s * cos_t
+    return t, F, e
+
+
+WI_T = np.array([[0.3, 0.1, 1.0], [0.8, -0.2, 0.5], [-0.4, 0.3, 0.6], [0.2, 0.1, -0.9],
+                 [0.05, 0.0, 1.0]])                 # outside (4 angles) and inside, no TIR
+WI_T = WI_T / np.linalg.norm(WI_T, axis=1, keepdims=True)
+
+
+def _eta_forward(g, wi, ctx, u, eta):
+    """Forward-mode derivatives d/deta of the sample weight (first channel) and of the
+    sampled direction of ``g.sample`` at ``eta``: ``(bs, weight, d weight, d wo)``."""
+    import drjit as dr
+    import mitsuba as mi
+    e = mi.Float(eta)
+    dr.enable_grad(e)
+    g.eta = e
+    g.parameters_changed(["eta"])
+    bs, w = g.sample(ctx, _si(wi), mi.Float(u), mi.Point2f(0.5))
+    dr.forward(e, flags=dr.ADFlag.ClearEdges)
+    dw = np.array(dr.grad(w)[0], np.float64)
+    dwo = np.array(dr.grad(bs.wo), np.float64).T
+    return bs, np.array(w[0], np.float64), dw, dwo
+
+
+@pytest.mark.parametrize("eta", [1.33, 1.5, 2.4])
+def test25_transmission_weight_and_direction_derivatives(variant_llvm_ad_rgb, eta):
+    # The transmitted sample of a radiance-transport context: weight (1 - F) / e^2 with a
+    # transmission-only context, (1 - F) / detach(1 - F) / e^2 with both lobes (e the
+    # relative index along the ray, eta outside, 1 / eta inside), and the direction of
+    # Snell's law. Each derivative against central differences of the numpy formulas at
+    # h = 1e-4 (truncation ~h^2 ~ 1e-8; float32 rounding of the plugin ~1e-6 relative).
+    # Detaching the 1 / e^2 factor changes d weight by 2 / e (> 40%), a refracted
+    # direction whose derivative is 5% off changes d wo by 5%: both far beyond 1e-3.
+    import mitsuba as mi
+    g = mi.load_dict({"type": "glass", "eta": eta})
+    h = 1e-4
+    t_p, F_p, e_p = _refract_np(WI_T, eta + h)
+    t_m, F_m, e_m = _refract_np(WI_T, eta - h)
+    t0, F0, e0 = _refract_np(WI_T, eta)
+    d_wo = (t_p - t_m) / (2 * h)
+    only_t = mi.BSDFContext(mi.TransportMode.Radiance, +mi.BSDFFlags.DeltaTransmission)
+    bs, w, dw, dwo = _eta_forward(g, WI_T, only_t, 0.5, eta)
+    assert np.allclose(np.array(bs.wo, np.float64).T, t0, atol=1e-5)
+    assert np.allclose(w, (1 - F0) / e0 ** 2, rtol=1e-5)
+    fd = ((1 - F_p) / e_p ** 2 - (1 - F_m) / e_m ** 2) / (2 * h)
+    assert np.allclose(dw, fd, rtol=1e-3, atol=1e-5), (dw, fd)
+    assert np.allclose(dwo, d_wo, rtol=1e-3, atol=1e-5), (dwo, d_wo)
+    # Both lobes, u above F: the transmitted lane; its value is 1 / e^2, its derivative
+    # that of (1 - F) / (1 - F0) / e^2 (the detached-sampling estimator of d(1 - F)).
+    both = mi.BSDFContext(mi.TransportMode.Radiance)
+    bs, w, dw, dwo = _eta_forward(g, WI_T, both, 0.999, eta)
+    assert np.all(np.array(bs.sampled_type) == +mi.BSDFFlags.DeltaTransmission)
+    assert np.allclose(w, 1 / e0 ** 2, rtol=1e-5)
+    fd = ((1 - F_p) / (1 - F0) / e_p ** 2 - (1 - F_m) / (1 - F0) / e_m ** 2) / (2 * h)
+    assert np.allclose(dw, fd, rtol=1e-3, atol=1e-5), (dw, fd)
+    assert np.allclose(dwo, d_wo, rtol=1e-3, atol=1e-5)
+    # Importance transport: no compression, the weight is (1 - F) / (1 - F0).
+    imp = mi.BSDFContext(mi.TransportMode.Importance)
+    _, w, dw, _ = _eta_forward(g, WI_T, imp, 0.999, eta)
+    fd = ((1 - F_p) - (1 - F_m)) / (1 - F0) / (2 * h)
+    assert np.allclose(w, 1.0, rtol=1e-5) and np.allclose(dw, fd, rtol=1e-3, atol=1e-5)
+
+
+def _pane_env():
+    """A lat-long map (64 x 128) of a smooth function that varies fast with the
+    azimuth (so the refracted direction's derivative carries a good share of d/deta)."""
+    import mitsuba as mi
+    v, u = np.meshgrid((np.arange(64) + 0.5) / 64, (np.arange(128) + 0.5) / 128, indexing="ij")
+    img = np.stack([1.0 + 0.7 * np.sin(4 * np.pi * u + 1.0) * np.sin(np.pi * v),
+                    1.0 + 0.5 * np.cos(6 * np.pi * u),
+                    0.8 + 0.4 * np.cos(2 * np.pi * v + 4 * np.pi * u)], -1).astype(np.float32)
+    return {"type": "envmap", "bitmap": mi.Bitmap(img)}
+
+
+def _pane_rays(n=40):
+    """Rays from z = 2 onto the open pane z = 0 (normal +z), incidence 45..80 degrees
+    (towards grazing, where F and its derivative grow)."""
+    a = np.radians(np.linspace(45, 80, n))
+    d = np.stack([np.sin(a), np.full(n, 0.15), -np.cos(a)], 1)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    o = np.stack([-2 * d[:, 0] / -d[:, 2], np.linspace(-0.5, 0.5, n), np.full(n, 2.0)], 1)
+    return o, d
+
+
+def _pane_expectation(env, d, eta):
+    """Radiance of the rays ``d`` after the pane, by hand: F E(r) + (1 - F) E(t) / eta^2
+    (the ray ends inside the glass: the compression does not cancel), plus the three
+    parts of its derivative for a step ``h`` (Fresnel, 1/eta^2 factor, direction)."""
+    import drjit as dr
+    import mitsuba as mi
+
+    def E(w):
+        si = dr.zeros(mi.SurfaceInteraction3f, len(w))
+        si.wi = -mi.Vector3f(*[mi.Float(w[:, i].astype(np.float32)) for i in range(3)])
+        return np.array(env.eval(si), np.float64).T.sum(1)       # summed over RGB
+
+    wi = -d                                                       # local = world here
+    r = d * np.array([1, 1, -1])
+    t, F, e = _refract_np(wi, eta)
+    return F * E(r) + (1 - F) * E(t) / eta ** 2, E, r
+
+
+@pytest.mark.parametrize("eta", [1.3, 1.5, 1.9])
+@pytest.mark.parametrize("split_depth", [0, 1, 3])
+def test26_grad_eta_open_pane(variant_llvm_ad_rgb, eta, split_depth):
+    # An open glass pane: a camera ray that enters it stays in the glass, so F, the
+    # refracted direction and the 1/eta^2 radiance factor all enter d/deta (in a closed
+    # sphere the factor cancels and F carries ~94%). Reference: central differences
+    # (h = 1e-3) of the expectation written by hand above (float64 but for the envmap's
+    # float32 lookups: rounding ~1e-7 / 2h = 5e-5; the refracted rays move by ~5e-4 rad,
+    # 1/100 of a texel, so few straddle a bilinear cell edge). The test first checks
+    # that each part carries at least 10% of the derivative on average over the rays.
+    # mirror's forward-mode derivative per ray: with split_depth >= 1 both lobes are
+    # followed (deterministic), compared ray by ray to 0.2% + 1e-3 (but the <= 3 rays at
+    # a cell edge, found by FD at h/4); with split_depth 0
+    # the Fresnel choice is sampled (weights F / detach(F)), 4096 samples per ray and
+    # two seeds: every ray within 5 standard errors (estimated from the samples) and
+    # the normalized squared error sum(z^2) / n below 2 (1 expected; a direction
+    # derivative 5% off gives ~5, a detached 1/eta^2 > 100).
+    import drjit as dr
+    import mitsuba as mi
+    scene = mi.load_dict({"type": "scene", "env": _pane_env(),
+                          "pane": {"type": "rectangle", "to_world": mi.ScalarTransform4f().scale(20),
+                                   "bsdf": {"type": "glass", "eta": eta}}})
+    o, d = _pane_rays()
+    n = len(o)
+    h = 1e-3
+    L_p, E, r = _pane_expectation(scene.environment(), d, eta + h)
+    L_m, _, _ = _pane_expectation(scene.environment(), d, eta - h)
+    fd = (L_p - L_m) / (2 * h)
+    # a ray whose refracted direction crosses a bilinear cell edge within +-h has a
+    # kink there (AD: the one-sided slope); it shows as FD at h/4 differing from FD at h
+    q = h / 4
+    fd_q = (_pane_expectation(scene.environment(), d, eta + q)[0]
+            - _pane_expectation(scene.environment(), d, eta - q)[0]) / (2 * q)
+    smooth = np.abs(fd_q - fd) < 2e-3
+    assert smooth.sum() >= n - 3
+    # the three parts, each by central differences with the others held at eta
+    t0, F0, _ = _refract_np(-d, eta)
+    (t_p, F_p, _), (t_m, F_m, _) = _refract_np(-d, eta + h), _refract_np(-d, eta - h)
+    Er, Et = E(r), E(t0)
+    part_F = (F_p - F_m) / (2 * h) * (Er - Et / eta ** 2)
+    part_k = (1 - F0) * Et * -2 / eta ** 3
+    part_d = (1 - F0) / eta ** 2 * (E(t_p) - E(t_m)) / (2 * h)
+    assert np.allclose(part_F + part_k + part_d, fd, rtol=1e-3, atol=1e-3)
+    for part in (part_F, part_k, part_d):
+        assert np.mean(np.abs(part)) > 0.1 * np.mean(np.abs(fd))
+
+    integ = mi.load_dict({"type": "mirror", "max_depth": 4, "split_depth": split_depth})
+    spp = 1 if split_depth > 0 else 4096
+    params = mi.traverse(scene)
+    ray = mi.Ray3f(mi.Point3f(*[mi.Float(np.repeat(o[:, i], spp)) for i in range(3)]),
+                   mi.Vector3f(*[mi.Float(np.repeat(d[:, i], spp)) for i in range(3)]))
+    for seed in (0, 1):
+        e = mi.Float(eta)
+        dr.enable_grad(e)
+        params["pane.bsdf.eta"] = e
+        params.update()
+        sampler = mi.load_dict({"type": "independent"})
+        sampler.seed(seed, n * spp)
+        L, _, _ = integ.trace(scene, sampler, ray, loop_mode="evaluated")
+        per_sample = L.x + L.y + L.z
+        dr.forward(e)
+        g = np.array(dr.grad(per_sample), np.float64).reshape(n, spp)
+        if split_depth > 0:
+            bad = ~np.isclose(g[:, 0], fd, rtol=2e-3, atol=1e-3) & smooth
+            assert not bad.any(), (np.flatnonzero(bad), g[bad, 0], fd[bad])
+        else:
+            se = g.std(axis=1, ddof=1) / np.sqrt(spp)
+            z = ((g.mean(axis=1) - fd) / np.maximum(se, 1e-6))[smooth]
+            assert np.all(np.abs(z) < 5) and np.mean(z ** 2) < 2, (z, se)

@@ -1,7 +1,7 @@
 """Resumable checkpoints (``.npz``, written atomically): the options, the iteration,
 the coarse-to-fine level, every fitted parameter and Adam's moments and step counts
 (the fitting's own :class:`~mirrorenv.fitting.optimize.Adam`, so nothing depends on a
-Dr.Jit optimizer's private fields), the histories and the footprints."""
+Dr.Jit optimizer's private fields), the histories, the footprints and the implied map (the sun component's source)."""
 
 from __future__ import annotations
 
@@ -13,10 +13,10 @@ import numpy as np
 from ..runtime.errors import MirrorenvError
 
 #: Checkpoint format version (bumped when the contents change).
-CHECKPOINT_VERSION = 2
+CHECKPOINT_VERSION = 3
 #: Options that define the problem: a checkpoint resumes only the same problem.
 IDENTITY = ("form", "resolution", "fit_ior", "fit_exposure", "white_balance",
-            "coarse_to_fine", "loss", "tonemap")
+            "coarse_to_fine", "loss", "tonemap", "init_iterations")
 
 
 def _identity(problem) -> str:
@@ -39,6 +39,8 @@ def save_checkpoint(path, problem, state) -> Path:
         "total_losses": np.asarray(state.totals, np.float64),
         "eta_history": np.asarray(state.eta_history, np.float64),
         "footprint": np.asarray(problem.footprint_views, np.float32),
+        "implied": np.asarray(problem.implied, np.float32),
+        "eta_step": np.float64(np.nan if state.eta_step is None else state.eta_step),
         "validation": np.array(json.dumps(state.validation)),
     }
     for k, v in state.params.items():
@@ -52,7 +54,7 @@ def save_checkpoint(path, problem, state) -> Path:
 
 
 def load_checkpoint(path, problem):
-    """``(FitState, footprints)`` from a checkpoint written for the same problem
+    """``(FitState, footprints, implied map)`` from a checkpoint written for the same problem
     (:data:`IDENTITY` options and view count); mismatches are errors."""
     import mitsuba as mi
     from .optimize import FitState
@@ -80,7 +82,8 @@ def load_checkpoint(path, problem):
     st.losses, st.totals = list(ck["losses"]), list(ck["total_losses"])
     st.eta_history = list(ck["eta_history"])
     st.validation = json.loads(str(ck["validation"]))
+    st.eta_step = None if np.isnan(ck["eta_step"]) else float(ck["eta_step"])
     if "eta" in params:
         import math
         st.eta = 1.0 + math.exp(float(params["eta"][0]))
-    return st, ck["footprint"]
+    return st, ck["footprint"], ck["implied"]

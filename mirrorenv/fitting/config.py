@@ -34,7 +34,12 @@ class FitConfig:
     lr: float = _opt(0.05, "--lr", "initial learning rate on log texels (default 0.05)")
     lr_final: float = _opt(0.005, "--lr-final", "learning rate at the last iteration, "
                            "reached by exponential decay (default 0.005; = --lr: constant)")
-    ior_lr: float = _opt(0.01, "--ior-lr", "learning rate on log(IOR - 1) (default 0.01)")
+    ior_lr: float = _opt(0.05, "--ior-lr", "initial step of the IOR's line search on "
+                         "log(IOR - 1) (default 0.05; it then adapts)")
+    init_iterations: int = _opt(20, "--init-iters", "EM (Richardson-Lucy) iterations of the "
+                                "implied map, the references back-projected through the "
+                                "transport; its texels over 100x the median start the fit's "
+                                "sun component (default 20; 0: no sun component)")
     coarse_to_fine: int = _opt(3, "--levels", "coarse-to-fine levels: start at resolution "
                                "/ 2^(L-1) and upsample the latent map L-1 times (default 3; "
                                "1: full resolution throughout)")
@@ -49,6 +54,10 @@ class FitConfig:
                                "iterations (default 10)")
     loss: str = _opt("logl1", "--loss", "image loss: l2rel, l1, logl1 or smape "
                      "(default logl1)")
+    energy_weight: float = _opt(1.0, "--energy-weight", "weight of a linear relative-L2 "
+                                "term (l2rel, no tone map) added to --loss: the log loss "
+                                "fits the dim majority of the pixels, this term their energy "
+                                "(a sun's few pixels) (default 1; 0: off)")
     tonemap: str = _opt("none", "--tonemap", "tone map applied to render and reference "
                         "before the loss: none, log (log(1+x)) or srgb (sRGB of log(1+x)) "
                         "(default none)")
@@ -72,6 +81,9 @@ class FitConfig:
                          "(8/16-bit files sRGB, float files linear), linear, srgb "
                          "(IEC 61966-2-1) or gamma (x^--gamma) (default auto)")
     gamma: float = _opt(2.2, "--gamma", "exponent of --response gamma (default 2.2)")
+    relight_spp: int = _opt(64, "--relight-spp", "samples per pixel of the relighting check "
+                            "in the result (a diffuse probe under the fitted map and under "
+                            "the references' implied map, stock path; default 64; 0: off)")
     seed: int = _opt(0, "--seed", "random seed (default 0)")
     checkpoint: str | None = _opt(None, "--checkpoint", "resumable checkpoint (.npz), "
                                   "written every --checkpoint-every iterations")
@@ -87,11 +99,13 @@ class FitConfig:
         _float(self.lr, "lr")
         _float(self.lr_final, "lr_final")
         _float(self.ior_lr, "ior_lr")
+        _int(self.init_iterations, "init_iterations", 0)
         _int(self.coarse_to_fine, "coarse_to_fine", 1)
         _int(self.spp, "spp", 1)
         _choice(self.transport, "transport", TRANSPORTS)
         _int(self.resample_every, "resample_every", 1)
         _choice(self.loss, "loss", LOSSES)
+        _float(self.energy_weight, "energy_weight", zero=True)
         _choice(self.tonemap, "tonemap", TONEMAPS)
         _float(self.smoothness, "smoothness", zero=True)
         if self.fit_ior is not None and _float(self.fit_ior, "fit_ior") <= 1.0:
@@ -106,6 +120,7 @@ class FitConfig:
             object.__setattr__(self, "exposure", ex)
         _choice(self.response, "response", RESPONSES)
         _float(self.gamma, "gamma")
+        _int(self.relight_spp, "relight_spp", 0)
         _int(self.seed, "seed", 0)
         if self.seed >= 2**31:
             raise MirrorenvError(f"seed: must be < 2^31, got {self.seed}")

@@ -19,6 +19,7 @@ from .problem import FitProblem
 from .result import FitResult, plot_losses, rerender_error
 from .scene import ENV_ID, build_fit_scene
 from .transport import CachedTransport, ChainCache, RenderTransport, Transport
+from . import relight
 
 
 
@@ -29,11 +30,14 @@ def run(problem: FitProblem, *, progress: bool = True, callbacks=()) -> FitResul
     cfg = problem.config
     t_start = time.perf_counter()
     if cfg.resume:
-        state, foot_views = load_checkpoint(problem.checkpoint, problem)
+        state, foot_views, implied = load_checkpoint(problem.checkpoint, problem)
+        problem.footprint_views = foot_views
+        problem.set_sun(implied)
     else:
-        state, foot_views = problem.initial_state(), None
-    if foot_views is None:
         foot_views = problem.footprints()
+        problem.footprint_views = foot_views
+        problem.set_sun(problem.implied_map())
+        state = problem.initial_state()
     problem.footprint_views = foot_views
     start = state.iteration
     cbs = [ProgressBar(cfg.iterations, progress),
@@ -56,7 +60,8 @@ def _result(problem, state, foot_views, seconds) -> FitResult:
     cfg = problem.config
     f = problem.form
     with dr.suspend_grad():
-        texels = np.array(problem.texels(state.params["latent"], state.level),
+        texels = np.array(problem.texels(state.params["latent"], state.level,
+                                         state.params.get("sun")),
                           np.float32).reshape(f.grid + (3,))
     foot = foot_views.sum(0)
     valid = f.valid()
@@ -73,6 +78,7 @@ def _result(problem, state, foot_views, seconds) -> FitResult:
     if "white_balance" in state.params:
         g = np.exp(np.array(state.params["white_balance"], np.float64)).reshape(-1, 3)
         wb = [[1.0, 1.0, 1.0]] + g.tolist()
+    energy, relit = _light(problem, texels, observed, omega, exposure, wb, state.eta)
     return FitResult(form=cfg.form, resolution=cfg.resolution, texels=texels,
                      observed=observed, footprint=foot, solid_angle=omega, valid=valid,
                      losses=list(state.losses), total_losses=list(state.totals),
@@ -83,7 +89,30 @@ def _result(problem, state, foot_views, seconds) -> FitResult:
                      else 1, peak_bytes=state.peak_bytes, eta=state.eta,
                      eta_history=list(state.eta_history), exposure=exposure,
                      white_balance=wb, validation=list(state.validation),
+                     energy=energy, relit=relit, implied=problem.implied.copy(),
+                     sun_texels=problem.sun_count,
                      loss=cfg.loss + ("" if cfg.tonemap == "none" else f" of {cfg.tonemap} tone map"))
+
+
+def _light(problem, texels, observed, omega, exposure, wb, eta):
+    """The fit's energy against the references' (map and views) and the relighting
+    probe under the fitted map against the probe under the implied map (what the
+    references imply through :meth:`FitProblem.implied_map`), see :mod:`.relight`."""
+    cfg = problem.config
+    energy = relight.map_energy(texels, omega, observed)
+    implied = relight.map_energy(problem.implied, omega, observed)
+    energy.update(implied_total=implied["total"], implied_top=implied["top"])
+    gains = [np.asarray(w if w else [1.0] * 3) * e
+             for e, w in zip(exposure, wb or [None] * len(exposure))]
+    views = relight.image_energy(problem.view_images(texels, eta, gains), problem.references,
+                                 problem.weights)
+    energy.update(image_total=views["total"], image_top=views["top"])
+    relit = {}
+    if cfg.relight_spp > 0:
+        m = observed[..., None]
+        relit = relight.relight_compare(cfg.form, texels * m, cfg.form, problem.implied * m,
+                                        spp=cfg.relight_spp)
+    return energy, relit
 
 
 _DATA = ("masks", "val_references", "init", "defines", "variant")

@@ -95,6 +95,7 @@ class FitState:
         self.validation = []          # (iteration, {"rel_rmse", "psnr"}) per checkpoint
         self.peak_bytes = None
         self.eta = None
+        self.eta_step = None          # the IOR line search's step (problem.eta_search)
 
     def record(self, data, total, seconds):
         self.losses.append(data)

@@ -23,6 +23,11 @@ from .transport import CachedTransport, RenderTransport, choose
 #: Share of the iterations spent at each coarser level (level l of L starts at
 #: ``LEVEL_SHARE * l / (L - 1)`` of the iterations); the finest level gets the rest.
 LEVEL_SHARE = 0.35
+#: A texel of the implied map brighter than this times the median belongs to the sun
+#: component (:meth:`FitProblem.set_sun`).
+SUN_CONTRAST = 100.0
+#: Smallest step of the IOR line search on log(IOR - 1) (about 2e-5 in the IOR at 1.5).
+ETA_STEP_MIN = 4e-5
 #: Samples per pixel of the held-out validation renders (at least the fit's).
 VALIDATION_SPP = 16
 
@@ -129,6 +134,8 @@ class FitProblem:
             raise MirrorenvError(f"init: expected positive finite texels of shape {grid + (3,)}, "
                                  f"got {init.shape}")
         self.init = np.ascontiguousarray(init)
+        self.footprint_views = None
+        self.set_sun(np.zeros_like(self.init))
 
         self.scene = build_fit_scene(base, self.form.emitter_dict(self.init))
         self.integrator, self.integrator_name = resolve_integrator(cfg.integrator, base)
@@ -146,6 +153,9 @@ class FitProblem:
         self.ref_arrays = [mi.Float(losses.tonemap_np(r, cfg.tonemap).astype(np.float32).ravel())
                            for r in self.references]
         self.weight_arrays = [mi.Float(np.repeat(w[..., None], 3, -1).ravel()) for w in self.weights]
+        self.linear_arrays = (self.ref_arrays if cfg.tonemap == "none" else
+                              [mi.Float(r.astype(np.float32).ravel()) for r in self.references])
+        self.energy_norm = losses.normalizer("l2rel", "none", self.references, self.weights)
         self.channel = [mi.UInt32((np.arange(r.size) % 3).astype(np.uint32)) for r in self.references]
 
     # ----------------------------------------------------------------------------------
@@ -201,15 +211,106 @@ class FitProblem:
     def level_of(self, it: int) -> int:
         return max(l for l, s in enumerate(self.level_start) if it >= s)
 
-    def texels(self, latent, level):
-        """``mi.TensorXf`` texels (``grid + (3,)``) of the level's flat latent."""
+    def texels(self, latent, level, sun=None):
+        """``mi.TensorXf`` texels (``grid + (3,)``): the exponential of the level's flat
+        latent, bilinearly upsampled to the full grid, plus the sun component
+        ``S exp(s)`` (:meth:`set_sun`; ``sun`` the flat log scales ``s``, one RGB triple
+        per sun texel and a last, unused one)."""
         import drjit as dr
         import mitsuba as mi
         from ..forms.mapping import gather_taps
         if self.upsample[level] is None:
-            return mi.TensorXf(dr.exp(latent), self.form.grid + (3,))
-        z = gather_taps(mi.Color3f, latent, self.upsample[level])
-        return mi.TensorXf(dr.ravel(dr.exp(z)), self.form.grid + (3,))
+            E = dr.exp(latent)
+        else:
+            E = dr.ravel(dr.exp(gather_taps(mi.Color3f, latent, self.upsample[level])))
+        if sun is not None and self.sun_count:
+            E = E + self.sun_array * dr.exp(dr.gather(mi.Float, sun, self.sun_index))
+        return mi.TensorXf(E, self.form.grid + (3,))
+
+    def set_sun(self, implied) -> None:
+        """The sun component from the map the references imply (:meth:`implied_map`,
+        ``grid + (3,)``): its texels brighter than :data:`SUN_CONTRAST` times the median
+        of the observed ones (a log-texel step moves by about the learning rate, and
+        from the mean over 300 decaying steps a texel climbs at most ~e^6 = 400x: such
+        texels would stay far too dim). ``S`` holds their implied values (0 elsewhere);
+        the fit scales each by ``exp(s_t)`` (``s`` starts at 0) beside the log map,
+        which keeps its constant start, levels and prior."""
+        import mitsuba as mi
+        implied = np.asarray(implied, np.float32).reshape(self.form.grid + (3,))
+        self.implied = np.ascontiguousarray(implied)
+        lum = implied.mean(-1)
+        seen = self.footprint_views.sum(0) >= self.config.observed_min if \
+            getattr(self, "footprint_views", None) is not None else np.ones(lum.shape, bool)
+        seen &= self.form.valid()
+        med = float(np.median(lum[seen])) if seen.any() else 0.0
+        sun = seen & (lum > SUN_CONTRAST * med) if self.config.init_iterations > 0 \
+            else np.zeros(lum.shape, bool)
+        self.sun_mask = sun
+        self.sun_count = int(sun.sum())
+        S = np.where(sun[..., None], implied, 0.0).astype(np.float32)
+        self.sun = S
+        idx = np.full(sun.shape, self.sun_count, np.int64)
+        idx[sun] = np.arange(self.sun_count)
+        self.sun_array = mi.Float(S.ravel())
+        self.sun_index = mi.UInt32((idx[..., None] * 3 + np.arange(3)).ravel().astype(np.uint32))
+
+    def implied_map(self, iterations: int | None = None) -> np.ndarray:
+        """The map the references imply, ``grid + (3,)`` float32: ``iterations``
+        (default ``config.init_iterations``) of the EM algorithm for a linear model with
+        positive unknowns (Richardson 1972, Lucy 1974; Shepp & Vardi 1982's MLEM) from
+        the initial texels. The renders are linear in the texels, ``I_k = g_k J_k E``
+        (``J_k`` the view's transport, ``g_k`` its given exposure), so with weights
+        ``w`` and references ``R``
+
+            E_t <- E_t sum_k (J_k^T (w R_k / I_k))_t / sum_k g_k (J_k^T w)_t,
+
+        each ``J^T`` one backward pass. The update is multiplicative and has no step
+        size: a texel seen by a sun pixel 10^4 times too dim is multiplied by about
+        that in one iteration (a log-texel gradient step moves by about the learning
+        rate), and it keeps the image energy (sum_t (J^T w)_t E_t = sum w R after each
+        update). Unobserved texels (``J^T w = 0``) keep their initial value. Fixed
+        samples (``mask_spp`` per pixel, one seed) throughout; stopping after a few
+        iterations regularizes (EM sharpens noise last)."""
+        import drjit as dr
+        import mitsuba as mi
+        n = self.config.init_iterations if iterations is None else iterations
+        E = self.init.astype(np.float64).copy()
+        if n == 0:
+            return self.init.copy()
+        tr = self._make_transport(self.transport_name, self.config.mask_samples)
+        seeds = self.seeds(10**6 + 2, self.views)
+        if self.transport_name == "cached":
+            tr = self._resample(tr, self.views, seeds)
+        eta = mi.Float(self.config.fit_ior) if self.eta_key is not None else None
+        w3 = [np.repeat(w[..., None], 3, -1).astype(np.float64) for w in self.weights]
+
+        def adjoint(texels, weight_of):
+            """sum_k J_k^T c_k with c_k = weight_of(k, I_k) (and the images)."""
+            total = np.zeros(self.form.grid + (3,))
+            for k, s in zip(self.views, seeds):
+                t = mi.TensorXf(np.asarray(texels, np.float32))
+                dr.enable_grad(t)
+                with ordered():
+                    img = tr.images(t, eta, [k], [s])[0]
+                    c = weight_of(k, np.array(dr.detach(img), np.float64)[..., :3])
+                    dr.backward(dr.sum(img.array * mi.Float(c.astype(np.float32).ravel())),
+                                flags=dr.ADFlag.Default | dr.ADFlag.AllowNoGrad)
+                    total += np.array(dr.grad(t), np.float64).reshape(total.shape)
+                dr.disable_grad(t)
+            return total
+
+        den = adjoint(E, lambda k, I: self.exposure[k] * w3[k])
+        seen = den > 1e-12 * max(den.max(), 1e-30)
+        for _ in range(n):
+            def ratio(k, I):
+                model = self.exposure[k] * I
+                return np.where(model > 0, w3[k] * self.references[k] / np.maximum(model, 1e-30),
+                                0.0) * self.exposure[k]
+            num = adjoint(E, ratio)
+            E = np.where(seen, E * num / np.where(seen, den, 1.0), E)
+            # (a texel whose pixels are all black would reach 0: keep it positive)
+            E = np.maximum(E, 1e-6 * max(float(E.max()), 1e-30))
+        return E.astype(np.float32)
 
     def upsample_latent(self, latent, level):
         """The latent of ``level + 1`` that renders as ``latent`` of ``level`` does (up to
@@ -240,11 +341,15 @@ class FitProblem:
         return c.lr * (c.lr_final / c.lr) ** (it / (c.iterations - 1))
 
     def initial_state(self) -> FitState:
+        """The parameters at iteration 0 (the sun component must be installed first,
+        :meth:`set_sun`)."""
         import mitsuba as mi
         K = len(self.views)
         z0 = np.log(self.init) if len(self.level_forms) == 1 else np.log(
             np.broadcast_to(self.init.reshape(-1, 3).mean(0), self.level_forms[0].grid + (3,)))
         params = {"latent": mi.Float(np.asarray(z0, np.float32).ravel())}
+        if self.sun_count:
+            params["sun"] = mi.Float(np.zeros(3 * (self.sun_count + 1), np.float32))
         if self.eta_key is not None:
             params["eta"] = mi.Float(math.log(self.config.fit_ior - 1.0))
         if self.config.fit_exposure and K > 1:
@@ -274,20 +379,13 @@ class FitProblem:
         p = {k: mi.Float(v) for k, v in state.params.items()}
         for v in p.values():
             dr.enable_grad(v)
-        texels = self.texels(p["latent"], level)
+        texels = self.texels(p["latent"], level, p.get("sun"))
         eta = 1.0 + dr.exp(p["eta"]) if "eta" in p else None       # IOR > 1
+        seeds = self.seeds(it, self.views)
         with ordered():
             # (rendering included: the film splat adds samples into pixels atomically)
-            imgs = self.transport.images(texels, eta, self.views, self.seeds(it, self.views))
-            data = mi.Float(0.0)
-            for k, img in zip(self.views, imgs):
-                if img.shape[-1] != 3:
-                    raise MirrorenvError(f"sensor {k}: its film develops {img.shape[-1]} "
-                                         "channels; the fit needs RGB")
-                img = img.array * self._gain(p, k)
-                data = data + losses.numerator(cfg.loss, cfg.tonemap, img, self.ref_arrays[k],
-                                               self.weight_arrays[k])
-            data = data / self.norm
+            imgs = self.transport.images(texels, eta, self.views, seeds)
+            data = self.data_term(imgs, p)
             total = data + cfg.smoothness * self.prior(p["latent"], level) \
                 if cfg.smoothness > 0 else data
             dr.backward(total)
@@ -296,13 +394,76 @@ class FitProblem:
         l_data, l_total = float(data[0]), float(total[0])
         if not math.isfinite(l_total):
             raise MirrorenvError(f"fit: the loss became {l_total} at iteration {it} (lower lr?)")
-        lrs = {"latent": self.lr(it), "eta": cfg.ior_lr * self.lr(it) / cfg.lr,
-               "exposure": self.lr(it), "white_balance": self.lr(it)}
-        new = {k: state.adam.step(k, dr.detach(p[k]), grads[k], lrs[k]) for k in p}
-        state.params = new
-        if "eta" in new:
-            state.eta = 1.0 + math.exp(float(new["eta"][0]))
+        if "eta" in p:
+            state.params["eta"] = mi.Float(self.eta_search(state, dr.detach(texels), p, seeds,
+                                                           l_data))
+        lrs = {"latent": self.lr(it), "sun": self.lr(it), "exposure": self.lr(it),
+               "white_balance": self.lr(it)}
+        new = {k: state.adam.step(k, dr.detach(p[k]), grads[k], lrs[k]) for k in p
+               if k != "eta"}
+        state.params.update(new)
+        if "eta" in state.params:
+            state.eta = 1.0 + math.exp(float(state.params["eta"][0]))
         return l_data, l_total
+
+    def data_term(self, imgs, p):
+        """The data term (``mi.Float`` of width 1) of the views' images ``imgs`` with the
+        gains of parameters ``p``: ``--loss`` plus ``energy_weight`` times ``l2rel`` on
+        linear values, each over its reference-only normalizer."""
+        import mitsuba as mi
+        cfg = self.config
+        data, energy = mi.Float(0.0), mi.Float(0.0)
+        for k, img in zip(self.views, imgs):
+            if img.shape[-1] != 3:
+                raise MirrorenvError(f"sensor {k}: its film develops {img.shape[-1]} "
+                                     "channels; the fit needs RGB")
+            img = img.array * self._gain(p, k)
+            data = data + losses.numerator(cfg.loss, cfg.tonemap, img, self.ref_arrays[k],
+                                           self.weight_arrays[k])
+            if cfg.energy_weight > 0:
+                energy = energy + losses.numerator("l2rel", "none", img, self.linear_arrays[k],
+                                                   self.weight_arrays[k])
+        data = data / self.norm
+        if cfg.energy_weight > 0:
+            data = data + cfg.energy_weight * energy / self.energy_norm
+        return data
+
+    def eta_search(self, state, texels, p, seeds, l0) -> float:
+        """One step of the IOR's own rule, on ``x = log(IOR - 1)``: a three-point line
+        search with common random numbers. The data term is evaluated at ``x - s`` and
+        ``x + s`` (``s`` the current step, ``state.eta_step``) with the same samples
+        (seeds) and map as the iteration's render at ``x`` (loss ``l0``); the step goes
+        to the minimum of the parabola through the three values (clipped to
+        ``[-2 s, 2 s]``; to the lower end where the parabola opens downwards), and ``s``
+        becomes twice the step taken, at least ``s / 2`` and at most ``4 s``.
+
+        Why not the AD gradient: on a detailed HDRI the loss is a kinky function of the
+        IOR (bilinear lookups of a high-contrast map through the glass), and the
+        per-iteration gradient at a few samples per pixel changes sign from seed to
+        seed, so Adam's steps (about the learning rate each, in either direction)
+        crawl. Differences of the loss at the same samples cancel most of the Monte
+        Carlo noise, and over a step ``s`` they average the kinks: the secant of the
+        loss, not its local slope (``bench/bench_fit.py`` measures both spreads).
+        Costs two primal renders per iteration. Returns the new ``x``."""
+        import drjit as dr
+        import mitsuba as mi
+        x = float(p["eta"][0])
+        s = state.eta_step if state.eta_step is not None else self.config.ior_lr
+        with dr.suspend_grad(), ordered():
+            pd = {k: dr.detach(v) for k, v in p.items()}
+            lo, hi = (float(self.data_term(self.transport.images(
+                texels, mi.Float(1.0 + math.exp(x + d)), self.views, seeds), pd)[0])
+                for d in (-s, s))
+        curv = lo - 2.0 * l0 + hi
+        if curv > 0:
+            step = float(np.clip(0.5 * s * (lo - hi) / curv, -2 * s, 2 * s))
+        else:
+            step = s if hi < lo else -s
+        if not math.isfinite(step):
+            step = 0.0
+        state.eta_step = float(np.clip(2.0 * abs(step), 0.5 * s, 4.0 * s))
+        state.eta_step = max(state.eta_step, ETA_STEP_MIN)
+        return x + step
 
     def _gain(self, p, k):
         """Exposure (given x fitted) and white balance of view ``k`` (view 0 fixed: the
@@ -357,6 +518,25 @@ class FitProblem:
             dr.disable_grad(t)
         return np.stack(out)
 
+    def view_images(self, texels, eta=None, gains=None) -> list:
+        """The reference views rendered with ``texels`` (``grid + (3,)``) and IOR ``eta``
+        through the fit's transport at ``mask_spp`` (fixed seed), times the per-view RGB
+        ``gains`` (default the given exposures). Returns K ``(H, W, 3)`` arrays."""
+        import drjit as dr
+        import mitsuba as mi
+        tr = self._make_transport(self.transport_name, self.config.mask_samples)
+        seeds = self.seeds(10**6 + 3, self.views)
+        if self.transport_name == "cached":
+            tr = self._resample(tr, self.views, seeds)
+        gains = [np.full(3, e) for e in self.exposure] if gains is None else gains
+        out = []
+        with dr.suspend_grad(), ordered():
+            t = mi.TensorXf(np.asarray(texels, np.float32))
+            for k, s in zip(self.views, seeds):
+                img = tr.images(t, None if eta is None else mi.Float(eta), [k], [s])[0]
+                out.append(np.array(img, np.float64)[..., :3] * np.asarray(gains[k]))
+        return out
+
     def validate(self, state) -> dict | None:
         """Re-render error of the held-out views with the current map (same samples
         every time: a fixed seed): ``{"iteration", "rel_rmse", "psnr"}`` appended to
@@ -372,7 +552,7 @@ class FitProblem:
             if self.transport_name == "cached":
                 self._val_transport.resample(self.val_views, self._val_seeds)
         with dr.suspend_grad():
-            texels = self.texels(state.params["latent"], state.level)
+            texels = self.texels(state.params["latent"], state.level, state.params.get("sun"))
             eta = 1.0 + dr.exp(state.params["eta"]) if "eta" in state.params else None
             imgs = self._val_transport.images(texels, eta, self.val_views, self._val_seeds)
             est = np.stack([np.array(i)[..., :3] for i in imgs])

@@ -26,7 +26,15 @@ class FitResult:
     that iteration's samples (new samples every ``resample_every`` iterations);
     ``eta``: the fitted IOR (``None`` unless ``fit_ior``); ``exposure``, 
     ``white_balance``: per-view gains (view 0: the given ones); ``validation``: the
-    held-out views' error per checkpoint and at the end."""
+    held-out views' error per checkpoint and at the end. What users light with
+    (:mod:`.relight`): ``energy``, over the observed texels, ``total`` and ``top`` (the
+    brightest 0.1% of the solid angle: the sun) in radiance x sr, ``implied_total`` and
+    ``implied_top`` the same for ``implied`` (the references back-projected,
+    :meth:`FitProblem.implied_map`; its brightest texels, ``sun_texels`` of them, are the
+    fit's sun component), ``image_total`` and ``image_top`` the views
+    re-rendered with the map over the references (all pixels; their brightest 0.1%);
+    ``relit``: a diffuse probe under the fitted map against the probe under ``implied``
+    (``mean_ratio``, ``rel_rmse`` and its Monte Carlo ``floor``; empty when off)."""
     form: str
     resolution: int
     texels: np.ndarray
@@ -51,6 +59,10 @@ class FitResult:
     validation: list = field(default_factory=list)
     loss: str = "l2rel"
     key: str = ENV_ID + ".data"
+    energy: dict = field(default_factory=dict)
+    relit: dict = field(default_factory=dict)
+    implied: np.ndarray | None = None
+    sun_texels: int = 0
 
     @property
     def parameterization(self) -> str:      # the name of the form before 0.2
@@ -126,6 +138,16 @@ class FitResult:
             s += f"; eta = {self.eta:.4f}"
         if any(e != 1.0 for e in self.exposure):
             s += "; exposure " + ", ".join(f"{e:.3g}" for e in self.exposure)
+        e = self.energy
+        if e:
+            s += (f"; energy {e['total']:.4g} (implied by the references {e['implied_total']:.4g}), "
+                  f"brightest 0.1% {e['top']:.4g} ({e['implied_top']:.4g}); views re-rendered: "
+                  f"{e['image_total']:.3f} of the references' light, {e['image_top']:.3f} of "
+                  f"their brightest 0.1% pixels'")
+        if self.relit:
+            r = self.relit
+            s += (f"; relit diffuse probe: mean {r['mean_ratio']:.3f} of the implied map's, "
+                  f"rel rmse {r['rel_rmse']:.3f} (Monte Carlo floor {r['floor']:.3f})")
         if self.validation:
             v = self.validation[-1]
             s += f"; held-out views: rel rmse {v['rel_rmse']:.4f}, psnr {v['psnr']:.2f} dB"
