@@ -1,31 +1,36 @@
-"""Inverse environment-map fitting (issues 6 and 14), measured in one run.
+"""Inverse environment-map fitting (issues 6, 14 and 23), measured in one run.
 
-    .venv/bin/python bench/bench_fit.py [--quick] [--iters N] [--problem teapot|heldout|both]
+    .venv/bin/python bench/bench_fit.py [--quick] [--full] [--iters N]
+        [--problem sun,ior,eta,timing | teapot | heldout | all]
 
-Two problems, both fitted with the *default* options of
-:class:`mirrorenv.fitting.FitConfig` (cube map of 64x64 per face, 300 iterations):
+Every fit uses the *default* options of :class:`mirrorenv.fitting.FitConfig` (300
+iterations, ...) but the resolution, which is the problem's size. The default run
+(``sun,ior,eta,timing``) is bounded to a few minutes on a desktop CPU; ``--full`` is
+the issue's size (cube 64, 4 views of 256x256), ``--quick`` a smoke test.
 
-* ``teapot``: the Utah teapot (``scenes/meshes/teapot.ply``) as a perfect mirror, 4
-  cameras around it at 256x256; the truth is ``courtyard`` shrunk to a 64x64-per-face
-  cube map, the references rendered with it by ``mirror`` at 64 spp.
-* ``heldout`` (a problem the tests never see): two mirror spheres, a mirror box and a
-  glass sphere in ``sunset.exr`` (stock ``envmap`` of the full 512x1024 HDRI),
-  4 views of 256x256 rendered by stock ``path`` at 128 spp; the truth for the figures is
-  the HDRI averaged into a 64x64-per-face cube map.
-
-Printed per problem (over the observed texels, solid-angle weights):
-
-* ``clipped rel rmse`` and ``clipped psnr``: both maps clipped at the truth's 99th
-  percentile (issue 14: a sun's few texels otherwise set the peak and carry nearly all
-  the squared error); the baseline is the constant initial map. Targets: <= 0.15 and
-  >= 35 dB.
-* the unclipped PSNR and relative RMSE, the observed share, the re-render error from
-  two new viewpoints (teapot).
-
-Then the speed of one iteration: ours (``cubemap`` + ``mirror``, cached transport)
-against stock Mitsuba (``envmap`` of about the same texel count, ``prb`` rendering every
-iteration) on the teapot's references and loop; attribution lines change one component
-at a time. ``--quick``: 2 views of 48x48, 8x8 faces, 20 iterations (a smoke test).
+* ``sun`` (issue 23): two mirror spheres and a mirror box in the bundled ``sunrise``
+  HDRI, where 55% of the energy lies in the brightest 0.1% of the sphere; 4 views
+  rendered by stock ``path`` with stock ``envmap`` of the full 512x1024 HDRI (conductor
+  = the fit's mirror: the same paths). Truth: the HDRI box-filtered into the cube.
+  Printed against the issue's targets: total energy and the brightest 0.1%'s energy of
+  the fit over the truth's (observed texels; each map's own brightest 0.1%), the
+  relit diffuse probe (white sphere on a grey floor, stock ``path`` under the fitted
+  map and under the truth; mean ratio and relative RMSE against its Monte Carlo floor,
+  two seeds of the truth), clipPSNR (both maps clipped at the truth's 99th percentile)
+  and the median relative texel error; the baseline is the same fit with the design
+  before issue 23 (``init_iterations=0``: no sun component; ``energy_weight=0``).
+* ``ior``: a glass sphere (true IOR 1.5, references by stock ``dielectric``) beside a
+  mirror sphere in ``sunset``; the fit starts at ``--fit-ior 1.3`` and must end within
+  0.01 of 1.5 in at most 150 iterations.
+* ``eta``: the spread over 8 seeds of the estimate of d(data term)/d(IOR) that each
+  step rule uses, at IOR 1.4 with the true map, on the ``ior`` problem: today's AD
+  gradient (one ``mi.render`` backward pass, 4 spp) and the line search's common-random-
+  number secant (:meth:`FitProblem.eta_search`). Target: a quarter of today's.
+* ``timing``: time per iteration, ours (``cubemap`` + ``mirror``, cached transport)
+  against stock Mitsuba's recipe (``envmap`` of about the same texel count, ``prb``
+  rendering every iteration) on the ``sun`` problem's references and loop.
+* ``teapot`` and ``heldout`` (issues 6 and 14): the mirror teapot in ``courtyard`` and
+  two mirror spheres, a mirror box and a glass sphere in ``sunset``.
 """
 
 from __future__ import annotations
@@ -108,16 +113,101 @@ def _figures(label, r, truth, refs, fit):
     return c
 
 
+def make_sun_scene(mi, views: int, res: int):
+    """Two mirror spheres and a mirror box, ``views`` cameras around them."""
+    T = mi.ScalarTransform4f
+    mirror = {"type": "conductor", "material": "none"}
+    d = {"type": "scene",
+         "ball_a": {"type": "sphere", "center": [-1.1, 0.0, -0.2], "radius": 0.8, "bsdf": mirror},
+         "ball_b": {"type": "sphere", "center": [1.1, 0.1, 0.2], "radius": 0.7, "bsdf": mirror},
+         "box": {"type": "cube", "bsdf": mirror,
+                 "to_world": T().translate([0.0, -0.3, -1.6]).rotate([0, 1, 0], 30).scale(0.45)}}
+    return _ring(mi, d, views, res, [0.0, 0.0, 0.0], 6.0, 45.0, elevation=25.0)
+
+
+def make_ior_scene(mi, views: int, res: int, eta_bsdf: dict):
+    """A glass sphere (``eta_bsdf``) beside a mirror sphere, ``views`` cameras around."""
+    mirror = {"type": "conductor", "material": "none"}
+    d = {"type": "scene",
+         "ball": {"type": "sphere", "center": [-0.9, 0.0, 0.0], "radius": 0.7, "bsdf": mirror},
+         "glass": {"type": "sphere", "center": [0.8, 0.0, 0.2], "radius": 0.7, "bsdf": eta_bsdf}}
+    return _ring(mi, d, views, res, [0.0, 0.0, 0.0], 5.0, 40.0, elevation=20.0)
+
+
+def _stock_references(mi, scene, hdri_path, views, spp, seed, max_depth=16):
+    import mirrorenv
+    ref = mirrorenv.load_scene(dict(scene, env={"type": "envmap", "filename": str(hdri_path)}))
+    integ = mi.load_dict({"type": "path", "max_depth": max_depth})
+    return [np.array(mi.render(ref, integrator=integ, sensor=k, spp=spp, seed=seed + k))
+            for k in range(views)]
+
+
+def _light_figures(label, r, truth, fit, relight_spp):
+    """The issue-23 table for fit ``r`` against ``truth`` (same cube)."""
+    from mirrorenv.fitting import relight
+    e = relight.compare_energy(r, truth)
+    rel = relight.relight_compare("cube", r.rgba()[..., :3], "cube", truth, spp=relight_spp)
+    c = fit.clipped_metrics(r.texels, truth, weights=r.solid_angle, mask=r.observed)
+    t = truth.mean(-1)[r.observed]
+    med = float(np.median(np.abs(r.texels.mean(-1)[r.observed] - t) / np.maximum(t, 1e-12)))
+    return {"total": e["total"], "sun": e["top"], "relit_mean": rel["mean_ratio"],
+            "relit_rmse": rel["rel_rmse"], "relit_floor": rel["floor"], "clip_psnr": c["psnr"],
+            "median": med, "spi": r.seconds_per_iteration}
+
+
+def _print_light(label, ours, base):
+    def line(name, key, target, unit=""):
+        report(f"{label}: {name}", ours[key], base[key], unit=unit, target=target)
+    line("total energy, fit / truth", "total", "within 3% of 1")
+    line("brightest 0.1% energy (sun), fit / truth", "sun", "within 10% of 1")
+    line("relit diffuse probe mean, fit / truth", "relit_mean", "within 3% of 1")
+    print(f"{label}: relit diffuse probe rel rmse: ours {ours['relit_rmse']:.4f}, baseline "
+          f"{base['relit_rmse']:.4f}; Monte Carlo floor {ours['relit_floor']:.4f}; ours / floor "
+          f"{ours['relit_rmse'] / ours['relit_floor']:.2f}  (target <= 2)", flush=True)
+    line("clipped psnr (p99)", "clip_psnr", ">= 35 dB", unit="dB")
+    line("median relative texel error", "median", "<= 0.03")
+
+
+def eta_spread(mi, fit, scene, refs, truth, n, seeds=8, eta=1.4, h=0.01):
+    """Relative standard deviation over ``seeds`` of two estimates of d(data term)/d(IOR)
+    at ``eta`` with the true map: the AD gradient of one render (today's step input) and
+    the line search's common-random-number secant over +-h (ours)."""
+    import drjit as dr
+    from mirrorenv.fitting import FitConfig, FitProblem
+    prob = FitProblem(scene, refs, FitConfig(resolution=n, fit_ior=eta))
+    texels = mi.TensorXf(np.asarray(truth, np.float32))
+    ad, crn = [], []
+    for s in range(seeds):
+        sd = prob.seeds(10 * s + 7, prob.views)
+        e = mi.Float(eta)
+        dr.enable_grad(e)
+        loss = prob.data_term(prob.transport.images(texels, e, prob.views, sd), {})
+        dr.backward(loss)
+        ad.append(float(dr.grad(e)[0]))
+        with dr.suspend_grad():
+            lp, lm = (float(prob.data_term(prob.transport.images(texels, mi.Float(eta + d),
+                                                                  prob.views, sd), {})[0])
+                      for d in (h, -h))
+        crn.append((lp - lm) / (2 * h))
+    ad, crn = np.array(ad), np.array(crn)
+    return (float(ad.std(ddof=1) / abs(ad.mean())), float(crn.std(ddof=1) / abs(crn.mean())),
+            ad, crn)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="smoke test (tiny sizes)")
+    ap.add_argument("--full", action="store_true", help="the issue's size (slow on a CPU)")
     ap.add_argument("--iters", type=int, default=None)
-    ap.add_argument("--problem", default="both", choices=("teapot", "heldout", "both"))
-    ap.add_argument("--hdri", default="courtyard")
-    ap.add_argument("--timing", action=argparse.BooleanOptionalAction, default=True)
+    ap.add_argument("--problem", default="sun,ior,eta,timing",
+                    help="comma-separated: sun, ior, eta, timing, teapot, heldout; or all")
+    ap.add_argument("--hdri", default="courtyard", help="HDRI of the teapot problem")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a FitConfig default (for tuning them)")
     args = ap.parse_args()
+    todo = set(args.problem.split(","))
+    if "all" in todo:
+        todo = {"sun", "ior", "eta", "timing", "teapot", "heldout"}
 
     import mitsuba as mi
     import mirrorenv
@@ -126,9 +216,14 @@ def main() -> int:
     from mirrorenv.fitting import FitConfig
 
     if args.quick:
-        views, res, n, iters = 2, 48, 8, 20
+        views, res, n, iters, ref_spp, relight_spp = 2, 48, 8, 20, 32, 16
+        ior = dict(views=2, res=32, n=8, iters=20)
+    elif args.full:
+        views, res, n, iters, ref_spp, relight_spp = 4, 256, 64, FitConfig().iterations, 128, 256
+        ior = dict(views=4, res=128, n=32, iters=150)
     else:
-        views, res, n, iters = 4, 256, 64, FitConfig().iterations
+        views, res, n, iters, ref_spp, relight_spp = 4, 128, 32, FitConfig().iterations, 128, 128
+        ior = dict(views=3, res=64, n=16, iters=150)
     iters = args.iters or iters
     over = {}
     for kv in args.set:
@@ -137,11 +232,65 @@ def main() -> int:
     cfg = FitConfig(resolution=n, iterations=iters, **over)
     print(f"options: {', '.join(f'{k}={v}' for k, v in cfg.to_dict().items() if k not in ('checkpoint', 'resume'))}; "
           f"variant {mi.variant()}", flush=True)
+    hdri_dir = REPO / "mirrorenv" / "data" / "hdri"
     t_iters = 2 * cfg.resample_every + 1
+    timing_problem = None
+
+    if "sun" in todo or "timing" in todo:
+        path = hdri_dir / "sunrise.exr"
+        truth = convert.latlong_to_cube(read_image(path)[..., :3], size=n).astype(np.float32)
+        share = fit.relight.map_energy(truth, fit.forms.get("cube", n).solid_angles())
+        scene = make_sun_scene(mi, views, res)
+        t0 = time.perf_counter()
+        refs = _stock_references(mi, scene, path, views, ref_spp, 3000)
+        print(f"sun: two mirror spheres and a mirror box in sunrise.exr (brightest 0.1% of "
+              f"the {n}x{n}-per-face cube: {100 * share['top'] / share['total']:.0f}% of the "
+              f"energy); {views} views of {res}x{res} by stock path at {ref_spp} spp "
+              f"({time.perf_counter() - t0:.1f} s)", flush=True)
+        timing_problem = (scene, refs)
+    if "sun" in todo:
+        r = fit.fit_environment(scene, refs, cfg, progress=False)
+        print("sun: " + r.summary(), flush=True)
+        ours = _light_figures("sun", r, truth, fit, relight_spp)
+        b = fit.fit_environment(scene, refs, cfg, init_iterations=0, energy_weight=0.0,
+                                progress=False)
+        base = _light_figures("sun", b, truth, fit, relight_spp)
+        _print_light("sun", ours, base)
+
+    if "ior" in todo or "eta" in todo:
+        path = hdri_dir / "sunset.exr"
+        m = ior["n"]
+        truth_i = convert.latlong_to_cube(read_image(path)[..., :3], size=m).astype(np.float32)
+        stock = make_ior_scene(mi, ior["views"], ior["res"],
+                               {"type": "dielectric", "int_ior": 1.5, "ext_ior": 1.0})
+        t0 = time.perf_counter()
+        refs_i = _stock_references(mi, stock, path, ior["views"], ref_spp, 4000)
+        scene_i = make_ior_scene(mi, ior["views"], ior["res"], {"type": "glass", "eta": 1.3})
+        print(f"ior: a glass sphere (IOR 1.5, stock dielectric) beside a mirror sphere in "
+              f"sunset.exr; {ior['views']} views of {ior['res']}x{ior['res']} by stock path "
+              f"({time.perf_counter() - t0:.1f} s); cube {m}", flush=True)
+    if "ior" in todo:
+        r = fit.fit_environment(scene_i, refs_i, cfg, resolution=m, iterations=ior["iters"],
+                                fit_ior=1.3, progress=False)
+        h = np.asarray(r.eta_history)
+        ok = np.abs(h - 1.5) < 0.01
+        within = next((i + 1 for i in range(len(h)) if ok[i:].all()), None)
+        print(f"ior: eta every 10 iterations " + ", ".join(f"{x:.4f}" for x in h[::10]), flush=True)
+        print(f"ior: final IOR {r.eta:.4f} (true 1.5; error {abs(r.eta - 1.5):.4f}, target "
+              f"<= 0.01); within 0.01 from iteration {within} on (target <= 150); "
+              f"{r.seconds_per_iteration * 1e3:.0f} ms/iteration", flush=True)
+    if "eta" in todo:
+        ours_rs, today_rs, ad, crn = None, None, None, None
+        today_rs, ours_rs, ad, crn = eta_spread(mi, fit, scene_i, refs_i, truth_i, ior["n"])
+        print(f"eta: d(loss)/d(IOR) at 1.4 over 8 seeds: AD gradient mean {ad.mean():.4g}, "
+              f"std {ad.std(ddof=1):.3g}; CRN secant (h = 0.01) mean {crn.mean():.4g}, std "
+              f"{crn.std(ddof=1):.3g}", flush=True)
+        report("eta: relative std of the IOR derivative estimate over seeds (line-search "
+               "secant vs AD gradient)", ours_rs, today_rs, unit="", target="<= 0.25")
 
     r_teapot = refs_teapot = scene_teapot = None
-    if args.problem in ("teapot", "both"):
-        hdri = read_image(REPO / "mirrorenv" / "data" / "hdri" / f"{args.hdri}.exr")
+    if "teapot" in todo:
+        hdri = read_image(hdri_dir / f"{args.hdri}.exr")
         truth = convert.latlong_to_cube(hdri[..., :3], size=n).astype(np.float32)
         scene, name = make_scene(mi, views, res)
         print(f"teapot: mirror {name}, {views} views of {res}x{res}, truth '{args.hdri}' as "
@@ -162,36 +311,30 @@ def main() -> int:
         print(f"teapot: re-render from 2 new viewpoints: rel rmse {rr['rel_rmse_observed']:.4f} "
               f"over the {100 * rr['observed_pixel_fraction']:.0f}% of pixels that see observed "
               f"directions; psnr {rr['psnr_observed']:.2f} dB", flush=True)
-        r_teapot, refs_teapot, scene_teapot = r, refs, scene
 
-    if args.problem in ("heldout", "both"):
-        path = REPO / "mirrorenv" / "data" / "hdri" / "sunset.exr"
+    if "heldout" in todo:
+        path = hdri_dir / "sunset.exr"
         hdri = read_image(path)[..., :3]
         truth = convert.latlong_to_cube(hdri, size=n).astype(np.float32)
         scene = make_heldout_scene(mi, views, res)
         print(f"heldout: two mirror spheres, a mirror box, a glass sphere in sunset.exr "
               f"({hdri.shape[1]}x{hdri.shape[0]}); {views} views of {res}x{res} by stock path",
               flush=True)
-        t0 = time.perf_counter()
-        ref_scene = mirrorenv.load_scene(dict(scene, env={"type": "envmap", "filename": str(path)}))
-        integ = mi.load_dict({"type": "path"})
-        spp = 32 if args.quick else 128
-        refs = [np.array(mi.render(ref_scene, integrator=integ, sensor=k, spp=spp, seed=2000 + k))
-                for k in range(views)]
-        print(f"heldout: references rendered in {time.perf_counter() - t0:.1f} s", flush=True)
+        refs = _stock_references(mi, scene, path, views, ref_spp, 2000)
         r = fit.fit_environment(scene, refs, cfg, progress=False)
         print("heldout: " + r.summary(), flush=True)
         _figures("heldout", r, truth, refs, fit)
 
-    if not args.timing or r_teapot is None:
+    if "timing" not in todo or timing_problem is None:
         return 0
     # ---- speed: stock baseline on the same references and loop: envmap + prb ----------
+    scene_t, refs_t = timing_problem
     ll_rows = max(2, round(math.sqrt(3) * n))        # 2 r^2 ~ 6 n^2 texels
 
     def timed(form, resol, integrator, transport):
-        q = fit.fit_environment(scene_teapot, refs_teapot, cfg, form=form, resolution=resol,
+        q = fit.fit_environment(scene_t, refs_t, cfg, form=form, resolution=resol,
                                 iterations=t_iters, integrator=integrator, transport=transport,
-                                progress=False)
+                                relight_spp=0, progress=False)
         return q.seconds_per_iteration, float(q.peak_bytes)
 
     t_base, m_base = timed("latlong", ll_rows, "prb", "render")

@@ -268,6 +268,69 @@ for setup, fov in (("ball fills the frame", 18.0), ("background visible", 30.0))
     print(f"{setup:22s}: IOR from 1.3 -> {etas[0]:.3f}, from 1.7 -> {etas[1]:.3f}")
 
 # %% [markdown]
+# ## What users light with: the sun's energy and a relit object
+#
+# The clipped and per-texel figures above say little about a map used as a light: in
+# the bundled `sunrise` more than half of the energy lies in the brightest 0.1% of the
+# sphere, a few texels 10^4 times the median. A log-texel step of Adam moves a texel by
+# about the learning rate, so from a constant start such a texel never gets there, and
+# the log loss favours the dim majority of the pixels. The fit therefore starts a **sun
+# component** from the map the references imply (EM back-projection through the
+# transport, `FitProblem.implied_map`), scales it beside the log map, and adds a linear
+# energy term to the loss (`energy_weight`). Every `FitResult` reports the energy of the
+# fitted map and of its brightest 0.1% against those implied values, the views'
+# re-rendered light against the references', and a relighting check: a white diffuse
+# sphere on a grey floor rendered by stock `path` under the map. Here the truth is
+# known, so the probe is also compared with the probe under the truth (its Monte Carlo
+# floor: two seeds of the truth). The old design (`init_iterations=0, energy_weight=0`)
+# is the comparison.
+
+# %%
+SUN_N, SUN_RES, SUN_ITERS = [(12, 48, 80), (32, 128, 300)][QUALITY]
+sun_hdri = read_image(mirrorenv.data.hdri("sunrise"))[..., :3]
+sun_truth = convert.convert(sun_hdri, "latlong", "cube", size=SUN_N, progress=False)
+sun_scene = {"type": "scene",
+             "a": {"type": "sphere", "center": [-1.1, 0, 0], "radius": 0.8,
+                   "bsdf": {"type": "conductor", "material": "none"}},
+             "b": {"type": "sphere", "center": [1.1, 0.1, 0.2], "radius": 0.7,
+                   "bsdf": {"type": "conductor", "material": "none"}}}
+for k, az in enumerate([30.0, 120.0, 210.0, 300.0]):
+    a, el = math.radians(az), math.radians(25.0)
+    s_ = sensor([6 * math.cos(el) * math.sin(a), 6 * math.sin(el), 6 * math.cos(el) * math.cos(a)],
+                [0, 0, 0], 45.0)
+    s_["film"]["width"] = s_["film"]["height"] = SUN_RES
+    sun_scene[f"view{k}"] = s_
+# references: stock path and stock envmap of the full HDRI (conductor: the same paths)
+ref_scene = mirrorenv.load_scene(dict(sun_scene, env={"type": "envmap", "filename": str(mirrorenv.data.hdri("sunrise"))}))
+sun_refs = [np.array(mi.render(ref_scene, integrator=mi.load_dict({"type": "path"}), sensor=k,
+                               spp=128, seed=300 + k)) for k in range(4)]
+sun_fits = {}
+for label, opts in (("sun component + energy term (default)", {}),
+                    ("before issue 23", dict(init_iterations=0, energy_weight=0.0))):
+    r = fit.fit_environment(sun_scene, sun_refs, resolution=SUN_N, iterations=SUN_ITERS,
+                            progress=False, **opts)
+    e = fit.compare_energy(r, sun_truth)
+    rel = fit.relight_compare("cube", r.rgba()[..., :3], "cube", sun_truth, spp=64)
+    sun_fits[label] = (r, e, rel)
+    print(f"{label}:\n  {r.summary()}\n  against the truth: energy {e['total']:.3f}, "
+          f"brightest 0.1% {e['top']:.3f}; relit probe mean {rel['mean_ratio']:.3f}, "
+          f"rel rmse {rel['rel_rmse']:.3f} (Monte Carlo floor {rel['floor']:.3f})")
+
+# %%
+fig, axes = plt.subplots(1, 3, figsize=(10, 3.4))
+probes = [fit.probe_image("cube", sun_truth, spp=64, seed=2)]
+titles = ["truth"]
+for label, (r, e, rel) in sun_fits.items():
+    probes.append(fit.probe_image("cube", r.rgba()[..., :3], spp=64, seed=1))
+    titles.append(f"{label}\nmean {rel['mean_ratio']:.2f} of the truth's")
+vmax = float(np.percentile(probes[0], 99.5))
+for ax, im, t in zip(axes, probes, titles):
+    h = ax.imshow(im.mean(-1), cmap="inferno", vmin=0, vmax=vmax)
+    ax.set_title(t, fontsize=8); ax.axis("off")
+fig.colorbar(h, ax=axes, shrink=0.8, label="radiance (mean of RGB)")
+fig.suptitle("white diffuse sphere on a grey floor, stock path, lit by each map", fontsize=9)
+
+# %% [markdown]
 # ## Conclusions (computed from the results above)
 
 # %%
@@ -313,3 +376,9 @@ print(f"IOR: with background in view both starts end at {bg[0]:.3f} and {bg[1]:.
 # (80 Adam steps of decaying size: the start from 1.7 is still closing in)
 assert all(abs(e - 1.5) < 0.06 for e in bg), bg
 assert abs(fill[1] - fill[0]) > abs(bg[1] - bg[0]), (fill, bg)
+(_, e_new, rel_new), (_, e_old, rel_old) = sun_fits.values()
+print(f"sunrise: the sun component keeps {e_new['top']:.2f} of the sun's energy (before: "
+      f"{e_old['top']:.2f}); the relit probe is {rel_new['mean_ratio']:.2f} of the truth's "
+      f"brightness (before: {rel_old['mean_ratio']:.2f})")
+# The light is there: far more of the sun, and a relit object much closer in brightness.
+assert e_new["top"] > 3 * e_old["top"] and abs(rel_new["mean_ratio"] - 1) < abs(rel_old["mean_ratio"] - 1)

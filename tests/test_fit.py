@@ -44,10 +44,10 @@ def _truth(parameterization, res, seed=1):
     return t * lay.valid()[..., None] + (~lay.valid())[..., None] * 1.0
 
 
-def _references(scene_dict, parameterization, truth, spp=64, integrator="prb"):
+def _references(scene_dict, parameterization, truth, spp=64, integrator="path"):
     import mitsuba as mi
     import mirrorenv
-    from mirrorenv import fit
+    from mirrorenv import fitting
     base = mirrorenv.load_scene(scene_dict)
     lay = fitting.forms.get(parameterization, truth.shape[1] if truth.ndim == 4 else truth.shape[0])
     sc = fitting.build_fit_scene(base, lay.emitter_dict(truth))
@@ -61,7 +61,7 @@ def _fit(scene, refs, **kw):
     a constant learning rate, the relative squared error, no prior (the defaults:
     coarse-to-fine, a decaying rate, logl1 and a prior, are tuned for 300 iterations by
     bench/bench_fit.py)."""
-    from mirrorenv import fit
+    from mirrorenv import fitting
     kw.setdefault("coarse_to_fine", 1)
     kw.setdefault("loss", "l2rel")
     kw.setdefault("smoothness", 0.0)
@@ -93,7 +93,7 @@ def _xml(origins, w=RES):
 
 def test01_layouts(variant_llvm_ad_rgb):
     """Texel solid angles tile the sphere; neighbours are adjacent on the sphere."""
-    from mirrorenv import fit
+    from mirrorenv import fitting
     for param, res in (("latlong", 6), ("cube", 4), ("sphere", 8)):
         lay = fitting.forms.get(param, res)
         omega = lay.solid_angles()
@@ -117,7 +117,7 @@ def test01_layouts(variant_llvm_ad_rgb):
 
 
 def test02_metrics_known_answers(variant_llvm_ad_rgb):
-    from mirrorenv import fit
+    from mirrorenv import fitting
     t = np.ones((4, 8, 3))
     e = t * 1.1                       # error 0.1 everywhere, peak 1: PSNR = 20 dB
     assert fitting.psnr(e, t) == pytest.approx(20.0)
@@ -140,7 +140,7 @@ def test02_metrics_known_answers(variant_llvm_ad_rgb):
 def test03_fit_latlong_converges_and_marks_unobserved(variant_llvm_ad_rgb, tmp_path):
     """One view, stock `prb` and `envmap`: the loss falls >= 10x, well-observed texels
     approach the truth, directions behind the ball are marked unobserved."""
-    from mirrorenv import fit, read_image
+    from mirrorenv import fitting, read_image
     scene = _scene([[0, 0, 4]])
     truth = _truth("latlong", 8)
     refs = _references(scene, "latlong", truth)
@@ -189,7 +189,7 @@ def test04_checkpoint_resume_is_exact(variant_llvm_ad_rgb, tmp_path):
     resuming it gives the uninterrupted run bit for bit (seeds are per iteration,
     Adam's moments are the fitting's own and are restored, gradient sums are ordered),
     also across a coarse-to-fine level change (2 levels: the switch at iteration 2)."""
-    from mirrorenv import fit
+    from mirrorenv import fitting
     scene = _scene([[0, 0, 4]])
     truth = _truth("latlong", 4)
     refs = _references(scene, "latlong", truth, spp=16)
@@ -216,7 +216,7 @@ def test04_checkpoint_resume_is_exact(variant_llvm_ad_rgb, tmp_path):
 
 
 def test05_bad_input_library(variant_llvm_ad_rgb, tmp_path):
-    from mirrorenv import fit, write_image
+    from mirrorenv import fitting, write_image
     scene = _scene([[0, 0, 4], [4, 0, 0]])
     good = np.ones((RES, RES, 3), np.float32)
     kw = dict(parameterization="latlong", resolution=4, iterations=1, integrator="prb",
@@ -387,7 +387,7 @@ def test09_fit_sphere_map(variant_llvm_ad_rgb, tmp_path):
     """`spheremap`, fitted through `envmapping` (a convex mirror reflects nothing of
     itself, so environment mapping is exact here and matches the `mirror` references):
     texels outside the disk are never observed, alpha 0 there."""
-    from mirrorenv import fit, read_image
+    from mirrorenv import fitting, read_image
     scene = _scene([[0, 0, 4]])
     truth = _truth("sphere", 8)
     refs = _references(scene, "sphere", truth, integrator="mirror")
@@ -408,7 +408,7 @@ def test10_smoothness_prior_across_cube_edges(variant_llvm_ad_rgb):
     """The prior is mean (z_a - z_b)^2 over adjacent pairs: with z = 1 on face +X and 0
     elsewhere only the 4 N pairs across that face's edges differ (by 1)."""
     import mitsuba as mi
-    from mirrorenv import fit
+    from mirrorenv import fitting
     n = 3
     lay = fitting.forms.get("cube", n)
     pairs = lay.neighbours()
@@ -422,7 +422,7 @@ def test10_smoothness_prior_across_cube_edges(variant_llvm_ad_rgb):
 def test11_fit_ior_of_glass(variant_llvm_ad_rgb):
     """Environment and IOR together: two views of a glass ball (and the background
     they see directly) pin the IOR down; it moves from 1.3 to the true 1.5."""
-    from mirrorenv import fit
+    from mirrorenv import fitting
     glass = {"type": "glass", "eta": 1.5}
     scene = _scene([[0, 0, 4], [4, 0, 0]], bsdf=glass)
     for k in ("view0", "view1"):
@@ -446,7 +446,7 @@ def test12_transport_cache_matches_the_integrator(variant_llvm_ad_rgb, bsdf):
     spp), i.e. Monte Carlo noise only (the glass ball's Fresnel choice included)."""
     import mitsuba as mi
     import mirrorenv
-    from mirrorenv import fit
+    from mirrorenv import fitting
     b = {"type": "conductor", "material": "none"} if bsdf == "conductor" else {"type": "glass"}
     scene = _scene([[0, 0, 4]], bsdf=b)
     scene["view0"]["fov"] = 30.0
@@ -465,7 +465,7 @@ def test12_transport_cache_matches_the_integrator(variant_llvm_ad_rgb, bsdf):
 
 
 def test13_transport_choice(variant_llvm_ad_rgb):
-    from mirrorenv import fit
+    from mirrorenv import fitting
     good = [np.ones((RES, RES, 3), np.float32)]
     kw = dict(parameterization="latlong", resolution=4, iterations=2, integrator="mirror",
               progress=False)
@@ -495,7 +495,7 @@ def test14_cached_taps_equal_the_emitter(variant_llvm_ad_rgb, param, res):
     emitter plugin's own `eval` returns on the same chains (float rounding only)."""
     import mitsuba as mi
     import mirrorenv
-    from mirrorenv import fit
+    from mirrorenv import fitting
     scene = _scene([[0, 0, 4]], bsdf={"type": "glass"})
     scene["view0"]["fov"] = 30.0
     lay = fitting.forms.get(param, res)
@@ -705,3 +705,51 @@ def test20_given_exposures(variant_llvm_ad_rgb):
     # (the default loss, log-L1, is not scale invariant: the darker view weighs its
     # pixels differently, so the two fits differ by more than rounding; 1.5x)
     assert given < 1.5 * equal and ignored > 3 * equal, (equal, given, ignored)
+
+
+def _sun_latlong(rows=32, sun=(0.35, 0.25, 0.9), ratio=2e4):
+    """A lat-long sky (smooth, ~1) with one texel ``ratio`` times brighter in direction
+    ``sun``: that texel holds most of the energy, as the bundled ``sunrise``'s 0.1% does."""
+    from mirrorenv import forms
+    f = forms.get("latlong", rows)
+    d = f.directions()
+    img = (0.6 + 0.4 * d[..., 1:2] + 0.1 * d[..., 0:1] * np.array([1.0, 0.5, 0.2])) \
+        .astype(np.float32) * np.ones(3, np.float32)
+    s = np.asarray(sun) / np.linalg.norm(sun)
+    t = np.unravel_index(np.argmax(d @ s), d.shape[:2])
+    img[t] = ratio * np.array([1.0, 0.9, 0.7], np.float32)
+    return img
+
+
+def test21_sun_energy_and_relighting(variant_llvm_ad_rgb):
+    """A sun-dominated sky (one lat-long texel of 2e4, 85% of the energy) seen in a mirror
+    sphere, references by stock `path` and stock `envmap` (the same paths as the fit's
+    `mirror` with its own cube map: no modelling shared by both sides). The design
+    before issue 23 (no sun component, log loss only) keeps a few % of the sun's
+    energy; the default must keep it within 25% (the sun is one 11-degree texel seen
+    by ~4 of the 1024 pixels, each averaging it with sky: a 32x32 view resolves it
+    only roughly) and the relit diffuse probe within 15% of the truth's brightness.
+    The result reports what users light with: energies and the probe."""
+    import mitsuba as mi
+    import mirrorenv
+    from mirrorenv import fitting
+    from mirrorenv.tools import convert
+    sky = _sun_latlong()
+    scene = _scene([[0, 0, 4]])
+    ref = mirrorenv.load_scene(dict(scene, env={"type": "envmap", "bitmap": mi.Bitmap(sky)}))
+    refs = [np.array(mi.render(ref, integrator=mi.load_dict({"type": "path"}), spp=256, seed=3))]
+    truth = convert.latlong_to_cube(sky, size=8).astype(np.float32)
+    kw = dict(form="cube", resolution=8, iterations=60, spp=8, relight_spp=16, progress=False)
+    new = fitting.fit_environment(scene, refs, **kw)
+    old = fitting.fit_environment(scene, refs, init_iterations=0, energy_weight=0.0, **kw)
+    e_new, e_old = fitting.compare_energy(new, truth), fitting.compare_energy(old, truth)
+    assert e_old["top"] < 0.2, e_old                    # the lost sun of issue 23
+    assert abs(e_new["top"] - 1) < 0.25 and abs(e_new["total"] - 1) < 0.25, e_new
+    assert new.sun_texels >= 1 and old.sun_texels == 0
+    rel = fitting.relight_compare("cube", new.rgba()[..., :3], "cube", truth, spp=32)
+    assert abs(rel["mean_ratio"] - 1) < 0.15, rel
+    # the result's own figures: energies, the views' light, the probe, in the summary
+    e = new.energy
+    assert abs(e["image_total"] - 1) < 0.1 and e["top"] > 0.5 * e["total"], e
+    assert set(new.relit) >= {"mean_ratio", "rel_rmse", "floor"} and not old.relit == {}
+    assert "brightest 0.1%" in new.summary() and "relit diffuse probe" in new.summary()

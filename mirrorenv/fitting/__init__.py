@@ -9,10 +9,19 @@ the chosen form (``cube``: ``cubemap``; ``sphere``: ``spheremap``; ``latlong``: 
 
 (:mod:`.losses`: ``logl1`` by default; ``w_k`` per-pixel weights from the references'
 alpha or masks; ``g_k`` per-view exposure and white balance, given or fitted, view 0
-fixed). The latent is ``z = log E`` (positive texels, relative Adam steps), fitted
-coarse to fine (the latent starts at a quarter of the resolution and is upsampled
-twice), with a learning rate decaying from ``lr`` to ``lr_final``. The optional prior
-is a graph Laplacian on ``z`` over adjacent texels, across cube edges and the seam.
+fixed), plus ``energy_weight`` times ``l2rel`` on linear values (the log loss fits the
+dim majority of the pixels; this term, their energy). The map is
+``E = exp(z) + S exp(s)``: a log map ``z`` (positive texels, relative Adam steps),
+fitted coarse to fine (the latent starts at a quarter of the resolution and is
+upsampled twice), with a learning rate decaying from ``lr`` to ``lr_final``, and a
+sun component ``S`` on the texels that the references imply to be over 100 times the
+median (:meth:`FitProblem.implied_map`: EM back-projection, Richardson-Lucy/MLEM),
+each scaled by a fitted ``exp(s_t)``. Adam's steps on ``z`` are about the learning
+rate each, so from a constant start a texel climbs at most ~e^6 over 300 decaying
+steps, a sun needs 10^4: the component gives it its implied value from the start. The
+optional prior is a graph Laplacian on ``z`` over adjacent texels, across cube edges
+and the seam (not on the sun). A fitted IOR has its own step rule, a line search with
+common random numbers (:meth:`FitProblem.eta_search`).
 
 A texel is *observed* when its footprint ``d(sum_pixels I_k)/dE_t`` summed over the
 views is at least ``observed_min`` pixels; unobserved texels get alpha 0 and RGB 0 in
@@ -30,7 +39,9 @@ Layers of the package (each module imports only those above it):
 * :mod:`.losses`: image losses and tone maps;
 * :mod:`.optimize`: the loop, Adam with explicit state, callbacks;
 * :mod:`.problem`: :class:`FitProblem` (validation, one iteration, footprints);
-* :mod:`.checkpoint`, :mod:`.result`: checkpoints, :class:`FitResult` and outputs.
+* :mod:`.checkpoint`, :mod:`.result`: checkpoints, :class:`FitResult` and outputs;
+* :mod:`.relight`: what users light with: a map's energy (total, brightest 0.1%) and
+  a diffuse probe under it.
 
 Reproducible: the same inputs and seed give the same bits (gradient sums in lane
 order, :func:`.problem.ordered`), the fitted IOR included.
@@ -55,6 +66,8 @@ from .optimize import (Adam, Checkpointer, FitState, MemoryProbe, ProgressBar, V
                        optimize)
 from .problem import FitProblem
 from .result import FitResult, plot_losses, rerender_error
+from . import relight
+from .relight import compare_energy, map_energy, probe_image, relight_compare
 from .scene import ENV_ID, build_fit_scene
 from .transport import CachedTransport, ChainCache, RenderTransport, Transport
 from .fit import fit_environment, run
@@ -63,4 +76,5 @@ __all__ = ["FitConfig", "FitProblem", "FitResult", "fit_environment", "run", "fo
            "psnr", "relative_rmse", "clipped_metrics", "compare_maps",
            "evaluate_environment", "latlong_directions", "rerender_error",
            "build_fit_scene", "Transport", "RenderTransport", "CachedTransport",
-           "ChainCache", "ENV_ID", "MirrorenvError"]
+           "ChainCache", "ENV_ID", "MirrorenvError", "relight", "map_energy",
+           "compare_energy", "probe_image", "relight_compare"]
