@@ -9,8 +9,8 @@ the chosen form (``cube``: ``cubemap``; ``sphere``: ``spheremap``; ``latlong``: 
 
 (:mod:`.losses`: ``logl1`` by default; ``w_k`` per-pixel weights from the references'
 alpha or masks; ``g_k`` per-view exposure and white balance, given or fitted, view 0
-fixed), plus ``energy_weight`` times ``l2rel`` on linear values (the log loss fits the
-dim majority of the pixels; this term, their energy). The map is
+fixed), plus ``energy_weight`` times the I-divergence of linear values (the log loss
+fits the dim majority of the pixels; this term keeps their energy, see :mod:`.losses`). The map is
 ``E = exp(z) + S exp(s)``: a log map ``z`` (positive texels, relative Adam steps),
 fitted coarse to fine (the latent starts at a quarter of the resolution and is
 upsampled twice), with a learning rate decaying from ``lr`` to ``lr_final``, and a

@@ -54,10 +54,11 @@ class FitConfig:
                                "iterations (default 10)")
     loss: str = _opt("logl1", "--loss", "image loss: l2rel, l1, logl1 or smape "
                      "(default logl1)")
-    energy_weight: float = _opt(1.0, "--energy-weight", "weight of a linear relative-L2 "
-                                "term (l2rel, no tone map) added to --loss: the log loss "
-                                "fits the dim majority of the pixels, this term their energy "
-                                "(a sun's few pixels) (default 1; 0: off)")
+    energy_weight: float = _opt(1.0, "--energy-weight", "weight of an energy term added to "
+                                "--loss: the I-divergence of linear values (Poisson deviance), "
+                                "whose minimum keeps the references' light; the log loss fits "
+                                "the dim majority of the pixels, this term a sun's few "
+                                "(default 1; 0: off)")
     tonemap: str = _opt("none", "--tonemap", "tone map applied to render and reference "
                         "before the loss: none, log (log(1+x)) or srgb (sRGB of log(1+x)) "
                         "(default none)")

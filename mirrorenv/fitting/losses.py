@@ -10,6 +10,15 @@ summed over all views, pixels and channels:
 * ``logl1``: ``sum w |log(1 + T I) - log(1 + T R)| / sum w``;
 * ``smape``: ``sum w |T I - T R| / (T I + T R + 0.01) / sum w`` (symmetric MAPE).
 
+and, for the energy term beside them (``FitConfig.energy_weight``), the generalized
+Kullback-Leibler or I-divergence (Csiszar 1991; the Poisson deviance):
+
+* ``idiv``: ``sum w (R log((R + e) / (I + e)) - R + I) / sum w R`` (``e`` a small
+  floor). Its minimizers over a positive linear model keep the energy: at a stationary
+  point ``sum_t E_t dD/dE_t = sum w (I - R) = 0`` (the EM algorithm's fixed point). A
+  squared error does not: fitting a one-pixel sun with a texel whose lookup spreads
+  it over n pixels, L2 overshoots its energy (by ``k_0 / sum k^2`` for a kernel ``k``).
+
 The normalizers depend only on the references, so every loss is 1 or less for a
 black render and 0 for a perfect one, whatever the references' brightness.
 """
@@ -51,17 +60,18 @@ def normalizer(kind, tone, references, weights) -> float:
         w3 = np.asarray(w, np.float64)[..., None]
         if kind == "l2rel":
             total += float((w3 * t * t).sum())
-        elif kind == "l1":
+        elif kind in ("l1", "idiv"):
             total += float((w3 * t).sum())
         else:
             total += float(w3.sum() * 3)
     return total
 
 
-def numerator(kind, tone, image, reference, weight3):
+def numerator(kind, tone, image, reference, weight3, eps=1e-3):
     """``sum`` of the per-pixel loss of one view (``mi.Float`` of width 1). ``image``,
     ``reference``, ``weight3``: flat ``mi.Float`` arrays of the same layout; the
-    reference is already tone-mapped (:func:`tonemap_np`)."""
+    reference is already tone-mapped (:func:`tonemap_np`); ``eps``: the floor of
+    ``idiv``."""
     import drjit as dr
     t = tonemap(image, tone)
     if kind == "l2rel":
@@ -70,6 +80,9 @@ def numerator(kind, tone, image, reference, weight3):
         e = dr.abs(t - reference)
     elif kind == "logl1":
         e = dr.abs(dr.log(1.0 + dr.maximum(t, 0.0)) - dr.log(1.0 + reference))
+    elif kind == "idiv":
+        t = dr.maximum(t, 0.0)
+        e = reference * dr.log((reference + eps) / (t + eps)) - reference + t
     else:
         e = dr.abs(t - reference) / (t + reference + SMAPE_EPS)
     return dr.sum(weight3 * e)

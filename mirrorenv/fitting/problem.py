@@ -123,6 +123,7 @@ class FitProblem:
         # Initial texels: a constant, the references' mean per channel over the
         # weighted pixels, divided by the given exposures.
         grid = self.form.grid
+        self.init_given = init is not None
         if init is None:
             mean = np.mean([(r * w[..., None]).reshape(-1, 3).sum(0) / max(w.sum(), 1e-9) / e
                             for r, w, e in zip(self.references, self.weights, self.exposure)], 0)
@@ -155,7 +156,10 @@ class FitProblem:
         self.weight_arrays = [mi.Float(np.repeat(w[..., None], 3, -1).ravel()) for w in self.weights]
         self.linear_arrays = (self.ref_arrays if cfg.tonemap == "none" else
                               [mi.Float(r.astype(np.float32).ravel()) for r in self.references])
-        self.energy_norm = losses.normalizer("l2rel", "none", self.references, self.weights)
+        self.energy_norm = losses.normalizer("idiv", "none", self.references, self.weights)
+        # idiv's floor: 1e-3 of the references' mean (a black pixel costs I, not log 0)
+        self.idiv_eps = 1e-3 * max(self.energy_norm / max(
+            3 * sum(float(w.sum()) for w in self.weights), 1e-30), 1e-12)
         self.channel = [mi.UInt32((np.arange(r.size) % 3).astype(np.uint32)) for r in self.references]
 
     # ----------------------------------------------------------------------------------
@@ -249,6 +253,17 @@ class FitProblem:
         self.sun_count = int(sun.sum())
         S = np.where(sun[..., None], implied, 0.0).astype(np.float32)
         self.sun = S
+        # The log map's constant start: the references' mean (the default init) holds
+        # the sun's light too, which the component now carries: the implied map's mean
+        # over the other observed texels instead (solid-angle weights).
+        self.log_init = self.init
+        rest = seen & ~sun
+        if self.sun_count and not self.init_given and rest.any():
+            om = self.form.solid_angles() * rest
+            mean = (implied * om[..., None]).reshape(-1, 3).sum(0) / om.sum()
+            mean = np.maximum(mean, 1e-3 * max(float(mean.max()), 1e-6))
+            self.log_init = np.ascontiguousarray(np.broadcast_to(mean, implied.shape),
+                                                 dtype=np.float32)
         idx = np.full(sun.shape, self.sun_count, np.int64)
         idx[sun] = np.arange(self.sun_count)
         self.sun_array = mi.Float(S.ravel())
@@ -345,8 +360,9 @@ class FitProblem:
         :meth:`set_sun`)."""
         import mitsuba as mi
         K = len(self.views)
-        z0 = np.log(self.init) if len(self.level_forms) == 1 else np.log(
-            np.broadcast_to(self.init.reshape(-1, 3).mean(0), self.level_forms[0].grid + (3,)))
+        init = self.log_init
+        z0 = np.log(init) if len(self.level_forms) == 1 else np.log(
+            np.broadcast_to(init.reshape(-1, 3).mean(0), self.level_forms[0].grid + (3,)))
         params = {"latent": mi.Float(np.asarray(z0, np.float32).ravel())}
         if self.sun_count:
             params["sun"] = mi.Float(np.zeros(3 * (self.sun_count + 1), np.float32))
@@ -408,8 +424,9 @@ class FitProblem:
 
     def data_term(self, imgs, p):
         """The data term (``mi.Float`` of width 1) of the views' images ``imgs`` with the
-        gains of parameters ``p``: ``--loss`` plus ``energy_weight`` times ``l2rel`` on
-        linear values, each over its reference-only normalizer."""
+        gains of parameters ``p``: ``--loss`` plus ``energy_weight`` times the
+        I-divergence (``idiv``, :mod:`.losses`) on linear values, each over its
+        reference-only normalizer."""
         import mitsuba as mi
         cfg = self.config
         data, energy = mi.Float(0.0), mi.Float(0.0)
@@ -421,8 +438,8 @@ class FitProblem:
             data = data + losses.numerator(cfg.loss, cfg.tonemap, img, self.ref_arrays[k],
                                            self.weight_arrays[k])
             if cfg.energy_weight > 0:
-                energy = energy + losses.numerator("l2rel", "none", img, self.linear_arrays[k],
-                                                   self.weight_arrays[k])
+                energy = energy + losses.numerator("idiv", "none", img, self.linear_arrays[k],
+                                                   self.weight_arrays[k], self.idiv_eps)
         data = data / self.norm
         if cfg.energy_weight > 0:
             data = data + cfg.energy_weight * energy / self.energy_norm
