@@ -283,6 +283,8 @@ def test06_cli_fit(variant_llvm_ad_rgb, cli, tmp_path):
     assert res.returncode == 0, res.stderr
     assert "fitted latlong 4x8 (mirror, cached transport) in 8 iterations" in res.stdout
     assert "of them seen by >= 5 px" in res.stdout
+    # what users light with (issue 23): energies against the references', the probe
+    assert "brightest 0.1%" in res.stdout and "relit diffuse probe: mean" in res.stdout
     img = read_image(out)
     assert img.shape == (4, 8, 4) and set(np.unique(img[..., 3])) <= {0.0, 1.0}
     assert (tmp_path / "env_loss.png").is_file() and (tmp_path / "ck.npz").is_file()
