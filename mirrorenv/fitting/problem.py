@@ -296,7 +296,7 @@ class FitProblem:
         seeds = self.seeds(10**6 + 2, self.views)
         if self.transport_name == "cached":
             tr = self._resample(tr, self.views, seeds)
-        eta = mi.Float(self.config.fit_ior) if self.eta_key is not None else None
+        eta = dr.opaque(mi.Float, self.config.fit_ior) if self.eta_key is not None else None
         w3 = [np.repeat(w[..., None], 3, -1).astype(np.float64) for w in self.weights]
 
         def adjoint(texels, weight_of):
@@ -411,8 +411,9 @@ class FitProblem:
         if not math.isfinite(l_total):
             raise MirrorenvError(f"fit: the loss became {l_total} at iteration {it} (lower lr?)")
         if "eta" in p:
-            state.params["eta"] = mi.Float(self.eta_search(state, dr.detach(texels), p, seeds,
-                                                           l_data))
+            # (opaque: a literal IOR would be baked into the kernels, one compile per value)
+            state.params["eta"] = dr.opaque(mi.Float, self.eta_search(
+                state, dr.detach(texels), p, seeds, l_data))
         lrs = {"latent": self.lr(it), "sun": self.lr(it), "exposure": self.lr(it),
                "white_balance": self.lr(it)}
         new = {k: state.adam.step(k, dr.detach(p[k]), grads[k], lrs[k]) for k in p
@@ -469,7 +470,7 @@ class FitProblem:
         with dr.suspend_grad(), ordered():
             pd = {k: dr.detach(v) for k, v in p.items()}
             lo, hi = (float(self.data_term(self.transport.images(
-                texels, mi.Float(1.0 + math.exp(x + d)), self.views, seeds), pd)[0])
+                texels, dr.opaque(mi.Float, 1.0 + math.exp(x + d)), self.views, seeds), pd)[0])
                 for d in (-s, s))
         curv = lo - 2.0 * l0 + hi
         if curv > 0:
@@ -550,7 +551,7 @@ class FitProblem:
         with dr.suspend_grad(), ordered():
             t = mi.TensorXf(np.asarray(texels, np.float32))
             for k, s in zip(self.views, seeds):
-                img = tr.images(t, None if eta is None else mi.Float(eta), [k], [s])[0]
+                img = tr.images(t, None if eta is None else dr.opaque(mi.Float, eta), [k], [s])[0]
                 out.append(np.array(img, np.float64)[..., :3] * np.asarray(gains[k]))
         return out
 
