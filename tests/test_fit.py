@@ -44,7 +44,7 @@ def _truth(parameterization, res, seed=1):
     return t * lay.valid()[..., None] + (~lay.valid())[..., None] * 1.0
 
 
-def _references(scene_dict, parameterization, truth, spp=64, integrator="prb"):
+def _references(scene_dict, parameterization, truth, spp=64, integrator="path"):
     import mitsuba as mi
     import mirrorenv
     from mirrorenv import fitting
@@ -283,6 +283,8 @@ def test06_cli_fit(variant_llvm_ad_rgb, cli, tmp_path):
     assert res.returncode == 0, res.stderr
     assert "fitted latlong 4x8 (mirror, cached transport) in 8 iterations" in res.stdout
     assert "of them seen by >= 5 px" in res.stdout
+    # what users light with (issue 23): energies against the references', the probe
+    assert "brightest 0.1%" in res.stdout and "relit diffuse probe: mean" in res.stdout
     img = read_image(out)
     assert img.shape == (4, 8, 4) and set(np.unique(img[..., 3])) <= {0.0, 1.0}
     assert (tmp_path / "env_loss.png").is_file() and (tmp_path / "ck.npz").is_file()
@@ -705,3 +707,54 @@ def test20_given_exposures(variant_llvm_ad_rgb):
     # (the default loss, log-L1, is not scale invariant: the darker view weighs its
     # pixels differently, so the two fits differ by more than rounding; 1.5x)
     assert given < 1.5 * equal and ignored > 3 * equal, (equal, given, ignored)
+
+
+def _sun_latlong(rows=64, sun=(0.375, 0.375, 1.0), ratio=8e4):
+    """A lat-long sky (smooth, ~1) with one texel ``ratio`` times brighter in direction
+    ``sun``: that texel holds most of the energy, as the bundled ``sunrise``'s 0.1% does.
+    The default direction is the centre of a texel of an 8x8-per-face cube map, and the
+    lat-long texel (2.8 degrees) lies inside it (the truth's sun is then one texel)."""
+    from mirrorenv import forms
+    f = forms.get("latlong", rows)
+    d = f.directions()
+    img = (0.6 + 0.4 * d[..., 1:2] + 0.1 * d[..., 0:1] * np.array([1.0, 0.5, 0.2])) \
+        .astype(np.float32) * np.ones(3, np.float32)
+    s = np.asarray(sun) / np.linalg.norm(sun)
+    t = np.unravel_index(np.argmax(d @ s), d.shape[:2])
+    img[t] = ratio * np.array([1.0, 0.9, 0.7], np.float32)
+    return img
+
+
+def test21_sun_energy_and_relighting(variant_llvm_ad_rgb):
+    """A sun-dominated sky (one lat-long texel of 2e4, 85% of the energy) seen in a mirror
+    sphere, references by stock `path` and stock `envmap` (the same paths as the fit's
+    `mirror` with its own cube map: no modelling shared by both sides). The design
+    before issue 23 (no sun component, log loss only) keeps about a third of the sun's
+    energy (measured 0.35); the default must keep it within 25% (measured 1.08: the
+    box-filtered truth itself renders the references 11% too dim, its sun texel's
+    bilinear lookup spread over ~40 pixels where the references hold it in 2; the fit
+    follows the references) and the relit diffuse probe within 15% of the truth's.
+    The result reports what users light with: energies and the probe."""
+    import mitsuba as mi
+    import mirrorenv
+    from mirrorenv import fitting
+    from mirrorenv.tools import convert
+    sky = _sun_latlong()
+    scene = _scene([[0, 0, 4]])
+    ref = mirrorenv.load_scene(dict(scene, env={"type": "envmap", "bitmap": mi.Bitmap(sky)}))
+    refs = [np.array(mi.render(ref, integrator=mi.load_dict({"type": "path"}), spp=256, seed=3))]
+    truth = convert.latlong_to_cube(sky, size=8).astype(np.float32)
+    kw = dict(form="cube", resolution=8, iterations=60, spp=8, relight_spp=16, progress=False)
+    new = fitting.fit_environment(scene, refs, **kw)
+    old = fitting.fit_environment(scene, refs, init_iterations=0, energy_weight=0.0, **kw)
+    e_new, e_old = fitting.compare_energy(new, truth), fitting.compare_energy(old, truth)
+    assert e_old["top"] < 0.5, e_old                    # the lost sun of issue 23
+    assert abs(e_new["top"] - 1) < 0.25 and abs(e_new["total"] - 1) < 0.25, e_new
+    assert new.sun_texels >= 1 and old.sun_texels == 0
+    rel = fitting.relight_compare("cube", new.rgba()[..., :3], "cube", truth, spp=32)
+    assert abs(rel["mean_ratio"] - 1) < 0.15, rel
+    # the result's own figures: energies, the views' light, the probe, in the summary
+    e = new.energy
+    assert abs(e["image_total"] - 1) < 0.1 and e["top"] > 0.5 * e["total"], e
+    assert set(new.relit) >= {"mean_ratio", "rel_rmse", "floor"} and not old.relit == {}
+    assert "brightest 0.1%" in new.summary() and "relit diffuse probe" in new.summary()
