@@ -150,10 +150,13 @@ import numpy as np
 
 from mirrorenv.runtime.errors import MirrorenvError
 from mirrorenv.rendering.lighting import fresnel, reflect, refract
-from mirrorenv.rendering.props import props_float
+from mirrorenv.rendering.dispersion import LANE_STATE, channel_indices, decode_lane, lane_count
+from mirrorenv.rendering.props import props_choice, props_float
 
-#: The helium d line (nm): where RGB and monochrome variants evaluate a dispersive index.
+#: The helium d line (nm): where ``dispersion="off"`` evaluates a dispersive index.
 D_LINE_NM = 587.5618
+#: Values of the ``dispersion`` property.
+DISPERSION = ("on", "off")
 
 #: Named materials: Sellmeier ``(B_i, C_i)`` pairs, ``C_i`` in um^2 (sources in the
 #: module docstring).
@@ -172,8 +175,6 @@ _ALIASES = {"n bk7": "bk7", "fusedsilica": "fused silica", "silica": "fused sili
 _SELLMEIER_TERMS = 4
 #: Wavelengths (nm) at which a dispersive index is checked to be finite and > 0.
 _CHECK_NM = [360.0 + 470.0 * i / 47 for i in range(48)]
-
-_warned_rgb = False
 
 
 def sellmeier(lam_um, terms):
@@ -227,6 +228,7 @@ class GlassBSDF(mi.BSDF):
     def __init__(self, props):
         mi.BSDF.__init__(self, props)
         self._read_index(props)
+        self.dispersion = props_choice(props, "dispersion", "on", DISPERSION)
         self.specular_reflectance = _texture(props, "specular_reflectance")
         self.specular_transmittance = _texture(props, "specular_transmittance")
         self._rebuild()
@@ -236,14 +238,6 @@ class GlassBSDF(mi.BSDF):
         self.m_components = [mi.BSDFFlags.DeltaReflection | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide,
                              mi.BSDFFlags.DeltaTransmission | common]
         self.m_flags = self.m_components[0] | self.m_components[1]
-
-        global _warned_rgb
-        if self.model != "constant" and not mi.is_spectral and not _warned_rgb:
-            _warned_rgb = True
-            mi.Log(mi.LogLevel.Warn,
-                   f"glass: dispersion needs a spectral variant (e.g. llvm_ad_spectral); in "
-                   f"{mi.variant()} a dispersive glass refracts with its index at the d line, "
-                   f"{D_LINE_NM:g} nm (n = {_host(self.index(D_LINE_NM)):.5f})")
 
     # -------------------------------------------------------------- the index
     def _read_index(self, props):
@@ -344,10 +338,35 @@ class GlassBSDF(mi.BSDF):
 
     @property
     def dispersive(self) -> bool:
+        """The index depends on the wavelength (whatever ``dispersion`` says)."""
         return self.model != "constant"
+
+    @property
+    def disperses(self) -> bool:
+        """This glass sends its lanes (wavelengths, channels) different ways in this
+        variant: a dispersive index, ``dispersion="on"``, more than one lane."""
+        return self.dispersive and self.dispersion == "on" and lane_count() > 1
+
+    def lane_indices(self, si):
+        """The index of each lane, ``N`` entries (``mi.Float``): ``n(lambda_k)`` at the
+        path's wavelengths (spectral), the response-averaged index of each channel
+        (RGB: :func:`mirrorenv.rendering.dispersion.channel_indices`; mono: one),
+        ``N`` times the one index if this glass does not disperse."""
+        N = lane_count()
+        if not self.dispersive:
+            return [self.eta] * N
+        if self.dispersion == "off":
+            return [self.index(D_LINE_NM)] * N
+        if mi.is_spectral:
+            return [self.index(si.wavelengths[k]) for k in range(N)]
+        return list(self._channel_n)
 
     def _rebuild(self):
         # Validation on the host values; the parameters stay differentiable mi.Floats.
+        self._channel_n = None
+        if self.dispersive and not mi.is_spectral and self.dispersion == "on":
+            # (recomputed here, after params.update(): the gradients of the coefficients)
+            self._channel_n = channel_indices(self.index)
         if self.model == "constant":
             eta = _host(self.eta)
             if not (eta > 0.0 and math.isfinite(eta)):
@@ -409,10 +428,13 @@ class GlassBSDF(mi.BSDF):
         bs = dr.zeros(mi.BSDFSample3f)
         if not (has_r or has_t):
             return bs, mi.Spectrum(0.0)
-        if self.dispersive and mi.is_spectral:
-            bs, weight, selected_r, eta_ti, F, eta = self._sample_dispersive(si, sample1, has_r, has_t)
+        if self.disperses:
+            lane = None
+            if int(ctx.type_mask) & LANE_STATE:         # the integrator's path state
+                lane, sample1 = decode_lane(sample1, lane_count())
+            bs, weight, selected_r, eta_ti, F, eta = self._sample_dispersive(si, sample1, has_r, has_t, lane)
         else:
-            eta = self.index(D_LINE_NM)
+            eta = self.lane_indices(si)[0]
             bs, weight, selected_r, eta_ti, F = self._sample_single(si, sample1, eta, has_r, has_t)
         if mi.is_polarized:
             weight = self._mueller_weight(ctx, si, bs, weight, selected_r, F, eta)
@@ -501,28 +523,33 @@ class GlassBSDF(mi.BSDF):
             M, -wo_hat, dr.normalize(s_in), mi.mueller.stokes_basis(-wo_hat),
             wi_hat, dr.normalize(s_out), mi.mueller.stokes_basis(wi_hat))
 
-    def _sample_dispersive(self, si, sample1, has_r, has_t):
-        """Hero-wavelength sampling, one index per wavelength lane (see docstring):
-        ``(bs, weight, selected_r, eta_ti)``."""
+    def _sample_dispersive(self, si, sample1, has_r, has_t, lane=None):
+        """Hero-wavelength sampling, one index per lane (see docstring):
+        ``(bs, weight, selected_r, eta_ti, F, etas)``. ``lane`` (``mi.UInt32`` or None):
+        the path state, the one lane the path still carries (``N``: all)."""
         bs = dr.zeros(mi.BSDFSample3f)
         n_local = mi.Vector3f(0.0, 0.0, 1.0)
         d_local = -si.wi
         cos_i = mi.Frame3f.cos_theta(si.wi)
-        N = dr.size_v(mi.UnpolarizedSpectrum)
+        N = lane_count()
+        etas = self.lane_indices(si)
 
-        # ---- Per lane k: index n(lambda_k), Fresnel F_k, transmitted direction t_k ----
+        # ---- Per lane k: index n_k, Fresnel F_k, transmitted direction t_k ----------
         lanes = []
         for k in range(N):
-            eta_k = self.index(si.wavelengths[k])
-            t_k, F_k, _ = refract(d_local, n_local, eta_k)
-            _, _, eta_it_k, eta_ti_k = fresnel(cos_i, eta_k)
+            t_k, F_k, _ = refract(d_local, n_local, etas[k])
+            _, _, eta_it_k, eta_ti_k = fresnel(cos_i, etas[k])
             lanes.append((t_k, F_k, eta_it_k, eta_ti_k))
-        F = [lane[1] for lane in lanes]
-        T = [1.0 - f for f in F]                      # transmitted fraction per lane
-        F_mean = sum(F[1:], F[0]) / N
+        F = [lane_k[1] for lane_k in lanes]
+        # The lanes the path carries: all, or the one of its path state.
+        live = [True] * N if lane is None else [(lane == N) | (lane == k) for k in range(N)]
+        n_live = mi.Float(N) if lane is None else dr.select(lane == N, float(N), 1.0)
+        T = [dr.select(live[k], 1.0 - F[k], 0.0) for k in range(N)]   # transmitted fraction
+        F_mean = sum((dr.select(live[k], F[k], 0.0) for k in range(1, N)),
+                     dr.select(live[0], F[0], 0.0)) / n_live
         T_sum = sum(T[1:], T[0])
 
-        # ---- One sample1 picks reflection (P = mean F) or lane j (P = T_j / N) -------
+        # ---- One sample1 picks reflection (P = mean F) or lane j (P = T_j / n_live) --
         if has_r and has_t:
             selected_r = sample1 < dr.detach(F_mean)
             u_t = (sample1 - dr.detach(F_mean)) / dr.maximum(1.0 - dr.detach(F_mean), 1e-12) \
@@ -530,11 +557,14 @@ class GlassBSDF(mi.BSDF):
         else:
             selected_r = mi.Bool(has_r)
             u_t = sample1 * dr.detach(T_sum)
-        j = mi.UInt32(0)
-        cdf = mi.Float(0.0)
-        for k in range(N - 1):
+        # j: the first lane whose cumulative T exceeds u_t (the last transmitting one
+        # where rounding puts u_t past the total; N where no lane transmits).
+        j, last, cdf = mi.UInt32(N), mi.UInt32(N), mi.Float(0.0)
+        for k in range(N):
             cdf = cdf + dr.detach(T[k])
-            j = dr.select(u_t >= cdf, mi.UInt32(k + 1), j)
+            j = dr.select((j == N) & (dr.detach(T[k]) > 0.0) & (u_t < cdf), mi.UInt32(k), j)
+            last = dr.select(dr.detach(T[k]) > 0.0, mi.UInt32(k), last)
+        j = dr.select(j == N, last, j)
 
         def of_lane(values):
             out = values[0]
@@ -543,15 +573,17 @@ class GlassBSDF(mi.BSDF):
             return out
 
         T_j = of_lane(T)
-        ok_j = dr.detach(T_j) > 0.0
-        # Weights: reflection F_k / mean F (all lanes); transmission of lane j:
-        # N T_j / detach(T_j) (value N; keeps dT_j), the other lanes 0.
+        ok_j = (j < N) & (dr.detach(T_j) > 0.0)
+        # Weights: reflection F_k / mean F (the lanes carried); transmission of lane j:
+        # n_live T_j / detach(T_j) (value n_live; keeps dT_j), the other lanes 0.
+        live_w = [dr.select(live[k], 1.0, 0.0) for k in range(N)]
         if has_r and has_t:
-            w_r = mi.UnpolarizedSpectrum(*F) / dr.maximum(dr.detach(F_mean), 1e-12)
-            w_j = N * T_j / dr.select(ok_j, dr.detach(T_j), 1.0)
-            bs.pdf = dr.select(selected_r, dr.detach(F_mean), dr.detach(T_j) / N)
+            w_r = mi.UnpolarizedSpectrum(*[F[k] * live_w[k] for k in range(N)]) \
+                / dr.maximum(dr.detach(F_mean), 1e-12)
+            w_j = n_live * T_j / dr.select(ok_j, dr.detach(T_j), 1.0)
+            bs.pdf = dr.select(selected_r, dr.detach(F_mean), dr.detach(T_j) / n_live)
         elif has_r:
-            w_r = mi.UnpolarizedSpectrum(*F)
+            w_r = mi.UnpolarizedSpectrum(*[F[k] * live_w[k] for k in range(N)])
             w_j = mi.Float(0.0)
             bs.pdf = mi.Float(1.0)
         else:
@@ -564,8 +596,7 @@ class GlassBSDF(mi.BSDF):
 
         bs.wo = dr.select(selected_r, reflect(d_local, n_local), of_lane([l[0] for l in lanes]))
         bs.eta = dr.select(selected_r, 1.0, of_lane([l[2] for l in lanes]))
-        return (bs, weight, selected_r, of_lane([l[3] for l in lanes]), F,
-                [self.index(si.wavelengths[k]) for k in range(N)])
+        return bs, weight, selected_r, of_lane([l[3] for l in lanes]), F, etas
 
     # Dirac lobes: nothing to evaluate for a given pair of directions.
     def eval(self, ctx, si, wo, active=True):

@@ -1,0 +1,148 @@
+"""Dispersion's path state: how an integrator tells a dispersive ``glass`` which
+wavelength lanes a path still carries, and the channel indices of RGB variants.
+
+**Lanes.** A path carries ``N = dr.size_v(mi.UnpolarizedSpectrum)`` lanes: the hero
+wavelengths of spectral variants (``N = 4``; Wilkie et al., "Hero Wavelength Spectral
+Sampling", EGSR 2014), the three channels of RGB variants, one in mono. At a dispersive
+refraction each lane wants its own direction. A BSDF without path state can only keep
+one lane at random at *every* crossing (weight ``N``), so a path through ``k`` crossings
+survives with probability ``N^(1-k)``. With path state (pbrt-v4's
+``SampledWavelengths::TerminateSecondary``), the lane chosen at the first dispersive
+refraction is *the* lane of the path from then on, and later crossings only choose
+between reflection and refraction for it.
+
+**The contract** (between ``plugins/integrators/mirror.py``, ``envmapping.py`` and
+``plugins/bsdfs/glass.py``): a context whose ``type_mask`` has the :data:`LANE_STATE`
+bit (a bit no BSDF flag uses: Mitsuba's BSDFs test only their own flags and ignore it)
+tells a *dispersive* glass that ``sample1`` carries the path state as
+:func:`encode_lane`: ``sample1 = (h + u) / (N + 1)``, ``h`` in ``0 .. N - 1`` the one lane
+the path still carries (the others have zero throughput), ``h = N`` all lanes, ``u`` the
+uniform the BSDF uses for its own choice (the way ``blendbsdf`` reuses its sample).
+Integrators pass the encoded sample only to the dispersive glasses of the scene
+(:func:`dispersive_bsdfs`, :func:`is_one_of`); every other BSDF gets the plain ``u``.
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+#: ``BSDFContext.type_mask`` bit: "sample1 carries the path's lane state" (above every
+#: ``mi.BSDFFlags`` bit, the highest of which is 2^16).
+LANE_STATE = 1 << 28
+
+#: Wavelengths (nm) of the quadrature of the channel responses (CIE 1931 tables: 360-830).
+_RESPONSE_NM = np.arange(362.5, 830.0, 5.0)
+
+
+def lane_count() -> int:
+    """``N``: wavelength lanes (spectral), colour channels (RGB: 3) or 1 (mono)."""
+    return dr.size_v(mi.UnpolarizedSpectrum)
+
+
+def lane_context(mode, type_mask) -> "mi.BSDFContext":
+    """A ``mi.BSDFContext`` for transport ``mode`` enabling ``type_mask`` (``mi.BSDFFlags``
+    or int) with the :data:`LANE_STATE` bit set."""
+    return mi.BSDFContext(mode, int(type_mask) | LANE_STATE)
+
+
+def encode_lane(lane, u, n_lanes: int):
+    """``(lane + u) / (n_lanes + 1)``: the ``sample1`` that carries the path's lane
+    ``lane`` (``mi.UInt32``, ``n_lanes`` = all lanes) and the uniform ``u`` (``mi.Float``
+    in [0, 1)). Inverse: :func:`decode_lane`."""
+    # (u < 1 in float32 keeps (lane + u) below lane + 1 up to rounding; decode clamps.)
+    return (mi.Float(lane) + u) * (1.0 / (n_lanes + 1))
+
+
+def decode_lane(sample1, n_lanes: int):
+    """``(lane, u)`` from an :func:`encode_lane` sample: ``mi.UInt32`` in
+    ``0 .. n_lanes`` and ``mi.Float`` in [0, 1)."""
+    x = sample1 * (n_lanes + 1)
+    lane = dr.clip(dr.floor(x), 0.0, float(n_lanes))
+    u = dr.clip(x - lane, 0.0, dr.one_minus_epsilon(mi.Float))
+    return mi.UInt32(lane), u
+
+
+def dispersive_bsdfs(scene) -> list:
+    """The BSDFs of ``scene`` that disperse in this variant (``glass`` with a
+    wavelength-dependent index and ``dispersion="on"``, more than one lane), each once."""
+    out = []
+    for shape in scene.shapes():
+        b = shape.bsdf()
+        if b is not None and getattr(b, "disperses", False) and not any(b is o for o in out):
+            out.append(b)
+    return out
+
+
+def is_one_of(bsdf, bsdfs):
+    """``mi.Bool``: the lanes of ``bsdf`` (``mi.BSDFPtr``) that point to one of ``bsdfs``."""
+    mask = mi.Bool(False)
+    for b in bsdfs:
+        mask |= bsdf == mi.BSDFPtr(b)
+    return mask
+
+
+def lane_of(weight):
+    """``mi.UInt32``: the last lane of ``weight`` (``mi.Spectrum``) that is not zero
+    (the lane a dispersive refraction kept; ``N`` when all are zero)."""
+    n = lane_count()
+    w = weight if not mi.is_polarized else mi.unpolarized_spectrum(weight)
+    lane = mi.UInt32(n)
+    for k in range(n):
+        lane = dr.select(w[k] != 0.0, mi.UInt32(k), lane)
+    return lane
+
+
+def keep_lane(value, lane):
+    """``value`` (``mi.Spectrum``, unpolarized) with every lane but ``lane``
+    (``mi.UInt32``; ``N``: keep all) set to zero."""
+    n = lane_count()
+    if n == 1 or mi.is_polarized:
+        return value
+    return type(value)(*[dr.select((lane == n) | (lane == k), value[k], 0.0) for k in range(n)])
+
+
+def channel_response() -> tuple[np.ndarray, np.ndarray]:
+    """The response of each colour channel over wavelength: ``(nm, weights)``, ``nm``
+    ``(M,)`` the quadrature nodes (5 nm apart, 360-830 nm), ``weights`` ``(C, M)``
+    normalized to sum 1 per channel, ``C = 3`` (linear sRGB) or 1 (mono: luminance).
+
+    Channel ``c`` sees ``D65(lambda) max(rbar_c(lambda), 0)``: ``rbar_c`` the sRGB colour
+    matching function (CIE 1931 ``xbar ybar zbar`` through Mitsuba's ``xyz_to_srgb``),
+    weighted by D65, the spectrum of an RGB-white emitter in Mitsuba's spectral variants
+    (so "white light" means the same thing in both); the negative lobes of ``rbar_c``
+    are left out (a response, not a colour match)."""
+    nm = _RESPONSE_NM
+    # (per wavelength: the same calls in JIT and scalar variants)
+    xyz = np.stack([np.ravel(np.array(mi.cie1931_xyz(float(x))), ) for x in nm], axis=1)
+    d65 = np.array([float(np.ravel(np.array(mi.cie_d65(float(x))))[0]) for x in nm])
+    if lane_count() == 1:
+        resp = xyz[1:2]                                          # luminance
+    else:
+        m = np.array(mi.xyz_to_srgb(mi.ScalarColor3f(1, 0, 0)), np.float64), \
+            np.array(mi.xyz_to_srgb(mi.ScalarColor3f(0, 1, 0)), np.float64), \
+            np.array(mi.xyz_to_srgb(mi.ScalarColor3f(0, 0, 1)), np.float64)
+        M = np.stack([np.ravel(c) for c in m], axis=1)          # columns: images of X, Y, Z
+        resp = np.maximum(M @ xyz, 0.0)
+    w = resp * d65[None, :]
+    return nm, w / w.sum(axis=1, keepdims=True)
+
+
+def channel_indices(index, model_dispersive: bool = True) -> list:
+    """One index per channel of an RGB (or mono) variant: ``n_c = sum_i w_ci
+    n(lambda_i)``, the index averaged over the channel's response
+    (:func:`channel_response`). ``index``: the glass's ``n(lambda)``, a function of
+    wavelengths in nm (``mi.Float``) returning ``mi.Float``; differentiable in its
+    coefficients. Returns ``C`` width-1 ``mi.Float`` (floats in scalar variants).
+
+    Why averaged rather than at one wavelength per channel: the deviation through a
+    prism is to first order linear in ``n``, so the response-averaged index puts each
+    channel's image where the spectral render puts that channel's energy (its
+    centroid), and the channels' Fresnel weights are those of the same average."""
+    nm, w = channel_response()
+    if not dr.is_jit_v(mi.Float):
+        n = [float(index(float(x))) for x in nm]
+        return [float(np.dot(wc, n)) for wc in w]
+    n = index(mi.Float(nm.astype(np.float32)))
+    return [dr.sum(n * mi.Float(wc.astype(np.float32))) for wc in w]
