@@ -146,6 +146,7 @@ import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.runtime.errors import MirrorenvError
+from mirrorenv.rendering import dispersion
 from mirrorenv.rendering.props import props_int
 from mirrorenv.rendering.lighting import delta_context, direct_lighting, prepare_environment, scene_bsdf_flags
 from mirrorenv.rendering.props import props_bool, props_int
@@ -260,6 +261,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         self.hide_emitters = hide
         # Samplers of the wavefronts below the camera rays (one lane per chain).
         self._chain_sampler = mi.load_dict({"type": "independent"})
+        #: Dispersion's path state (mirrorenv.rendering.dispersion); False: every
+        #: dispersive crossing redraws its lane (before issue 19; for benchmarks).
+        self.lane_state = True
 
     def to_string(self):
         return (f"MirrorIntegrator[max_depth={self.max_depth}, split_depth={self.split_depth}, "
@@ -290,7 +294,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             f = int(shape.bsdf().flags()) if shape.bsdf() is not None else int(mi.BSDFFlags.All)
             two_lobes |= bool(f & int(mi.BSDFFlags.DeltaReflection)) and \
                 bool(f & int(mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null))
-        return dict(env=env, two_lobes=two_lobes,
+        disp = dispersion.dispersive_bsdfs(scene) if self.lane_state else []
+        return dict(env=env, two_lobes=two_lobes, dispersive=disp,
                     area_emitters=any(shape.is_emitter() for shape in scene.shapes()),
                     any_smooth=bool(flags & int(mi.BSDFFlags.Smooth)),
                     max_depth=self.max_depth if flags & int(mi.BSDFFlags.Delta) else 0)
@@ -345,6 +350,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         u = sampler.next_2d(active)
         seed = mi.sample_tea_32(mi.UInt32(u.x * 16777216.0), mi.UInt32(u.y * 16777216.0))[0]
         level_sampler, levels, leaves, valid = sampler, [], None, None
+        disp, n_lanes = cfg["dispersive"], dispersion.lane_count()
+        lane = dr.full(mi.UInt32, n_lanes, dr.width(ray))     # the lanes each path carries
 
         for k in range(split):
             # --------------------- One level of the tree ----------------------
@@ -356,34 +363,42 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             shown = not (hide and k == 0)
             L = mi.Spectrum(0.0)
             if env is not None and shown:
-                L += env.eval(si, escaped)
+                # (masked: stock `constant` returns its radiance on inactive lanes too)
+                L += dr.select(escaped, env.eval(si, escaped), 0.0)
             if cfg["area_emitters"] and shown:
                 L += si.emitter(scene, hit).eval(si, hit)
             bsdf = si.bsdf()
             if cfg["any_smooth"]:
                 smooth = hit & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
                 L += direct_lighting(scene, level_sampler, si, bsdf, smooth)
-            children = _delta_children(si, bsdf, level_sampler, hit)
-            (ray_r, w_r, ok_r), (ray_t, w_t, ok_t) = children
+            children = [c + (lane,) for c in _delta_children(si, bsdf, level_sampler, hit)]
+            if disp:
+                # Spectral tree: one refracted child per lane at a dispersive glass.
+                per_lane, on = dispersion.lane_children(si, bsdf, hit, lane, disp)
+                ray_t, w_t, ok_t, _ = children[1]
+                children = [children[0], (ray_t, w_t, ok_t & ~on, lane)] + per_lane
+            oks = [c[2] for c in children]
 
             # --------- Compaction: children at prefix-sum positions -----------
             # Kernel 1: the masks. Children of one parent are adjacent (reflected
             # first), in parent order: a layout independent of the thread count.
             # Below level 0 the local radiance is evaluated with them (compacted
             # lanes, small); level 0's stays lazy (fused into the film's kernel).
-            count = mi.UInt32(ok_r) + mi.UInt32(ok_t)
-            if dr.width(ok_r) <= STORE_LANES:
-                # Narrow level: hit, shading and both children per lane in one kernel;
+            count = sum((mi.UInt32(ok) for ok in oks[1:]), mi.UInt32(oks[0]))
+            if dr.width(oks[0]) <= STORE_LANES:
+                # Narrow level: hit, shading and all children per lane in one kernel;
                 # the scatters below then only copy.
-                dr.eval(L, ok_r, ok_t, count, ray_r, w_r, ray_t, w_t, seed, valid)
+                dr.eval(L, count, seed, valid, lane, *[c[:3] for c in children])
             elif k > 0:
-                dr.eval(L, ok_r, ok_t, count)
+                dr.eval(L, count, *oks)
             else:
-                dr.eval(ok_r, ok_t, count)
-            pos = dr.prefix_sum(count)
+                dr.eval(count, *oks)
+            first = dr.prefix_sum(count)
             n_children = int(dr.sum(count).array[0]) if dr.width(count) else 0
-            pos = (pos, pos + mi.UInt32(ok_r))
-            levels.append((L, ok_r, ok_t, pos))
+            pos = [first]
+            for ok in oks[:-1]:
+                pos.append(pos[-1] + mi.UInt32(ok))
+            levels.append((L, oks, pos))
             if n_children == 0:
                 break
             # Kernel 2: the children, written to their slots (unique indices).
@@ -392,7 +407,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             maxt, time = dr.zeros(mi.Float, n_children), dr.zeros(mi.Float, n_children)
             wav = dr.zeros(type(ray.wavelengths), n_children)
             w, child_seed = dr.zeros(mi.Spectrum, n_children), dr.zeros(mi.UInt32, n_children)
-            for kind, ((ray_c, w_c, ok_c), i) in enumerate(zip(children, slot)):
+            child_lane = dr.zeros(mi.UInt32, n_children)
+            for kind, ((ray_c, w_c, ok_c, lane_c), i) in enumerate(zip(children, slot)):
+                dr.scatter(child_lane, lane_c, i, ok_c)
                 dr.scatter(o, ray_c.o, i, ok_c)
                 dr.scatter(d, ray_c.d, i, ok_c)
                 dr.scatter(maxt, ray_c.maxt, i, ok_c)
@@ -402,29 +419,29 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                 dr.scatter(w, w_c, i, ok_c)
                 dr.scatter(child_seed, mi.sample_tea_32(seed, mi.UInt32(kind + 1))[0], i, ok_c)
             ray = mi.Ray3f(o, d, maxt, time, wav)
-            dr.eval(ray, w, child_seed)
+            dr.eval(ray, w, child_seed, child_lane)
             levels[-1] += (w,)
-            seed = child_seed
+            seed, lane = child_seed, child_lane
             level_sampler = self._seeded_sampler(seed)
             active = dr.full(mi.Bool, True, n_children)
         else:
             # --------- Leaves: single chains, stochastic Fresnel choice --------
             L, depth, _ = self._chain(scene, level_sampler, ray, active, mi.UInt32(split), cfg,
-                                      loop_mode, primal)
+                                      loop_mode, primal, lane)
             leaves = (L, depth)
 
         # ------------------- Radiance back up the tree -----------------------
         # Level k's children (level k + 1 lanes) carry their weight w relative to
         # their parent; a parent adds w L of each child it has.
         for k in reversed(range(len(levels))):
-            L, ok_r, ok_t, pos = levels[k][:4]
+            L, oks, pos = levels[k][:3]
             depth = mi.UInt32(k)
             if leaves is not None:
-                w = levels[k][4]
+                w = levels[k][3]
                 L_c, depth_c = leaves
                 wL = w * L_c
                 dr.eval(wL, depth_c)
-                for ok, i in ((ok_r, pos[0]), (ok_t, pos[1])):
+                for ok, i in zip(oks, pos):
                     L += dr.gather(mi.Spectrum, wL, i, ok)
                     depth = dr.select(ok, dr.maximum(depth, dr.gather(mi.UInt32, depth_c, i, ok)),
                                       depth)
@@ -433,14 +450,19 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         return L, valid, depth
 
     # ----------------------------------------------------------- single chains
-    def _chain(self, scene, sampler, ray, active, depth, cfg, loop_mode, primal):
+    def _chain(self, scene, sampler, ray, active, depth, cfg, loop_mode, primal, lane=None):
         """One delta chain per lane from depth ``depth`` (``mi.UInt32``) on, choosing
         between a dielectric's lobes at random (probability F, weight F / F): the
-        symbolic loop. Returns ``(L, depth, escaped)``."""
+        symbolic loop. ``lane``: the wavelength lane each chain carries (``mi.UInt32``;
+        ``N`` or None: all; dispersion's path state). Returns ``(L, depth, escaped)``."""
         env, area_emitters, any_smooth = cfg["env"], cfg["area_emitters"], cfg["any_smooth"]
         max_depth = cfg["max_depth"]
         ctx = delta_context()
         hide = self.hide_emitters
+        disp, n_lanes = cfg["dispersive"], dispersion.lane_count()
+        if disp:
+            ctx = dispersion.lane_context(mi.TransportMode.Radiance, mi.BSDFFlags.Delta)
+        lane = mi.UInt32(n_lanes) if lane is None else mi.UInt32(lane)
 
         # ------------------------------ Loop state ------------------------------
         # ``alive``: 1 tracing, 0 done, 2 escaped to the environment (with ``primal``
@@ -449,18 +471,18 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         env_after_loop = primal and env is not None
         env_in_loop = not primal and env is not None
         state = (sampler, mi.Ray3f(ray), mi.Spectrum(1.0), mi.Spectrum(0.0), mi.UInt32(depth),
-                 dr.select(mi.Bool(active), mi.UInt32(1), mi.UInt32(0)))
+                 dr.select(mi.Bool(active), mi.UInt32(1), mi.UInt32(0)), lane)
 
-        def cond(sampler, ray, beta, L, depth, alive):
+        def cond(sampler, ray, beta, L, depth, alive, lane):
             return alive == 1
 
-        def body(sampler, ray, beta, L, depth, alive):
+        def body(sampler, ray, beta, L, depth, alive, lane):
             active = alive == 1
             si = scene.ray_intersect(ray, mi.RayFlags.All, depth == 0, active)
             escaped = active & ~si.is_valid()
             if env_in_loop:
                 show = escaped & (depth > 0) if hide else escaped
-                L = L + beta * env.eval(si, show)
+                L = L + beta * dr.select(show, env.eval(si, show), 0.0)
             active &= si.is_valid()
 
             # -------------- Area emitters hit by a camera ray or a chain ---------
@@ -479,17 +501,27 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             # ----------------- Continue along the delta lobe(s) ------------------
             # (A BSDF without delta lobes returns an invalid sample in this context.)
             cont = active & (depth < max_depth)
-            bs, weight = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), cont)
+            u1 = sampler.next_1d()
+            if disp:
+                # Path state: a dispersive glass is told the lane(s) the chain carries.
+                on = dispersion.is_one_of(bsdf, disp)
+                u1 = dr.select(on, dispersion.encode_lane(lane, u1, n_lanes), u1)
+            bs, weight = bsdf.sample(ctx, si, u1, sampler.next_2d(), cont)
             cont &= (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+            if disp:
+                # ... and the lane its refraction kept is the chain's from then on.
+                kept = cont & on & (lane == n_lanes) & \
+                    mi.has_flag(bs.sampled_type, mi.BSDFFlags.DeltaTransmission)
+                lane = dr.select(kept, dispersion.lane_of(weight), lane)
             beta = dr.select(cont, beta * weight, beta)
             cont &= dr.any(beta != 0.0)
             ray = dr.select(cont, si.spawn_ray(si.to_world(bs.wo)), ray)
             depth = dr.select(cont, depth + 1, depth)
             alive = dr.select(cont, mi.UInt32(1), dr.select(escaped, mi.UInt32(2), mi.UInt32(0)))
-            return sampler, ray, beta, L, depth, alive
+            return sampler, ray, beta, L, depth, alive, lane
 
-        sampler, ray, beta, L, depth, alive = dr.while_loop(
-            state, cond, body, labels=("sampler", "ray", "beta", "L", "depth", "alive"),
+        sampler, ray, beta, L, depth, alive, lane = dr.while_loop(
+            state, cond, body, labels=("sampler", "ray", "beta", "L", "depth", "alive", "lane"),
             label="mirror", mode=loop_mode, max_iterations=max_depth + 1)
 
         # -------------------- Escaped rays: the environment --------------------
