@@ -61,7 +61,8 @@ float fresnel(float cos_i, float eta, out float eta_ti)
 //   material 0 ("local"):  R(cos) E(r) + Blinn-Phong with the scene's lights
 //                          + kd/pi * irradiance(n) from the environment;
 //                          a conductor is this with kd = ks = 0;
-//   material 1 ("glass"):  F ks E(r) + (1 - F) kt E(t), the envmapping integrator.
+//   material 1 ("glass"):  F ks E(r) + (1 - F) kt E(t), the envmapping integrator,
+//                          per colour channel (F, t from that channel's index).
 // R(cos) is the BSDF's own delta-reflection weight, tabulated over cos in [-1, 1]
 // (the conductor's or the plastic coating's Fresnel term as Mitsuba evaluates it;
 // 0 on the back of one-sided BSDFs).
@@ -74,7 +75,7 @@ uniform sampler2D albedo_map;
 uniform vec3 ks;                      // Blinn-Phong: specular colour and exponent
 uniform float shininess;
 uniform vec3 emission;                // an area light's radiance (front side)
-uniform float eta;                    // glass: relative index of refraction
+uniform vec3 eta;                     // glass: relative index per colour channel
 uniform vec3 ks_glass;                // glass: specular reflectance / transmittance tints
 uniform vec3 kt_glass;
 
@@ -102,13 +103,21 @@ vec3 shade(vec3 p, vec3 n, vec3 d, vec2 uv)
     float cos_i = -dot(d, n);
     vec3 r = reflect(d, n);                      // r = d - 2 (n . d) n
     if (MATERIAL == 1) {
-        float eta_ti;
-        float F = fresnel(cos_i, eta, eta_ti);
+        // Chromatic dispersion (Fernando and Kilgard, The Cg Tutorial, 2003, ch. 7):
+        // channel c refracts by its own index eta[c], with its own Fresnel term;
+        // one refracted lookup per channel (one in all when the indices are equal).
         vec3 n_i = cos_i >= 0.0 ? n : -n;         // the normal on the incident side
-        vec3 t = refract(d, n_i, eta_ti);         // (0, 0, 0) under total internal reflection
-        vec3 L = F * ks_glass * environment(r);
-        if (F < 1.0) L += (1.0 - F) * kt_glass * environment(normalize(t));
-        return L;
+        vec3 F, E_t, E = vec3(0.0);
+        for (int c = 0; c < 3; ++c) {
+            float eta_ti;
+            F[c] = fresnel(cos_i, eta[c], eta_ti);
+            if (c == 0 || eta[c] != eta[c - 1]) {
+                vec3 t = refract(d, n_i, eta_ti); // (0, 0, 0) under total internal reflection
+                E = F[c] < 1.0 ? environment(normalize(t)) : vec3(0.0);
+            }
+            E_t[c] = E[c];
+        }
+        return F * ks_glass * environment(r) + (1.0 - F) * kt_glass * E_t;
     }
     vec3 R = texture(reflectance_table, vec2(0.5 * (clamp(cos_i, -1.0, 1.0) + 1.0), 0.5)).rgb;
     vec3 L = R * environment(r);

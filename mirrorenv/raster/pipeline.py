@@ -273,7 +273,7 @@ class Renderer:
             for name, value in (("has_albedo_map", 0 if albedo is None else 1), ("albedo_map", 4),
                                 ("kd_front", m.kd_front), ("kd_back", m.kd_back), ("ks", m.ks),
                                 ("shininess", float(m.shininess)), ("emission", m.emission),
-                                ("eta", float(m.eta)), ("ks_glass", m.ks_glass),
+                                ("eta", np.asarray(m.eta, np.float32)), ("ks_glass", m.ks_glass),
                                 ("kt_glass", m.kt_glass)):
                 if name in prog:
                     if isinstance(value, np.ndarray):

@@ -73,7 +73,8 @@ class Camera:
 class Material:
     """A BSDF as the shaders see it (see ``common.glsl``). ``kind``: ``"local"``
     (reflectance table + Blinn-Phong + irradiance; a mirror is local with black
-    ``kd``/``ks``) or ``"glass"`` (``eta``, tints ``ks_glass``/``kt_glass``).
+    ``kd``/``ks``) or ``"glass"`` (``eta``: ``(3,)`` relative index per colour channel,
+    equal unless the glass disperses; tints ``ks_glass``/``kt_glass``).
     ``table``: ``(TABLE_SIZE, 3)`` delta-reflection weight at ``cos`` from -1 to 1."""
     kind: str = "local"
     table: np.ndarray = field(default_factory=lambda: np.zeros((TABLE_SIZE, 3), np.float32))
@@ -83,7 +84,7 @@ class Material:
     shininess: float = 1.0
     emission: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
     albedo_map: np.ndarray | None = None      # (K, K, 3) front kd over uv (row j: v), or None
-    eta: float = 1.5
+    eta: np.ndarray = field(default_factory=lambda: np.full(3, 1.5, np.float32))
     ks_glass: np.ndarray = field(default_factory=lambda: np.ones(3, np.float32))
     kt_glass: np.ndarray = field(default_factory=lambda: np.ones(3, np.float32))
     description: str = ""
@@ -226,10 +227,18 @@ def _probe_si(cos_theta: np.ndarray, uv: np.ndarray | None = None):
     return si, sin_theta
 
 
-def _delta_weight(bsdf, si, lobe, transport):
+def _delta_weight(bsdf, si, lobe, transport, lane=None):
+    """Weight, local ``wo`` and validity of the one-lobe sample of ``lobe``; ``lane``
+    (channel index): that channel's own lobe at a dispersive glass (the lane state
+    of :mod:`mirrorenv.rendering.dispersion`; other BSDFs ignore it)."""
     import mitsuba as mi
+    from ..rendering.dispersion import encode_lane, lane_context, lane_count
     ctx = mi.BSDFContext(transport, +lobe)
-    bs, weight = bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5), True)
+    u = mi.Float(0.5)
+    if lane is not None:
+        ctx = lane_context(transport, lobe)
+        u = encode_lane(mi.UInt32(lane), u, lane_count())
+    bs, weight = bsdf.sample(ctx, si, u, mi.Point2f(0.5), True)
     w = _spectrum_rgb(weight)
     ok = np.broadcast_to(np.array((bs.pdf > 0.0) & ((bs.sampled_type & mi.UInt32(+lobe)) != 0),
                                   dtype=bool).ravel(), (len(w),)).copy()
@@ -258,21 +267,28 @@ def _probe_material(shape) -> Material:
     with dr.suspend_grad():
         if flags & int(F.DeltaTransmission):
             # Glass: eta from Snell's law on a transmitted sample at 45 degrees, the
-            # tints from the weights at normal incidence divided by the Fresnel terms.
+            # tints from the weights at normal incidence divided by the Fresnel terms;
+            # per colour channel (a dispersive glass refracts each by its own index).
             si, sin_i = _probe_si(np.array([math.sqrt(0.5), 1.0]))
-            w_t, wo_t, ok_t = _delta_weight(bsdf, si, F.DeltaTransmission, mi.TransportMode.Importance)
             w_r, _, _ = _delta_weight(bsdf, si, F.DeltaReflection, mi.TransportMode.Radiance)
-            sin_t = float(np.hypot(wo_t[0, 0], wo_t[0, 1]))
-            if not ok_t[0] or sin_t <= 0.0:
-                raise MirrorenvError(f"shape '{name}': its BSDF transmits, but not by "
-                                     f"refraction the rasterizer can draw")
-            eta = float(sin_i[0] / sin_t)
-            f0 = ((eta - 1.0) / (eta + 1.0)) ** 2
+            eta, ks, kt = np.zeros(3), np.zeros(3), np.zeros(3)
+            for c in range(3):
+                w_t, wo_t, ok_t = _delta_weight(bsdf, si, F.DeltaTransmission,
+                                                mi.TransportMode.Importance, lane=c)
+                sin_t = float(np.hypot(wo_t[0, 0], wo_t[0, 1]))
+                if not ok_t[0] or sin_t <= 0.0:
+                    raise MirrorenvError(f"shape '{name}': its BSDF transmits, but not by "
+                                         f"refraction the rasterizer can draw")
+                eta[c] = sin_i[0] / sin_t
+                f0 = ((eta[c] - 1.0) / (eta[c] + 1.0)) ** 2
+                ks[c] = w_r[1, c] / f0 if f0 > 0 else 1.0
+                kt[c] = w_t[1, c] / (1.0 - f0)
             mat.kind = "glass"
-            mat.eta = eta
-            mat.ks_glass = (w_r[1] / f0 if f0 > 0 else np.ones(3)).astype(np.float32)
-            mat.kt_glass = (w_t[1] / (1.0 - f0)).astype(np.float32)
-            mat.description = f"glass (eta {eta:.4g})"
+            mat.eta = eta.astype(np.float32)
+            mat.ks_glass = ks.astype(np.float32)
+            mat.kt_glass = kt.astype(np.float32)
+            mat.description = f"glass (eta {eta[1]:.4g})" if np.ptp(eta) == 0 else \
+                f"dispersive glass (eta {eta[0]:.4g}, {eta[1]:.4g}, {eta[2]:.4g})"
             return mat
         if flags & int(F.DeltaReflection):
             si, _ = _probe_si(cos)

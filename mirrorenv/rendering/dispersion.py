@@ -148,25 +148,36 @@ def channel_indices(index, model_dispersive: bool = True) -> list:
     return [dr.sum(n * mi.Float(wc.astype(np.float32))) for wc in w]
 
 
-def lane_children(si, bsdf, active, lane, bsdfs):
-    """The refracted children of a spectral ray tree's vertex ``si`` (Whitted's split,
-    per lane): at a dispersive glass (one of ``bsdfs``) every lane the path carries
-    (``lane``, ``mi.UInt32``; ``N``: all) gets its own transmitted child, weight
-    ``(1 - F_k) eta_k^2`` on lane ``k`` and 0 on the others, direction refracted by
-    ``n_k``. Returns ``(children, on)``: ``N`` tuples ``(ray, weight, ok, lane)`` (child
-    ``k`` carries lane ``k`` from then on) and ``on`` (``mi.Bool``), the vertices at a
-    dispersive glass (where the caller drops its single transmitted child)."""
+def lane_refractions(si, bsdf, active, bsdfs, mode, lane=None):
+    """Each lane's own refraction at ``si`` where ``bsdf`` is one of the dispersive
+    ``bsdfs``: ``(lobes, on)``, ``lobes`` ``N`` tuples ``(bs, weight, ok)`` (lane ``k``:
+    weight ``(1 - F_k)`` on lane ``k``, times ``eta_k^2`` in radiance ``mode``, 0 on the
+    others; ``bs.wo`` refracted by ``n_k``, local frame), ``on`` (``mi.Bool``) the
+    lanes of ``si`` at such a BSDF. ``lane`` (``mi.UInt32``): the lane each path
+    carries (``N`` or None: all); the others get no lobe."""
     n = lane_count()
     on = active & is_one_of(bsdf, bsdfs)
-    ctx = lane_context(mi.TransportMode.Radiance,
-                       mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null)
+    ctx = lane_context(mode, mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null)
     out = []
     for k in range(n):
-        carried = on & ((lane == n) | (lane == k))
+        carried = on if lane is None else on & ((lane == n) | (lane == k))
+        # (transmission only, lane k alone: deterministic, u = 0.5 is not used)
         bs, w = bsdf.sample(ctx, si, encode_lane(mi.UInt32(k), mi.Float(0.5), n),
                             mi.Point2f(0.5), carried)
         ok = carried & (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta) \
             & dr.any(w != 0.0)
-        out.append((si.spawn_ray(si.to_world(bs.wo)), w, ok,
-                    dr.full(mi.UInt32, k, dr.width(ok))))
+        out.append((bs, w, ok))
     return out, on
+
+
+def lane_children(si, bsdf, active, lane, bsdfs):
+    """The refracted children of a spectral ray tree's vertex ``si`` (Whitted's split,
+    per lane): at a dispersive glass (one of ``bsdfs``) every lane the path carries
+    (``lane``, ``mi.UInt32``; ``N``: all) gets its own transmitted child
+    (:func:`lane_refractions`, radiance transport). Returns ``(children, on)``: ``N``
+    tuples ``(ray, weight, ok, lane)`` (child ``k`` carries lane ``k`` from then on) and
+    ``on`` (``mi.Bool``), the vertices at a dispersive glass (where the caller drops its
+    single transmitted child)."""
+    lobes, on = lane_refractions(si, bsdf, active, bsdfs, mi.TransportMode.Radiance, lane)
+    return [(si.spawn_ray(si.to_world(bs.wo)), w, ok, dr.full(mi.UInt32, k, dr.width(ok)))
+            for k, (bs, w, ok) in enumerate(lobes)], on

@@ -34,6 +34,11 @@ only the camera ray is traced. At its hit the BSDF is split as in ``mirror``:
   is ``(1 - F) T`` without the ``1 / eta^2`` radiance compression of one interface: a ray
   through a closed object crosses a second interface that undoes it, and a shader that
   stops at the first interface should not darken the object;
+* a *dispersive* ``glass`` (``plugins/bsdfs/glass.py``) gets the chromatic-dispersion
+  shader of Fernando and Kilgard (The Cg Tutorial, 2003, ch. 7):
+  ``F_k E_k(r) + (1 - F_k) E_k(t_k)`` per lane ``k``, one refracted lookup per colour
+  channel (RGB: each channel's response-averaged index) or per hero wavelength
+  (spectral), each with its own index, Fresnel term and direction; no noise;
 * its smooth lobes are shaded locally with direct lighting, as in ``mirror`` (emitter
   sampling + BSDF sampling with MIS; ``shadows`` decides whether rays are cast).
 
@@ -83,6 +88,7 @@ import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.runtime.errors import MirrorenvError
+from mirrorenv.rendering import dispersion
 from mirrorenv.rendering.lighting import direct_lighting, scene_bsdf_flags
 
 LOOKUPS = ("fragment", "vertex")
@@ -106,14 +112,17 @@ def _env_radiance(env, d_world, wavelengths, active):
     return env.eval(si, active)
 
 
-def _delta_lobes(bsdf, si, sample1, active, scene_flags=None):
+def _delta_lobes(bsdf, si, sample1, active, scene_flags=None, dispersive=()):
     """The delta lobes at ``si`` as ``[(weight, d_world, ok), ...]`` (reflection first,
     then transmission/null): the Fresnel-times-reflectance weight of the reflected
     direction, and ``(1 - F) T`` of the transmitted one (importance mode: no radiance
     compression, see the module docstring). Lobes no BSDF of the scene has
     (``scene_flags``) are left out. ``sample1`` (``mi.Float``, uniform) picks the
     component of a ``blendbsdf`` (with probability equal to its weight, so the
-    estimate is unbiased); one-lobe contexts of dielectric/conductor/plastic ignore it."""
+    estimate is unbiased); one-lobe contexts of dielectric/conductor/plastic ignore it.
+    At a ``dispersive`` BSDF (a list, :func:`mirrorenv.rendering.dispersion.dispersive_bsdfs`)
+    the transmitted lobe is one per lane (wavelength or channel), each refracted by
+    its own index: the chromatic-dispersion shader."""
     out = []
     lobes = ((mi.TransportMode.Radiance, mi.BSDFFlags.DeltaReflection),
              (mi.TransportMode.Importance, mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null))
@@ -124,14 +133,20 @@ def _delta_lobes(bsdf, si, sample1, active, scene_flags=None):
         # One lobe enabled: dielectric/conductor/plastic sample it deterministically.
         bs, weight = bsdf.sample(ctx, si, sample1, mi.Point2f(0.5), active)
         ok = active & (bs.pdf > 0.0) & ((bs.sampled_type & mi.UInt32(+lobe)) != 0)
+        if dispersive and transport == mi.TransportMode.Importance:
+            # Fernando & Kilgard (2003, ch. 7): one refracted lookup per lane.
+            lanes, on = dispersion.lane_refractions(si, bsdf, active, dispersive, transport)
+            out.append((weight, si.to_world(bs.wo), ok & ~on))
+            out += [(w_k, si.to_world(bs_k.wo), ok_k) for bs_k, w_k, ok_k in lanes]
+            continue
         out.append((weight, si.to_world(bs.wo), ok))
     return out
 
 
-def _delta_environment(env, bsdf, si, sample1, active, scene_flags=None):
+def _delta_environment(env, bsdf, si, sample1, active, scene_flags=None, dispersive=()):
     """``sum over delta lobes of weight * E(direction)`` at ``si`` (``mi.Spectrum``)."""
     L = mi.Spectrum(0.0)
-    for weight, d, ok in _delta_lobes(bsdf, si, sample1, active, scene_flags):
+    for weight, d, ok in _delta_lobes(bsdf, si, sample1, active, scene_flags, dispersive):
         L += dr.select(ok, weight * _env_radiance(env, d, si.wavelengths, ok), 0.0)
     return L
 
@@ -193,6 +208,7 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
         active = mi.Bool(active)
         # Stages no BSDF of the scene needs are left out (masked code still runs).
         scene_flags = scene_bsdf_flags(scene)
+        disp = dispersion.dispersive_bsdfs(scene)
         area_emitters = any(shape.is_emitter() for shape in scene.shapes())
 
         # ------------------------------ Primary hit ------------------------------
@@ -220,12 +236,12 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
             delta = valid & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Delta)
             L += env.eval(si, background)
             meshes = [m for m in scene.shapes() if m.is_mesh()]
-            L += self._vertex_lookup(env, bsdf, si, ray, sample1, delta, scene_flags, meshes)
+            L += self._vertex_lookup(env, bsdf, si, ray, sample1, delta, scene_flags, meshes, disp)
         else:
             # One environment lookup serves the background and the reflected ray (a
             # lane needs one of them), a second the transmitted ray if any BSDF has it.
             # (A BSDF without delta lobes returns invalid samples in these contexts.)
-            lobes = _delta_lobes(bsdf, si, sample1, valid, scene_flags) if has_delta else []
+            lobes = _delta_lobes(bsdf, si, sample1, valid, scene_flags, disp) if has_delta else []
             delta = mi.Bool(False)
             for _, _, ok in lobes:
                 delta |= ok
@@ -239,7 +255,8 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
                 L += dr.select(ok, weight * _env_radiance(env, d, ray.wavelengths, ok), 0.0)
         return L, valid, dr.select(delta, mi.UInt32(1), mi.UInt32(0))
 
-    def _vertex_lookup(self, env, bsdf, si, ray, sample1, active, scene_flags, scene_meshes):
+    def _vertex_lookup(self, env, bsdf, si, ray, sample1, active, scene_flags, scene_meshes,
+                       disp=()):
         """Gouraud-style environment mapping: the delta colour computed at each vertex
         of the hit triangle (that vertex's position, normal and direction from the
         camera), interpolated with the hit's barycentrics. Non-mesh shapes: fragment."""
@@ -269,8 +286,8 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
             si_k.p = p[k]
             si_k.sh_frame = mi.Frame3f(n_k)
             si_k.wi = si_k.to_local(-d_k)
-            L_vertex += b[k] * _delta_environment(env, bsdf, si_k, sample1, is_mesh, scene_flags)
-        L_fragment = _delta_environment(env, bsdf, si, sample1, active & ~is_mesh, scene_flags)
+            L_vertex += b[k] * _delta_environment(env, bsdf, si_k, sample1, is_mesh, scene_flags, disp)
+        L_fragment = _delta_environment(env, bsdf, si, sample1, active & ~is_mesh, scene_flags, disp)
         return dr.select(is_mesh, L_vertex, L_fragment)
 
 
