@@ -65,6 +65,18 @@ def variant_llvm_ad_rgb():
 
 
 @pytest.fixture
+def variant_llvm_ad_spectral():
+    yield from _use_variant("llvm_ad_spectral")
+
+
+@pytest.fixture(params=["llvm_ad_rgb", "llvm_ad_spectral"])
+def variants_rgb_spectral(request):
+    """The two variants in which a dispersive glass splits its lanes (channels, hero
+    wavelengths)."""
+    yield from _use_variant(request.param)
+
+
+@pytest.fixture
 def variant_cuda_ad_rgb():
     yield from _use_variant("cuda_ad_rgb")
 

@@ -750,3 +750,87 @@ def test27_split_forward_equals_reverse(variant_llvm_ad_rgb, split_depth, key):
             dr.traverse(dr.ADMode.Forward)
             out.append(float(np.array(dr.grad(img), dtype=np.float64).sum()))
     assert abs(out[0]) > 0 and out[0] == pytest.approx(out[1], rel=1e-4)
+
+
+# ----------------------------------------------------------------- dispersion (issue 19)
+
+def _diamond_ball(env=None, res=24, split_depth=2, max_depth=64, eta="diamond"):
+    import mitsuba as mi
+    return mi.load_dict({
+        "type": "scene",
+        "integrator": {"type": "mirror", "max_depth": max_depth, "split_depth": split_depth},
+        "sensor": {"type": "perspective", "fov": 30,
+                   "to_world": mi.ScalarTransform4f().look_at([0, 0, 4], [0, 0, 0], [0, 1, 0]),
+                   "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"}}},
+        "env": env or {"type": "constant"},
+        "ball": {"type": "sphere", "radius": 0.8, "bsdf": {"type": "glass", "eta": eta}}})
+
+
+@pytest.mark.parametrize("split_depth", [0, 2])
+def test28_lane_state_white_furnace(variants_rgb_spectral, split_depth):
+    # A closed diamond ball in a uniform white environment looks like the environment
+    # in every lane. With the path state a chain keeps the lane of its first dispersive
+    # refraction (no N^(1-k) survival). Without it (lane_state = False: a redraw at
+    # every crossing, weight N^k on N^(1-k) of the paths, a lane's second moment ~N^k
+    # for k crossings) the pixel spread is above 0.1. What is left with the state:
+    # split_depth = 0, the first lane choice (second moment ~1 + (1 - F)(N - 1), i.e.
+    # variance (N - 1)^(k-1) times less for the k ~ 2 crossings: std at least 1.5x
+    # below); split_depth = 2, the lanes are split, not chosen, and only (spectral) the
+    # wavelengths' RGB round trip of the white constant remains (~1e-2 per pixel,
+    # Jakob & Hanika 2019 upsampling): at least 4x below. Both unbiased (5 standard
+    # errors over the ball's pixels).
+    import mitsuba as mi
+    std = {}
+    for state in (True, False):
+        scene = _diamond_ball(split_depth=split_depth)
+        scene.integrator().lane_state = state
+        px = np.array(mi.render(scene, spp=64, seed=3))[6:18, 6:18].reshape(-1, 3)
+        se = px.std(axis=0) / np.sqrt(len(px))
+        assert np.all(np.abs(px.mean(axis=0) - 1.0) < 5 * se + 2e-3), (state, px.mean(axis=0))
+        std[state] = px.std(axis=0)
+    assert np.all(std[False] > 0.1), std
+    assert np.all(std[True] < std[False] / (4 if split_depth else 1.5)), std
+    if not mi.is_spectral and split_depth > 0:
+        # RGB, the split channels: every chain carries one channel; the furnace is exact.
+        assert np.all(std[True] < 1e-5), std
+
+
+def test29_spectral_tree_converges_to_stock_path(variants_rgb_spectral):
+    # Same estimand: stock path (a lane redrawn at every dispersive crossing, no tree)
+    # and mirror with the lane state and the spectral tree, on a dense flint ball (SF11,
+    # 5x BK7's dispersion) in a real HDRI. Block z-test as in test04 (|z| < 5 per 4x4
+    # block, K = 8 seeds each; path's fireflies make its SE large, mirror's small).
+    scene = _scene({"g": _sphere((0, 0.5, 0), 0.9, {"type": "glass", "eta": "sf11"})}, res=16)
+    a = _renders(scene, _integrator("path", max_depth=17), k=8, spp=32)
+    b = _renders(scene, _integrator("mirror", max_depth=16, split_depth=2), k=8, spp=8, seed0=100)
+    z = _block_z(a, b)
+    assert z.max() < 5.0, f"max block z = {z.max():.2f}"
+
+
+def test30_spectral_tree_same_seed_same_bits(variants_rgb_spectral):
+    # The per-lane children are compacted like the others (prefix sums, gathers back
+    # up): the same seed gives the same bits, another seed other bits.
+    import mitsuba as mi
+    scene = _scene({"g": _sphere((0, 0.5, 0), 0.9, {"type": "glass", "eta": "diamond"})}, res=16)
+    integ = _integrator("mirror", max_depth=8, split_depth=3)
+    a, b, c = (np.array(mi.render(scene, integrator=integ, spp=4, seed=s)) for s in (5, 5, 6))
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+@pytest.mark.parametrize("key", ["g.bsdf.cauchy_b", "g.bsdf.cauchy_a"])
+def test31_grad_dispersion_coefficients(variants_rgb_spectral, key):
+    # The spectral tree is differentiable in the dispersion coefficients: d(image
+    # sum)/d(Cauchy's A or B) by forward AD against central differences with the same
+    # samples (split_depth = max_depth: every Fresnel choice is both children, so the
+    # render is a smooth function of the coefficient for fixed jitter and wavelengths).
+    # Smooth environment (test12): h = 2e-3 (B) / 1e-3 (A) changes the indices by
+    # ~1e-3, truncation error well below 1%; float32 rounding of the image sum
+    # (~1e-7 x 1e3 / 1e-3 relative) is ~1e-4: 2% + 1e-3 absolute.
+    scene = _scene({"g": _sphere((0, 0.6, 0), 0.7, {"type": "glass", "cauchy_a": 1.6,
+                                                   "cauchy_b": 0.05})},
+                   env=_smooth_env(), res=12, integrator="mirror")
+    scene.integrator().split_depth = scene.integrator().max_depth = 4
+    h = 2e-3 if key.endswith("_b") else 1e-3
+    ad, fd = _ad_vs_fd(scene, key, 0, h, "forward", spp=4)
+    assert abs(fd) > 1e-2, fd
+    assert ad == pytest.approx(fd, rel=0.02, abs=1e-3), (ad, fd)

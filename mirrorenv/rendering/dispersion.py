@@ -129,23 +129,55 @@ def channel_response() -> tuple[np.ndarray, np.ndarray]:
     return nm, w / w.sum(axis=1, keepdims=True)
 
 
-def channel_indices(index, model_dispersive: bool = True) -> list:
-    """One index per channel of an RGB (or mono) variant: ``n_c = sum_i w_ci
-    n(lambda_i)``, the index averaged over the channel's response
-    (:func:`channel_response`). ``index``: the glass's ``n(lambda)``, a function of
-    wavelengths in nm (``mi.Float``) returning ``mi.Float``; differentiable in its
-    coefficients. Returns ``C`` width-1 ``mi.Float`` (floats in scalar variants).
+#: Nodes (nm) at which :func:`channel_indices` evaluates the index, over the CIE
+#: tables' range, evenly spaced in ``1 / lambda^2``, in which the index is taken as
+#: linear between them (Cauchy's formula is exactly linear in it; Sellmeier's, far
+#: from its poles, nearly).
+INDEX_NODES_NM = 1.0 / np.sqrt(np.linspace(1.0 / 360.0 ** 2, 1.0 / 830.0 ** 2, 16))
+
+
+def channel_quadrature() -> np.ndarray:
+    """``(C, K)`` weights over :data:`INDEX_NODES_NM`: ``n_c = sum_j W_cj n(lambda_j)``
+    is the response-weighted mean (:func:`channel_response`) of the index interpolated
+    linearly between the nodes (the 5 nm response sum with each ``n(lambda_i)``
+    replaced by its hat-function interpolant in ``1 / lambda^2``). For the named
+    materials it agrees with the index summed at every 5 nm node to < 3e-5 (SF11; < 6e-6
+    the others); exactly
+    (float rounding) for Cauchy's formula."""
+    nm, w = channel_response()
+    K = len(INDEX_NODES_NM)
+    x, xj = 1.0 / nm ** 2, 1.0 / INDEX_NODES_NM ** 2                  # (decreasing)
+    hats = np.stack([np.interp(-x, -xj, np.eye(K)[j]) for j in range(K)])   # (K, M)
+    return w @ hats.T
+
+
+def channel_indices(index) -> list:
+    """One index per channel of an RGB (or mono) variant: ``n_c``, the index averaged
+    over the channel's response (:func:`channel_quadrature`). ``index``: the glass's
+    ``n(lambda)``, a function of a wavelength in nm returning ``mi.Float``. Returns
+    ``C`` values, differentiable in the index's coefficients, computed where they are
+    called (inside the kernel: Mitsuba's forward-mode renders then see the
+    coefficients themselves as the inputs).
 
     Why averaged rather than at one wavelength per channel: the deviation through a
     prism is to first order linear in ``n``, so the response-averaged index puts each
     channel's image where the spectral render puts that channel's energy (its
     centroid), and the channels' Fresnel weights are those of the same average."""
-    nm, w = channel_response()
-    if not dr.is_jit_v(mi.Float):
-        n = [float(index(float(x))) for x in nm]
-        return [float(np.dot(wc, n)) for wc in w]
-    n = index(mi.Float(nm.astype(np.float32)))
-    return [dr.sum(n * mi.Float(wc.astype(np.float32))) for wc in w]
+    W = channel_weights()
+    n = [index(float(x)) for x in INDEX_NODES_NM]
+    return [sum((float(wj) * nj for wj, nj in zip(row, n) if wj != 0.0), 0.0) for row in W]
+
+
+_QUADRATURE = {}
+
+
+def channel_weights() -> np.ndarray:
+    """:func:`channel_quadrature` of the active variant, computed once (call it outside
+    symbolic loops first: it evaluates Mitsuba's CIE tables)."""
+    key = lane_count()
+    if key not in _QUADRATURE:
+        _QUADRATURE[key] = channel_quadrature()
+    return _QUADRATURE[key]
 
 
 def lane_refractions(si, bsdf, active, bsdfs, mode, lane=None):

@@ -150,7 +150,8 @@ import numpy as np
 
 from mirrorenv.runtime.errors import MirrorenvError
 from mirrorenv.rendering.lighting import fresnel, reflect, refract
-from mirrorenv.rendering.dispersion import LANE_STATE, channel_indices, decode_lane, lane_count
+from mirrorenv.rendering.dispersion import (LANE_STATE, channel_indices, channel_weights,
+                                            decode_lane, lane_count)
 from mirrorenv.rendering.props import props_choice, props_float
 
 #: The helium d line (nm): where ``dispersion="off"`` evaluates a dispersive index.
@@ -229,6 +230,8 @@ class GlassBSDF(mi.BSDF):
         mi.BSDF.__init__(self, props)
         self._read_index(props)
         self.dispersion = props_choice(props, "dispersion", "on", DISPERSION)
+        if self.dispersive and not mi.is_spectral:
+            channel_weights()           # (the CIE tables, read here: not inside a kernel)
         self.specular_reflectance = _texture(props, "specular_reflectance")
         self.specular_transmittance = _texture(props, "specular_transmittance")
         self._rebuild()
@@ -359,14 +362,10 @@ class GlassBSDF(mi.BSDF):
             return [self.index(D_LINE_NM)] * N
         if mi.is_spectral:
             return [self.index(si.wavelengths[k]) for k in range(N)]
-        return list(self._channel_n)
+        return channel_indices(self.index)
 
     def _rebuild(self):
         # Validation on the host values; the parameters stay differentiable mi.Floats.
-        self._channel_n = None
-        if self.dispersive and not mi.is_spectral and self.dispersion == "on":
-            # (recomputed here, after params.update(): the gradients of the coefficients)
-            self._channel_n = channel_indices(self.index)
         if self.model == "constant":
             eta = _host(self.eta)
             if not (eta > 0.0 and math.isfinite(eta)):
@@ -588,7 +587,8 @@ class GlassBSDF(mi.BSDF):
             bs.pdf = mi.Float(1.0)
         else:
             w_r = mi.UnpolarizedSpectrum(0.0)
-            w_j = T_sum * T_j / dr.select(ok_j, dr.detach(T_j), 1.0)
+            # (f / pdf with f = T_j, pdf = detach(T_j / T_sum): the derivative is T_j's)
+            w_j = dr.detach(T_sum) * T_j / dr.select(ok_j, dr.detach(T_j), 1.0)
             bs.pdf = dr.select(ok_j, dr.detach(T_j / dr.maximum(T_sum, 1e-12)), 1.0)
         w_j = dr.select(ok_j, w_j, 0.0)
         w_t = mi.UnpolarizedSpectrum(*[dr.select(j == k, w_j, 0.0) for k in range(N)])
