@@ -4,8 +4,10 @@
      violet most (lecture, refraction: Snell's law with an index that depends on the
      wavelength). Render it in a spectral variant:
          mirrorenv render scenes/prism.xml -o prism.png -m llvm_ad_spectral
-     In an RGB variant the glass has one index (its d-line index, with a warning) and
-     the beam stays white.
+     In an RGB variant the glass refracts each colour channel by its own index (the
+     index averaged over the channel's response): the beam fans out into three
+     overlapping bands, red, green and blue, the RGB picture of the spectrum.
+     -D dispersion=off gives every channel the d-line index: a white slit.
 
      Which integrator renders this honestly: the spectrum on the screen is a caustic,
      light that reached a diffuse surface through a chain of Dirac (delta) refractions
@@ -26,13 +28,15 @@
      screen 4 units away; the visible spectrum spans ~5.5 deg (~0.4 units). A dim lamp
      above lights the screen a little so that it shows.
      Parameters: res (width), spp, integrator (default ptracer), eta (a glass name or
-     a number), beam (radiance of the beam), lamp (radiance of the lamp).
+     a number), dispersion (on/off), beam (radiance of the beam), lamp (radiance of
+     the lamp).
 -->
 <scene version="3.0.0">
     <default name="spp" value="64"/>
     <default name="res" value="200"/>
     <default name="integrator" value="ptracer"/>
     <default name="eta" value="sf11"/>
+    <default name="dispersion" value="on"/>
     <default name="beam" value="400"/>
     <default name="lamp" value="0.15"/>
 
@@ -85,6 +89,7 @@
         <boolean name="face_normals" value="true"/>
         <bsdf type="glass">
             <string name="eta" value="$eta"/>
+            <string name="dispersion" value="$dispersion"/>
         </bsdf>
     </shape>
 

@@ -273,27 +273,48 @@ def test13_bad_dispersion(variant_llvm_ad_rgb, props, message):
         mi.load_dict({"type": "glass", **props})
 
 
-def test14_rgb_uses_d_line_and_warns_once(cli, tmp_path):
-    # Two dispersive glasses in an RGB render: one warning (Mitsuba's log, on stdout)
-    # naming the d line and the index used there.
+def test14_rgb_one_index_per_channel(cli, tmp_path):
+    # RGB and mono variants: a dispersive glass refracts each channel by the index
+    # averaged over that channel's response (D65 x the positive part of the sRGB
+    # matching function; mirrorenv.rendering.dispersion). Truth: the same average summed
+    # in float64 at every 5 nm node of the CIE tables with the published formula
+    # (the kernel's 16-node quadrature in 1/lambda^2 agrees to < 3e-5 for SF11, the
+    # most curved). Red bends least; dispersion="off" is the d line for every channel;
+    # a bad value names the property; an RGB render says nothing about the d line.
+    import mitsuba as mi
+    import mirrorenv
+    from mirrorenv.rendering.dispersion import channel_response
+    from plugins.bsdfs.glass import MATERIALS
+    for variant, C in (("llvm_ad_rgb", 3), ("llvm_ad_mono", 1)):
+        mirrorenv.set_variant(variant)
+        nm, w = channel_response()
+        assert w.shape == (C, len(nm)) and np.allclose(w.sum(axis=1), 1.0)
+        for name in ("bk7", "sf11", "diamond"):
+            g = mi.load_dict({"type": "glass", "eta": name})
+            got = np.array([float(np.array(n).ravel()[0]) for n in g.lane_indices(None)])
+            l2 = (nm * 1e-3) ** 2
+            n = np.sqrt(1 + sum(b * l2 / (l2 - c) for b, c in MATERIALS[name]))
+            assert np.allclose(got, w @ n, atol=3e-5), (variant, name, got, w @ n)
+            if C == 3:
+                assert got[0] < got[1] < got[2]
+            off = mi.load_dict({"type": "glass", "eta": name, "dispersion": "off"})
+            n_d = float(np.array(off.index(587.5618)).ravel()[0])
+            assert all(float(np.array(x).ravel()[0]) == n_d for x in off.lane_indices(None))
+        with pytest.raises(Exception, match="dispersion: must be one of .on., .off., got .maybe."):
+            mi.load_dict({"type": "glass", "eta": "bk7", "dispersion": "maybe"})
     scene = """<scene version="3.0.0">
-        <default name="eta" value="bk7"/>
         <integrator type="path"/>
         <sensor type="perspective"><film type="hdrfilm"><integer name="width" value="8"/>
             <integer name="height" value="8"/></film>
             <transform name="to_world"><lookat origin="0,0,4" target="0,0,0" up="0,1,0"/></transform></sensor>
         <emitter type="constant"/>
-        <shape type="sphere"><bsdf type="glass"><string name="eta" value="$eta"/></bsdf></shape>
-        <shape type="sphere"><point name="center" x="2" y="0" z="0"/>
-            <bsdf type="glass"><string name="eta" value="diamond"/></bsdf></shape>
+        <shape type="sphere"><bsdf type="glass"><string name="eta" value="diamond"/></bsdf></shape>
     </scene>"""
     path = tmp_path / "s.xml"
     path.write_text(scene)
-    out = cli("render", path, "-o", tmp_path / "a.npy", "--spp", "4")   # (-q silences it)
+    out = cli("render", path, "-o", tmp_path / "a.npy", "--spp", "4")
     assert out.returncode == 0, out.stderr
-    log = out.stdout + out.stderr
-    assert log.count("glass: dispersion needs a spectral variant") == 1, log
-    assert "587.562 nm (n = 1.51680)" in log
+    assert "d line" not in out.stdout + out.stderr
 
 
 def _prism_trace(g, wavelength_nm, theta1, apex=np.radians(60.0)):
@@ -547,7 +568,8 @@ def test21_prism_scene_shows_a_spectrum(cli, tmp_path):
     # The issue's command (at a smaller size): `mirrorenv render scenes/prism.xml -o
     # prism.png -m llvm_ad_spectral` writes a picture whose beam on the screen is a
     # spectrum: along the dispersion direction the hue runs from red (least bent) to
-    # violet, while the RGB render of the same scene shows a white, undispersed slit.
+    # violet; the RGB render refracts each channel by its own index, so its red and
+    # blue bands are apart too (red above), and with dispersion=off it is a white slit.
     # Measured on the linear .exr: the beam's pixels are those far above the lamp-lit
     # screen; their red and blue centroids must be separated along the band by more
     # than a pixel (the spectrum is ~20 pixels long at this size, the slit ~3 wide).
@@ -555,10 +577,10 @@ def test21_prism_scene_shows_a_spectrum(cli, tmp_path):
     from mirrorenv.io.images import read_image
     from conftest import SCENES
     centroids = {}
-    for variant in ("llvm_ad_spectral", "llvm_ad_rgb"):
-        out = tmp_path / f"{variant}.exr"
+    for variant, disp in (("llvm_ad_spectral", "on"), ("llvm_ad_rgb", "on"), ("llvm_ad_rgb", "off")):
+        out = tmp_path / f"{variant}_{disp}.exr"
         r = cli("render", SCENES / "prism.xml", "-o", out, "-m", variant, "-D", "res=96",
-                "-D", "spp=64", "-q")
+                "-D", "spp=64", "-D", f"dispersion={disp}", "-q")
         assert r.returncode == 0, r.stderr
         img = np.asarray(read_image(out))[..., :3].astype(np.float64)
         lum = img.mean(axis=2)
@@ -569,13 +591,15 @@ def test21_prism_scene_shows_a_spectrum(cli, tmp_path):
         red = px[:, 0] / px.sum(axis=1)
         blue = px[:, 2] / px.sum(axis=1)
         pos = np.stack([ys, xs], 1).astype(float)
-        centroids[variant] = (np.average(pos, axis=0, weights=red ** 4),
+        centroids[variant, disp] = (np.average(pos, axis=0, weights=red ** 4),
                               np.average(pos, axis=0, weights=blue ** 4),
                               np.percentile([colorsys.rgb_to_hsv(*(p / p.max()))[1] for p in px], 90))
-    r_c, b_c, sat = centroids["llvm_ad_spectral"]
+    r_c, b_c, sat = centroids["llvm_ad_spectral", "on"]
     assert np.linalg.norm(r_c - b_c) > 5 and sat > 0.8         # saturated colours, apart
     assert r_c[0] < b_c[0]                                     # red above violet
-    r_c, b_c, sat = centroids["llvm_ad_rgb"]
+    r_c, b_c, sat = centroids["llvm_ad_rgb", "on"]
+    assert np.linalg.norm(r_c - b_c) > 5 and r_c[0] < b_c[0]   # the channels apart
+    r_c, b_c, sat = centroids["llvm_ad_rgb", "off"]
     assert sat < 0.1                                           # a white slit
 
 
@@ -676,3 +700,40 @@ def test24_polarized_mueller_weights_equal_stock_dielectric(variant_polarized):
     assert a.mean() > 0.05 and np.allclose(a, b, rtol=1e-4, atol=1e-5)
     c = render({"type": "blinnphong", "kd": 0.3, "ks": 0.5}, {"type": "glass", "eta": "bk7"})
     assert np.all(np.isfinite(c)) and c.mean() > 0.05
+
+
+def test25_lane_state_keeps_the_paths_lane(variants_rgb_spectral):
+    # The integrator's path state (mirrorenv.rendering.dispersion: the LANE_STATE
+    # context bit, sample1 = (h + u) / (N + 1)). For a path that carries only lane h,
+    # the glass chooses reflection with probability F_h and transmission with 1 - F_h,
+    # weight 1 on lane h and 0 on the others, the direction refracted by n_h: no lane
+    # is drawn, none is lost. h = N (all lanes) is the hero sampling of test17. On a
+    # stratified grid of u (M = 2^14: the averages are quadratures, exact to ~1/M).
+    import drjit as dr
+    import mitsuba as mi
+    from mirrorenv.rendering.dispersion import encode_lane, lane_context, lane_count
+    g = mi.load_dict({"type": "glass", "eta": "diamond"})
+    N, M = lane_count(), 1 << 14
+    si = dr.zeros(mi.SurfaceInteraction3f, M)
+    if mi.is_spectral:
+        si.wavelengths = mi.UnpolarizedSpectrum(420.0, 500.0, 580.0, 680.0)
+    si.wi = mi.Vector3f(0.6, 0.0, 0.8)
+    n = np.array([float(np.array(x).ravel()[0]) for x in g.lane_indices(si)])
+    F = np.array([float(np.array(mi.fresnel(mi.Float(0.8), mi.Float(float(x)))[0])[0]) for x in n])
+    u = mi.Float((np.arange(M) + 0.5) / M)
+    ctx = lane_context(mi.TransportMode.Importance, mi.BSDFFlags.All)
+    for h in range(N + 1):
+        bs, w = g.sample(ctx, si, encode_lane(mi.UInt32(h), u, N), mi.Point2f(0.5))
+        w = np.array(w).reshape(N, -1)
+        refl = np.array(bs.sampled_type) == +mi.BSDFFlags.DeltaReflection
+        if h < N:
+            others = np.arange(N) != h
+            assert np.all(w[others] == 0.0)
+            assert refl.mean() == pytest.approx(F[h], abs=2e-4)
+            assert np.allclose(w[h], 1.0, rtol=1e-5)
+            sin_t = np.hypot(*np.array(bs.wo)[:2, ~refl])
+            assert np.allclose(sin_t, 0.6 / n[h], atol=1e-6)
+        else:
+            assert np.allclose(w[:, refl].sum(axis=1) / M, F, atol=2e-4)
+            assert np.allclose(w[:, ~refl].sum(axis=1) / M, 1 - F, atol=2e-4)
+            assert np.all((w[:, ~refl] > 0).sum(axis=0) == 1)

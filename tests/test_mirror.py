@@ -817,17 +817,19 @@ def test30_spectral_tree_same_seed_same_bits(variants_rgb_spectral):
     assert np.array_equal(a, b) and not np.array_equal(a, c)
 
 
-@pytest.mark.parametrize("key", ["g.bsdf.cauchy_b", "g.bsdf.cauchy_a"])
+@pytest.mark.parametrize("key", ["g.bsdf.cauchy_b", "g.bsdf.cauchy_a", "g.bsdf.B1", "g.bsdf.C2"])
 def test31_grad_dispersion_coefficients(variants_rgb_spectral, key):
     # The spectral tree is differentiable in the dispersion coefficients: d(image
     # sum)/d(Cauchy's A or B) by forward AD against central differences with the same
     # samples (split_depth = max_depth: every Fresnel choice is both children, so the
     # render is a smooth function of the coefficient for fixed jitter and wavelengths).
-    # Smooth environment (test12): h = 2e-3 (B) / 1e-3 (A) changes the indices by
-    # ~1e-3, truncation error well below 1%; float32 rounding of the image sum
+    # Smooth environment (test12): Cauchy's B by h = 2e-3, A by 1e-3 change the indices
+    # by ~1e-3, truncation error well below 1%; float32 rounding of the image sum
     # (~1e-7 x 1e3 / 1e-3 relative) is ~1e-4: 2% + 1e-3 absolute.
-    scene = _scene({"g": _sphere((0, 0.6, 0), 0.7, {"type": "glass", "cauchy_a": 1.6,
-                                                   "cauchy_b": 0.05})},
+    # Sellmeier (SF11): B1 by 1e-3 (n by ~3e-4), C2 (0.062 um^2) by 1e-3 (n by ~1e-3).
+    glass = {"type": "glass", "cauchy_a": 1.6, "cauchy_b": 0.05} if "cauchy" in key else \
+        {"type": "glass", "eta": "sf11"}
+    scene = _scene({"g": _sphere((0, 0.6, 0), 0.7, glass)},
                    env=_smooth_env(), res=12, integrator="mirror")
     scene.integrator().split_depth = scene.integrator().max_depth = 4
     h = 2e-3 if key.endswith("_b") else 1e-3
