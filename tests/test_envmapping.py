@@ -354,3 +354,116 @@ def test13_mono_and_spectral_match_stock_path(variants_all, env):
     assert np.all(np.isfinite(a)) and a.mean() > 0
     noise = np.abs(b - c).mean()
     assert np.abs(a - b).mean() < 2 * noise + 0.005 * b.mean(), (np.abs(a - b).mean(), noise)
+
+
+# ----------------------------------------------------------------- dispersion (issue 19)
+
+def _prism_face_rays(theta_deg, n_rays=None):
+    """Rays in the xy plane hitting the prism's left face (scenes/meshes/prism.ply, apex
+    up, outward normal n1 = (-cos 30, sin 30, 0)) at (-0.25, 0.144, z) with incidence
+    angles ``theta_deg`` (rising towards the apex): origins, unit directions, n1."""
+    n1 = np.array([-np.cos(np.pi / 6), np.sin(np.pi / 6), 0.0])
+    m = -n1
+    t = np.array([-m[1], m[0], 0.0])                  # the face's in-plane tangent
+    th = np.radians(np.asarray(theta_deg, np.float64))
+    d = np.cos(th)[:, None] * m + np.sin(th)[:, None] * t
+    p = np.stack([np.full(len(th), -0.25), np.full(len(th), 0.144), np.linspace(-0.4, 0.4, len(th))], 1)
+    return p - 2.0 * d, d, n1
+
+
+def test14_dispersion_deviation_is_snell_per_channel(variants_rgb_spectral):
+    # The chromatic-dispersion shader refracts each lane (RGB: channel, with its
+    # response-averaged index; spectral: hero wavelength) by its own index. On a prism
+    # face of SF11, from incidences of 10 to 80 degrees, each lane's refracted direction
+    # is Snell's with that lane's index (the glass's own lane_indices, as float32
+    # values) written out in float64: to 1e-6 rad (float32 directions carry ~1e-7).
+    # The lanes' directions differ by far more (dispersion, > 1e-3 rad at 60 degrees),
+    # blue bent most; each lane's weight is (1 - F_k) on lane k alone.
+    import drjit as dr
+    import mitsuba as mi
+    from mirrorenv.rendering.dispersion import dispersive_bsdfs, lane_count, lane_refractions
+    from conftest import SCENES
+    scene = _scene({"prism": {"type": "ply", "filename": str(SCENES / "meshes" / "prism.ply"),
+                              "face_normals": True, "bsdf": {"type": "glass", "eta": "sf11"}}})
+    theta = np.linspace(10.0, 80.0, 15)
+    o, d, n1 = _prism_face_rays(theta)
+    ray = mi.Ray3f(mi.Point3f(*[mi.Float(o[:, i].astype(np.float32)) for i in range(3)]),
+                   mi.Vector3f(*[mi.Float(d[:, i].astype(np.float32)) for i in range(3)]))
+    if mi.is_spectral:
+        ray.wavelengths = mi.UnpolarizedSpectrum(440.0, 510.0, 580.0, 650.0)
+    si = scene.ray_intersect(ray)
+    assert np.all(np.array(si.is_valid()))
+    bsdf = si.bsdf()
+    disp = dispersive_bsdfs(scene)
+    assert len(disp) == 1
+    N = lane_count()
+    lobes, on = lane_refractions(si, bsdf, si.is_valid(), disp, mi.TransportMode.Importance)
+    assert np.all(np.array(on))
+    n = [float(np.array(x).ravel()[0]) for x in disp[0].lane_indices(si)]
+    cos_i = -(d @ n1)
+    dirs = []
+    for k, (bs, w, ok) in enumerate(lobes):
+        assert np.all(np.array(ok))
+        got = np.array(si.to_world(bs.wo), np.float64).T
+        got /= np.linalg.norm(got, axis=1, keepdims=True)
+        eta = 1.0 / n[k]                                    # air -> glass
+        cos_t = np.sqrt(1.0 - eta ** 2 * (1.0 - cos_i ** 2))
+        snell = eta * d + (eta * cos_i - cos_t)[:, None] * n1
+        err = np.arccos(np.clip((got * snell).sum(axis=1), -1.0, 1.0))
+        assert err.max() < 1e-6, (k, err.max())
+        w = np.array(w).reshape(N, -1)
+        F = np.array(mi.fresnel(mi.Float(cos_i.astype(np.float32)), n[k])[0])
+        assert np.allclose(w[k], 1.0 - F, rtol=1e-5) and np.all(np.delete(w, k, axis=0) == 0.0)
+        dirs.append(got)
+    dev = [np.arccos(np.clip((g * d).sum(axis=1), -1, 1)) for g in dirs]
+    blue, red = (0, N - 1) if mi.is_spectral else (N - 1, 0)
+    assert np.all(dev[blue] > dev[red] + 1e-3 * (theta > 50))   # blue bends most
+
+
+def test15_dispersion_shader_image(variants_rgb_spectral):
+    # The rendered pixel at a dispersive glass is sum over lanes k of F_k E_k(r) +
+    # (1 - F_k) E_k(t_k) (Fernando & Kilgard 2003, ch. 7), written out here with
+    # mirrorenv.rendering.lighting per lane (the lane's index from the glass) at pixel
+    # centres of a diamond ball in a real HDRI (float rounding: 1e-4). The same scene
+    # with dispersion="off" differs visibly (the shader is not the one-index one).
+    import drjit as dr
+    import mitsuba as mi
+    from mirrorenv.rendering.lighting import reflect, refract
+    from mirrorenv.rendering.dispersion import lane_count
+    N = lane_count()
+    imgs = {}
+    for disp in ("on", "off"):
+        scene = _scene({"g": _sphere((0, 0.5, 0), 0.8, {"type": "glass", "eta": "diamond",
+                                                        "dispersion": disp})}, res=24)
+        sensor = scene.sensors()[0]
+        y, x = np.mgrid[0:24, 0:24]
+        ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(((x + 0.5) / 24).ravel(), ((y + 0.5) / 24).ravel()),
+                                   mi.Point2f(0.5))
+        if mi.is_spectral:
+            ray.wavelengths = mi.UnpolarizedSpectrum(440.0, 510.0, 580.0, 650.0)
+        sampler = mi.load_dict({"type": "independent"})
+        sampler.seed(0, 24 * 24)
+        L, valid, _ = scene.integrator().trace(scene, sampler, ray)
+        imgs[disp] = np.array(L)
+    si = scene.ray_intersect(ray)
+    n_ = si.sh_frame.n
+    scene_on = _scene({"g": _sphere((0, 0.5, 0), 0.8, {"type": "glass", "eta": "diamond"})}, res=24)
+    glass = scene_on.shapes()[0].bsdf()
+    env = scene_on.environment()
+
+    def E(w):
+        s = dr.zeros(mi.SurfaceInteraction3f)
+        s.wi, s.t, s.wavelengths = -w, dr.inf, ray.wavelengths
+        return np.array(env.eval(s)).reshape(N, -1)
+    ref = np.zeros((N, 24 * 24))
+    E_r = E(reflect(ray.d, n_))
+    for k, eta in enumerate(glass.lane_indices(si)):
+        t, F, ok = refract(ray.d, n_, eta)
+        F = np.array(F)
+        ref[k] = F * E_r[k] + np.where(np.array(ok), (1 - F) * E(t)[k], 0.0)
+    hit = np.array(si.is_valid())
+    ref[:, ~hit] = E(ray.d)[:, ~hit]
+    assert hit.sum() > 50
+    got = imgs["on"].reshape(N, -1)
+    assert np.allclose(got, ref, rtol=1e-4, atol=1e-5), np.abs(got - ref).max()
+    assert np.abs(imgs["off"] - imgs["on"]).max() > 1e-2

@@ -416,3 +416,36 @@ def test13_same_scene_same_bits(variant_llvm_ad_rgb):
     a = raster.render(scene, lookup="fragment", msaa=4)
     b = raster.render(scene, lookup="fragment", msaa=4)
     assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("lookup", ["fragment", "vertex"])
+def test20_dispersion_shader_matches_envmapping(variant_llvm_ad_rgb, lookup):
+    """The chromatic-dispersion shader (Fernando and Kilgard 2003, ch. 7) in GLSL: a
+    dense-flint (SF11) teapot, each colour channel refracted by its own index with its
+    own Fresnel term, per fragment and per vertex, against envmapping's per-channel
+    lookups at pixel centres. Both take each channel's index from the glass (the
+    rasterizer by Snell's law on that channel's refracted sample: float32, ~1e-7);
+    inside the teapot's faces the mean relative difference is float rounding (< 1e-5;
+    ~3e-6 measured; the largest pixels, ~1e-4, sit on cube-texel boundaries crossed by
+    a rounded direction, as for one index). The dispersive image differs from the
+    d-line one (dispersion="off") by far more than that."""
+    _gl_or_skip()
+    import mitsuba as mi
+    from mirrorenv.raster.scene import extract
+    images = {}
+    for disp in ("on", "off"):
+        teapot = _glass_teapot("glass")
+        teapot["bsdf"] = {"type": "glass", "eta": "sf11", "dispersion": disp}
+        scene = _scene({"teapot": teapot})
+        rel, _, _, rel_map, ids = _cross_check(scene, lookup)
+        interior = ~_silhouette(ids) & (ids == 0)
+        assert interior.sum() > 300
+        assert rel_map[interior].mean() < 1e-5, (disp, rel_map[interior].mean())
+        eta = extract(scene).meshes[0].material.eta
+        want = [float(np.array(n).ravel()[0]) for n in scene.shapes()[0].bsdf().lane_indices(None)]
+        assert np.allclose(eta, want, rtol=1e-6), (eta, want)
+        from mirrorenv import raster
+        images[disp] = raster.render(scene, lookup=lookup)
+    assert np.ptp(extract(scene).meshes[0].material.eta) == 0.0           # "off": the d line
+    diff = np.abs(images["on"] - images["off"]).sum(-1) / np.abs(images["off"]).sum(-1).mean()
+    assert diff[interior].mean() > 1e-3, diff[interior].mean()
