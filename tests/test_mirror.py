@@ -836,3 +836,49 @@ def test31_grad_dispersion_coefficients(variants_rgb_spectral, key):
     ad, fd = _ad_vs_fd(scene, key, 0, h, "forward", spp=4)
     assert abs(fd) > 1e-2, fd
     assert ad == pytest.approx(fd, rel=0.02, abs=1e-3), (ad, fd)
+
+
+RGB_SPECTRAL_CHILD = r'''
+import sys, numpy as np, mirrorenv, mitsuba as mi
+mirrorenv.set_variant(sys.argv[1])
+# White above the horizon, dim below: the edge seen through the prism gets fringes.
+v = np.linspace(0, 1, 64)[:, None, None] * np.ones((1, 128, 3))
+img = ((v < 0.47) + 0.02).astype(np.float32)
+scene = mi.load_dict({"type": "scene",
+    "integrator": {"type": "mirror", "max_depth": 12, "split_depth": 3},
+    "sensor": {"type": "perspective", "fov": 40,
+               "to_world": mi.ScalarTransform4f().look_at([0, 0, 3.2], [0, 0, 0], [0, 1, 0]),
+               "film": {"type": "hdrfilm", "width": 48, "height": 48, "rfilter": {"type": "box"}}},
+    "env": {"type": "envmap", "bitmap": mi.Bitmap(img)},
+    "prism": {"type": "ply", "filename": sys.argv[2], "face_normals": True,
+              "to_world": mi.ScalarTransform4f().rotate([0, 1, 0], 90),
+              "bsdf": {"type": "glass", "eta": "sf11", "dispersion": sys.argv[3]}}})
+np.save(sys.argv[4], np.array(mi.render(scene, spp=64, seed=1)))
+'''
+
+
+@pytest.mark.slow
+def test32_rgb_dispersion_agrees_with_spectral(tmp_path):
+    # An SF11 prism in a white environment, mirror in llvm_ad_rgb (one index per
+    # channel, split per channel) and in llvm_ad_spectral (hero wavelengths, split per
+    # wavelength), the same paths (E S* L, max_depth 12, split_depth 3): the image mean
+    # of each channel agrees to the issue's 2% (measured ~0.1%: the Fresnel terms of
+    # the channel-averaged indices, the RGB round trip of white, the wavelength noise of
+    # 48 x 48 x 64 samples). The RGB image shows coloured fringes that disappear with
+    # dispersion="off" (so the channels really are refracted apart).
+    import subprocess
+    import sys
+    from conftest import REPO, SCENES
+    out = {}
+    for variant, disp in (("llvm_ad_rgb", "on"), ("llvm_ad_spectral", "on"), ("llvm_ad_rgb", "off")):
+        path = tmp_path / f"{variant}_{disp}.npy"
+        r = subprocess.run([sys.executable, "-c", RGB_SPECTRAL_CHILD, variant,
+                            str(SCENES / "meshes" / "prism.ply"), disp, str(path)],
+                           cwd=REPO, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        out[variant, disp] = np.load(path).astype(np.float64)
+    rgb, spectral = out["llvm_ad_rgb", "on"], out["llvm_ad_spectral", "on"]
+    ratio = spectral.mean(axis=(0, 1)) / rgb.mean(axis=(0, 1))
+    assert np.all(np.abs(ratio - 1.0) < 0.02), ratio
+    assert (np.ptp(rgb, axis=2) > 0.05).sum() >= 5
+    assert np.ptp(out["llvm_ad_rgb", "off"], axis=2).max() < 1e-4
