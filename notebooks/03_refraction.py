@@ -467,7 +467,10 @@ print(f"ray tree (split_depth 2 vs 0, {SPLIT_SPP} spp): glass error variance {sp
 # (`llvm_ad_spectral`) each path carries four wavelengths and each refracts by its own
 # index; since a path can follow only one direction, the BSDF continues with one of
 # them and terminates the others with the weight of hero-wavelength sampling (Wilkie et
-# al. 2014). In RGB variants a dispersive glass uses its d-line index (587.6 nm).
+# al. 2014). In RGB variants a dispersive glass refracts each colour channel by its own
+# index (the index averaged over the channel's response); `dispersion="off"` gives
+# every channel the d-line index (587.6 nm). Section 6 shows how `mirror` follows the
+# wavelengths apart without the noise.
 #
 # First the curves `n(lambda)`, then Snell's law through a 60 degree prism per
 # wavelength (the minimum deviation `D = 2 asin(n sin(A/2)) - A`) checked against rays
@@ -542,16 +545,18 @@ plt.show()
 # spectrum on the screen is a *caustic* (light reaching a diffuse surface through Dirac
 # refractions from a delta emitter), which camera-side tracing cannot find: the scene
 # uses stock `ptracer` (light tracing; the scene's header explains). In
-# `llvm_ad_spectral` the beam fans out into a spectrum; in `llvm_ad_rgb` the glass has
-# one index and the beam stays a white slit.
+# `llvm_ad_spectral` the beam fans out into a spectrum; in `llvm_ad_rgb` into three
+# bands, one per channel (each refracted by its channel's index); with
+# `dispersion=off` the RGB beam stays a white slit.
 
 # %%
 PRISM = "../scenes/prism.xml"
 prism_res, prism_spp = [(128, 64), (192, 128), (320, 256)][QUALITY]
 prism_img = {}
-for variant in ("llvm_ad_spectral", "llvm_ad_rgb"):
-    prism_img[variant] = mirrorenv.render(PRISM, variant=variant, numpy=True, progress=False,
-                                          defines={"res": prism_res, "spp": prism_spp})[..., :3]
+for variant, disp in (("llvm_ad_spectral", "on"), ("llvm_ad_rgb", "on"), ("llvm_ad_rgb", "off")):
+    prism_img[f"{variant}, dispersion={disp}"] = mirrorenv.render(
+        PRISM, variant=variant, numpy=True, progress=False,
+        defines={"res": prism_res, "spp": prism_spp, "dispersion": disp})[..., :3]
 
 def beam_hues(img):
     # hue and saturation of the beam's pixels (far brighter than the lamp-lit screen)
@@ -562,7 +567,7 @@ def beam_hues(img):
     sat = 1 - px.min(axis=1)
     return beam, sat
 
-fig, ax = plt.subplots(1, 2, figsize=(10, 5))
+fig, ax = plt.subplots(1, 3, figsize=(15, 5))
 for a, (variant, img) in zip(ax, prism_img.items()):
     beam, sat = beam_hues(img)
     a.imshow(linear_to_srgb(np.clip(img, 0, None)))
@@ -576,12 +581,134 @@ mirrorenv.set_variant("llvm_ad_rgb")
 # Dispersion: normal (n falls with lambda) for every named material; BSDF = Snell by
 # hand through the prism; BK7's minimum deviations 39.138 / 38.647 / 38.429 deg at F/d/C
 # (from Schott's n_F, n_d, n_C); the spectral prism's beam is saturated colour, the
-# RGB one white.
+# RGB one with dispersion off white.
 assert all(np.all(np.diff(n_of[m]) < 0) for m in MATERIALS)
 assert prism_err < 1e-3
 bk7_dmin = [np.degrees(2 * np.arcsin(n_at("bk7", x) * np.sin(A / 2)) - A) for x in (F_LINE, D_LINE, C_LINE)]
 assert np.allclose(bk7_dmin, [39.138, 38.647, 38.429], atol=2e-3)
-assert np.percentile(beam_hues(prism_img["llvm_ad_spectral"])[1], 90) > 0.8
-assert np.percentile(beam_hues(prism_img["llvm_ad_rgb"])[1], 90) < 0.1
+assert np.percentile(beam_hues(prism_img["llvm_ad_spectral, dispersion=on"])[1], 90) > 0.8
+assert np.percentile(beam_hues(prism_img["llvm_ad_rgb, dispersion=on"])[1], 90) > 0.5
+assert np.percentile(beam_hues(prism_img["llvm_ad_rgb, dispersion=off"])[1], 90) < 0.1
 print("dispersion: BK7 minimum deviation", [round(float(x), 3) for x in bk7_dmin], "deg;",
-      "spectral prism beam saturated, RGB beam white")
+      "spectral prism beam saturated, RGB beam in three bands, white with dispersion off")
+
+# %% [markdown]
+# ## 6. Dispersion without the noise: the spectral ray tree, RGB channels, and the chromatic-dispersion shader
+#
+# Hero-wavelength sampling with no path state kills lanes at *every* dispersive
+# refraction: a path through `k` crossings survives with probability `4^(1-k)` (weight
+# `4^k`): a diamond becomes a field of coloured fireflies. `mirror` now carries the
+# **lane** of the path (`mirrorenv.rendering.dispersion`): the lane kept at the first
+# dispersive refraction is the path's from then on, and the glass is told so instead
+# of drawing again. Within the ray tree's levels (`split_depth`) a dispersive interface
+# spawns one refracted child *per lane* (each with its own index and Fresnel split):
+# Whitted's tree, followed wavelength by wavelength. In RGB variants the lanes are the
+# three colour channels, each with its channel's index, so a prism shows a spectrum in
+# RGB too.
+#
+# The real-time counterpart is the **chromatic-dispersion shader** (Fernando and
+# Kilgard, *The Cg Tutorial*, 2003, ch. 7): at the first surface, `F E(r) + (1 - F)
+# E(t_c)` with one refracted lookup per colour channel `c`. `envmapping` computes it
+# with the same per-channel indices, and `mirrorenv.raster`'s GLSL shaders draw it on
+# OpenGL (equal to `envmapping` to float rounding, see `tests/test_raster.py`).
+#
+# Below: a diamond (`meshes/diamond.ply`, the `diamond` Sellmeier coefficients) in the
+# bright studio HDRI, rendered by `mirror` (spectral and RGB), `envmapping` and
+# `raster`, then the noise of `mirror` against time, old (a lane redraw at every
+# crossing, `lane_state = False`) against new, at equal samples and at equal time.
+
+# %%
+from mirrorenv import raster
+GEM_RES = [96, 160, 320][QUALITY]
+GEM_SPP = [32, 64, 256][QUALITY]
+
+def gem_scene(integrator, res=GEM_RES):
+    T = mi.ScalarTransform4f
+    return {"type": "scene", "integrator": integrator,
+            "sensor": {"type": "perspective", "fov": 30, "near_clip": 1e-3,
+                       "to_world": T().look_at([0.0, 2.2, 3.6], [0.0, 0.05, 0.0], [0, 1, 0]),
+                       "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"}}},
+            "env": {"type": "envmap", "filename": "hdri/studio.exr",
+                    "to_world": T().rotate([0, 1, 0], 120)},
+            "gem": {"type": "ply", "filename": "meshes/diamond.ply", "face_normals": True,
+                    "to_world": T().rotate([1, 0, 0], 25).scale(1.1),
+                    "bsdf": {"type": "glass", "eta": "diamond"}}}
+
+MIRROR = {"type": "mirror", "max_depth": 24, "split_depth": 2}
+gem = {}
+for variant in ("llvm_ad_spectral", "llvm_ad_rgb"):
+    mirrorenv.set_variant(variant)
+    gem[f"mirror, {variant}"] = mirrorenv.render(gem_scene(MIRROR), spp=GEM_SPP, seed=1,
+                                                 numpy=True, progress=False)[..., :3]
+gem["envmapping, llvm_ad_rgb"] = mirrorenv.render(gem_scene({"type": "envmapping"}), spp=GEM_SPP,
+                                                  seed=1, numpy=True, progress=False)[..., :3]
+gem["raster (GLSL, per fragment)"] = raster.render(mirrorenv.load_scene(gem_scene({"type": "envmapping"})),
+                                                   lookup="fragment", supersample=2)
+
+fig, ax = plt.subplots(1, 4, figsize=(18, 5))
+for a, (name, img) in zip(ax, gem.items()):
+    a.imshow(linear_to_srgb(np.clip(EXPOSURE * img, 0, None)))
+    a.set_title(name)
+    a.axis("off")
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# The two `mirror` images follow every internal reflection of the brilliant (up to 24
+# delta bounces), the spectral one with four wavelengths per sample, the RGB one with
+# three channel indices; the shader refracts once, at the facet the camera sees, and
+# looks up the environment per channel: the classic real-time approximation, fire
+# without the internal reflections. Next, noise against time on `scenes/diamond.xml`.
+
+# %%
+mirrorenv.set_variant("llvm_ad_spectral")
+NOISE_RES = [24, 48, 64][QUALITY]
+REF_SPP = [256, 1024, 4096][QUALITY]
+SPPS = [1, 2, 4, 8, 16] if QUALITY == 0 else [1, 2, 4, 8, 16, 32, 64]
+diamond = mirrorenv.load_scene("../scenes/diamond.xml", {"res": NOISE_RES, "integrator": "mirror"})
+integ = {}
+for name, state in (("old (lane redrawn at every crossing)", False), ("new (lane state + spectral tree)", True)):
+    integ[name] = mi.load_dict({"type": "mirror", "max_depth": 24})
+    integ[name].lane_state = state
+new_name = list(integ)[1]
+reference = np.mean([np.array(mi.render(diamond, integrator=integ[new_name], spp=REF_SPP // 4,
+                                        seed=1000 + i)) for i in range(4)], axis=0)
+curves = {}
+for name, it in integ.items():
+    mi.render(diamond, integrator=it, spp=1, seed=0)           # compile
+    pts = []
+    for spp in SPPS:
+        t0 = time.perf_counter()
+        imgs = [np.array(mi.render(diamond, integrator=it, spp=spp, seed=s)) for s in range(3)]
+        t = (time.perf_counter() - t0) / 3
+        rmse = np.sqrt(np.mean([np.mean((im - reference) ** 2) for im in imgs]))
+        pts.append((t, rmse, spp))
+    curves[name] = np.array(pts)
+
+fig, ax = plt.subplots(1, 2, figsize=(13, 4.5))
+for name, c in curves.items():
+    ax[0].loglog(c[:, 2], c[:, 1], "o-", label=name)
+    ax[1].loglog(c[:, 0], c[:, 1], "o-", label=name)
+ax[0].set(xlabel="samples per pixel", ylabel=f"RMSE vs {REF_SPP} spp reference",
+          title=f"diamond.xml ({NOISE_RES} px, spectral): error at equal samples")
+ax[1].set(xlabel="render time (s)", ylabel=f"RMSE vs {REF_SPP} spp reference",
+          title="error at equal time")
+for a in ax:
+    a.legend()
+    a.grid(True, which="both", alpha=0.3)
+plt.tight_layout()
+plt.show()
+mirrorenv.set_variant("llvm_ad_rgb")
+
+# %%
+# New beats old at equal samples at every spp of the curve, and the GLSL shader and
+# envmapping agree (the raster tests check it to float rounding at pixel centres; here
+# a 2x2 supersampled image against one jittered sample: the means within 5 %).
+old_c, new_c = (curves[n] for n in integ)
+assert np.all(new_c[:, 1] < old_c[:, 1])
+m_env, m_gl = gem["envmapping, llvm_ad_rgb"].mean(), gem["raster (GLSL, per fragment)"].mean()
+assert abs(m_gl / m_env - 1) < 0.05, (m_gl, m_env)
+gain = np.interp(np.log(old_c[-1, 0]), np.log(new_c[:, 0]), np.log(new_c[:, 1]))
+print(f"diamond.xml at {NOISE_RES} px: RMSE at {SPPS[-1]} spp old {old_c[-1, 1]:.3f}, new "
+      f"{new_c[-1, 1]:.3f}; at old's time for {SPPS[-1]} spp new reaches "
+      f"{np.exp(gain):.3f} ({np.exp(gain) / old_c[-1, 1]:.2f} x old's RMSE)")

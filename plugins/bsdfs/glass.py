@@ -26,6 +26,11 @@ Smooth glass with a differentiable, optionally dispersive index of refraction (:
      ``B1``/``C1`` at least; absent terms are 0 (a fourth term ``B4``/``C4`` is accepted,
      as water's formula needs it). Instead of ``eta``.
    - |exposed|, |differentiable|, |discontinuous|
+ * - dispersion
+   - |string|
+   - ``"on"``: a dispersive index refracts every wavelength (spectral variants) or colour
+     channel (RGB) by its own index; ``"off"``: every lane uses the index at the d line,
+     587.5618 nm (the fallback RGB variants had before). (Default: ``"on"``)
  * - specular_reflectance
    - |spectrum| or |texture|
    - Scale factor of the reflected lobe. (Default: 1.0)
@@ -94,20 +99,35 @@ Each lane's expected weight is then its own ``F_k`` (reflection) and ``1 - F_k``
 (transmission), so every lane stays an unbiased estimator and Mitsuba's film, which
 averages the ``N`` lanes, sees the right spectrum. The factor ``N`` is Wilkie et al.'s
 balance-heuristic weight becoming 1 for the hero once the other wavelengths' path
-densities are zero (Mitsuba's film applies 1/N to every lane). The lane is drawn afresh
-at every dispersive interface, so that no path state is needed (the weight lives in the
-BSDF sample and integrators need no special case): a path through ``k`` dispersive
-refractions keeps one lane with weight ``N^k`` with probability ``N^(1-k)`` (a prism: 2
-crossings, a quarter of the paths survive, with weight 16), which is unbiased at every
-crossing at the price of that variance. A context that enables only transmission picks
-lane ``j`` with probability ``(1 - F_j) / sum_k (1 - F_k)`` and weight
-``sum_k (1 - F_k)``.
+densities are zero (Mitsuba's film applies 1/N to every lane). A context that enables
+only transmission picks lane ``j`` with probability ``(1 - F_j) / sum_k (1 - F_k)`` and
+weight ``sum_k (1 - F_k)``.
 
-*RGB and monochrome variants* have no wavelengths: a dispersive glass refracts with its
-index at the helium d line, 587.5618 nm (the ``n_d`` of glass catalogues), and says so
-once as a warning. In every variant the index is differentiable with respect to
-``eta``, ``cauchy_a``/``cauchy_b`` and ``B_i``/``C_i`` (through Fresnel and through the
-refracted directions).
+*Path state* (:mod:`mirrorenv.rendering.dispersion`). Without it (stock ``path``,
+``ptracer``) the lane is drawn afresh at every dispersive interface: a path through
+``k`` dispersive refractions keeps one lane with weight ``N^k`` with probability
+``N^(1-k)`` (a prism: a quarter of the paths survive, with weight 16), unbiased at the
+price of that variance. An integrator that carries the path's lane (``mirror``,
+``envmapping``) tells the glass through the context: with the ``LANE_STATE`` bit in
+``ctx.type_mask``, ``sample1 = (h + u) / (N + 1)`` says that the path carries only lane
+``h`` (``h = N``: all lanes) and ``u`` is the uniform to use. With one lane ``h``
+carried the glass is an ordinary dielectric of index ``n_h`` for that lane
+(reflection with probability ``F_h``, weight 1 on lane ``h``, 0 on the others): no
+lane is drawn and none is lost. With all lanes the sampling above applies, and the
+integrator keeps the lane it returned.
+
+*RGB and monochrome variants* have no wavelengths: the lanes are the colour channels,
+and a dispersive glass gives channel ``c`` the index averaged over that channel's
+response, ``n_c = sum_lambda w_c(lambda) n(lambda)`` with ``w_c`` D65 times the
+positive part of the sRGB colour-matching function (a mean over the wavelengths that
+make up the channel, rather than its index at one stated wavelength, because the
+deviation is to first order linear in ``n``: each channel's image then lies where
+the spectral render puts that channel's energy). The sampling of the lanes is the
+same as above with ``N = 3`` (one lane in mono: no dispersion to see).
+``dispersion="off"`` gives every lane the index at the helium d line, 587.5618 nm
+(the ``n_d`` of glass catalogues), in every variant. In every variant the index is
+differentiable with respect to ``eta``, ``cauchy_a``/``cauchy_b`` and ``B_i``/``C_i``
+(through Fresnel and through the refracted directions).
 
 Flags are those of the stock ``dielectric``, so stock ``path`` treats it identically.
 Variants: ``mi.Spectrum`` throughout (rgb, mono, spectral; also ``scalar_rgb`` and

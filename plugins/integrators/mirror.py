@@ -125,6 +125,25 @@ Variants: radiance and weights are ``mi.Spectrum`` and the child rays carry the
 camera ray's wavelengths, so the same code serves ``*_rgb``, ``*_mono`` and
 ``*_spectral`` (a BSDF that terminates some wavelengths does so in its weight).
 
+Dispersion (:mod:`mirrorenv.rendering.dispersion`). At a dispersive ``glass`` the
+``N`` lanes of a path (hero wavelengths in spectral variants, ``N = 4``; colour
+channels in RGB, ``N = 3``) refract apart. Each chain carries its *lane* (loop state
+``lane``: ``N`` = all, else the one lane it still carries), the path state of pbrt-v4's
+``TerminateSecondary``: the lane kept at the first dispersive refraction is the
+chain's from then on, and the glass is told so (``LANE_STATE`` context) instead of
+drawing a lane again, so a path through ``k`` crossings is no longer kept with
+probability ``N^(1-k)``. In the tree's levels (the spectral ray tree) a dispersive
+glass spawns, besides the reflected child, one refracted child *per lane* the path
+carries, each with its own index and Fresnel weight ``(1 - F_k)`` on its lane alone;
+those children carry one lane and split in two (reflected, refracted) further down.
+Ray budget with a dispersive glass in the scene: a vertex has at most ``N + 1``
+children while its path carries all lanes, 2 once it carries one, so at most
+``(N + 1)^s`` chains per camera ray (spectral, ``s = 2``: 25; RGB: 16) and at most
+``((N + 1)^s - 1) / N`` rays in the tree's levels; measured on ``scenes/diamond.xml``
+(spectral, 32 px): ~2x the time per sample of the tree without the per-lane children
+(``bench/bench_dispersion.py``). ``lane_state = False`` (an attribute, for
+benchmarks) restores the redraw at every crossing.
+
 .. tabs::
 
     .. code-tab:: xml
