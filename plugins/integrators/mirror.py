@@ -60,27 +60,28 @@ glass in an environment is deterministic apart from the pixel jitter.
 * Ray budget per camera ray: at most ``2^s`` chains; at most ``2^s - 1`` rays in the
   tree's levels ``0 .. s-1`` (level ``j`` has at most ``2^j``) and
   ``2^s (max_depth - s + 1)`` in the chains.
-* Wavefront (Dr.Jit): one batch of rays per level. The children of a level are
-  compacted (their slots are the exclusive prefix sum of the per-parent child
-  counts, written with ``dr.scatter`` at unique indices, so dead lanes cost nothing
-  below and the layout does not depend on threads); each child carries its weight
-  relative to its parent and the seed of its own random stream. Radiance goes back up
-  level by level: a parent *gathers* its children's weighted radiance from their
-  slots. No float is ever scatter-added into a shared lane, so a seed gives the same
-  bits on every thread count and backend order (the adjoint of each gather is a
-  scatter-add with unique indices). The same code runs on ``llvm_ad_*`` and
-  ``cuda_ad_*``.
-* Memory: a level of up to 2^20 lanes is one kernel that stores its children per
-  parent lane, then compacts them (``dr.compress``). A wider level stores only its
-  child masks and its compacted children: the hit is recomputed by the kernel that
-  writes the children (at prefix-sum slots), and level 0's shading is fused into the
-  film's kernel (camera rays are never stored), at the cost of one or two extra
-  intersections per lane. Measured peak Dr.Jit memory
-  (``bench/bench_integrators.py``, mirror + glass balls over a diffuse floor,
-  512x512 x 16 spp, reverse mode to the environment texels): 136 MiB with
-  ``split_depth = 0``, 368 MiB with the default 2 (2.7x); primal 96 and 340 MiB. The
-  tree's share grows with the lanes of one render call (632 MiB at 512x512 x 32 spp);
-  :func:`mirrorenv.render` renders in passes of ~1M samples.
+* One kernel (Dr.Jit): each camera ray's tree is traced depth first in one symbolic
+  loop (:meth:`MirrorIntegrator._tree`). At a split the lane follows the reflected
+  child and pushes the transmitted one (a :class:`TreeRay`: ray, throughput, depth)
+  onto a stack of ``split_depth`` slots in its loop state; a branch that ends pops
+  the deepest waiting child. Each branch adds ``beta L`` (``beta`` the product of its
+  delta weights), one ray per iteration, so a lane's work is exactly its tree's rays.
+  Nothing is stored per level and no float is ever added across lanes: a lane's
+  result depends on its own camera sample only, so a seed gives the same bits on
+  every thread count and backend order. The same code runs on ``llvm_ad_*`` and
+  ``cuda_ad_*``, at every lane count (one kernel, the same one at every size).
+* Why (``bench/bench_tree.py``, Dr.Jit's kernel history, 2-core LLVM, mirror + glass
+  ball, 160x120 x 64 spp = 1.2M lanes): the earlier wavefront (a batch per level,
+  compacted by prefix sums, children gathered back) launched 11 kernels and 50 other
+  operations per render; past 2^20 lanes it recomputed the camera rays' hits three
+  times (masks, children, film) to save memory, and its wide-level kernels were
+  different ones (compiled at the first wide call). Storing both children of every
+  lane (~100 B) cost as much as the lane's intersection and BSDF samples together.
+  With the stack the render is one kernel of ~1400 operations; the tree's rays cost
+  ~1.3x a chain's each (two BSDF samples at a split, the stack's selects), where the
+  wavefront's cost 3.7x.
+* Memory: the loop state only (the stack: ``split_depth`` x ~12 floats per lane), no
+  level is stored.
 
 Measured benefit (``bench/bench_integrators.py``, 2-core LLVM): on fixed rays through
 a glass ball the tree (``split_depth = max_depth``) reaches 1% error 20-50x sooner
@@ -138,10 +139,11 @@ carries, each with its own index and Fresnel weight ``(1 - F_k)`` on its lane al
 those children carry one lane and split in two (reflected, refracted) further down.
 Ray budget with a dispersive glass in the scene: a vertex has at most ``N + 1``
 children while its path carries all lanes, 2 once it carries one, so at most
-``(N + 1)^s`` chains per camera ray (spectral, ``s = 2``: 25; RGB: 16) and at most
-``((N + 1)^s - 1) / N`` rays in the tree's levels; measured on ``scenes/diamond.xml``
-(spectral, 32 px): ~2x the time per sample of the tree without the per-lane children
-(``bench/bench_dispersion.py``). ``lane_state = False`` (an attribute, for
+``(N + 1)^s`` chains per camera ray (spectral, ``s = 2``: 25; RGB: 16), at most
+``((N + 1)^s - 1) / N`` rays in the tree's levels, and the stack has ``N + 1`` slots
+per level (the reflected child is followed, the others wait); measured on
+``scenes/diamond.xml`` (spectral, 32 px): ~1.7x the time per sample of the tree
+without the per-lane children (``bench/bench_dispersion.py``). ``lane_state = False`` (an attribute, for
 benchmarks) restores the redraw at every crossing.
 
 .. tabs::
@@ -160,13 +162,14 @@ benchmarks) restores the redraw at every crossing.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import drjit as dr
 import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.runtime.errors import MirrorenvError
 from mirrorenv.rendering import dispersion
-from mirrorenv.rendering.props import props_int
 from mirrorenv.rendering.lighting import delta_context, direct_lighting, prepare_environment, scene_bsdf_flags
 from mirrorenv.rendering.props import props_bool, props_int
 
@@ -174,9 +177,6 @@ DEFAULT_MAX_DEPTH = 16
 DEFAULT_SPLIT_DEPTH = 2
 #: Upper bound of ``split_depth``: up to 2^12 = 4096 chains per camera ray.
 MAX_SPLIT_DEPTH = 12
-#: Tree levels up to this many lanes store their children (one kernel per level);
-#: wider ones recompute the hit to store only masks and compacted children (memory).
-STORE_LANES = 1 << 20
 
 
 #: Largest ``max_depth`` accepted. ``dr.while_loop`` takes at most 2^32 - 1 iterations,
@@ -205,6 +205,32 @@ def _transmission_context():
     under total internal reflection."""
     return mi.BSDFContext(mi.TransportMode.Radiance,
                           mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null)
+
+
+@dataclass
+class TreeRay:
+    """The state of one branch of a camera ray's tree: what a child inherits from the
+    delta vertex that spawned it, and what the integrator's stack holds for a child
+    that waits (:meth:`MirrorIntegrator._tree`). Every field is pushed, popped and
+    selected alike (``dr.select`` on the whole dataclass), so a field added here (ray
+    differentials, a per-wavelength mask) rides along once :func:`_branch` sets it.
+
+    ``ray``: ``mi.Ray3f`` to trace next; ``beta``: ``mi.Spectrum`` throughput from the
+    camera (product of the delta weights of the branch); ``depth``: ``mi.UInt32``
+    delta bounces so far; ``lane``: ``mi.UInt32``, the wavelength lane the branch
+    carries (``N``: all; dispersion's path state, :mod:`mirrorenv.rendering.dispersion`)."""
+    ray: mi.Ray3f
+    beta: mi.Spectrum
+    depth: mi.UInt32
+    lane: mi.UInt32
+
+
+def _branch(parent, si, ray, weight, lane=None):
+    """The :class:`TreeRay` of a child of ``parent`` at ``si``, leaving along
+    ``ray`` with ``weight`` relative to its parent (and carrying ``lane``, default the
+    parent's)."""
+    return TreeRay(ray, parent.beta * weight, parent.depth + 1,
+                   parent.lane if lane is None else mi.UInt32(lane))
 
 
 def _delta_children(si, bsdf, sampler, hit):
@@ -294,8 +320,12 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         # forward-propagate environment-texel derivatives read through the virtual call
         # of scene.eval_emitter_direction ("... edge ... lies outside of the current
         # dr.isolate_grad() scope"). With the environment alone it is called directly.
+        # The ray tree's loop (a stack of children) in forward mode: Dr.Jit 1.5 refused
+        # to forward-propagate the eta derivative of the pushed children in symbolic
+        # mode (same message); evaluated mode is exact.
         mixed_lights = scene.environment() is not None and len(scene.emitters()) > 1
-        loop_mode = "evaluated" if mode == dr.ADMode.Forward and mixed_lights else "symbolic"
+        forward_evaluated = mode == dr.ADMode.Forward and (mixed_lights or self._splits(scene))
+        loop_mode = "evaluated" if forward_evaluated else "symbolic"
         L, valid, _ = self.trace(scene, sampler, ray, active, loop_mode,
                                  primal=mode == dr.ADMode.Primal)
         return L, valid, [], None
@@ -318,6 +348,12 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                     area_emitters=any(shape.is_emitter() for shape in scene.shapes()),
                     any_smooth=bool(flags & int(mi.BSDFFlags.Smooth)),
                     max_depth=self.max_depth if flags & int(mi.BSDFFlags.Delta) else 0)
+
+    def _splits(self, scene):
+        """Whether :meth:`trace` builds a ray tree (``split_depth > 0`` and a BSDF with
+        two delta lobes) rather than single chains."""
+        cfg = self._configure(scene)
+        return cfg["two_lobes"] and min(self.split_depth, cfg["max_depth"]) > 0
 
     def _seeded_sampler(self, seeds):
         """An ``independent`` sampler with one lane per entry of ``seeds`` (``mi.UInt32``),
@@ -346,127 +382,143 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
 
     # ------------------------------------------------------------ the ray tree
     def _tree(self, scene, sampler, ray, active, split, cfg, loop_mode, primal):
-        """Whitted's ray tree as a wavefront: levels ``0 .. split - 1`` are traced one
-        batch per level, every delta vertex spawning all its children (reflected and
-        transmitted, with their Fresnel weights); the children alive at depth ``split``
-        continue as single chains (:meth:`_chain`). Radiance then flows back up, level
-        by level: every parent lane gathers its (at most two) children's weighted
-        radiance from their known positions, so no two values are ever added into one
-        lane by a scatter (bitwise deterministic on every backend; the adjoint of each
-        gather is a scatter-add with unique indices).
+        """Whitted's ray tree of each camera ray, depth first, in one symbolic loop: at
+        a delta vertex of depth ``< split`` with two children the lane follows the
+        reflected one and pushes the transmitted one (a :class:`TreeRay`) onto its
+        stack, slot = the vertex's depth (the slot is free: everything traced before
+        that child is pops is deeper in the reflected subtree); from depth ``split``
+        on a branch chooses one lobe at random (Fresnel coin, as :meth:`_chain`). A
+        branch that ends (escaped, no delta lobe, ``max_depth``, zero throughput) pops
+        the deepest waiting child; the lane is done when its stack is empty. Each
+        branch adds ``beta L`` with ``beta`` the product of the delta weights along
+        it, so the sum over a lane's branches is Whitted's ``F L(r) + (1 - F) L(t)``
+        recursion. Every iteration traces one ray; the loop is bounded by the rays of
+        one tree: ``2^s - 1 + 2^s (max_depth - s + 1)``.
 
-        A level of at most ``STORE_LANES`` lanes is one kernel (hit, shading, both
-        children per lane), compacted with ``dr.compress``. A wider level saves memory:
-        three kernels read the same lazily built expressions, and only masks and the
-        *compacted* children are stored: (1) the children masks,
-        (2) the children written with ``dr.scatter`` to their exclusive prefix-sum
-        positions (the hit is recomputed: one extra intersection per lane), (3) the
-        local radiance, evaluated with the back-up (at level 0 fused into the film's
-        kernel: the camera rays are never stored)."""
-        env, hide = cfg["env"], self.hide_emitters
-        ray, active = mi.Ray3f(ray), mi.Bool(active)
-        # Per-lane seeds of the chain samplers, drawn from the camera sample's sampler.
-        u = sampler.next_2d(active)
-        seed = mi.sample_tea_32(mi.UInt32(u.x * 16777216.0), mi.UInt32(u.y * 16777216.0))[0]
-        level_sampler, levels, leaves, valid = sampler, [], None, None
+        One kernel per render, whatever the width: no compaction, no child stored in
+        memory, no per-level kernels, nothing that depends on the lane count, and a
+        lane's result depends on its own camera sample only (same bits on every thread
+        count). Masks in the loop state are ``UInt32`` (reverse mode)."""
+        env, area_emitters, any_smooth = cfg["env"], cfg["area_emitters"], cfg["any_smooth"]
+        max_depth, hide = cfg["max_depth"], self.hide_emitters
+        coin_ctx = delta_context()
+        one, zero = mi.UInt32(1), mi.UInt32(0)
         disp, n_lanes = cfg["dispersive"], dispersion.lane_count()
-        lane = dr.full(mi.UInt32, n_lanes, dr.width(ray))     # the lanes each path carries
+        if disp:
+            coin_ctx = dispersion.lane_context(mi.TransportMode.Radiance, mi.BSDFFlags.Delta)
+        # Children per split: reflected, transmitted (and, at a dispersive glass, one
+        # refracted child per lane: the spectral tree). All but the followed one wait
+        # on the stack: ``kinds - 1`` slots per level, bit ``j (kinds - 1) + i - 1`` of
+        # ``pending`` for kind i >= 1 at depth j.
+        kinds = 2 + (n_lanes if disp else 0)
+        per_level = kinds - 1
+        Pending = mi.UInt32 if split * per_level <= 32 else dr.uint64_array_t(mi.UInt32)
 
-        for k in range(split):
-            # --------------------- One level of the tree ----------------------
-            si = scene.ray_intersect(ray, mi.RayFlags.All, k == 0, active)
-            hit = active & si.is_valid()
+        # ------------------------------ Loop state ------------------------------
+        # cur: the branch being traced; stack[j]: the transmitted child waiting from
+        # the split at depth j (bit j of ``pending``); ``alive`` 1 while the lane has a
+        # branch; ``valid`` 1 where the camera ray hit; ``bounces`` the deepest depth.
+        alive0 = dr.select(mi.Bool(active), one, zero)
+        cur = TreeRay(mi.Ray3f(ray), mi.Spectrum(1.0), mi.UInt32(0), mi.UInt32(n_lanes))
+        n = max(dr.width(ray), dr.width(active))
+        stack = tuple(TreeRay(dr.zeros(mi.Ray3f, n), dr.zeros(mi.Spectrum, n), dr.zeros(mi.UInt32, n),
+                              dr.zeros(mi.UInt32, n))
+                      for _ in range(split * per_level))
+        state = (sampler, cur, stack, Pending(0), mi.Spectrum(0.0), alive0, mi.UInt32(0),
+                 mi.UInt32(0))
+
+        def cond(sampler, cur, stack, pending, L, alive, valid, bounces):
+            return alive == 1
+
+        def body(sampler, cur, stack, pending, L, alive, valid, bounces):
+            active = alive == 1
+            depth, beta = cur.depth, cur.beta
+            si = scene.ray_intersect(cur.ray, mi.RayFlags.All, depth == 0, active)
             escaped = active & ~si.is_valid()
-            if k == 0:
-                valid = hit
-            shown = not (hide and k == 0)
-            L = mi.Spectrum(0.0)
-            if env is not None and shown:
+            hit = active & si.is_valid()
+            valid = dr.select(hit & (depth == 0), one, valid)
+            bounces = dr.select(active, dr.maximum(bounces, depth), bounces)
+
+            # ---------- Emitters seen along the branch (env, area lights) ----------
+            # The previous vertex (if any) was a Dirac lobe: no MIS, weight 1.
+            if env is not None:
+                show = escaped & (depth > 0) if hide else escaped
                 # (masked: stock `constant` returns its radiance on inactive lanes too)
-                L += dr.select(escaped, env.eval(si, escaped), 0.0)
-            if cfg["area_emitters"] and shown:
-                L += si.emitter(scene, hit).eval(si, hit)
+                L = L + beta * dr.select(show, env.eval(si, show), 0.0)
+            if area_emitters:
+                show = hit & (depth > 0) if hide else hit
+                L = L + beta * si.emitter(scene, show).eval(si, show)
             bsdf = si.bsdf()
-            if cfg["any_smooth"]:
+
+            # ------------- Local shading of the smooth part of the BSDF ----------
+            if any_smooth:
                 smooth = hit & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-                L += direct_lighting(scene, level_sampler, si, bsdf, smooth)
-            children = [c + (lane,) for c in _delta_children(si, bsdf, level_sampler, hit)]
+                L = L + beta * direct_lighting(scene, sampler, si, bsdf, smooth)
+
+            # -------- Delta lobes: both children (tree) or one (Fresnel coin) ------
+            cont = hit & (depth < max_depth)
+            split_here = cont & (depth < split)
+            coin = cont & (depth >= split)
+            children = [(ray_k, w_k, ok_k, cur.lane) for ray_k, w_k, ok_k in
+                        _delta_children(si, bsdf, sampler, split_here)]
             if disp:
                 # Spectral tree: one refracted child per lane at a dispersive glass.
-                per_lane, on = dispersion.lane_children(si, bsdf, hit, lane, disp)
-                ray_t, w_t, ok_t, _ = children[1]
-                children = [children[0], (ray_t, w_t, ok_t & ~on, lane)] + per_lane
-            oks = [c[2] for c in children]
+                per_lane, on = dispersion.lane_children(si, bsdf, split_here, cur.lane, disp)
+                ray_t, w_t, ok_t, lane_t = children[1]
+                children = [children[0], (ray_t, w_t, ok_t & ~on, lane_t)] + per_lane
+            u1 = sampler.next_1d(coin)
+            if disp:
+                # Path state: a dispersive glass is told the lane(s) the branch carries.
+                on_c = dispersion.is_one_of(bsdf, disp)
+                u1 = dr.select(on_c, dispersion.encode_lane(cur.lane, u1, n_lanes), u1)
+            bs, w_c = bsdf.sample(coin_ctx, si, u1, sampler.next_2d(coin), coin)
+            ok_c = coin & (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+            ray_c = si.spawn_ray(si.to_world(bs.wo))
+            lane_c = cur.lane
+            if disp:
+                # ... and the lane its refraction kept is the branch's from then on.
+                kept = ok_c & on_c & (cur.lane == n_lanes) & \
+                    mi.has_flag(bs.sampled_type, mi.BSDFFlags.DeltaTransmission)
+                lane_c = dr.select(kept, dispersion.lane_of(w_c), cur.lane)
+            # Followed now: the coin's child, else the first child that exists.
+            nxt = _branch(cur, si, ray_c, w_c, lane_c)
+            followed = mi.Bool(False)
+            first = []
+            for ray_k, w_k, ok_k, lane_k in children:
+                first.append(ok_k & ~followed)
+                nxt = dr.select(first[-1], _branch(cur, si, ray_k, w_k, lane_k), nxt)
+                followed |= ok_k
+            go = (ok_c | followed) & dr.any(nxt.beta != 0.0)
+            # Pushed: every other child, to its slot (depth j, kind i).
+            stack = list(stack)
+            for i in range(1, kinds):
+                ray_k, w_k, ok_k, lane_k = children[i]
+                push = ok_k & ~first[i]
+                waiting = _branch(cur, si, ray_k, w_k, lane_k)
+                for j in range(split):
+                    slot = j * per_level + i - 1
+                    here = push & (depth == j)
+                    stack[slot] = dr.select(here, waiting, stack[slot])
+                    pending = dr.select(here, pending | Pending(1 << slot), pending)
 
-            # --------- Compaction: children at prefix-sum positions -----------
-            # Kernel 1: the masks. Children of one parent are adjacent (reflected
-            # first), in parent order: a layout independent of the thread count.
-            # Below level 0 the local radiance is evaluated with them (compacted
-            # lanes, small); level 0's stays lazy (fused into the film's kernel).
-            count = sum((mi.UInt32(ok) for ok in oks[1:]), mi.UInt32(oks[0]))
-            if dr.width(oks[0]) <= STORE_LANES:
-                # Narrow level: hit, shading and all children per lane in one kernel;
-                # the scatters below then only copy.
-                dr.eval(L, count, seed, valid, lane, *[c[:3] for c in children])
-            elif k > 0:
-                dr.eval(L, count, *oks)
-            else:
-                dr.eval(count, *oks)
-            first = dr.prefix_sum(count)
-            n_children = int(dr.sum(count).array[0]) if dr.width(count) else 0
-            pos = [first]
-            for ok in oks[:-1]:
-                pos.append(pos[-1] + mi.UInt32(ok))
-            levels.append((L, oks, pos))
-            if n_children == 0:
-                break
-            # Kernel 2: the children, written to their slots (unique indices).
-            slot = pos
-            o, d = dr.zeros(mi.Point3f, n_children), dr.zeros(mi.Vector3f, n_children)
-            maxt, time = dr.zeros(mi.Float, n_children), dr.zeros(mi.Float, n_children)
-            wav = dr.zeros(type(ray.wavelengths), n_children)
-            w, child_seed = dr.zeros(mi.Spectrum, n_children), dr.zeros(mi.UInt32, n_children)
-            child_lane = dr.zeros(mi.UInt32, n_children)
-            for kind, ((ray_c, w_c, ok_c, lane_c), i) in enumerate(zip(children, slot)):
-                dr.scatter(child_lane, lane_c, i, ok_c)
-                dr.scatter(o, ray_c.o, i, ok_c)
-                dr.scatter(d, ray_c.d, i, ok_c)
-                dr.scatter(maxt, ray_c.maxt, i, ok_c)
-                dr.scatter(time, ray_c.time, i, ok_c)
-                if len(wav):
-                    dr.scatter(wav, ray_c.wavelengths, i, ok_c)
-                dr.scatter(w, w_c, i, ok_c)
-                dr.scatter(child_seed, mi.sample_tea_32(seed, mi.UInt32(kind + 1))[0], i, ok_c)
-            ray = mi.Ray3f(o, d, maxt, time, wav)
-            dr.eval(ray, w, child_seed, child_lane)
-            levels[-1] += (w,)
-            seed, lane = child_seed, child_lane
-            level_sampler = self._seeded_sampler(seed)
-            active = dr.full(mi.Bool, True, n_children)
-        else:
-            # --------- Leaves: single chains, stochastic Fresnel choice --------
-            L, depth, _ = self._chain(scene, level_sampler, ray, active, mi.UInt32(split), cfg,
-                                      loop_mode, primal, lane)
-            leaves = (L, depth)
+            # ------- Branch ended: pop the deepest waiting child, if any -------
+            popped = mi.Bool(False)
+            for slot in reversed(range(split * per_level)):
+                take = active & ~go & ~popped & ((pending & Pending(1 << slot)) != 0)
+                nxt = dr.select(take, stack[slot], nxt)
+                pending = dr.select(take, pending & ~Pending(1 << slot), pending)
+                popped |= take
+            cur = dr.select(go | popped, nxt, cur)
+            alive = dr.select(active & (go | popped), one, zero)
+            return sampler, cur, tuple(stack), pending, L, alive, valid, bounces
 
-        # ------------------- Radiance back up the tree -----------------------
-        # Level k's children (level k + 1 lanes) carry their weight w relative to
-        # their parent; a parent adds w L of each child it has.
-        for k in reversed(range(len(levels))):
-            L, oks, pos = levels[k][:3]
-            depth = mi.UInt32(k)
-            if leaves is not None:
-                w = levels[k][3]
-                L_c, depth_c = leaves
-                wL = w * L_c
-                dr.eval(wL, depth_c)
-                for ok, i in zip(oks, pos):
-                    L += dr.gather(mi.Spectrum, wL, i, ok)
-                    depth = dr.select(ok, dr.maximum(depth, dr.gather(mi.UInt32, depth_c, i, ok)),
-                                      depth)
-            leaves = (L, depth)
-        L, depth = leaves
-        return L, valid, depth
+        b = kinds - 1 if disp else 2             # children per split, at most
+        n_rays = (b ** split - 1) // max(b - 1, 1) + b ** split * (max_depth - split + 1)
+        sampler, cur, stack, pending, L, alive, valid, bounces = dr.while_loop(
+            state, cond, body,
+            labels=("sampler", "cur", "stack", "pending", "L", "alive", "valid", "bounces"),
+            label="mirror_tree", mode=loop_mode, max_iterations=n_rays)
+        return L, valid == 1, bounces
 
     # ----------------------------------------------------------- single chains
     def _chain(self, scene, sampler, ray, active, depth, cfg, loop_mode, primal, lane=None):
