@@ -7,21 +7,25 @@
      its own index, so the lamps seen through the stones split into colours (the ball
      shows the studio upside down with coloured fringes along bright edges).
          mirrorenv render scenes/diamond.xml -o diamond.png -m llvm_ad_spectral
-     In an RGB variant both refract with their d-line index (warned once): the same
-     picture without colours.
+
+     In an RGB variant each channel refracts by its own index (averaged over the
+     channel's response): the fire in three colours; eta_diamond/eta_ball may be any
+     glass name or number.
 
      Integrator: everything seen here is the environment through chains of Dirac
      reflections and refractions (E S* L paths), which camera-side tracing renders
-     exactly: stock `path` (the default; it also works where the project's `mirror`
-     serves the variant, -D integrator=mirror, with the same paths). No caustics are
-     asked for (there is no diffuse surface), so light tracing is not needed.
+     exactly: the project's `mirror` (the default) keeps the wavelength a path chose
+     at its first refraction and splits the wavelengths apart in its ray tree, where
+     stock `path` (-D integrator=path, the same paths) draws a wavelength again at every
+     crossing and turns the fire into coloured fireflies. No caustics are asked for
+     (there is no diffuse surface), so light tracing is not needed.
      Parameters: res (width = height), spp, integrator, envmap, eta_diamond, eta_ball
      (glass names or numbers).
 -->
 <scene version="3.0.0">
     <default name="spp" value="64"/>
     <default name="res" value="200"/>
-    <default name="integrator" value="path"/>
+    <default name="integrator" value="mirror"/>
     <default name="envmap" value="hdri/studio.exr"/>
     <default name="eta_diamond" value="diamond"/>
     <default name="eta_ball" value="bk7"/>

@@ -36,7 +36,7 @@ PREVIEWS = {
     "capture_ball": ("capture_ball.xml", {"res": 320, "spp": 64}),
     "capture_relight": ("capture_relight.xml", {"res": 320, "spp": 128}),
     "prism": ("prism.xml", {"res": 320, "spp": 256}),
-    "prism_rgb": ("prism.xml", {"res": 320, "spp": 256}),
+    "prism_rgb": ("prism.xml", {"res": 320, "spp": 256, "dispersion": "off"}),
     "diamond": ("diamond.xml", {"res": 320, "spp": 256}),
 }
 #: previews drawn by OpenGL (``mirrorenv raster ... --supersample 2``, 4x MSAA)
