@@ -550,7 +550,7 @@ plt.show()
 # `dispersion=off` the RGB beam stays a white slit.
 
 # %%
-PRISM = "../scenes/prism.xml"
+PRISM = "prism"                       # bundled: scenes/prism.xml
 prism_res, prism_spp = [(128, 64), (192, 128), (320, 256)][QUALITY]
 prism_img = {}
 for variant, disp in (("llvm_ad_spectral", "on"), ("llvm_ad_rgb", "on"), ("llvm_ad_rgb", "off")):
@@ -665,7 +665,7 @@ mirrorenv.set_variant("llvm_ad_spectral")
 NOISE_RES = [24, 48, 64][QUALITY]
 REF_SPP = [256, 1024, 4096][QUALITY]
 SPPS = [1, 2, 4, 8, 16] if QUALITY == 0 else [1, 2, 4, 8, 16, 32, 64]
-diamond = mirrorenv.load_scene("../scenes/diamond.xml", {"res": NOISE_RES, "integrator": "mirror"})
+diamond = mirrorenv.load_scene("diamond", {"res": NOISE_RES, "integrator": "mirror"})
 integ = {}
 for name, state in (("old (lane redrawn at every crossing)", False), ("new (lane state + spectral tree)", True)):
     integ[name] = mi.load_dict({"type": "mirror", "max_depth": 24})

@@ -37,7 +37,7 @@ PREVIEWS = {
     "capture_relight": ("capture_relight.xml", {"res": 320, "spp": 128}),
     "prism": ("prism.xml", {"res": 320, "spp": 256}),
     "prism_rgb": ("prism.xml", {"res": 320, "spp": 256, "dispersion": "off"}),
-    "diamond": ("diamond.xml", {"res": 320, "spp": 256}),
+    "diamond": ("diamond.xml", {"res": 320, "spp": 64}),
 }
 #: previews drawn by OpenGL (``mirrorenv raster ... --supersample 2``, 4x MSAA)
 RASTER_PREVIEWS = {
