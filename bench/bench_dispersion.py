@@ -132,6 +132,14 @@ def main():
                unit="", target="<= 0.25")
         report(f"{name} RMSE at equal time, glass pixels", rmse["ours"][1], rmse["today"][1],
                unit="", target="<= 0.25")
+        # For information: the lane state alone (single chains, split_depth = 0), same budget.
+        alone = _load(name, True)
+        alone.integrator().split_depth = 0
+        t_alone = _time_per_spp([alone])[0]
+        spp_alone = max(1, int(round(budget / t_alone)))
+        errs = [_render(alone, spp_alone, seed) - ref for seed in range(SEEDS)]
+        report(f"{name} RMSE at equal time, lane state alone (split_depth=0, {spp_alone} spp)",
+               np.sqrt(np.mean([np.mean(e ** 2) for e in errs])), rmse["today"][0], unit="")
 
 
 if __name__ == "__main__":

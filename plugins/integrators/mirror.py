@@ -142,8 +142,9 @@ children while its path carries all lanes, 2 once it carries one, so at most
 ``(N + 1)^s`` chains per camera ray (spectral, ``s = 2``: 25; RGB: 16), at most
 ``((N + 1)^s - 1) / N`` rays in the tree's levels, and the stack has ``N + 1`` slots
 per level (the reflected child is followed, the others wait); measured on
-``scenes/diamond.xml`` (spectral, 32 px): ~1.7x the time per sample of the tree
-without the per-lane children (``bench/bench_dispersion.py``). ``lane_state = False`` (an attribute, for
+``scenes/diamond.xml`` (spectral, 32 px): ~2.3x the time per sample of the tree
+without the per-lane children, and at equal time ~0.5x its RMSE (a prism: ~0.17x;
+``bench/bench_dispersion.py``). ``lane_state = False`` (an attribute, for
 benchmarks) restores the redraw at every crossing.
 
 .. tabs::
