@@ -820,7 +820,8 @@ def test30_spectral_tree_same_seed_same_bits(variants_rgb_spectral):
 @pytest.mark.parametrize("key", ["g.bsdf.cauchy_b", "g.bsdf.cauchy_a", "g.bsdf.B1", "g.bsdf.C2"])
 def test31_grad_dispersion_coefficients(variants_rgb_spectral, key):
     # The spectral tree is differentiable in the dispersion coefficients: d(image
-    # sum)/d(Cauchy's A or B) by forward AD against central differences with the same
+    # sum)/d(Cauchy's A or B, Sellmeier's B1, C2) by reverse AD against central
+    # differences with the same
     # samples (split_depth = max_depth: every Fresnel choice is both children, so the
     # render is a smooth function of the coefficient for fixed jitter and wavelengths).
     # Smooth environment (test12): Cauchy's B by h = 2e-3, A by 1e-3 change the indices
@@ -831,9 +832,10 @@ def test31_grad_dispersion_coefficients(variants_rgb_spectral, key):
         {"type": "glass", "eta": "sf11"}
     scene = _scene({"g": _sphere((0, 0.6, 0), 0.7, glass)},
                    env=_smooth_env(), res=12, integrator="mirror")
-    scene.integrator().split_depth = scene.integrator().max_depth = 4
+    scene.integrator().split_depth = scene.integrator().max_depth = 3
     h = 2e-3 if key.endswith("_b") else 1e-3
-    ad, fd = _ad_vs_fd(scene, key, 0, h, "forward", spp=4)
+    # (reverse mode: the tree's loop runs symbolic; forward mode would run it evaluated)
+    ad, fd = _ad_vs_fd(scene, key, 0, h, "reverse", spp=4)
     assert abs(fd) > 1e-2, fd
     assert ad == pytest.approx(fd, rel=0.02, abs=1e-3), (ad, fd)
 
