@@ -662,37 +662,36 @@ plt.show()
 
 # %%
 mirrorenv.set_variant("llvm_ad_spectral")
-NOISE_RES = [24, 48, 64][QUALITY]
-REF_SPP = [256, 1024, 4096][QUALITY]
-SPPS = [1, 2, 4, 8, 16] if QUALITY == 0 else [1, 2, 4, 8, 16, 32, 64]
+NOISE_RES = [32, 48, 64][QUALITY]
+SPPS = [2, 4, 8, 16, 32] if QUALITY == 0 else [2, 4, 8, 16, 32, 64, 128]
+SEEDS = 4
 diamond = mirrorenv.load_scene("diamond", {"res": NOISE_RES, "integrator": "mirror"})
 integ = {}
 for name, state in (("old (lane redrawn at every crossing)", False), ("new (lane state + spectral tree)", True)):
     integ[name] = mi.load_dict({"type": "mirror", "max_depth": 24})
     integ[name].lane_state = state
-new_name = list(integ)[1]
-reference = np.mean([np.array(mi.render(diamond, integrator=integ[new_name], spp=REF_SPP // 4,
-                                        seed=1000 + i)) for i in range(4)], axis=0)
+# Both estimators are unbiased, so the error of a render is its noise: the RMS over
+# pixels of the standard deviation across SEEDS independent renders (no reference
+# whose own noise would set a floor).
 curves = {}
 for name, it in integ.items():
     mi.render(diamond, integrator=it, spp=1, seed=0)           # compile
     pts = []
     for spp in SPPS:
         t0 = time.perf_counter()
-        imgs = [np.array(mi.render(diamond, integrator=it, spp=spp, seed=s)) for s in range(3)]
-        t = (time.perf_counter() - t0) / 3
-        rmse = np.sqrt(np.mean([np.mean((im - reference) ** 2) for im in imgs]))
-        pts.append((t, rmse, spp))
+        imgs = np.stack([np.array(mi.render(diamond, integrator=it, spp=spp, seed=s)) for s in range(SEEDS)])
+        t = (time.perf_counter() - t0) / SEEDS
+        pts.append((t, np.sqrt(np.mean(imgs.var(axis=0, ddof=1))), spp))
     curves[name] = np.array(pts)
 
 fig, ax = plt.subplots(1, 2, figsize=(13, 4.5))
 for name, c in curves.items():
     ax[0].loglog(c[:, 2], c[:, 1], "o-", label=name)
     ax[1].loglog(c[:, 0], c[:, 1], "o-", label=name)
-ax[0].set(xlabel="samples per pixel", ylabel=f"RMSE vs {REF_SPP} spp reference",
-          title=f"diamond.xml ({NOISE_RES} px, spectral): error at equal samples")
-ax[1].set(xlabel="render time (s)", ylabel=f"RMSE vs {REF_SPP} spp reference",
-          title="error at equal time")
+ax[0].set(xlabel="samples per pixel", ylabel=f"RMS noise (std over {SEEDS} renders)",
+          title=f"diamond.xml ({NOISE_RES} px, spectral): noise at equal samples")
+ax[1].set(xlabel="render time per image (s)", ylabel=f"RMS noise (std over {SEEDS} renders)",
+          title="noise at equal time")
 for a in ax:
     a.legend()
     a.grid(True, which="both", alpha=0.3)
@@ -701,17 +700,17 @@ plt.show()
 mirrorenv.set_variant("llvm_ad_rgb")
 
 # %%
-# New beats old at equal samples (the mean squared error summed over the curve's
-# samples counts; single points at 1-2 spp are dominated by a few fireflies), and the
+# New beats old at equal samples (the squared noise summed over the curve's samples
+# counts; single points are dominated by a few fireflies), and the
 # GLSL shader and envmapping agree (the raster tests check it to float rounding at
 # pixel centres; here a 2x2 supersampled image against one jittered sample: the means
 # within 5 %).
 old_c, new_c = (curves[n] for n in integ)
-print("RMSE old:", np.round(old_c[:, 1], 3), "new:", np.round(new_c[:, 1], 3))
+print("RMS noise old:", np.round(old_c[:, 1], 3), "new:", np.round(new_c[:, 1], 3))
 assert np.sum(new_c[:, 1] ** 2) < np.sum(old_c[:, 1] ** 2)
 m_env, m_gl = gem["envmapping, llvm_ad_rgb"].mean(), gem["raster (GLSL, per fragment)"].mean()
 assert abs(m_gl / m_env - 1) < 0.05, (m_gl, m_env)
 gain = np.interp(np.log(old_c[-1, 0]), np.log(new_c[:, 0]), np.log(new_c[:, 1]))
-print(f"diamond.xml at {NOISE_RES} px: RMSE at {SPPS[-1]} spp old {old_c[-1, 1]:.3f}, new "
+print(f"diamond.xml at {NOISE_RES} px: RMS noise at {SPPS[-1]} spp old {old_c[-1, 1]:.3f}, new "
       f"{new_c[-1, 1]:.3f}; at old's time for {SPPS[-1]} spp new reaches "
-      f"{np.exp(gain):.3f} ({np.exp(gain) / old_c[-1, 1]:.2f} x old's RMSE)")
+      f"{np.exp(gain):.3f} ({np.exp(gain) / old_c[-1, 1]:.2f} x old's noise)")
