@@ -672,17 +672,18 @@ for name, state in (("old (lane redrawn at every crossing)", False), ("new (lane
     integ[name].lane_state = state
 # Both estimators are unbiased, so the error of a render is its noise: the RMS over
 # pixels of the standard deviation across SEEDS independent renders (no reference
-# whose own noise would set a floor), on the image clipped to [0, 2] (what a display
-# shows): the studio's lamps are ~10^3 times the rest, and unclipped, a few firefly
-# pixels decide every estimate (bench/bench_dispersion.py measures the raw RMSE).
-CLIP = 2.0
+# whose own noise would set a floor). The studio's lamps are ~10^3 times the rest: at
+# these sample counts a few firefly pixels decide each estimate, so the points scatter
+# (clipping the averaged image does not help: a clipped firefly is as likely at 32 spp
+# as at 2); the gap between the curves is the point (bench/bench_dispersion.py
+# measures the RMSE against a 4096-spp reference).
 curves = {}
 for name, it in integ.items():
     mi.render(diamond, integrator=it, spp=1, seed=0)           # compile
     pts = []
     for spp in SPPS:
         t0 = time.perf_counter()
-        imgs = np.stack([np.clip(np.array(mi.render(diamond, integrator=it, spp=spp, seed=s)), 0, CLIP)
+        imgs = np.stack([np.array(mi.render(diamond, integrator=it, spp=spp, seed=s))
                          for s in range(SEEDS)])
         t = (time.perf_counter() - t0) / SEEDS
         pts.append((t, np.sqrt(np.mean(imgs.var(axis=0, ddof=1))), spp))
@@ -692,9 +693,9 @@ fig, ax = plt.subplots(1, 2, figsize=(13, 4.5))
 for name, c in curves.items():
     ax[0].loglog(c[:, 2], c[:, 1], "o-", label=name)
     ax[1].loglog(c[:, 0], c[:, 1], "o-", label=name)
-ax[0].set(xlabel="samples per pixel", ylabel=f"RMS noise (std over {SEEDS} renders, clipped to {CLIP})",
+ax[0].set(xlabel="samples per pixel", ylabel=f"RMS noise (std over {SEEDS} renders)",
           title=f"diamond.xml ({NOISE_RES} px, spectral): noise at equal samples")
-ax[1].set(xlabel="render time per image (s)", ylabel=f"RMS noise (std over {SEEDS} renders, clipped to {CLIP})",
+ax[1].set(xlabel="render time per image (s)", ylabel=f"RMS noise (std over {SEEDS} renders)",
           title="noise at equal time")
 for a in ax:
     a.legend()
