@@ -26,6 +26,11 @@ Smooth glass with a differentiable, optionally dispersive index of refraction (:
      ``B1``/``C1`` at least; absent terms are 0 (a fourth term ``B4``/``C4`` is accepted,
      as water's formula needs it). Instead of ``eta``.
    - |exposed|, |differentiable|, |discontinuous|
+ * - dispersion
+   - |string|
+   - ``"on"``: a dispersive index refracts every wavelength (spectral variants) or colour
+     channel (RGB) by its own index; ``"off"``: every lane uses the index at the d line,
+     587.5618 nm (the fallback RGB variants had before). (Default: ``"on"``)
  * - specular_reflectance
    - |spectrum| or |texture|
    - Scale factor of the reflected lobe. (Default: 1.0)
@@ -94,20 +99,35 @@ Each lane's expected weight is then its own ``F_k`` (reflection) and ``1 - F_k``
 (transmission), so every lane stays an unbiased estimator and Mitsuba's film, which
 averages the ``N`` lanes, sees the right spectrum. The factor ``N`` is Wilkie et al.'s
 balance-heuristic weight becoming 1 for the hero once the other wavelengths' path
-densities are zero (Mitsuba's film applies 1/N to every lane). The lane is drawn afresh
-at every dispersive interface, so that no path state is needed (the weight lives in the
-BSDF sample and integrators need no special case): a path through ``k`` dispersive
-refractions keeps one lane with weight ``N^k`` with probability ``N^(1-k)`` (a prism: 2
-crossings, a quarter of the paths survive, with weight 16), which is unbiased at every
-crossing at the price of that variance. A context that enables only transmission picks
-lane ``j`` with probability ``(1 - F_j) / sum_k (1 - F_k)`` and weight
-``sum_k (1 - F_k)``.
+densities are zero (Mitsuba's film applies 1/N to every lane). A context that enables
+only transmission picks lane ``j`` with probability ``(1 - F_j) / sum_k (1 - F_k)`` and
+weight ``sum_k (1 - F_k)``.
 
-*RGB and monochrome variants* have no wavelengths: a dispersive glass refracts with its
-index at the helium d line, 587.5618 nm (the ``n_d`` of glass catalogues), and says so
-once as a warning. In every variant the index is differentiable with respect to
-``eta``, ``cauchy_a``/``cauchy_b`` and ``B_i``/``C_i`` (through Fresnel and through the
-refracted directions).
+*Path state* (:mod:`mirrorenv.rendering.dispersion`). Without it (stock ``path``,
+``ptracer``) the lane is drawn afresh at every dispersive interface: a path through
+``k`` dispersive refractions keeps one lane with weight ``N^k`` with probability
+``N^(1-k)`` (a prism: a quarter of the paths survive, with weight 16), unbiased at the
+price of that variance. An integrator that carries the path's lane (``mirror``,
+``envmapping``) tells the glass through the context: with the ``LANE_STATE`` bit in
+``ctx.type_mask``, ``sample1 = (h + u) / (N + 1)`` says that the path carries only lane
+``h`` (``h = N``: all lanes) and ``u`` is the uniform to use. With one lane ``h``
+carried the glass is an ordinary dielectric of index ``n_h`` for that lane
+(reflection with probability ``F_h``, weight 1 on lane ``h``, 0 on the others): no
+lane is drawn and none is lost. With all lanes the sampling above applies, and the
+integrator keeps the lane it returned.
+
+*RGB and monochrome variants* have no wavelengths: the lanes are the colour channels,
+and a dispersive glass gives channel ``c`` the index averaged over that channel's
+response, ``n_c = sum_lambda w_c(lambda) n(lambda)`` with ``w_c`` D65 times the
+positive part of the sRGB colour-matching function (a mean over the wavelengths that
+make up the channel, rather than its index at one stated wavelength, because the
+deviation is to first order linear in ``n``: each channel's image then lies where
+the spectral render puts that channel's energy). The sampling of the lanes is the
+same as above with ``N = 3`` (one lane in mono: no dispersion to see).
+``dispersion="off"`` gives every lane the index at the helium d line, 587.5618 nm
+(the ``n_d`` of glass catalogues), in every variant. In every variant the index is
+differentiable with respect to ``eta``, ``cauchy_a``/``cauchy_b`` and ``B_i``/``C_i``
+(through Fresnel and through the refracted directions).
 
 Flags are those of the stock ``dielectric``, so stock ``path`` treats it identically.
 Variants: ``mi.Spectrum`` throughout (rgb, mono, spectral; also ``scalar_rgb`` and
@@ -150,10 +170,14 @@ import numpy as np
 
 from mirrorenv.runtime.errors import MirrorenvError
 from mirrorenv.rendering.lighting import fresnel, reflect, refract
-from mirrorenv.rendering.props import props_float
+from mirrorenv.rendering.dispersion import (LANE_STATE, channel_indices, channel_weights,
+                                            decode_lane, lane_count)
+from mirrorenv.rendering.props import props_choice, props_float
 
-#: The helium d line (nm): where RGB and monochrome variants evaluate a dispersive index.
+#: The helium d line (nm): where ``dispersion="off"`` evaluates a dispersive index.
 D_LINE_NM = 587.5618
+#: Values of the ``dispersion`` property.
+DISPERSION = ("on", "off")
 
 #: Named materials: Sellmeier ``(B_i, C_i)`` pairs, ``C_i`` in um^2 (sources in the
 #: module docstring).
@@ -172,8 +196,6 @@ _ALIASES = {"n bk7": "bk7", "fusedsilica": "fused silica", "silica": "fused sili
 _SELLMEIER_TERMS = 4
 #: Wavelengths (nm) at which a dispersive index is checked to be finite and > 0.
 _CHECK_NM = [360.0 + 470.0 * i / 47 for i in range(48)]
-
-_warned_rgb = False
 
 
 def sellmeier(lam_um, terms):
@@ -227,6 +249,9 @@ class GlassBSDF(mi.BSDF):
     def __init__(self, props):
         mi.BSDF.__init__(self, props)
         self._read_index(props)
+        self.dispersion = props_choice(props, "dispersion", "on", DISPERSION)
+        if self.dispersive and not mi.is_spectral:
+            channel_weights()           # (the CIE tables, read here: not inside a kernel)
         self.specular_reflectance = _texture(props, "specular_reflectance")
         self.specular_transmittance = _texture(props, "specular_transmittance")
         self._rebuild()
@@ -236,14 +261,6 @@ class GlassBSDF(mi.BSDF):
         self.m_components = [mi.BSDFFlags.DeltaReflection | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide,
                              mi.BSDFFlags.DeltaTransmission | common]
         self.m_flags = self.m_components[0] | self.m_components[1]
-
-        global _warned_rgb
-        if self.model != "constant" and not mi.is_spectral and not _warned_rgb:
-            _warned_rgb = True
-            mi.Log(mi.LogLevel.Warn,
-                   f"glass: dispersion needs a spectral variant (e.g. llvm_ad_spectral); in "
-                   f"{mi.variant()} a dispersive glass refracts with its index at the d line, "
-                   f"{D_LINE_NM:g} nm (n = {_host(self.index(D_LINE_NM)):.5f})")
 
     # -------------------------------------------------------------- the index
     def _read_index(self, props):
@@ -344,7 +361,28 @@ class GlassBSDF(mi.BSDF):
 
     @property
     def dispersive(self) -> bool:
+        """The index depends on the wavelength (whatever ``dispersion`` says)."""
         return self.model != "constant"
+
+    @property
+    def disperses(self) -> bool:
+        """This glass sends its lanes (wavelengths, channels) different ways in this
+        variant: a dispersive index, ``dispersion="on"``, more than one lane."""
+        return self.dispersive and self.dispersion == "on" and lane_count() > 1
+
+    def lane_indices(self, si):
+        """The index of each lane, ``N`` entries (``mi.Float``): ``n(lambda_k)`` at the
+        path's wavelengths (spectral), the response-averaged index of each channel
+        (RGB: :func:`mirrorenv.rendering.dispersion.channel_indices`; mono: one),
+        ``N`` times the one index if this glass does not disperse."""
+        N = lane_count()
+        if not self.dispersive:
+            return [self.eta] * N
+        if self.dispersion == "off":
+            return [self.index(D_LINE_NM)] * N
+        if mi.is_spectral:
+            return [self.index(si.wavelengths[k]) for k in range(N)]
+        return channel_indices(self.index)
 
     def _rebuild(self):
         # Validation on the host values; the parameters stay differentiable mi.Floats.
@@ -409,10 +447,13 @@ class GlassBSDF(mi.BSDF):
         bs = dr.zeros(mi.BSDFSample3f)
         if not (has_r or has_t):
             return bs, mi.Spectrum(0.0)
-        if self.dispersive and mi.is_spectral:
-            bs, weight, selected_r, eta_ti, F, eta = self._sample_dispersive(si, sample1, has_r, has_t)
+        if self.disperses:
+            lane = None
+            if int(ctx.type_mask) & LANE_STATE:         # the integrator's path state
+                lane, sample1 = decode_lane(sample1, lane_count())
+            bs, weight, selected_r, eta_ti, F, eta = self._sample_dispersive(si, sample1, has_r, has_t, lane)
         else:
-            eta = self.index(D_LINE_NM)
+            eta = self.lane_indices(si)[0]
             bs, weight, selected_r, eta_ti, F = self._sample_single(si, sample1, eta, has_r, has_t)
         if mi.is_polarized:
             weight = self._mueller_weight(ctx, si, bs, weight, selected_r, F, eta)
@@ -501,28 +542,33 @@ class GlassBSDF(mi.BSDF):
             M, -wo_hat, dr.normalize(s_in), mi.mueller.stokes_basis(-wo_hat),
             wi_hat, dr.normalize(s_out), mi.mueller.stokes_basis(wi_hat))
 
-    def _sample_dispersive(self, si, sample1, has_r, has_t):
-        """Hero-wavelength sampling, one index per wavelength lane (see docstring):
-        ``(bs, weight, selected_r, eta_ti)``."""
+    def _sample_dispersive(self, si, sample1, has_r, has_t, lane=None):
+        """Hero-wavelength sampling, one index per lane (see docstring):
+        ``(bs, weight, selected_r, eta_ti, F, etas)``. ``lane`` (``mi.UInt32`` or None):
+        the path state, the one lane the path still carries (``N``: all)."""
         bs = dr.zeros(mi.BSDFSample3f)
         n_local = mi.Vector3f(0.0, 0.0, 1.0)
         d_local = -si.wi
         cos_i = mi.Frame3f.cos_theta(si.wi)
-        N = dr.size_v(mi.UnpolarizedSpectrum)
+        N = lane_count()
+        etas = self.lane_indices(si)
 
-        # ---- Per lane k: index n(lambda_k), Fresnel F_k, transmitted direction t_k ----
+        # ---- Per lane k: index n_k, Fresnel F_k, transmitted direction t_k ----------
         lanes = []
         for k in range(N):
-            eta_k = self.index(si.wavelengths[k])
-            t_k, F_k, _ = refract(d_local, n_local, eta_k)
-            _, _, eta_it_k, eta_ti_k = fresnel(cos_i, eta_k)
+            t_k, F_k, _ = refract(d_local, n_local, etas[k])
+            _, _, eta_it_k, eta_ti_k = fresnel(cos_i, etas[k])
             lanes.append((t_k, F_k, eta_it_k, eta_ti_k))
-        F = [lane[1] for lane in lanes]
-        T = [1.0 - f for f in F]                      # transmitted fraction per lane
-        F_mean = sum(F[1:], F[0]) / N
+        F = [lane_k[1] for lane_k in lanes]
+        # The lanes the path carries: all, or the one of its path state.
+        live = [True] * N if lane is None else [(lane == N) | (lane == k) for k in range(N)]
+        n_live = mi.Float(N) if lane is None else dr.select(lane == N, float(N), 1.0)
+        T = [dr.select(live[k], 1.0 - F[k], 0.0) for k in range(N)]   # transmitted fraction
+        F_mean = sum((dr.select(live[k], F[k], 0.0) for k in range(1, N)),
+                     dr.select(live[0], F[0], 0.0)) / n_live
         T_sum = sum(T[1:], T[0])
 
-        # ---- One sample1 picks reflection (P = mean F) or lane j (P = T_j / N) -------
+        # ---- One sample1 picks reflection (P = mean F) or lane j (P = T_j / n_live) --
         if has_r and has_t:
             selected_r = sample1 < dr.detach(F_mean)
             u_t = (sample1 - dr.detach(F_mean)) / dr.maximum(1.0 - dr.detach(F_mean), 1e-12) \
@@ -530,11 +576,14 @@ class GlassBSDF(mi.BSDF):
         else:
             selected_r = mi.Bool(has_r)
             u_t = sample1 * dr.detach(T_sum)
-        j = mi.UInt32(0)
-        cdf = mi.Float(0.0)
-        for k in range(N - 1):
+        # j: the first lane whose cumulative T exceeds u_t (the last transmitting one
+        # where rounding puts u_t past the total; N where no lane transmits).
+        j, last, cdf = mi.UInt32(N), mi.UInt32(N), mi.Float(0.0)
+        for k in range(N):
             cdf = cdf + dr.detach(T[k])
-            j = dr.select(u_t >= cdf, mi.UInt32(k + 1), j)
+            j = dr.select((j == N) & (dr.detach(T[k]) > 0.0) & (u_t < cdf), mi.UInt32(k), j)
+            last = dr.select(dr.detach(T[k]) > 0.0, mi.UInt32(k), last)
+        j = dr.select(j == N, last, j)
 
         def of_lane(values):
             out = values[0]
@@ -543,20 +592,23 @@ class GlassBSDF(mi.BSDF):
             return out
 
         T_j = of_lane(T)
-        ok_j = dr.detach(T_j) > 0.0
-        # Weights: reflection F_k / mean F (all lanes); transmission of lane j:
-        # N T_j / detach(T_j) (value N; keeps dT_j), the other lanes 0.
+        ok_j = (j < N) & (dr.detach(T_j) > 0.0)
+        # Weights: reflection F_k / mean F (the lanes carried); transmission of lane j:
+        # n_live T_j / detach(T_j) (value n_live; keeps dT_j), the other lanes 0.
+        live_w = [dr.select(live[k], 1.0, 0.0) for k in range(N)]
         if has_r and has_t:
-            w_r = mi.UnpolarizedSpectrum(*F) / dr.maximum(dr.detach(F_mean), 1e-12)
-            w_j = N * T_j / dr.select(ok_j, dr.detach(T_j), 1.0)
-            bs.pdf = dr.select(selected_r, dr.detach(F_mean), dr.detach(T_j) / N)
+            w_r = mi.UnpolarizedSpectrum(*[F[k] * live_w[k] for k in range(N)]) \
+                / dr.maximum(dr.detach(F_mean), 1e-12)
+            w_j = n_live * T_j / dr.select(ok_j, dr.detach(T_j), 1.0)
+            bs.pdf = dr.select(selected_r, dr.detach(F_mean), dr.detach(T_j) / n_live)
         elif has_r:
-            w_r = mi.UnpolarizedSpectrum(*F)
+            w_r = mi.UnpolarizedSpectrum(*[F[k] * live_w[k] for k in range(N)])
             w_j = mi.Float(0.0)
             bs.pdf = mi.Float(1.0)
         else:
             w_r = mi.UnpolarizedSpectrum(0.0)
-            w_j = T_sum * T_j / dr.select(ok_j, dr.detach(T_j), 1.0)
+            # (f / pdf with f = T_j, pdf = detach(T_j / T_sum): the derivative is T_j's)
+            w_j = dr.detach(T_sum) * T_j / dr.select(ok_j, dr.detach(T_j), 1.0)
             bs.pdf = dr.select(ok_j, dr.detach(T_j / dr.maximum(T_sum, 1e-12)), 1.0)
         w_j = dr.select(ok_j, w_j, 0.0)
         w_t = mi.UnpolarizedSpectrum(*[dr.select(j == k, w_j, 0.0) for k in range(N)])
@@ -564,8 +616,7 @@ class GlassBSDF(mi.BSDF):
 
         bs.wo = dr.select(selected_r, reflect(d_local, n_local), of_lane([l[0] for l in lanes]))
         bs.eta = dr.select(selected_r, 1.0, of_lane([l[2] for l in lanes]))
-        return (bs, weight, selected_r, of_lane([l[3] for l in lanes]), F,
-                [self.index(si.wavelengths[k]) for k in range(N)])
+        return bs, weight, selected_r, of_lane([l[3] for l in lanes]), F, etas
 
     # Dirac lobes: nothing to evaluate for a given pair of directions.
     def eval(self, ctx, si, wo, active=True):

@@ -39,6 +39,11 @@ only the camera ray is traced. At its hit the BSDF is split as in ``mirror``:
   is ``(1 - F) T`` without the ``1 / eta^2`` radiance compression of one interface: a ray
   through a closed object crosses a second interface that undoes it, and a shader that
   stops at the first interface should not darken the object;
+* a *dispersive* ``glass`` (``plugins/bsdfs/glass.py``) gets the chromatic-dispersion
+  shader of Fernando and Kilgard (The Cg Tutorial, 2003, ch. 7):
+  ``F_k E_k(r) + (1 - F_k) E_k(t_k)`` per lane ``k``, one refracted lookup per colour
+  channel (RGB: each channel's response-averaged index) or per hero wavelength
+  (spectral), each with its own index, Fresnel term and direction; no noise;
 * its smooth lobes are shaded locally with direct lighting, as in ``mirror`` (emitter
   sampling + BSDF sampling with MIS; ``shadows`` decides whether rays are cast).
 
@@ -111,7 +116,7 @@ import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.runtime.errors import MirrorenvError
-from mirrorenv.rendering import footprint
+from mirrorenv.rendering import dispersion, footprint
 from mirrorenv.rendering.lighting import direct_lighting, scene_bsdf_flags
 
 LOOKUPS = ("fragment", "vertex")
@@ -137,14 +142,17 @@ def _env_radiance(env, d_world, wavelengths, active, dd=()):
     return env.eval(si, active)
 
 
-def _delta_lobes(bsdf, si, sample1, active, scene_flags=None):
+def _delta_lobes(bsdf, si, sample1, active, scene_flags=None, dispersive=()):
     """The delta lobes at ``si`` as ``[(weight, d_world, ok, eta), ...]`` (reflection first,
     then transmission/null): the Fresnel-times-reflectance weight of the reflected
     direction, and ``(1 - F) T`` of the transmitted one (importance mode: no radiance
     compression, see the module docstring). Lobes no BSDF of the scene has
     (``scene_flags``) are left out. ``sample1`` (``mi.Float``, uniform) picks the
     component of a ``blendbsdf`` (with probability equal to its weight, so the
-    estimate is unbiased); one-lobe contexts of dielectric/conductor/plastic ignore it."""
+    estimate is unbiased); one-lobe contexts of dielectric/conductor/plastic ignore it.
+    At a ``dispersive`` BSDF (a list, :func:`mirrorenv.rendering.dispersion.dispersive_bsdfs`)
+    the transmitted lobe is one per lane (wavelength or channel), each refracted by
+    its own index: the chromatic-dispersion shader."""
     out = []
     lobes = ((mi.TransportMode.Radiance, mi.BSDFFlags.DeltaReflection),
              (mi.TransportMode.Importance, mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null))
@@ -155,16 +163,22 @@ def _delta_lobes(bsdf, si, sample1, active, scene_flags=None):
         # One lobe enabled: dielectric/conductor/plastic sample it deterministically.
         bs, weight = bsdf.sample(ctx, si, sample1, mi.Point2f(0.5), active)
         ok = active & (bs.pdf > 0.0) & ((bs.sampled_type & mi.UInt32(+lobe)) != 0)
+        if dispersive and transport == mi.TransportMode.Importance:
+            # Fernando & Kilgard (2003, ch. 7): one refracted lookup per lane.
+            lanes, on = dispersion.lane_refractions(si, bsdf, active, dispersive, transport)
+            out.append((weight, si.to_world(bs.wo), ok & ~on, bs.eta))
+            out += [(w_k, si.to_world(bs_k.wo), ok_k, bs_k.eta) for bs_k, w_k, ok_k in lanes]
+            continue
         out.append((weight, si.to_world(bs.wo), ok, bs.eta))
     return out
 
 
-def _delta_environment(env, bsdf, si, sample1, active, scene_flags=None, fp=None):
+def _delta_environment(env, bsdf, si, sample1, active, scene_flags=None, fp=None, dispersive=()):
     """``sum over delta lobes of weight * E(direction)`` at ``si`` (``mi.Spectrum``);
     ``fp = (surfaces, d, footprint)``: filter each lookup over the footprint of rays
-    along ``d`` carried through the lobe."""
+    along ``d`` carried through the lobe; ``dispersive``: as :func:`_delta_lobes`."""
     L = mi.Spectrum(0.0)
-    for weight, d, ok, eta in _delta_lobes(bsdf, si, sample1, active, scene_flags):
+    for weight, d, ok, eta in _delta_lobes(bsdf, si, sample1, active, scene_flags, dispersive):
         dd = ()
         if fp is not None:
             dd = footprint.through_vertex(fp[0], si, fp[1], fp[2], d, eta, ok)[2:]
@@ -266,6 +280,7 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
         active = mi.Bool(active)
         # Stages no BSDF of the scene needs are left out (masked code still runs).
         scene_flags = scene_bsdf_flags(scene)
+        disp = dispersion.dispersive_bsdfs(scene)
         area_emitters = any(shape.is_emitter() for shape in scene.shapes())
 
         # ---------------- Footprint of the camera ray (filter="footprint") ----------
@@ -304,12 +319,12 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
                 L += _env_radiance(env, ray.d, ray.wavelengths, background, fp[2:])
             meshes = [m for m in scene.shapes() if m.is_mesh()]
             L += self._vertex_lookup(env, bsdf, si, ray, sample1, delta, scene_flags, meshes,
-                                     None if fp is None else (surfaces, fp))
+                                     None if fp is None else (surfaces, fp), disp)
         else:
             # One environment lookup serves the background and the reflected ray (a
             # lane needs one of them), a second the transmitted ray if any BSDF has it.
             # (A BSDF without delta lobes returns invalid samples in these contexts.)
-            lobes = _delta_lobes(bsdf, si, sample1, valid, scene_flags) if has_delta else []
+            lobes = _delta_lobes(bsdf, si, sample1, valid, scene_flags, disp) if has_delta else []
             delta = mi.Bool(False)
             for lobe in lobes:
                 delta |= lobe[2]
@@ -331,7 +346,7 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
         return L, valid, dr.select(delta, mi.UInt32(1), mi.UInt32(0))
 
     def _vertex_lookup(self, env, bsdf, si, ray, sample1, active, scene_flags, scene_meshes,
-                       fp=None):
+                       fp=None, disp=()):
         """Gouraud-style environment mapping: the delta colour computed at each vertex
         of the hit triangle (that vertex's position, normal and direction from the
         camera), interpolated with the hit's barycentrics. Non-mesh shapes: fragment.
@@ -368,9 +383,9 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
                 si_k.t = dr.norm(p[k] - ray.o)
                 fp_k = (fp[0], d_k, fp[1])
             L_vertex += b[k] * _delta_environment(env, bsdf, si_k, sample1, is_mesh, scene_flags,
-                                                  fp_k)
+                                                  fp_k, disp)
         L_fragment = _delta_environment(env, bsdf, si, sample1, active & ~is_mesh, scene_flags,
-                                        None if fp is None else (fp[0], ray.d, fp[1]))
+                                        None if fp is None else (fp[0], ray.d, fp[1]), disp)
         return dr.select(is_mesh, L_vertex, L_fragment)
 
 

@@ -169,6 +169,27 @@ Variants: radiance and weights are ``mi.Spectrum`` and the child rays carry the
 camera ray's wavelengths, so the same code serves ``*_rgb``, ``*_mono`` and
 ``*_spectral`` (a BSDF that terminates some wavelengths does so in its weight).
 
+Dispersion (:mod:`mirrorenv.rendering.dispersion`). At a dispersive ``glass`` the
+``N`` lanes of a path (hero wavelengths in spectral variants, ``N = 4``; colour
+channels in RGB, ``N = 3``) refract apart. Each chain carries its *lane* (loop state
+``lane``: ``N`` = all, else the one lane it still carries), the path state of pbrt-v4's
+``TerminateSecondary``: the lane kept at the first dispersive refraction is the
+chain's from then on, and the glass is told so (``LANE_STATE`` context) instead of
+drawing a lane again, so a path through ``k`` crossings is no longer kept with
+probability ``N^(1-k)``. In the tree's levels (the spectral ray tree) a dispersive
+glass spawns, besides the reflected child, one refracted child *per lane* the path
+carries, each with its own index and Fresnel weight ``(1 - F_k)`` on its lane alone;
+those children carry one lane and split in two (reflected, refracted) further down.
+Ray budget with a dispersive glass in the scene: a vertex has at most ``N + 1``
+children while its path carries all lanes, 2 once it carries one, so at most
+``(N + 1)^s`` chains per camera ray (spectral, ``s = 2``: 25; RGB: 16), at most
+``((N + 1)^s - 1) / N`` rays in the tree's levels, and the stack has ``N + 1`` slots
+per level (the reflected child is followed, the others wait); measured on
+``scenes/diamond.xml`` (spectral, 32 px): ~2.3x the time per sample of the tree
+without the per-lane children, and at equal time ~0.5x its RMSE (a prism: ~0.17x;
+``bench/bench_dispersion.py``). ``lane_state = False`` (an attribute, for
+benchmarks) restores the redraw at every crossing.
+
 .. tabs::
 
     .. code-tab:: xml
@@ -192,7 +213,7 @@ import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.runtime.errors import MirrorenvError
-from mirrorenv.rendering import footprint
+from mirrorenv.rendering import dispersion, footprint
 from mirrorenv.rendering.lighting import delta_context, direct_lighting, scene_bsdf_flags
 from mirrorenv.rendering.props import props_bool, props_int
 
@@ -240,11 +261,14 @@ class TreeRay:
 
     ``ray``: ``mi.Ray3f`` to trace next; ``beta``: ``mi.Spectrum`` throughput from the
     camera (product of the delta weights of the branch); ``depth``: ``mi.UInt32``
-    delta bounces so far; ``footprint``: ``()`` (point lookups) or the ray's
+    delta bounces so far; ``lane``: ``mi.UInt32``, the wavelength lane the branch
+    carries (``N``: all; dispersion's path state, :mod:`mirrorenv.rendering.dispersion`);
+    ``footprint``: ``()`` (point lookups) or the ray's
     :data:`mirrorenv.rendering.footprint.Footprint` (``filter="footprint"``)."""
     ray: mi.Ray3f
     beta: mi.Spectrum
     depth: mi.UInt32
+    lane: mi.UInt32
     footprint: tuple = ()
 
 
@@ -260,10 +284,13 @@ def _env_radiance(env, d_world, wavelengths, dd=()):
     return env.eval(si)
 
 
-def _branch(parent, si, ray, weight, fp=()):
+
+def _branch(parent, si, ray, weight, fp=(), lane=None):
     """The :class:`TreeRay` of a child of ``parent`` at ``si``, leaving along
-    ``ray`` with ``weight`` relative to its parent (and footprint ``fp``)."""
-    return TreeRay(ray, parent.beta * weight, parent.depth + 1, fp)
+    ``ray`` with ``weight`` relative to its parent, with footprint ``fp`` and carrying
+    ``lane`` (default the parent's)."""
+    return TreeRay(ray, parent.beta * weight, parent.depth + 1,
+                   parent.lane if lane is None else mi.UInt32(lane), fp)
 
 
 def _delta_children(si, bsdf, sampler, hit, with_eta=False):
@@ -345,6 +372,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         self.footprint_spp = None
         # Samplers of the wavefronts below the camera rays (one lane per chain).
         self._chain_sampler = mi.load_dict({"type": "independent"})
+        #: Dispersion's path state (mirrorenv.rendering.dispersion); False: every
+        #: dispersive crossing redraws its lane (before issue 19; for benchmarks).
+        self.lane_state = True
 
     def to_string(self):
         return (f"MirrorIntegrator[max_depth={self.max_depth}, split_depth={self.split_depth}, "
@@ -379,7 +409,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             f = int(shape.bsdf().flags()) if shape.bsdf() is not None else int(mi.BSDFFlags.All)
             two_lobes |= bool(f & int(mi.BSDFFlags.DeltaReflection)) and \
                 bool(f & int(mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null))
-        return dict(env=env, two_lobes=two_lobes,
+        disp = dispersion.dispersive_bsdfs(scene) if self.lane_state else []
+        return dict(env=env, two_lobes=two_lobes, dispersive=disp,
                     area_emitters=any(shape.is_emitter() for shape in scene.shapes()),
                     any_smooth=bool(flags & int(mi.BSDFFlags.Smooth)),
                     max_depth=self.max_depth if flags & int(mi.BSDFFlags.Delta) else 0)
@@ -443,19 +474,32 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         camera rays' footprints (carried in :class:`TreeRay`) or None (point lookups)."""
         env, area_emitters, any_smooth = cfg["env"], cfg["area_emitters"], cfg["any_smooth"]
         max_depth, hide = cfg["max_depth"], self.hide_emitters
+        coin_ctx = delta_context()
         one, zero = mi.UInt32(1), mi.UInt32(0)
+        disp, n_lanes = cfg["dispersive"], dispersion.lane_count()
+        if disp:
+            coin_ctx = dispersion.lane_context(mi.TransportMode.Radiance, mi.BSDFFlags.Delta)
+        # Children per split: reflected, transmitted (and, at a dispersive glass, one
+        # refracted child per lane: the spectral tree). All but the followed one wait
+        # on the stack: ``kinds - 1`` slots per level, bit ``j (kinds - 1) + i - 1`` of
+        # ``pending`` for kind i >= 1 at depth j.
+        kinds = 2 + (n_lanes if disp else 0)
+        per_level = kinds - 1
+        Pending = mi.UInt32 if split * per_level <= 32 else dr.uint64_array_t(mi.UInt32)
 
         # ------------------------------ Loop state ------------------------------
         # cur: the branch being traced; stack[j]: the transmitted child waiting from
         # the split at depth j (bit j of ``pending``); ``alive`` 1 while the lane has a
         # branch; ``valid`` 1 where the camera ray hit; ``bounces`` the deepest depth.
         alive0 = dr.select(mi.Bool(active), one, zero)
-        cur = TreeRay(mi.Ray3f(ray), mi.Spectrum(1.0), mi.UInt32(0), fp if fp is not None else ())
+        cur = TreeRay(mi.Ray3f(ray), mi.Spectrum(1.0), mi.UInt32(0), mi.UInt32(n_lanes),
+                      fp if fp is not None else ())
         n = max(dr.width(ray), dr.width(active))
         stack = tuple(TreeRay(dr.zeros(mi.Ray3f, n), dr.zeros(mi.Spectrum, n), dr.zeros(mi.UInt32, n),
+                              dr.zeros(mi.UInt32, n),
                               tuple(dr.zeros(mi.Vector3f, n) for _ in range(4)) if fp is not None else ())
-                      for _ in range(split))
-        state = (sampler, cur, stack, mi.UInt32(0), mi.Spectrum(0.0), alive0, mi.UInt32(0),
+                      for _ in range(split * per_level))
+        state = (sampler, cur, stack, Pending(0), mi.Spectrum(0.0), alive0, mi.UInt32(0),
                  mi.UInt32(0))
 
         def cond(sampler, cur, stack, pending, L, alive, valid, bounces):
@@ -485,7 +529,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                     L = L + beta * footprint.environment_radiance(env, cur.ray.d, dd[0], dd[1],
                                                                   si.wavelengths, show)
                 else:
-                    L = L + beta * env.eval(si, show)
+                    # (masked: stock `constant` returns its radiance on inactive lanes too)
+                    L = L + beta * dr.select(show, env.eval(si, show), 0.0)
             if area_emitters:
                 show = hit & (depth > 0) if hide else hit
                 L = L + beta * si.emitter(scene, show).eval(si, show)
@@ -503,49 +548,72 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             # (weight w / p, unbiased for any p; p detached: a sampling decision). Two
             # BSDF calls per iteration instead of three.
             cont = hit & (depth < max_depth)
-            children = _delta_children(si, bsdf, sampler, cont, with_eta=fp is not None)
-            fp_r = fp_t = ()
-            if fp is not None:
+            split_here = cont & (depth < split)
+            coin = cont & (depth >= split)
+            children = []
+            for c, lobe in zip(_delta_children(si, bsdf, sampler, split_here, with_eta=True), "rt"):
                 # Each child's footprint, through its lobe at this vertex.
-                fp_r, fp_t = (footprint.through_vertex(cfg["surfaces"], si, cur.ray.d, cur.footprint,
-                                                       c[0].d, c[3], c[2], lobe)
-                              for c, lobe in zip(children, "rt"))
-            (ray_r, w_r, ok_r), (ray_t, w_t, ok_t) = (c[:3] for c in children)
-            splits = depth < split
-            # (Channel sums: dr.mean would bake the lane count into the kernel as a
-            # literal, i.e. compile a new kernel at every render size.)
-            m_r = dr.select(ok_r, dr.sum(w_r, axis=0), 0.0)
-            m_t = dr.select(ok_t, dr.sum(w_t, axis=0), 0.0)
-            p_r = dr.detach(dr.select(ok_r & ok_t, m_r / (m_r + m_t), dr.select(ok_r, 1.0, 0.0)))
-            u = sampler.next_1d(cont & ~splits)
-            take_r = ok_r & (splits | (u < p_r))
-            take_t = ok_t & ~take_r
-            p = dr.select(take_r, p_r, 1.0 - p_r)
-            scale = dr.select(splits | (p <= 0.0), 1.0, dr.rcp(p))    # (finite: AD)
-            nxt = _branch(cur, si, dr.select(take_r, ray_r, ray_t),
-                          dr.select(take_r, w_r, w_t) * scale, dr.select(take_r, fp_r, fp_t))
-            go = (take_r | take_t) & dr.any(nxt.beta != 0.0)
-            # Pushed: the transmitted child when the reflected one is followed.
-            push = splits & ok_r & ok_t
-            waiting = _branch(cur, si, ray_t, w_t, fp_t)
+                fp_k = () if fp is None else footprint.through_vertex(
+                    cfg["surfaces"], si, cur.ray.d, cur.footprint, c[0].d, c[3], c[2], lobe)
+                children.append((c[0], c[1], c[2], cur.lane, fp_k))
+            if disp:
+                # Spectral tree: one refracted child per lane at a dispersive glass (each
+                # with the footprint of the single transmitted child: the lanes' indices
+                # differ by a few percent).
+                per_lane, on = dispersion.lane_children(si, bsdf, split_here, cur.lane, disp)
+                ray_t, w_t, ok_t, lane_t, fp_t = children[1]
+                children = [children[0], (ray_t, w_t, ok_t & ~on, lane_t, fp_t)] + \
+                    [c + (fp_t,) for c in per_lane]
+            u1 = sampler.next_1d(coin)
+            if disp:
+                # Path state: a dispersive glass is told the lane(s) the branch carries.
+                on_c = dispersion.is_one_of(bsdf, disp)
+                u1 = dr.select(on_c, dispersion.encode_lane(cur.lane, u1, n_lanes), u1)
+            bs, w_c = bsdf.sample(coin_ctx, si, u1, sampler.next_2d(coin), coin)
+            ok_c = coin & (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+            ray_c = si.spawn_ray(si.to_world(bs.wo))
+            lane_c = cur.lane
+            if disp:
+                # ... and the lane its refraction kept is the branch's from then on.
+                kept = ok_c & on_c & (cur.lane == n_lanes) & \
+                    mi.has_flag(bs.sampled_type, mi.BSDFFlags.DeltaTransmission)
+                lane_c = dr.select(kept, dispersion.lane_of(w_c), cur.lane)
+            fp_c = () if fp is None else footprint.through_vertex(
+                cfg["surfaces"], si, cur.ray.d, cur.footprint, ray_c.d, bs.eta, ok_c)
+            # Followed now: the coin's child, else the first child that exists.
+            nxt = _branch(cur, si, ray_c, w_c, fp_c, lane_c)
+            followed = mi.Bool(False)
+            first = []
+            for ray_k, w_k, ok_k, lane_k, fp_k in children:
+                first.append(ok_k & ~followed)
+                nxt = dr.select(first[-1], _branch(cur, si, ray_k, w_k, fp_k, lane_k), nxt)
+                followed |= ok_k
+            go = (ok_c | followed) & dr.any(nxt.beta != 0.0)
+            # Pushed: every other child, to its slot (depth j, kind i).
             stack = list(stack)
-            for j in range(split):
-                here = push & (depth == j)
-                stack[j] = dr.select(here, waiting, stack[j])
-                pending = dr.select(here, pending | (1 << j), pending)
+            for i in range(1, kinds):
+                ray_k, w_k, ok_k, lane_k, fp_k = children[i]
+                push = ok_k & ~first[i]
+                waiting = _branch(cur, si, ray_k, w_k, fp_k, lane_k)
+                for j in range(split):
+                    slot = j * per_level + i - 1
+                    here = push & (depth == j)
+                    stack[slot] = dr.select(here, waiting, stack[slot])
+                    pending = dr.select(here, pending | Pending(1 << slot), pending)
 
             # ------- Branch ended: pop the deepest waiting child, if any -------
             popped = mi.Bool(False)
-            for j in reversed(range(split)):
-                take = active & ~go & ~popped & ((pending & (1 << j)) != 0)
-                nxt = dr.select(take, stack[j], nxt)
-                pending = dr.select(take, pending & ~mi.UInt32(1 << j), pending)
+            for slot in reversed(range(split * per_level)):
+                take = active & ~go & ~popped & ((pending & Pending(1 << slot)) != 0)
+                nxt = dr.select(take, stack[slot], nxt)
+                pending = dr.select(take, pending & ~Pending(1 << slot), pending)
                 popped |= take
             cur = dr.select(go | popped, nxt, cur)
             alive = dr.select(active & (go | popped), one, zero)
             return sampler, cur, tuple(stack), pending, L, alive, valid, bounces
 
-        n_rays = 2 ** split - 1 + 2 ** split * (max_depth - split + 1)
+        b = kinds - 1 if disp else 2             # children per split, at most
+        n_rays = (b ** split - 1) // max(b - 1, 1) + b ** split * (max_depth - split + 1)
         sampler, cur, stack, pending, L, alive, valid, bounces = dr.while_loop(
             state, cond, body,
             labels=("sampler", "cur", "stack", "pending", "L", "alive", "valid", "bounces"),
@@ -553,15 +621,22 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         return L, valid == 1, bounces
 
     # ----------------------------------------------------------- single chains
-    def _chain(self, scene, sampler, ray, active, depth, cfg, loop_mode, primal, fp=None):
+    def _chain(self, scene, sampler, ray, active, depth, cfg, loop_mode, primal, fp=None,
+               lane=None):
         """One delta chain per lane from depth ``depth`` (``mi.UInt32``) on, choosing
         between a dielectric's lobes at random (probability F, weight F / F): the
         symbolic loop. ``fp``: the rays' footprints, carried in the loop state (None:
-        point lookups, the loop state of before). Returns ``(L, depth, escaped)``."""
+        point lookups, the loop state of before). ``lane``: the wavelength lane each
+        chain carries (``mi.UInt32``; ``N`` or None: all; dispersion's path state).
+        Returns ``(L, depth, escaped)``."""
         env, area_emitters, any_smooth = cfg["env"], cfg["area_emitters"], cfg["any_smooth"]
         max_depth = cfg["max_depth"]
         ctx = delta_context()
         hide = self.hide_emitters
+        disp, n_lanes = cfg["dispersive"], dispersion.lane_count()
+        if disp:
+            ctx = dispersion.lane_context(mi.TransportMode.Radiance, mi.BSDFFlags.Delta)
+        lane = mi.UInt32(n_lanes) if lane is None else mi.UInt32(lane)
 
         # ------------------------------ Loop state ------------------------------
         # ``alive``: 1 tracing, 0 done, 2 escaped to the environment (with ``primal``
@@ -570,15 +645,15 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         env_after_loop = primal and env is not None
         env_in_loop = not primal and env is not None
         state = (sampler, mi.Ray3f(ray), mi.Spectrum(1.0), mi.Spectrum(0.0), mi.UInt32(depth),
-                 dr.select(mi.Bool(active), mi.UInt32(1), mi.UInt32(0)))
-        labels = ("sampler", "ray", "beta", "L", "depth", "alive")
+                 dr.select(mi.Bool(active), mi.UInt32(1), mi.UInt32(0)), lane)
+        labels = ("sampler", "ray", "beta", "L", "depth", "alive", "lane")
         if fp is not None:
             state, labels = state + (fp,), labels + ("footprint",)
 
-        def cond(sampler, ray, beta, L, depth, alive, *fp):
+        def cond(sampler, ray, beta, L, depth, alive, lane, *fp):
             return alive == 1
 
-        def body(sampler, ray, beta, L, depth, alive, *fp):
+        def body(sampler, ray, beta, L, depth, alive, lane, *fp):
             active = alive == 1
             si = scene.ray_intersect(ray, mi.RayFlags.All, depth == 0, active)
             escaped = active & ~si.is_valid()
@@ -588,7 +663,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                     L = L + beta * footprint.environment_radiance(
                         env, ray.d, fp[0][2], fp[0][3], ray.wavelengths, show)
                 else:
-                    L = L + beta * env.eval(si, show)
+                    # (masked: stock `constant` returns its radiance on inactive lanes too)
+                    L = L + beta * dr.select(show, env.eval(si, show), 0.0)
             active &= si.is_valid()
 
             # -------------- Area emitters hit by a camera ray or a chain ---------
@@ -607,8 +683,18 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             # ----------------- Continue along the delta lobe(s) ------------------
             # (A BSDF without delta lobes returns an invalid sample in this context.)
             cont = active & (depth < max_depth)
-            bs, weight = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), cont)
+            u1 = sampler.next_1d()
+            if disp:
+                # Path state: a dispersive glass is told the lane(s) the chain carries.
+                on = dispersion.is_one_of(bsdf, disp)
+                u1 = dr.select(on, dispersion.encode_lane(lane, u1, n_lanes), u1)
+            bs, weight = bsdf.sample(ctx, si, u1, sampler.next_2d(), cont)
             cont &= (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+            if disp:
+                # ... and the lane its refraction kept is the chain's from then on.
+                kept = cont & on & (lane == n_lanes) & \
+                    mi.has_flag(bs.sampled_type, mi.BSDFFlags.DeltaTransmission)
+                lane = dr.select(kept, dispersion.lane_of(weight), lane)
             beta = dr.select(cont, beta * weight, beta)
             cont &= dr.any(beta != 0.0)
             if fp:
@@ -617,9 +703,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             ray = dr.select(cont, si.spawn_ray(si.to_world(bs.wo)), ray)
             depth = dr.select(cont, depth + 1, depth)
             alive = dr.select(cont, mi.UInt32(1), dr.select(escaped, mi.UInt32(2), mi.UInt32(0)))
-            return (sampler, ray, beta, L, depth, alive) + fp
+            return (sampler, ray, beta, L, depth, alive, lane) + fp
 
-        sampler, ray, beta, L, depth, alive, *fp = dr.while_loop(
+        sampler, ray, beta, L, depth, alive, lane, *fp = dr.while_loop(
             state, cond, body, labels=labels,
             label="mirror", mode=loop_mode, max_iterations=max_depth + 1)
 
