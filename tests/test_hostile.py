@@ -750,7 +750,9 @@ def test11_sigint_at_several_moments(tmp_path):
     a wall-clock delay lands anywhere, and waiting on the process's own progress
     (polled every 20 ms) costs no more than the work up to that moment."""
     exe = Path(sys.executable).with_name("mirrorenv")
-    moments = [0.1, 0.3, 0.8, 1.5, 2.5, 4.0]            # CPU seconds of the child
+    # CPU seconds of the child; the first is past the interpreter's own start-up (site
+    # imports, ~0.05 s), before which a SIGINT is Python's, not ours.
+    moments = [0.3, 0.6, 1.0, 1.5, 2.5, 4.0]
     interrupted = 0
     for i, moment in enumerate(moments):
         out = tmp_path / f"r{i}.exr"
