@@ -12,12 +12,17 @@ import argparse
 import importlib
 import pkgutil
 import sys
+import os
 
-from .runtime.errors import one_line
+import mirrorenv.commands as pkg
+from . import __version__
+from .commands.mitsuba import main as mitsuba_main
+from .runtime import startup
+from .runtime.errors import MirrorenvError, one_line
+from .runtime.llvm import LLVMError
 
 
 def _commands():
-    import mirrorenv.commands as pkg
     mods = [importlib.import_module(f"{pkg.__name__}.{m.name}")
             for m in pkgutil.iter_modules(pkg.__path__) if not m.name.startswith("_")]
     return sorted((m for m in mods if hasattr(m, "NAME")), key=lambda m: getattr(m, "ORDER", 50))
@@ -27,7 +32,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mirrorenv",
         description="Mirrors, refraction and environment maps in Mitsuba 3.")
-    from . import __version__
     parser.add_argument("--version", action="version", version=f"mirrorenv {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for mod in _commands():
@@ -53,18 +57,14 @@ def _interrupted(e: BaseException) -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    from .runtime import startup
     if startup.finish():
         words = [a for a in argv if not a.startswith("-")]
         print(f"mirrorenv{' ' + words[0] if words else ''}: interrupted", file=sys.stderr)
         return 130
     if argv[:1] == ["mitsuba"]:     # Mitsuba's own options, parsed as `mitsuba` does
-        from .commands.mitsuba import main as mitsuba_main
         return mitsuba_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
-    from .runtime.errors import MirrorenvError
-    from .runtime.llvm import LLVMError
     what = f"mirrorenv {args.command}"
     try:
         try:
@@ -88,7 +88,6 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
             # Anything else is a bug, still reported on one line (no traceback);
             # MIRRORENV_DEBUG=1 shows it.
-            import os
             if os.environ.get("MIRRORENV_DEBUG"):
                 raise
             seen = {id(e)}

@@ -41,8 +41,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import data, forms
+from ..rendering import renderer, views as V
+from ..rendering.registry import set_variant
 from ..runtime.errors import MirrorenvError, one_line, shown
-from ..rendering import views as V
 
 JOB_KEYS = ("scenes", "views", "environments", "defines", "integrators", "spp", "seed",
             "format", "image_format", "aovs", "variant", "output")
@@ -98,9 +99,9 @@ def read_toml(path) -> dict:
     if not path.is_file():
         raise MirrorenvError(f"job '{path}': file not found")
     if sys.version_info >= (3, 11):
-        import tomllib
+        import tomllib    # Python 3.11+; tomli before
     else:
-        import tomli as tomllib
+        import tomli as tomllib    # Python < 3.11
     try:
         with open(path, "rb") as f:
             return tomllib.load(f)
@@ -307,8 +308,6 @@ def plan(job, *, output=None, format=None, base=None) -> Job:
     """Read and check ``job`` (a TOML path or a dict, paths relative to ``base``) and
     expand it into tasks. Loads every scene once (a scene that does not load is an error
     here, before any work) and checks environments, integrators and the output folder."""
-    from ..rendering import renderer
-    from ..rendering.registry import set_variant
     path = None
     if isinstance(job, (str, os.PathLike)):
         path = Path(job)

@@ -26,11 +26,12 @@ import math
 import shutil
 from pathlib import Path
 
+from ..io.images import atomic_output, write_json
+
 
 def write_transforms(job, entries: dict) -> list[Path]:
     """Write ``transforms_{train,test}.json`` for every group whose tasks are all done
     (atomically; rewritten on a re-run). Returns the files written."""
-    from ..io.images import atomic_output, write_json
     written = []
     by_group: dict = {}
     for t in job.tasks:

@@ -9,10 +9,16 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+import logging
+import warnings
+
+from tqdm.auto import tqdm
 
 from ..io.images import write_json
 from ..runtime.errors import MirrorenvError, is_whole, number, one_line, shown
 from .job import Job, Task, plan  # noqa: F401
+from .nerf import write_transforms
+from .tasks import file_digest, render_task
 
 
 #: Seconds to wait for a ``--scheduler`` to answer.
@@ -42,7 +48,6 @@ def _entry_path(out: Path, task_id: str) -> Path:
 def complete_entry(out: Path, task: Task) -> dict | None:
     """The task's manifest entry if it is complete: it parses, is for this very task
     (same digest), and every file it lists exists with the recorded size and SHA-256."""
-    from .tasks import file_digest
     p = _entry_path(out, task.id)
     try:
         entry = json.loads(p.read_text())
@@ -83,7 +88,6 @@ def connect(scheduler: str | None, workers: int, threads: int, timeout: float = 
         from dask.distributed import Client, LocalCluster
     except ImportError:
         raise MirrorenvError("batch: needs Dask (pip install 'mirrorenv[batch]')") from None
-    import logging
     if scheduler is not None:
         if not re.match(r"^(tcp|tls|inproc|ucx)://[^\s/]+$", scheduler):
             raise MirrorenvError(f"scheduler '{scheduler}': expected an address like "
@@ -95,7 +99,6 @@ def connect(scheduler: str | None, workers: int, threads: int, timeout: float = 
                                  f"within {timeout:g} s ({type(e).__name__})") from None
         except ValueError as e:
             raise MirrorenvError(f"scheduler '{scheduler}': {one_line(e)}") from None
-    import warnings
     with warnings.catch_warnings():
         # Dask's scheduler serves its HTTP routes on 8787 even without a dashboard, and
         # warns when another cluster holds that port; it then takes a free one.
@@ -199,15 +202,12 @@ def run(job, *, output=None, scheduler: str | None = None, workers: int | None =
                 "failed": [{"id": i, "reason": r} for i, r in result.failed]}
     write_json(result.manifest, manifest)
     if j.format == "nerf":
-        from .nerf import write_transforms
         write_transforms(j, entries)
     return result
 
 
 def _execute(client, j: Job, todo: list, entries: dict, result: BatchResult, progress: bool) -> None:
-    from dask.distributed import as_completed
-    from tqdm.auto import tqdm
-    from .tasks import render_task
+    from dask.distributed import as_completed    # optional: the batch extra
     futures = {}
     for task in todo:
         fut = client.submit(render_task, task.spec, key=f"mirrorenv-{task.digest}-{task.id}",

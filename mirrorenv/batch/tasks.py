@@ -19,6 +19,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io.images import atomic_output, write_image
+from ..rendering import renderer, views
+from ..rendering.registry import set_variant
+from ..runtime.errors import MirrorenvError, one_line
+from .job import ENV_TYPES
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
+
 
 def render_task(spec: dict) -> dict:
     """Render one task (``spec`` from :mod:`mirrorenv.batch.job`); never raises."""
@@ -35,7 +44,6 @@ def render_task(spec: dict) -> dict:
 
 def _reason(e: BaseException) -> str:
     """A failed task's reason: the message of bad input, the type and message of a bug."""
-    from ..runtime.errors import MirrorenvError, one_line
     return one_line(e) if isinstance(e, MirrorenvError) else f"{type(e).__name__}: {one_line(e)}"
 
 
@@ -53,9 +61,6 @@ def file_digest(path) -> str:
 
 def _render(spec: dict) -> dict:
     import drjit as dr
-    from ..rendering import renderer, views
-    from ..io.images import write_image
-    from ..rendering.registry import set_variant
     set_variant(spec["variant"])
     if spec.get("threads"):
         dr.set_thread_count(int(spec["threads"]))
@@ -100,7 +105,6 @@ def _resolver(folder: Path):
 
 def _load(xml: str, scene_path: Path, defines: dict, env: dict | None = None):
     """Load the task's scene; an error names the scene file and the environment."""
-    from ..runtime.errors import MirrorenvError
     try:
         return _load_quietly(xml, scene_path, defines)
     except MirrorenvError as e:
@@ -113,7 +117,6 @@ def _load(xml: str, scene_path: Path, defines: dict, env: dict | None = None):
 
 def _load_quietly(xml: str, scene_path: Path, defines: dict):
     import drjit as dr
-    from ..rendering import renderer
     # Reading EXR files hangs when Dr.Jit's pool has a single thread (a worker of a
     # local cluster on two cores): load with two, render with the worker's count.
     n = dr.thread_count()
@@ -134,8 +137,6 @@ def _matrix_text(m) -> str:
 def replace_environment(xml: str, env: dict) -> str:
     """The scene XML with its top-level environment emitters (``ENV_TYPES``) replaced by
     an ``envmap`` of ``env["file"]`` with ``env["to_world"]`` and ``env["scale"]``."""
-    from ..runtime.errors import MirrorenvError
-    from .job import ENV_TYPES   # the forms' emitters and Mitsuba's other infinite ones
     try:
         root = ET.fromstring(xml)
     except ET.ParseError as e:
@@ -174,8 +175,6 @@ def _write_aovs(xml: str, scene_path: Path, spec: dict, out: Path) -> dict:
     nothing is hit), ``<name>_normal.exr`` (unit world-space normals, 0 where nothing is
     hit), ``<name>_mask.png`` (8-bit *linear* coverage)."""
     import mitsuba as mi
-    from ..rendering import renderer, views
-    from ..io.images import atomic_output, write_image
     scene = _load(_rgba_films(xml), scene_path, spec["defines"], spec["env"])
     sensor = scene.sensors()[spec["sensor"]]
     if spec["to_world"] is not None:

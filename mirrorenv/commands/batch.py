@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import sys
 
+from ..batch import run as run_job
 from ..batch.run import check_timeout
 from ..runtime.errors import MirrorenvError
 from .options import add_output, add_quiet, add_threads
@@ -32,7 +33,6 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ..batch import run as run_job
     # The flags in the command's words first; the library checks its parameters again.
     check_timeout(args.timeout, "--timeout")
     for flag, value in (("--workers", args.workers), ("--threads", args.threads)):

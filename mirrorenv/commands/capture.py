@@ -10,7 +10,15 @@ nothing is written.
 
 from __future__ import annotations
 
+import math
+
+from ..io.cubelayouts import is_pattern
+from ..io.images import check_writable, read_image, write_image
 from ..io.texels import check_texels
+from ..runtime.errors import MirrorenvError
+from ..runtime.resources import check_capture
+from ..tools.capture import capture
+from ..tools.convert import convert
 from .options import add_output, add_quiet
 
 NAME = "capture"
@@ -43,9 +51,6 @@ def add_arguments(p) -> None:
 
 def parse_center(text: str | None):
     """``"X,Y"`` -> ``(x, y)`` floats (``None`` passes through)."""
-    import math
-
-    from ..runtime.errors import MirrorenvError
     if text is None:
         return None
     parts = text.replace(" ", "").split(",")
@@ -61,12 +66,6 @@ def parse_center(text: str | None):
 
 
 def run(args) -> int:
-    import math
-
-    from ..tools.capture import capture
-    from ..io.cubelayouts import is_pattern
-    from ..runtime.errors import MirrorenvError
-    from ..io.images import check_writable, read_image, write_image
     # Validate everything before work: no output on any error.
     if is_pattern(args.output):
         raise MirrorenvError(f"-o '{args.output}': a sphere map is one image; {{face}} and * "
@@ -79,7 +78,6 @@ def run(args) -> int:
         raise MirrorenvError(f"--size: must be at least 1, got {args.size}")
     if args.samples is not None and args.samples < 1:
         raise MirrorenvError(f"--samples: must be at least 1, got {args.samples}")
-    from ..runtime.resources import check_capture
     if args.size is not None:       # refuse work that cannot fit before reading the photo
         check_capture(args.size, args.samples or 2, 4, hint=HINT)
     param = f"photo '{args.photo}'"
@@ -90,7 +88,6 @@ def run(args) -> int:
     smap, info = capture(photo, center=center, radius=args.radius, size=args.size,
                          samples=args.samples, param=param, progress=not args.quiet)
     if args.to != "sphere":          # the photographed ball is a sphere map: convert it
-        from ..tools.convert import convert
         smap = convert(smap, "sphere", args.to, size=smap.shape[0],
                        samples=args.samples or 4, progress=not args.quiet)
     write_image(out, smap)

@@ -12,6 +12,16 @@ nothing is written unless both renders succeed.
 
 from __future__ import annotations
 
+from pathlib import Path
+import json
+import os
+
+from ..data import find_scene
+from ..io.images import atomic_output, write_image
+from ..rendering import renderer
+from ..rendering.registry import set_variant
+from ..runtime.errors import MirrorenvError
+from ..tools import compare as cmp
 from .options import (add_output, add_quiet, add_scene_options, add_seed, add_spp,
                       apply_threads, parse_defines, quiet_mitsuba)
 
@@ -38,9 +48,6 @@ def add_arguments(p) -> None:
 
 
 def _check_output_dir(out):
-    import os
-    from pathlib import Path
-    from ..runtime.errors import MirrorenvError
     out = Path(out)
     if out.exists():
         if not out.is_dir():
@@ -57,17 +64,8 @@ def _check_output_dir(out):
 
 
 def run(args) -> int:
-    import json
-    from pathlib import Path
-
-    from ..rendering import renderer
-    from ..tools import compare as cmp
-    from ..runtime.errors import MirrorenvError
-    from ..io.images import atomic_output, write_image
-    from ..rendering.registry import set_variant
 
     # Validation first: nothing is rendered or written for bad input.
-    from ..data import find_scene
     scene_path = find_scene(args.scene)        # a file, else a bundled scene by name
     if not scene_path.is_file():
         raise MirrorenvError(f"scene '{scene_path}': file not found")

@@ -15,9 +15,23 @@ checked before any work; on an error nothing is written.
 
 from __future__ import annotations
 
-from ..forms import names as form_names
-from ..io.cubelayouts import LAYOUTS
+from pathlib import Path
+
+import numpy as np
+
+from ..data import find_image
+from ..forms import form_class, get, names as form_names
+from ..forms.detect import detect_form
+from ..forms.rim import check_sphere_rim
+from ..io.cubelayouts import (aspect_ratio, check_layout, face_paths, is_pattern,
+                              layout_of_shape, LAYOUTS, read_cube, read_npy_any, split_layout,
+                              write_cube)
+from ..io.images import check_writable, read_image, write_image
 from ..io.texels import check_texels
+from ..runtime.errors import MirrorenvError
+from ..runtime.resources import check_convert
+from ..tools import convert as conv
+from ..tools.convert import convert
 from .options import add_output, add_quiet
 
 NAME = "convert"
@@ -71,10 +85,6 @@ def add_arguments(p) -> None:
 
 def _output_plan(args):
     """Validate OUT against --to/--layout: returns ``(layout, paths)``."""
-    from ..io.cubelayouts import face_paths, is_pattern
-    from ..runtime.errors import MirrorenvError
-    from ..io.images import check_writable
-    from ..forms import form_class
     out = args.output
     pattern = is_pattern(out)
     if form_class(args.to).has_layouts:
@@ -103,15 +113,6 @@ def read_env(path: str, src: str | None, in_layout: str = "auto", param: str = "
              rim_check: bool = False):
     """Read an environment map of any form from disk: ``(form, array)``, validated
     (channels 1, 3 or 4; no NaN/Inf or negative texels; the shape of its form)."""
-    from pathlib import Path
-
-    import numpy as np
-
-    from ..io.cubelayouts import aspect_ratio, is_pattern, layout_of_shape, read_cube, read_npy_any, split_layout
-    from ..forms.detect import detect_form
-    from ..forms.rim import check_sphere_rim
-    from ..runtime.errors import MirrorenvError
-    from ..io.images import read_image
     if is_pattern(path) or in_layout == "faces":
         if src not in (None, "cube"):
             raise MirrorenvError(f"{param} '{path}': a pattern names six cube faces, not a "
@@ -125,7 +126,6 @@ def read_env(path: str, src: str | None, in_layout: str = "auto", param: str = "
                 raise MirrorenvError(f"{param} '{path}': holds cube faces {a.shape}, not a "
                                      f"{src} map")
             return "cube", read_cube(path, in_layout, param)
-    from ..forms import form_class
     a = check_texels(read_image(path, param), param, path)
     h, w = a.shape[:2]
     form = src or detect_form(a.shape, param, path)
@@ -154,34 +154,25 @@ def read_env(path: str, src: str | None, in_layout: str = "auto", param: str = "
 def _check_resources(form: str, size: int, channels: int, samples: int) -> None:
     """Refuse (:mod:`mirrorenv.runtime.resources`) a conversion whose output or one chunk of
     sub-samples cannot fit in memory or in one Dr.Jit kernel."""
-    from ..tools import convert as conv
-    from ..runtime.resources import check_convert
-    from ..forms import get
     texels = get(form, 2).texel_count / 4.0 * float(size) ** 2   # every grid grows as resolution^2
     check_convert(texels, channels, samples, conv.CHUNK_SUBSAMPLES,
                   hint="lower --size or --samples")
 
 
 def _describe(form: str, a) -> str:
-    from ..forms import form_class
     if form_class(form).has_layouts:
         return f"cube, {a.shape[1]}x{a.shape[1]} faces"
     return f"{form}, {a.shape[1]}x{a.shape[0]}"
 
 
 def run(args) -> int:
-    from ..io.cubelayouts import write_cube
-    from ..runtime.errors import MirrorenvError
-    from ..io.images import write_image
     # Everything that can be checked before resampling is, so that bad input costs
     # nothing and leaves no output file.
     if args.samples < 1:
         raise MirrorenvError(f"--samples: must be at least 1, got {args.samples}")
-    from ..io.cubelayouts import check_layout
     if args.layout is not None:
         check_layout(args.layout, LAYOUTS, "--layout")
     check_layout(args.in_layout, ("auto",) + LAYOUTS, "--in-layout")
-    from ..forms import form_class
     to_form = form_class(args.to)
     if args.size is not None and args.size < to_form.min_resolution:
         raise MirrorenvError(f"--size: must be at least {to_form.min_resolution}, "
@@ -189,7 +180,6 @@ def run(args) -> int:
     layout, paths = _output_plan(args)
     if args.size is not None:      # refuse work that cannot fit before reading the input
         _check_resources(args.to, args.size, 4, args.samples)
-    from ..data import find_image
     src, env = read_env(str(find_image(args.input)), args.src, args.in_layout,  # or a bundled HDRI by name
                         rim_check=args.rim_check)
     src_res = form_class(src).resolution_of(env.shape)
@@ -201,7 +191,6 @@ def run(args) -> int:
     if src == args.to and same_size:
         out = env                    # a change of layout or file format only
     else:
-        from ..tools.convert import convert
         out = convert(env, src, args.to, size=args.size, samples=args.samples,
                       sphere_orientation=args.sphere_orientation, progress=not args.quiet)
     if to_form.has_layouts:

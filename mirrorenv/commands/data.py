@@ -10,6 +10,9 @@ it to Mitsuba's own executable as ``mitsuba -a FOLDER``). Scenes render by name:
 
 from __future__ import annotations
 
+from .. import data
+from ..runtime.errors import MirrorenvError
+
 NAME = "data"
 ORDER = 80
 HELP = "list the bundled HDRIs and scenes with their licences; NAME prints its path"
@@ -23,8 +26,6 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from .. import data
-    from ..runtime.errors import MirrorenvError
     if args.folder:
         if args.name is not None:
             raise MirrorenvError("--folder: takes no NAME")

@@ -12,9 +12,17 @@ import os
 import platform
 import sys
 from pathlib import Path
+from importlib.metadata import PackageNotFoundError, version
 
+from .. import __version__, data
+from ..raster import gl_info
+from ..rendering.registry import DEFAULT_VARIANT
 from ..runtime.errors import MirrorenvError, one_line
+from ..runtime.llvm import check_llvm, llvm_version, LLVMError, loaded_llvm_path
 from .options import add_variant
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 NAME = "doctor"
 ORDER = 90
@@ -40,9 +48,6 @@ def run(args) -> int:
     except Exception as e:  # pragma: no cover - broken installation
         row("mitsuba", f"not importable: {e}")
         return 1
-    from .. import __version__
-    from ..runtime.llvm import LLVMError, check_llvm, llvm_version, loaded_llvm_path
-    from ..rendering.registry import DEFAULT_VARIANT
     row("mirrorenv", __version__)
     v = llvm_version()
     row("llvm", f"{'.'.join(map(str, v)) if v else 'not found'} ({loaded_llvm_path() or 'no library'})")
@@ -52,11 +57,9 @@ def run(args) -> int:
     cache = os.environ.get("DRJIT_CACHE_DIR") or str(Path.home() / ".drjit")
     row("kernel cache", cache)
     try:  # the optional extra `batch` (mirrorenv batch); metadata only, no import
-        from importlib.metadata import PackageNotFoundError, version
         row("dask", f"{version('distributed')} (mirrorenv batch)")
     except PackageNotFoundError:
         row("dask", "not installed (mirrorenv batch needs: pip install 'mirrorenv[batch]')")
-    from .. import data
     try:
         row("data", f"{len(data.hdris())} HDRIs, {len(data.scenes())} scenes ({data.DATA_DIR}, {data.scenes_dir()})")
         if not data.hdris() or not data.scenes():
@@ -94,7 +97,6 @@ def _opengl() -> str:
     """The GL renderer mirrorenv.raster would use, or why there is none (never fails:
     OpenGL is the optional ``raster`` extra)."""
     try:
-        from ..raster import gl_info
         return gl_info()
     except MirrorenvError as e:
         return f"not available ({one_line(e)})"

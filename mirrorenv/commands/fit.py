@@ -14,6 +14,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .. import fitting
+from ..fitting.config import add_arguments as add_config
+from ..io.images import check_writable
+from ..rendering.registry import set_variant
+from ..runtime.errors import MirrorenvError
+from ..runtime.resources import check_render
 from .options import add_output, add_quiet, add_scene_options, apply_threads, parse_defines
 
 NAME = "fit"
@@ -22,7 +28,6 @@ HELP = "fit an environment map to reference images of a mirror/glass object"
 
 
 def add_arguments(p) -> None:
-    from ..fitting.config import add_arguments as add_config
     p.add_argument("scene", help="Mitsuba XML scene: the known object and one sensor per view")
     p.add_argument("--refs", nargs="+", required=True, metavar="IMAGE",
                    help="reference images, one per sensor, in sensor order (EXR linear; "
@@ -42,10 +47,6 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from .. import fitting
-    from ..runtime.errors import MirrorenvError
-    from ..io.images import check_writable
-    from ..rendering.registry import set_variant
 
     # Outputs first (cheap), then everything the fit needs, before the first render.
     out = check_writable(args.output, "-o")
@@ -66,7 +67,6 @@ def run(args) -> int:
     apply_threads(args.threads)
     problem = fitting.FitProblem(args.scene, args.refs, config, masks=args.mask,
                                  val_references=args.val_refs, defines=defines)
-    from ..runtime.resources import check_render   # each view is one differentiable pass
     for sensor in problem.scene.sensors():
         w, h = (int(x) for x in sensor.film().crop_size())
         check_render(w, h, config.spp, 1, what="fit view")

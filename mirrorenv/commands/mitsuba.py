@@ -43,9 +43,20 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+import os
+import tempfile
 
+from ..data import find_scene, scenes_dir
+from ..io.images import check_writable
+from ..rendering import renderer
 from ..rendering.envemitter import attach_scene_bounds
-from ..runtime.errors import one_line
+from ..rendering.registry import set_variant
+from ..runtime.errors import MirrorenvError, one_line
+from ..runtime.llvm import LLVMError
+from .options import apply_threads, parse_defines
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 NAME = "mitsuba"
 ORDER = 15
@@ -109,7 +120,6 @@ def output_path(scene_file: Path, output: str | None, bundled: bool) -> Path:
     """Where ``mitsuba`` writes: ``-o`` or the scene file's name, extension ``.exr``
     (the film then swaps in its own format's extension, e.g. ``.hdr`` for ``rgbe``)."""
     if output is not None:
-        from ..runtime.errors import MirrorenvError
         if not Path(output).name or Path(output).is_dir():
             raise MirrorenvError(f"-o '{output}': is a folder, not a file name")
         return Path(output).with_suffix(".exr")
@@ -119,7 +129,6 @@ def output_path(scene_file: Path, output: str | None, bundled: bool) -> Path:
 
 def _apply_jit_options(args) -> None:
     import drjit as dr
-    from ..runtime.errors import MirrorenvError
     F = dr.JitFlag
     if args.optimize is not None:
         if not 0 <= args.optimize <= 5:
@@ -151,8 +160,6 @@ def render_file(path: Path, out: Path, sensor: int, defines: dict) -> Path:
     integrator, sampler and seed 0 (as ``mitsuba`` does), write the film to ``out``;
     returns the written file."""
     import mitsuba as mi
-    from ..rendering import renderer
-    from ..runtime.errors import MirrorenvError
     what = f"scene '{path}'"
     scene = renderer.load_guarded(lambda: mi.load_file(str(path), **defines), what)
     if not isinstance(scene, mi.Scene):
@@ -177,10 +184,7 @@ def render_file(path: Path, out: Path, sensor: int, defines: dict) -> Path:
 def _write_film(film, out: Path) -> Path:
     """Write the developed film as ``film.write`` does (its format decides the
     extension), atomically: into a temporary folder beside ``out``, then renamed."""
-    import os
-    import tempfile
     import mitsuba as mi
-    from ..runtime.errors import MirrorenvError
     folder = out.parent if str(out.parent) else Path(".")
     with tempfile.TemporaryDirectory(prefix=f".{out.stem}.", dir=folder) as tmp:
         try:
@@ -205,8 +209,6 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_intermixed_args(argv)
     except SystemExit as e:          # argparse's usage errors (status 2)
         return int(e.code or 0)
-    from ..runtime.errors import MirrorenvError
-    from ..runtime.llvm import LLVMError
     try:
         return _run(args, parser)
     except (MirrorenvError, LLVMError, OSError) as e:
@@ -219,18 +221,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args, parser) -> int:
-    from ..runtime.errors import MirrorenvError
     if args.help or not args.scenes:
         parser.print_help()
         return 0
     if args.vector_width is not None:
         raise MirrorenvError("-V: not supported by mirrorenv mitsuba (Dr.Jit picks the "
                              "LLVM vector width of this CPU)")
-    from ..rendering.registry import set_variant
     set_variant(args.mode or default_variant())
     import drjit as dr
     import mitsuba as mi
-    from .options import apply_threads, parse_defines
     _set_log_level(args.verbose)
     apply_threads(args.threads, "-t")
     defines = parse_defines(args.define)
@@ -244,8 +243,6 @@ def _run(args, parser) -> int:
                 fr.append(p)
                 have.add(p)
     _apply_jit_options(args)
-    from ..data import find_scene, scenes_dir
-    from ..io.images import check_writable
     mi.Log(mi.LogLevel.Info, f"Rendering using the \"{mi.variant()}\" variant.")
     for arg in args.scenes:
         path = find_scene(arg)

@@ -14,6 +14,9 @@ from __future__ import annotations
 from ..io.images import MAX_EXPOSURE, TONEMAPS, check_display_options
 from ..runtime.errors import MirrorenvError, number
 
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
+
 
 # ------------------------------------------------------------------------------------
 # Adding the flags

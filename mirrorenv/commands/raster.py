@@ -8,6 +8,13 @@ Blinn-Phong. Takes the render command's ``-D``, ``-m`` and ``-t``.
 
 from __future__ import annotations
 
+import sys
+import time
+import warnings
+
+from ..io.images import check_writable, write_image
+from ..raster import create_context, gl_info, LOOKUPS, Renderer
+from ..rendering.registry import set_variant
 from .options import add_output, add_quiet, add_scene_options, apply_threads, parse_defines
 
 NAME = "raster"
@@ -16,7 +23,6 @@ HELP = "draw a Mitsuba XML scene with OpenGL (environment-mapping shaders) to .e
 
 
 def add_arguments(p) -> None:
-    from ..raster import LOOKUPS
     p.add_argument("scene", help="Mitsuba XML scene file")
     add_output(p, "output image: .exr (linear float), .png/.jpg (sRGB), .npy")
     p.add_argument("--lookup", choices=LOOKUPS, default="fragment",
@@ -32,11 +38,6 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    import time
-    import warnings
-    from ..io.images import check_writable, write_image
-    from ..raster import Renderer, create_context, gl_info
-    from ..rendering.registry import set_variant
     out = check_writable(args.output, "-o")
     defines = parse_defines(args.defines)
     set_variant(args.variant)
@@ -51,7 +52,6 @@ def run(args) -> int:
             image = r.render(args.lookup)
             t2 = time.perf_counter()
             info = gl_info(ctx)
-    import sys
     for w in caught:
         print(f"mirrorenv raster: warning: {w.message}", file=sys.stderr)
     write_image(out, image)

@@ -7,10 +7,15 @@ Follows the conventions of Mitsuba's own ``mitsuba`` command: ``-o`` output file
 from __future__ import annotations
 
 from pathlib import Path
+import argparse
 
 import numpy as np
 
-from ..rendering.views import MAX_VIEWS
+from ..io.images import atomic_output, check_writable, linear_to_srgb, write_image
+from ..rendering import renderer
+from ..rendering.registry import set_variant
+from ..rendering.views import (MAX_VIEWS, sensor_names, sensor_to_world, set_sensor_to_world,
+                               turntable_from)
 from ..runtime.errors import MirrorenvError
 from .options import (add_display_options, add_output, add_quiet, add_scene_options, add_seed,
                       add_spp, apply_threads, check_display_flags, parse_defines, quiet_mitsuba)
@@ -43,14 +48,10 @@ def _sensor_arg(text: str):
     try:
         return int(text)
     except ValueError:
-        import argparse
         raise argparse.ArgumentTypeError(f"expected an index or 'all', got '{text}'") from None
 
 
 def run(args) -> int:
-    from ..rendering import renderer
-    from ..io.images import check_writable, write_image
-    from ..rendering.registry import set_variant
     if args.sensor == "all" or args.turntable is not None:
         return render_views(args)
     # Everything that can be checked before rendering is, so that bad input costs no
@@ -82,11 +83,6 @@ def render_views(args) -> int:
     """``mirrorenv render`` with ``--sensor all`` (one file per sensor, ``OUT_<name>``)
     or ``--turntable N`` (frames ``OUT_000`` ... orbiting the target; an ``.gif`` output
     writes an animated GIF through Pillow instead)."""
-    from ..rendering import renderer
-    from ..rendering.views import (sensor_names, sensor_to_world, set_sensor_to_world,
-                                   turntable_from)
-    from ..io.images import check_writable, linear_to_srgb, write_image
-    from ..rendering.registry import set_variant
     out = Path(args.output)
     gif = out.suffix.lower() == ".gif"
     if gif and not args.turntable:
@@ -145,7 +141,6 @@ def write_gif(path, frames, fps: float = 12.0) -> Path:
         from PIL import Image
     except ImportError:
         raise MirrorenvError(f"-o '{path}': writing GIFs needs Pillow (pip install pillow)") from None
-    from ..io.images import atomic_output
     path = Path(path)
     images = [Image.fromarray(f) for f in frames]
     with atomic_output(path) as tmp:

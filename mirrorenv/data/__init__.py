@@ -27,8 +27,12 @@ Mitsuba's own ``mitsuba`` executable does not import mirrorenv: give it the fold
 from __future__ import annotations
 
 from pathlib import Path
+import re
 
 from ..runtime.errors import MirrorenvError
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 #: The folder of the bundled data (``hdri/``, ``teapot/``).
 DATA_DIR = Path(__file__).resolve().parent
@@ -45,7 +49,7 @@ LICENCES = {
 def scenes_dir() -> Path:
     """The folder of the bundled scenes (the repository's ``scenes/``, installed as
     the subpackage ``mirrorenv.scenes``)."""
-    import mirrorenv.scenes
+    import mirrorenv.scenes    # package data, found at run time
     return Path(next(iter(mirrorenv.scenes.__path__))).resolve()
 
 
@@ -134,7 +138,6 @@ def add_search_paths() -> None:
 
 def listing() -> list[dict]:
     """Every bundled item as ``{"kind", "name", "path", "licence", "what"}``."""
-    import re
     out = []
     # license.txt lists the Poly Haven original of each HDRI: "- City: https://...".
     sources = dict(re.findall(r"^- (\w+): .*?(https://\S+)", (HDRI_DIR / "license.txt").read_text(), re.M))

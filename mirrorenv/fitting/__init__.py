@@ -45,10 +45,11 @@ Example::
 
 from __future__ import annotations
 
-from ..runtime.errors import MirrorenvError
 from .. import forms
+from ..runtime.errors import MirrorenvError
 from .checkpoint import Checkpointer, load_checkpoint, save_checkpoint
 from .config import FitConfig
+from .fit import fit_environment, run
 from .metrics import (clipped_metrics, compare_maps, evaluate_environment,
                       latlong_directions, psnr, relative_rmse)
 from .optimize import (Adam, FitState, MemoryProbe, ProgressBar, Validation,
@@ -57,7 +58,6 @@ from .problem import FitProblem
 from .result import FitResult, plot_losses, rerender_error
 from .scene import ENV_ID, build_fit_scene
 from .transport import CachedTransport, ChainCache, RenderTransport, Transport
-from .fit import fit_environment, run
 
 __all__ = ["FitConfig", "FitProblem", "FitResult", "fit_environment", "run", "forms",
            "psnr", "relative_rmse", "clipped_metrics", "compare_maps",

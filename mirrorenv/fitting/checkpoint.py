@@ -7,12 +7,16 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+import math
 
 import numpy as np
 
 from ..io.images import atomic_output
 from ..runtime.errors import MirrorenvError, one_line
 from .optimize import FitState, report_validation
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 #: Checkpoint format version (bumped when the contents change).
 CHECKPOINT_VERSION = 2
@@ -81,7 +85,6 @@ def load_checkpoint(path, problem):
     st.eta_history = list(ck["eta_history"])
     st.validation = json.loads(str(ck["validation"]))
     if "eta" in params:
-        import math
         st.eta = 1.0 + math.exp(float(params["eta"][0]))
     return st, ck["footprint"]
 

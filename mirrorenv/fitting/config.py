@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
+from .. import forms
 from ..runtime.errors import MirrorenvError, shown
 
 TRANSPORTS = ("auto", "render", "cached")
@@ -81,7 +82,6 @@ class FitConfig:
 
     def __post_init__(self):
         _int(self.resolution, "resolution", 1)
-        from .. import forms
         forms.get(self.form, self.resolution)     # unknown form, too small a resolution
         _int(self.iterations, "iterations", 0)
         _float(self.lr, "lr")

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import time
-from dataclasses import fields
+from dataclasses import fields, replace
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
 from .. import forms
+from ..runtime.errors import MirrorenvError
 from .checkpoint import Checkpointer, load_checkpoint, save_checkpoint
 from .config import FitConfig
 from .metrics import (clipped_metrics, compare_maps, evaluate_environment,
@@ -19,6 +19,9 @@ from .problem import FitProblem
 from .result import FitResult, plot_losses, rerender_error
 from .scene import ENV_ID, build_fit_scene
 from .transport import CachedTransport, ChainCache, RenderTransport, Transport
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 
 
@@ -111,7 +114,6 @@ def fit_environment(scene, references, config: FitConfig | None = None, *,
     if config is None:
         config = FitConfig(**options)
     elif options:
-        from dataclasses import replace
         config = replace(config, **options)
     problem = FitProblem(scene, references, config, **data)
     return run(problem, progress=progress, callbacks=callbacks)

@@ -18,6 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
+
 SMAPE_EPS = 0.01
 
 

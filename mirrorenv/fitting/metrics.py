@@ -8,8 +8,11 @@ import math
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
 from .. import forms
+from ..runtime.errors import MirrorenvError
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 
 def psnr(estimate, truth, *, weights=None, mask=None, peak=None) -> float:

@@ -13,6 +13,10 @@ import math
 import time
 
 import numpy as np
+from tqdm.auto import tqdm
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 
 def optimize(problem, state, callbacks=()):
@@ -116,7 +120,6 @@ class ProgressBar:
         self.total, self.enabled = total, enabled
 
     def begin(self, state):
-        from tqdm.auto import tqdm
         self.bar = tqdm(total=self.total, initial=min(state.iteration, self.total), desc="fit",
                         unit="it", disable=not self.enabled, dynamic_ncols=True, leave=False)
 
@@ -143,7 +146,6 @@ class Validation:
 def report_validation(row, verbose):
     """Print a held-out validation row (``problem.validate``'s) above the progress bar."""
     if row is not None and verbose:
-        from tqdm.auto import tqdm
         tqdm.write(f"iteration {row['iteration']}: held-out views rel rmse "
                    f"{row['rel_rmse']:.4f}, psnr {row['psnr']:.2f} dB")
 

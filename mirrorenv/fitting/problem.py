@@ -8,17 +8,24 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
 from .. import forms
+from ..forms.mapping import gather_taps
+from ..rendering.renderer import load_scene
+from ..runtime.errors import MirrorenvError
 from . import losses
 from .config import FitConfig
+from .metrics import psnr, relative_rmse
 from .optimize import FitState
 from .references import load_references
 from .scene import ENV_ID, build_fit_scene, find_eta, resolve_integrator
 from .transport import CachedTransport, RenderTransport, choose
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 #: Share of the iterations spent at each coarser level (level l of L starts at
 #: ``LEVEL_SHARE * l / (L - 1)`` of the iterations); the finest level gets the rest.
@@ -48,7 +55,6 @@ def ordered():
 
 
 def _check_checkpoint_path(path) -> "os.PathLike":
-    from pathlib import Path
     path = Path(path)
     if path.suffix.lower() != ".npz":
         raise MirrorenvError(f"checkpoint '{path}': must be a .npz file")
@@ -73,7 +79,6 @@ class FitProblem:
     def __init__(self, scene, references, config: FitConfig, *, masks=None,
                  val_references=None, init=None, defines=None, variant=None):
         import mitsuba as mi
-        from ..rendering.renderer import load_scene
         cfg = self.config = config
         self.form = forms.get(cfg.form, cfg.resolution)
         self.checkpoint = _check_checkpoint_path(cfg.checkpoint) if cfg.checkpoint else None
@@ -205,7 +210,6 @@ class FitProblem:
         """``mi.TensorXf`` texels (``grid + (3,)``) of the level's flat latent."""
         import drjit as dr
         import mitsuba as mi
-        from ..forms.mapping import gather_taps
         if self.upsample[level] is None:
             return mi.TensorXf(dr.exp(latent), self.form.grid + (3,))
         z = gather_taps(mi.Color3f, latent, self.upsample[level])
@@ -215,7 +219,6 @@ class FitProblem:
         """The latent of ``level + 1`` that renders as ``latent`` of ``level`` does (up to
         the interpolation): the coarse map looked up at the finer texel centres."""
         import mitsuba as mi
-        from ..forms.mapping import gather_taps
         fine = self.level_forms[level + 1]
         d = fine.directions().reshape(-1, 3).astype(np.float32)
         taps = self.level_forms[level].lookup_taps(mi.Vector3f(d[:, 0], d[:, 1], d[:, 2]))
@@ -362,7 +365,6 @@ class FitProblem:
         every time: a fixed seed): ``{"iteration", "rel_rmse", "psnr"}`` appended to
         ``state.validation``; ``None`` without held-out views."""
         import drjit as dr
-        from .metrics import psnr, relative_rmse
         if not self.val_views:
             return None
         if not hasattr(self, "_val_transport"):

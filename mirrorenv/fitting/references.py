@@ -22,13 +22,14 @@ import os
 
 import numpy as np
 
+from ..io.images import linear_to_srgb, read_image, srgb_to_linear
+from ..io.texels import check_finite
 from ..runtime.errors import MirrorenvError
 
 INTEGER_FILES = (".png", ".jpg", ".jpeg")
 
 
 def _linearize(a, response, gamma, integer_file):
-    from ..io.images import linear_to_srgb, srgb_to_linear
     # read_image already decodes 8/16-bit files with the sRGB curve: recover the codes
     codes = linear_to_srgb(a) if integer_file else a
     if response == "auto":
@@ -41,7 +42,6 @@ def _linearize(a, response, gamma, integer_file):
 
 
 def _read(ref, name):
-    from ..io.images import read_image
     if isinstance(ref, (str, os.PathLike)):
         return (read_image(ref, name), f"{name} '{ref}'",
                 os.fspath(ref).lower().endswith(INTEGER_FILES), ref)
@@ -58,8 +58,6 @@ def load_references(references, sensors, *, masks=None, response="auto", gamma=2
     values and sizes other than the sensor's film are errors naming the input.
     Returns ``(images, weights)``: float32 ``(H, W, 3)`` linear radiance and ``(H, W)``.
     """
-    from ..io.images import read_image
-    from ..io.texels import check_finite
     if isinstance(references, (str, os.PathLike, np.ndarray)):
         references = [references]
     references = list(references)
@@ -93,7 +91,6 @@ def load_references(references, sensors, *, masks=None, response="auto", gamma=2
             raise MirrorenvError(f"{where}: {int((rgb < 0).sum())} negative value(s); "
                                  "radiance must be >= 0")
         if integer_file:
-            from ..io.images import linear_to_srgb
             weight = weight * (linear_to_srgb(rgb).max(-1) < 254.5 / 255)   # clipped
         rgb = _linearize(rgb, response, gamma, integer_file)
         if masks is not None and masks[i] is not None:

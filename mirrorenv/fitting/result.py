@@ -8,9 +8,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
 from .. import forms
+from ..io.images import atomic_output
+from ..rendering.renderer import attach_scene_bounds, load_scene, make_integrator
+from ..runtime.errors import MirrorenvError
+from .metrics import psnr, relative_rmse
 from .scene import ENV_ID
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 #: Footprint (pixels) above which the summary calls an observed texel well seen.
 CONFIDENT_PIXELS = 5.0
@@ -131,9 +137,9 @@ def plot_losses(path, result: FitResult, title="") -> Path:
     """Loss-curve PNG (matplotlib, Agg backend), written atomically: the data term of
     every iteration (thin), its mean per sample period (thick: the convergence
     signal), the total with the prior, and the held-out views' error if any."""
-    import matplotlib
+    import matplotlib    # slow import, only figures need it
     matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt    # slow import, only figures need it
     path = Path(path)
     fig, ax = plt.subplots(figsize=(6, 3.8), dpi=100)
     losses = np.maximum(np.asarray(result.losses, np.float64), 1e-30)
@@ -158,7 +164,6 @@ def plot_losses(path, result: FitResult, title="") -> Path:
     fig.text(0.01, 0.01, f"The samples are re-drawn every {result.resample_every} iteration(s): "
              "the thin curve jumps there; the thick one averages each period.", fontsize=6)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
-    from ..io.images import atomic_output
     try:
         with atomic_output(path) as tmp:
             fig.savefig(tmp, format="png")
@@ -176,8 +181,6 @@ def rerender_error(result: FitResult, truth_form: str, truth_texels, sensors, *,
     a white map. Returns ``{"rel_rmse_all", "rel_rmse_observed", "psnr_observed",
     "observed_pixel_fraction"}`` over all views."""
     import mitsuba as mi
-    from ..rendering.renderer import attach_scene_bounds, load_scene, make_integrator
-    from .metrics import psnr, relative_rmse
     base = load_scene(scene)
     integ = make_integrator(integrator) if isinstance(integrator, str) else integrator
     f = forms.get(result.form, result.resolution)

@@ -3,7 +3,12 @@ fitted (id :data:`ENV_ID`), the integrator, and the IOR parameter to fit."""
 
 from __future__ import annotations
 
+from ..rendering.envemitter import attach_scene_bounds
+from ..rendering.renderer import make_integrator
 from ..runtime.errors import MirrorenvError, one_line
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 #: Id of the environment emitter installed in the fitting scene; its texels are the
 #: scene parameter ``ENV_ID + ".data"``.
@@ -16,7 +21,6 @@ def build_fit_scene(scene, emitter: dict):
     and non-environment emitters (shared, not copied), and the scene's own integrator.
     Returns ``mi.Scene``."""
     import mitsuba as mi
-    from ..rendering.envemitter import attach_scene_bounds
     d = {"type": "scene"}
     used = set()
 
@@ -50,7 +54,6 @@ def resolve_integrator(integrator, scene):
     """``(mi.Integrator, name)`` for ``integrator``: a plugin name, an ``mi.Integrator``,
     or ``None`` for the scene's own."""
     import mitsuba as mi
-    from ..rendering.renderer import make_integrator
     if isinstance(integrator, mi.Integrator):
         return integrator, _name(integrator)
     if integrator is None:

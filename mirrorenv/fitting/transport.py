@@ -19,7 +19,11 @@ and Russian roulette, so no equivalence is assumed.
 
 from __future__ import annotations
 
+from ..forms.mapping import gather_taps
 from ..runtime.errors import MirrorenvError
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 
 class Transport:
@@ -115,7 +119,6 @@ class ChainCache:
         """The view's image with the map's ``texels`` (``mi.TensorXf``, grid + (3,))
         through the precomputed taps; differentiable with respect to ``texels``."""
         import mitsuba as mi
-        from ..forms.mapping import gather_taps
         return self._splat(gather_taps(mi.Color3f, texels.array, self.taps) * self.beta)
 
     def _splat(self, value):

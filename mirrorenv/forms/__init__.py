@@ -41,8 +41,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..runtime.errors import MirrorenvError
 from ..io.texels import NEGATIVE_TOLERANCE
+from ..runtime.errors import MirrorenvError
 from .base import Form
 
 _REGISTRY: dict[str, type] = {}

@@ -33,6 +33,9 @@ from .base import np3
 from .latlong import subpoints
 from .sphere import Sphere
 
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
+
 
 class Angular(Sphere):
     """``N x N`` texels, the map being the inscribed disk; ``resolution`` = N. Texel

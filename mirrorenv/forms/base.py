@@ -30,6 +30,9 @@ from ..io.images import read_image, write_image
 from ..io.texels import NEGATIVE_TOLERANCE, check_texels
 from ..runtime.errors import MirrorenvError, one_line, shown, where
 
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
+
 def texels_ok(flat, negative_tolerance: float = NEGATIVE_TOLERANCE) -> tuple[bool, bool]:
     """Device-side check of a flat Dr.Jit ``mi.Float`` of texel values, reading back
     only three scalars: ``(ok, clamp)``. ``ok``: finite and within the negative-texel

@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..io import cubelayouts
 from . import mapping
 from .base import Form, np3, total
-from ..io import cubelayouts
 from .latlong import subpoints
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 
 class Cube(Form):

@@ -12,6 +12,9 @@ import numpy as np
 from . import mapping
 from .base import Form, np3
 
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
+
 
 class LatLong(Form):
     """``(H, 2H)`` texels rendered by stock ``envmap``; ``resolution`` = H. The

@@ -61,6 +61,11 @@ import math
 
 import numpy as np
 
+from ..runtime.errors import MirrorenvError
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
+
 #: Orientations accepted by :func:`local_to_sphere`.
 SPHERE_ORIENTATIONS = ("opengl", "blender", "skylibs")
 
@@ -92,7 +97,6 @@ def cube_to_local(d_cube):
 def check_sphere_orientation(orientation: str, param: str = "orientation") -> str:
     """Validate a sphere-map orientation name; raises :class:`MirrorenvError`."""
     if orientation not in SPHERE_ORIENTATIONS:
-        from ..runtime.errors import MirrorenvError
         raise MirrorenvError(f"{param}: unknown sphere-map orientation {orientation!r}; "
                              f"use one of {', '.join(SPHERE_ORIENTATIONS)}")
     return orientation

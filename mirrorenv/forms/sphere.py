@@ -21,6 +21,9 @@ from .base import Form, np3, total
 from .latlong import subpoints
 from .rim import read_sphere_map
 
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
+
 
 class Sphere(Form):
     """``N x N`` texels; ``resolution`` = N.

@@ -17,6 +17,9 @@ import numpy as np
 
 from ..io.images import atomic_output
 
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
+
 
 class TriangleMesh(NamedTuple):
     """A triangle mesh with per-vertex normals.

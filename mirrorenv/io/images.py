@@ -41,11 +41,17 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+import ctypes
+import sys
 
 import numpy as np
+import OpenEXR
 
 from ..runtime.errors import MirrorenvError, number, one_line, shown, where
 from .texels import check_finite
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 #: Extensions :func:`write_image` writes.
 WRITE_EXTENSIONS = (".exr", ".hdr", ".pfm", ".png", ".jpg", ".jpeg", ".npy")
@@ -174,7 +180,6 @@ def _channel_names(c: int) -> list[str]:
 
 
 def _write_exr(path: str, a: np.ndarray) -> None:
-    import OpenEXR
     names = _channel_names(a.shape[2])
     channels = {n: np.ascontiguousarray(a[..., i]) for i, n in enumerate(names)}
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
@@ -428,8 +433,6 @@ def native_output_captured() -> Iterator[list]:
     descriptors 1 and 2) inside the block: OpenEXR prints its own messages (and the
     Python binding a ``Warning:`` on stdout) for a corrupt file, before the exception
     that mirrorenv turns into one line. Yields a list that receives the text on exit."""
-    import ctypes
-    import sys
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
@@ -469,7 +472,6 @@ def _native_reason(text: str) -> str:
 
 
 def _read_exr(path: Path) -> np.ndarray:
-    import OpenEXR
     with native_output_captured() as out:
         try:
             with OpenEXR.File(str(path), separate_channels=True) as f:

@@ -5,10 +5,13 @@ from __future__ import annotations
 import os
 import time
 from importlib import resources
+import warnings
 
 import numpy as np
 
+from ..rendering.renderer import load_scene
 from ..runtime.errors import MirrorenvError, reason, shown
+from .scene import Environment, extract
 
 #: ``lookup`` values: where the reflection vector is computed.
 LOOKUPS = ("fragment", "vertex")
@@ -89,15 +92,12 @@ class Renderer:
     def __init__(self, scene, defines: dict | None = None, sensor: int = 0, msaa: int = 0,
                  supersample: int = 1, cube_size: int | None = None, ctx=None,
                  threads: int | None = None):
-        from ..rendering.renderer import load_scene
-        from .scene import extract
         for name, v, lo in (("msaa", msaa, 0), ("supersample", supersample, 1)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise MirrorenvError(f"{name}: must be an integer >= {lo}, got {shown(v)}")
         self.scene = extract(load_scene(scene, defines), sensor=sensor, cube_size=cube_size)
         if self.scene.environment is None:
             # No environment: black (mirrors reflect nothing, lights still shade).
-            from .scene import Environment
             self.scene.environment = Environment("cube", np.zeros((6, 1, 1, 3), np.float32),
                                                  np.eye(3), 1.0, source="none (black)")
         self.msaa, self.supersample = int(msaa), int(supersample)
@@ -130,7 +130,7 @@ class Renderer:
     # ------------------------------------------------------------------ set-up
 
     def _program(self, vert, frag, material: int = 0):
-        import moderngl
+        import moderngl    # optional: the raster extra
         sc = self.scene
         defines = {"ENV_FORM": 0 if sc.environment.form == "cube" else 1,
                    "MATERIAL": material, "LIGHT_COUNT": min(len(sc.lights), MAX_LIGHTS)}
@@ -141,7 +141,7 @@ class Renderer:
             raise RuntimeError(f"raster: {vert}/{frag}: {e}") from None
 
     def _build(self):
-        import moderngl
+        import moderngl    # optional: the raster extra
         ctx, sc = self.ctx, self.scene
         # One program per lookup and material kind (0 local, 1 glass), built when used.
         kinds = sorted({1 if m.material.kind == "glass" else 0 for m in sc.meshes}) or [0]
@@ -229,7 +229,6 @@ class Renderer:
         put("env_scale", float(env.scale))
         lights = sc.lights[:MAX_LIGHTS]
         if len(sc.lights) > MAX_LIGHTS:
-            import warnings
             warnings.warn(f"only the first {MAX_LIGHTS} of {len(sc.lights)} lights are drawn", stacklevel=3)
         pos = np.zeros((MAX_LIGHTS, 4), np.float32)
         power = np.zeros((MAX_LIGHTS, 3), np.float32)
@@ -254,7 +253,7 @@ class Renderer:
 
     def draw(self, lookup: str = "fragment") -> None:
         """Draw one frame into the framebuffer (no read-back)."""
-        import moderngl
+        import moderngl    # optional: the raster extra
         if lookup not in LOOKUPS:
             raise MirrorenvError(f"lookup: unknown value {lookup!r} (expected one of: "
                                  f"{', '.join(LOOKUPS)})")
@@ -328,7 +327,7 @@ class Renderer:
         """The shaders' environment lookup ``E(d)`` for world directions ``(N, 3)``:
         each direction is one pixel of a float framebuffer drawn by ``lookup.frag``.
         Returns ``(N, 3)`` float32."""
-        import moderngl
+        import moderngl    # optional: the raster extra
         d = np.asarray(directions, np.float32).reshape(-1, 3)
         n = len(d)
         width = min(n, 1024)

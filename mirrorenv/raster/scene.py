@@ -21,7 +21,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..forms.mapping import CUBE_FACE_FRAMES, cube_texel_solid_angle
 from ..runtime.errors import MirrorenvError
+from ..tools import convert
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 #: Rings and segments of a tessellated sphere (a UV sphere; 2 x rings x segments triangles).
 SPHERE_RINGS = 64
@@ -445,7 +450,6 @@ def _environment(scene, cube_size: int | None) -> Environment | None:
         data = np.array(params["data"], dtype=np.float32)
         return Environment("sphere", data, to_world, scale,
                            getattr(env, "orientation", "opengl"), source="spheremap")
-    from ..tools import convert
     if "data" in keys:
         data = np.array(params["data"], dtype=np.float32)
         if data.ndim == 3 and data.shape[1] == 2 * data.shape[0] + 2:
@@ -477,8 +481,6 @@ def irradiance_sh(env: Environment | None) -> np.ndarray:
     ``c = A_l K_lm^2 sum_texels L P_lm domega``, ``A = (pi, 2pi/3, pi/4)``)."""
     if env is None:
         return np.zeros((9, 3), np.float32)
-    from ..tools import convert
-    from ..forms.mapping import cube_texel_solid_angle
     cube = env.data if env.form == "cube" else convert.convert(
         env.data, "sphere", "cube", size=32, samples=2,
         sphere_orientation=env.sphere_orientation, progress=False)
@@ -509,7 +511,6 @@ def cube_texel_directions(n: int) -> np.ndarray:
     """Unit directions ``(6, n, n, 3)`` (OpenGL cube frame) of the texel centres of a
     cube map: face f, row j, column i at ``s = (i + 0.5)/n``, ``t = (j + 0.5)/n``
     (OpenGL's table 8.19 inverted; :func:`mirrorenv.forms.mapping.cube_direction`)."""
-    from ..forms.mapping import CUBE_FACE_FRAMES
     s = 2.0 * (np.arange(n) + 0.5) / n - 1.0               # 2s - 1 (columns), 2t - 1 (rows)
     a, b = s[None, :, None], s[:, None, None]
     f = CUBE_FACE_FRAMES                                    # (6, 3 [n, ds, dt], 3)

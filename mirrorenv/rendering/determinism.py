@@ -44,6 +44,9 @@ import math
 import threading
 from contextlib import contextmanager
 
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
+
 _lock = threading.RLock()
 _depth: dict = {}          # ADIntegrator class -> nesting depth of ordered_splatting
 

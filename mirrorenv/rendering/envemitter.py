@@ -43,6 +43,9 @@ from .. import forms
 from ..runtime.errors import MirrorenvError, shown
 from .props import props_float, props_string
 
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
+
 #: Bounding-sphere radius assumed before :func:`attach_scene_bounds` is called.
 FALLBACK_RADIUS = 1e5
 

@@ -15,8 +15,15 @@ import threading
 import warnings
 from contextlib import contextmanager
 from pathlib import Path
+import importlib
 
-from ..runtime.errors import one_line
+import mirrorenv.plugins
+from ..data import add_search_paths
+from ..runtime.errors import MirrorenvError, one_line
+from ..runtime.llvm import check_llvm
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 DEFAULT_VARIANT = "llvm_ad_rgb"
 KINDS = ("emitters", "bsdfs", "integrators")
@@ -32,7 +39,6 @@ refused: dict[str, dict[str, str]] = {}
 
 def plugins_dir() -> Path:
     """Folder holding the plugin files (the repository's ``plugins/``)."""
-    import mirrorenv.plugins
     return Path(next(iter(mirrorenv.plugins.__path__)))
 
 
@@ -49,16 +55,13 @@ def set_variant(variant: str | None = None) -> str:
     if variant is None:
         variant = mi.variant() or DEFAULT_VARIANT
     if variant not in mi.variants():
-        from ..runtime.errors import MirrorenvError
         raise MirrorenvError(f"variant: unknown Mitsuba variant {variant!r}; "
                              f"available: {', '.join(mi.variants())}")
     if variant.startswith("llvm"):
-        from ..runtime.llvm import check_llvm
         check_llvm()
     if variant.startswith("cuda"):
         import drjit as dr
         if not dr.has_backend(dr.JitBackend.CUDA):
-            from ..runtime.errors import MirrorenvError
             raise MirrorenvError(f"variant {variant!r}: no CUDA device or driver was found; "
                                  f"use an llvm_* variant (default {DEFAULT_VARIANT})")
     if mi.variant() != variant:
@@ -78,7 +81,6 @@ def register() -> list[str]:
     if variant is None:
         raise RuntimeError("mirrorenv.register(): no Mitsuba variant is set; "
                            "call mirrorenv.set_variant() or mi.set_variant() first")
-    from ..data import add_search_paths
     add_search_paths()     # scene files find the bundled HDRIs (hdri/NAME.exr) from anywhere
     done = _registered.setdefault(variant, {})
     errors = failed.setdefault(variant, {})
@@ -160,7 +162,6 @@ def _register_unserved(kind: str, stem: str, reason: str) -> None:
     (remembered like any constructor's error, :func:`_remembering`, and marked as a
     refusal of the variant: the API shows it without the XML position)."""
     import mitsuba as mi
-    from ..runtime.errors import MirrorenvError
     message = f"{stem}: {reason}"
 
     def refuse(props):
@@ -201,7 +202,6 @@ def _refresh_mitsuba_ad(variant: str):
     """
     if not variant.startswith(("llvm_ad_", "cuda_ad_")):
         return None
-    import importlib
     current = importlib.import_module("mitsuba.python.ad.integrators")
     import mitsuba.ad   # noqa: F401  (the copy the plugins read as mi.ad)
     copies = [sys.modules.get("mitsuba.ad"), sys.modules.get("mitsuba.ad.integrators")]
@@ -223,7 +223,6 @@ _constructor_errors_lock = threading.Lock()
 
 
 def _remembering(factory):
-    from ..runtime.errors import MirrorenvError
 
     def construct(props):
         try:

@@ -15,11 +15,18 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from ..runtime.errors import MirrorenvError, is_whole, number, one_line
 from ..runtime.resources import check_render
 from ..io.images import read_image, write_image  # noqa: F401  (re-exported)
 from .envemitter import attach_scene_bounds
+from ..data import find_scene
+from .determinism import render as ordered_render
+from .registry import constructor_errors, set_variant, take_plugin_error
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 
 def _scalar(value: str):
@@ -36,7 +43,6 @@ def load_scene(scene, defines: dict | None = None, variant: str | None = None):
     (returned as is). ``defines``: values for the XML's ``$name`` parameters
     (Mitsuba's ``-D name=value``); a name the XML does not declare is an error.
     """
-    from .registry import set_variant
     set_variant(variant)
     import mitsuba as mi
     if isinstance(scene, mi.Scene):
@@ -51,7 +57,6 @@ def load_scene(scene, defines: dict | None = None, variant: str | None = None):
     if text.lstrip().startswith("<"):
         _check_defines(text, defines, "scene XML string")
         return attach_scene_bounds(load_guarded(lambda: mi.load_string(text, parallel=False, **defines), "scene XML string"))
-    from ..data import find_scene
     path = find_scene(text)          # a file, else a bundled scene by name ("teapot")
     if not path.is_file():
         raise MirrorenvError(f"scene '{path}': file not found")
@@ -80,7 +85,6 @@ def _tensors_in(d):
 def _check_defines(xml: str, defines: dict, what: str) -> None:
     # Mitsuba ignores a -D name the XML never declares (a typo would go unnoticed):
     # every name must be a <default name="..."> or appear as $name.
-    import re
     declared = set(re.findall(r'<default\s+name\s*=\s*"([^"]+)"', xml))
     declared |= set(re.findall(r"\$([A-Za-z_][A-Za-z0-9_]*)", xml))
     unknown = sorted(set(defines) - declared)
@@ -95,7 +99,6 @@ def load_guarded(fn, what: str):
     # parallel=False: Mitsuba's parallel loader constructs plugins on worker threads,
     # where a C++ exception (e.g. a truncated EXR read by the stock envmap) terminates
     # the process (std::terminate, exit 134) instead of reaching Python.
-    from .registry import constructor_errors
     del constructor_errors[:]
     try:
         with _exr_safe_threads():
@@ -125,7 +128,6 @@ def input_error(e: BaseException, what: str) -> MirrorenvError:
     line and column (or the dictionary node) and the plugin type are kept, C++ source
     positions and tracebacks dropped.
     """
-    from .registry import constructor_errors
     text = str(e)
     flat = one_line(text, keep_traceback=True)
     message = None
@@ -195,7 +197,6 @@ def reraise_input_error(e: BaseException) -> None:
     """Mitsuba and Dr.Jit wrap exceptions raised inside plugins (``drjit.custom(...):
     error ...``); re-raise the plugin's own :class:`MirrorenvError`, if that is the
     cause, so that the user sees its message naming the parameter."""
-    from .registry import take_plugin_error
     refused = take_plugin_error(e)     # a plugin that does not serve this variant
     if refused is not None:
         raise refused from None
@@ -210,7 +211,6 @@ def reraise_input_error(e: BaseException) -> None:
 def make_integrator(type_name: str, **props):
     """An integrator of plugin type ``type_name`` (stock or mirrorenv's)."""
     import mitsuba as mi
-    from .registry import constructor_errors
     del constructor_errors[:]
     try:
         return mi.load_dict({"type": type_name, **props})
@@ -307,14 +307,12 @@ def _render_passes(scene, integrator, sensor, spp, seed, params, pixels, progres
                    deterministic=True):
     import drjit as dr
     import mitsuba as mi
-    from .determinism import render as ordered_render
     render_pass = ordered_render if deterministic else mi.render
     passes = _passes(spp, pixels, params is not None)
     if passes == 1:
         image = render_pass(scene, params, integrator=integrator, sensor=sensor,
                             spp=spp, seed=seed)
     else:
-        from tqdm.auto import tqdm
         per = [spp // passes + (i < spp % passes) for i in range(passes)]
         image = None
         with tqdm(total=spp, unit="spp", desc="render", delay=1.0, disable=not progress,

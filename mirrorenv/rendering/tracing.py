@@ -16,6 +16,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..runtime.errors import MirrorenvError, one_line, shown
+from .renderer import load_scene
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 INTEGRATORS = ("mirror", "envmapping")
 
@@ -68,7 +72,6 @@ def trace(scene, origins, directions, max_depth: int | None = None,
     """
     import drjit as dr
     import mitsuba as mi
-    from .renderer import load_scene
 
     if integrator not in INTEGRATORS:
         raise MirrorenvError(f"integrator: unknown {integrator!r} (expected one of: "

@@ -27,10 +27,14 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+import re
 
 import numpy as np
 
 from ..runtime.errors import MirrorenvError, shown
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 DISTRIBUTIONS = ("fibonacci", "uniform")
 
@@ -249,7 +253,6 @@ def sensor_names(scene) -> list[str]:
 
 def safe_name(text: str) -> str:
     """``text`` with every character outside ``[A-Za-z0-9._-]`` replaced by ``_``."""
-    import re
     return re.sub(r"[^A-Za-z0-9._-]+", "_", str(text)).strip("_")
 
 

@@ -10,6 +10,11 @@ module inspects the loaded library *before* any kernel is compiled and raises a
 from __future__ import annotations
 
 import os
+import glob
+import sys
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 #: LLVM major versions observed to abort with Dr.Jit 1.5.
 BROKEN_MAJORS = (14, 15)
@@ -29,8 +34,6 @@ def select_llvm() -> str | None:
     newest installed LLVM 16-20 library. An explicit setting is always respected (and
     checked by :func:`check_llvm`). Returns the path chosen, or ``None``.
     """
-    import glob
-    import sys
     if os.environ.get("DRJIT_LIBLLVM_PATH") or "drjit" in sys.modules:
         return None
     for major in (19, 20, 18, 17, 16):

@@ -73,7 +73,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from tqdm.auto import tqdm
 
+from .. import forms
+from ..io.texels import check_texels
 from ..runtime.errors import MirrorenvError, shown
 
 #: Least rim score (:func:`_rim_score`) for a detection to be accepted.
@@ -448,7 +451,6 @@ def capture(photo: np.ndarray, center=None, radius=None, size=None, samples=None
     ``radius``, ``detected`` (which of them were detected), ``score`` (of the detection,
     see :func:`detect_ball`; ``None`` when both were given), ``size`` and ``samples``.
     """
-    from ..io.texels import check_texels
     a = check_texels(photo, param, channels=None)
     if a.ndim != 3:
         raise MirrorenvError(f"{param}: expected an (H, W, C) image, got shape {a.shape}")
@@ -499,7 +501,6 @@ def _resample_disk(a, cx, cy, r, n, s, progress=False):
     rows = max(1, (1 << 20) // max(1, n * s * s))        # bound the working memory
     jj = (np.arange(n)[:, None] + sub[None]).reshape(-1)  # column positions, n*s
     u = 2 * jj / n - 1
-    from tqdm.auto import tqdm
     starts = range(0, n, rows)
     for i0 in tqdm(starts, desc="capture", unit="chunk", delay=1.0, leave=False,
                    disable=not progress or len(starts) < 2):
@@ -515,7 +516,6 @@ def _resample_disk(a, cx, cy, r, n, s, progress=False):
         out[i0:i1] = np.where(cnt[..., None] > 0, tot / np.maximum(cnt, 1)[..., None], 0.0)
         hits[i0:i1] = cnt
     # Rim texels that overlap the disk but caught no supersample: nearest inside point.
-    from .. import forms
     overlaps = forms.get("sphere", n).valid()
     h = 1.0 / n
     xc = (2 * np.arange(n) + 1) * h - 1

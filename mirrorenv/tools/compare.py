@@ -25,8 +25,11 @@ round-off. Without noise estimates every difference beyond ``atol`` counts.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
+from ..io.images import atomic_output, linear_to_srgb
 from ..runtime.errors import MirrorenvError
 
 #: Default threshold, in noise standard deviations (see the module docstring).
@@ -161,13 +164,11 @@ def side_by_side(path, a, b, stats: dict, label_a: str = "a", label_b: str = "b"
     are shown sRGB-encoded (clipped after ``exposure``); the heat map is the mean over
     channels of ``|a - b|`` on a linear scale up to its 99.5th percentile. The write is
     atomic (temporary file in the destination folder, then renamed)."""
-    from pathlib import Path
 
-    import matplotlib
+    import matplotlib    # slow import, only figures need it
     matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt    # slow import, only figures need it
 
-    from ..io.images import atomic_output, linear_to_srgb
     path = Path(path)
     A, B = _as_image(a, "a"), _as_image(b, "b")
     show = lambda x: linear_to_srgb(exposure * x[..., :3] if x.shape[2] >= 3  # noqa: E731

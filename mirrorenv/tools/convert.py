@@ -36,10 +36,14 @@ sphere ``N = H``; the inverses for the way back.
 from __future__ import annotations
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from .. import forms
 from ..forms import mapping
 from ..runtime.errors import MirrorenvError
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 #: The forms :func:`convert` converts between (the registry's names).
 FORMS = forms.names()
@@ -129,7 +133,6 @@ def convert(env: np.ndarray, src: str, dst: str, size: int | None = None, sample
     chunk = max(1, CHUNK_SUBSAMPLES // k)
     out = np.zeros((total, c), np.float32)
     starts = range(0, total, chunk)
-    from tqdm.auto import tqdm
     with dr.suspend_grad():
         for t0 in tqdm(starts, desc=f"{src}->{dst}", unit="chunk", delay=1.0,
                        disable=not progress or len(starts) < 2, leave=False):

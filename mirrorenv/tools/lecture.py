@@ -13,6 +13,9 @@ import numpy as np
 
 from ..io.images import LUMINANCE_709, linear_to_srgb
 
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
+
 #: Rec. 709 luminance weights as an array: ``img @ LUM`` is ``(H, W)`` luminance.
 LUM = np.array(LUMINANCE_709)
 #: A perfect mirror (stock ``conductor`` with ``material="none"``: reflectance 1).
@@ -78,7 +81,7 @@ def error_map(ax, err: np.ndarray, title: str = "", label: str = "", cmap: str =
 def id_legend(ax, palette: dict, shown=None, loc: str = "upper left", **kw) -> None:
     """A legend for an id map drawn with colours ``palette`` (``{label: rgb}``): one
     patch per label, only those in ``shown`` when given (the labels present)."""
-    from matplotlib.patches import Patch
+    from matplotlib.patches import Patch    # slow import, only figures need it
     labels = [k for k in palette if shown is None or k in shown]
     handles = [Patch(facecolor=palette[k], edgecolor="black", linewidth=0.5, label=k or "(none)")
                for k in labels]

@@ -78,6 +78,7 @@ import math
 
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
 from mirrorenv.runtime.errors import MirrorenvError, shown
 
@@ -119,7 +120,6 @@ def _constant(texture):
         si = dr.zeros(mi.SurfaceInteraction3f, len(batches))
         si.wavelengths = mi.UnpolarizedSpectrum(*[mi.Float([b[k] for b in batches]) for k in range(lanes)])
         c = dr.detach(texture.eval(si))
-        import numpy as np      # (lanes, batches); a uniform texture returns one lane
         values = np.array([np.broadcast_to(np.array(c[k]), (len(batches),)) for k in range(lanes)])
         return [float(values[k, i]) for i in range(len(batches)) for k in range(lanes)]
     for b in batches:                                             # scalar_spectral

@@ -148,9 +148,9 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from mirrorenv.runtime.errors import MirrorenvError
 from mirrorenv.rendering.lighting import fresnel, reflect, refract
 from mirrorenv.rendering.props import props_float
+from mirrorenv.runtime.errors import MirrorenvError
 
 #: The helium d line (nm): where RGB and monochrome variants evaluate a dispersive index.
 D_LINE_NM = 587.5618

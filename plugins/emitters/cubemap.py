@@ -94,8 +94,8 @@ from __future__ import annotations
 import mitsuba as mi
 
 from mirrorenv.rendering import envemitter
-from mirrorenv.runtime.errors import MirrorenvError
 from mirrorenv.rendering.props import props_string
+from mirrorenv.runtime.errors import MirrorenvError
 
 
 class CubeMapEmitter(envemitter.environment_emitter()):

@@ -82,8 +82,8 @@ import drjit as dr
 import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
-from mirrorenv.runtime.errors import MirrorenvError
 from mirrorenv.rendering.lighting import direct_lighting, scene_bsdf_flags
+from mirrorenv.runtime.errors import MirrorenvError
 
 LOOKUPS = ("fragment", "vertex")
 

@@ -145,10 +145,10 @@ import drjit as dr
 import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
-from mirrorenv.runtime.errors import MirrorenvError
-from mirrorenv.rendering.props import props_int
 from mirrorenv.rendering.lighting import delta_context, direct_lighting, scene_bsdf_flags
+from mirrorenv.rendering.props import props_int
 from mirrorenv.rendering.props import props_bool, props_int
+from mirrorenv.runtime.errors import MirrorenvError
 
 DEFAULT_MAX_DEPTH = 16
 DEFAULT_SPLIT_DEPTH = 2
