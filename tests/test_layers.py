@@ -175,3 +175,32 @@ def test03_the_reader_sees_every_kind_of_import(tmp_path):
     assert cycles(g) == [["mirrorenv.forms.cube", "mirrorenv.forms.mapping",
                           "mirrorenv.forms.cube"]]
     assert layer_of("mirrorenv.forms.cube") == 1 and layer_of("mirrorenv.fitting") == 3
+
+
+#: What a function may import: the variant-dependent modules, and optional or slow
+#: dependencies (everything else is imported at the top of the module).
+LAZY = {"mitsuba", "drjit", "moderngl", "dask", "distributed", "PIL", "matplotlib", "tomllib",
+        "tomli", "resource", "IPython", "jupytext", "websockets", "py360convert"}
+
+
+def test04_project_imports_are_at_the_top():
+    """Function-level imports only for mitsuba/drjit and optional or slow dependencies
+    (``LAZY``; the installed scenes folder ``mirrorenv.scenes`` is package data)."""
+    bad = []
+    for path in sorted((REPO / "mirrorenv").rglob("*.py")) + sorted((REPO / "plugins").rglob("*.py")):
+        tree = ast.parse(path.read_text())
+        for func in ast.walk(tree):
+            if not isinstance(func, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            for node in ast.walk(func):
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom):
+                    names = ["." * node.level + (node.module or "")]
+                else:
+                    continue
+                for name in names:
+                    if name.split(".")[0] not in LAZY and name != "mirrorenv.scenes":
+                        bad.append(f"{path.relative_to(REPO)}:{node.lineno}: {name}")
+    assert not bad, "imports inside functions (move them to the top of the module):\n" + \
+        "\n".join(sorted(set(bad)))

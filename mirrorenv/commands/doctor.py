@@ -11,12 +11,12 @@ from __future__ import annotations
 import os
 import platform
 import sys
-from pathlib import Path
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
 
 from .. import __version__, data
 from ..raster import gl_info
-from ..rendering.registry import DEFAULT_VARIANT
+from ..rendering.registry import DEFAULT_VARIANT, failed, register, set_variant
 from ..runtime.errors import MirrorenvError, one_line
 from ..runtime.llvm import check_llvm, llvm_version, LLVMError, loaded_llvm_path
 from .options import add_variant
@@ -75,7 +75,6 @@ def run(args) -> int:
         problems.append(f"mirrorenv: variant {variant} needs a CUDA device; none was found")
     if not problems:
         try:
-            from ..rendering.registry import failed, register, set_variant
             set_variant(variant)
             names = [k.split("/", 1)[1] for k in register()]
             x = dr.arange(mi.Float, 8) * 2.0   # compile and run one kernel
