@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 
+from ..forms import Sphere, form_class, names as form_names
 from ..io.cubelayouts import is_pattern
 from ..io.images import check_writable, read_image, write_image
 from ..io.texels import check_texels
@@ -25,6 +26,9 @@ NAME = "capture"
 ORDER = 30
 HELP = "turn a photo of a mirror ball into a sphere map"
 HINT = "lower --size or --samples"     # what to change when the work cannot fit
+#: The forms a photographed ball converts to without loss of its disk: the sphere map
+#: and its kin (the forms registry's Sphere subclasses: sphere, angular).
+DISK_FORMS = tuple(n for n in form_names() if issubclass(form_class(n), Sphere))
 
 
 def add_arguments(p) -> None:
@@ -42,7 +46,7 @@ def add_arguments(p) -> None:
     p.add_argument("--samples", type=int, default=None, metavar="S",
                    help="S x S bilinear samples per texel (default: enough to cover "
                         "a texel's footprint, at least 2)")
-    p.add_argument("--to", choices=("sphere", "angular"), default="sphere",
+    p.add_argument("--to", choices=DISK_FORMS, default="sphere",
                    help="output form: sphere map (default) or Debevec's angular map (light "
                         "probe, HDRShop's mirror ball -> light probe: same centre, up and "
                         "right, radius linear in angle)")
