@@ -756,9 +756,12 @@ def test11_sigint_at_several_moments(tmp_path):
     interrupted = 0
     for i, moment in enumerate(moments):
         out = tmp_path / f"r{i}.exr"
+        # SIGINT as a terminal has it: a test run in the background (a non-interactive
+        # shell's `&`) would hand the child SIGINT ignored.
         p = subprocess.Popen([str(exe), "render", str(SCENES / "cubemap.xml"), "-o", str(out),
                               "-D", "res=256", "-D", "spp=2048", "-q"], cwd=REPO,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         deadline = time.monotonic() + 120
         try:
             while p.poll() is None and _cpu_seconds(p.pid) < moment and time.monotonic() < deadline:
