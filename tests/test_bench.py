@@ -7,9 +7,12 @@ import re
 import subprocess
 import sys
 
+import pytest
+
 from conftest import REPO
 
 
+@pytest.mark.slow      # over 10 s (still run by the suite)
 def test01_every_benchmark_runs_and_reports_a_ratio():
     res = subprocess.run([sys.executable, str(REPO / "bench" / "run.py"), "--smoke"], cwd=REPO,
                          capture_output=True, text=True, timeout=900)

@@ -506,6 +506,7 @@ def _value_flags() -> dict:
     return out
 
 
+@pytest.mark.slow      # over 10 s (still run by the suite)
 def test01_bad_input_cli_batch(batch):
     """Cases for every command and every flag that takes a value (and the plugins' XML
     parameters); every one must satisfy the four properties, and none may be an
@@ -631,6 +632,7 @@ def test06_memory_estimate_refuses_under_address_space_limit(tmp_path):
 # Same seed, same bits
 # ------------------------------------------------------------------------------------
 
+@pytest.mark.slow      # over 10 s (still run by the suite)
 def test07_two_processes_bit_identical(tmp_path):
     """Two processes render scenes/teapot.xml (Gaussian pixel filter, `mirror`; 96 x 72,
     small enough for the suite) with the same seed: bit-identical, also with one thread against the default two; and stock
@@ -740,6 +742,7 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+@pytest.mark.slow      # over 10 s (still run by the suite)
 def test11_sigint_at_several_moments(tmp_path):
     """SIGINT during start-up and scene loading, during the first kernel trace and
     during later passes (a render of ~128 passes of 1M samples, far longer than the
