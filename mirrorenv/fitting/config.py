@@ -88,10 +88,14 @@ class FitConfig:
         _float(self.lr_final, "lr_final")
         _float(self.ior_lr, "ior_lr")
         _int(self.coarse_to_fine, "coarse_to_fine", 1)
-        if 2 ** (self.coarse_to_fine - 1) > self.resolution:    # each level halves it
-            raise MirrorenvError(f"coarse_to_fine: {self.coarse_to_fine} levels halve resolution "
-                                 f"{self.resolution} below one texel (at most "
-                                 f"{self.resolution.bit_length()} levels)")
+        # Each level halves the resolution (rounding up, at least the form's minimum):
+        # levels beyond that would repeat one (FitProblem drops repeats) unannounced.
+        lowest = forms.form_class(self.form).min_resolution
+        sizes = [max(math.ceil(self.resolution / 2 ** k), lowest) for k in range(64)]
+        if len(set(sizes[:self.coarse_to_fine])) < self.coarse_to_fine:
+            raise MirrorenvError(f"coarse_to_fine: {self.coarse_to_fine} levels from resolution "
+                                 f"{self.resolution}: at most {len(set(sizes))} distinct "
+                                 f"resolutions (each level halves it)")
         _int(self.spp, "spp", 1)
         _choice(self.transport, "transport", TRANSPORTS)
         _int(self.resample_every, "resample_every", 1)
