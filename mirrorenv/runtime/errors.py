@@ -23,14 +23,25 @@ SOURCE_POSITION = re.compile(r"\[[\w./\\-]+\.(?:cpp|cc|cxx|h|hpp|inl|py):\d+\]\s
                              r"|\[[A-Z]\w*\]\s*")
 
 
+_TRACEBACK = "Traceback (most recent call last):"
+
+
 def one_line(e: BaseException | str, keep_traceback: bool = False) -> str:
     """The text of ``e`` on one line (runs of white space, newlines included, become
     one space), with native source positions (:data:`SOURCE_POSITION`) removed and a
     Python traceback that Mitsuba embeds in its message (a plugin's error) cut off
     (unless ``keep_traceback``: to search it)."""
-    msg = " ".join(SOURCE_POSITION.sub("", str(e)).split())
-    if "Traceback (most recent call last)" in msg and not keep_traceback:
-        msg = msg.rsplit("Traceback (most recent call last):", 1)[0].rstrip(": ") or msg
+    text = str(e)
+    msg = " ".join(SOURCE_POSITION.sub("", text).split())
+    if _TRACEBACK in text and not keep_traceback:
+        # What the traceback ends with is the plugin's own error: keep it, drop the rest.
+        head = msg.split(_TRACEBACK, 1)[0].rstrip(": ")
+        lines = [ln.strip() for ln in text.split(_TRACEBACK, 1)[1].splitlines() if ln.strip()]
+        last = " ".join(SOURCE_POSITION.sub("", lines[-1]).split()) if lines else ""
+        name, sep, rest = last.partition(": ")
+        if sep and re.fullmatch(r"[\w.]+", name):
+            last = rest if name.endswith("MirrorenvError") else f"{name.rsplit('.', 1)[-1]}: {rest}"
+        msg = f"{head}: {last}" if head and last else head or last or msg
     return msg
 
 
