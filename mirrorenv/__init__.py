@@ -45,6 +45,7 @@ from .rendering.registry import DEFAULT_VARIANT, register, set_variant, watch_va
 from .runtime.errors import MirrorenvError
 from .rendering.renderer import load_scene, render, write_image, read_image
 from . import data  # noqa: F401  (bundled HDRIs and scenes by name: mirrorenv.data.hdri("courtyard"))
+from .viewer import view as _view
 
 
 def view(scene, **kwargs):
@@ -52,7 +53,6 @@ def view(scene, **kwargs):
     viewer's renderer core; ``mirrorenv view SCENE`` is the same in the browser).
     Keywords as :class:`mirrorenv.viewer.core.ViewerCore` (``width``, ``height``,
     ``renderer``, ``environment``, ``form``, ``rotation``, ``exposure``, ...)."""
-    from .viewer import view as _view
     return _view(scene, **kwargs)
 
 __all__ = ["__version__", "LLVMError", "MirrorenvError", "DEFAULT_VARIANT", "check_llvm",

@@ -506,6 +506,7 @@ def _value_flags() -> dict:
     return out
 
 
+@pytest.mark.slow      # over 10 s (still run by the suite)
 def test01_bad_input_cli_batch(batch):
     """Cases for every command and every flag that takes a value (and the plugins' XML
     parameters); every one must satisfy the four properties, and none may be an
@@ -631,6 +632,7 @@ def test06_memory_estimate_refuses_under_address_space_limit(tmp_path):
 # Same seed, same bits
 # ------------------------------------------------------------------------------------
 
+@pytest.mark.slow      # over 10 s (still run by the suite)
 def test07_two_processes_bit_identical(tmp_path):
     """Two processes render scenes/teapot.xml (Gaussian pixel filter, `mirror`; 96 x 72,
     small enough for the suite) with the same seed: bit-identical, also with one thread against the default two; and stock
@@ -740,6 +742,7 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+@pytest.mark.slow      # over 10 s (still run by the suite)
 def test11_sigint_at_several_moments(tmp_path):
     """SIGINT during start-up and scene loading, during the first kernel trace and
     during later passes (a render of ~128 passes of 1M samples, far longer than the
@@ -750,13 +753,18 @@ def test11_sigint_at_several_moments(tmp_path):
     a wall-clock delay lands anywhere, and waiting on the process's own progress
     (polled every 20 ms) costs no more than the work up to that moment."""
     exe = Path(sys.executable).with_name("mirrorenv")
-    moments = [0.1, 0.3, 0.8, 1.5, 2.5, 4.0]            # CPU seconds of the child
+    # CPU seconds of the child; the first is past the interpreter's own start-up (site
+    # imports, ~0.05 s), before which a SIGINT is Python's, not ours.
+    moments = [0.3, 0.6, 1.0, 1.5, 2.5, 4.0]
     interrupted = 0
     for i, moment in enumerate(moments):
         out = tmp_path / f"r{i}.exr"
+        # SIGINT as a terminal has it: a test run in the background (a non-interactive
+        # shell's `&`) would hand the child SIGINT ignored.
         p = subprocess.Popen([str(exe), "render", str(SCENES / "cubemap.xml"), "-o", str(out),
                               "-D", "res=256", "-D", "spp=2048", "-q"], cwd=REPO,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         deadline = time.monotonic() + 120
         try:
             while p.poll() is None and _cpu_seconds(p.pid) < moment and time.monotonic() < deadline:

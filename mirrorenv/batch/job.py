@@ -43,8 +43,10 @@ from pathlib import Path
 import numpy as np
 
 from .. import data, forms
+from ..io.images import check_display_options
+from ..rendering import renderer, views as V
+from ..rendering.registry import set_variant
 from ..runtime.errors import MirrorenvError, one_line, shown
-from ..rendering import views as V
 
 JOB_KEYS = ("scenes", "views", "environments", "defines", "integrators", "spp", "seed",
             "format", "image_format", "exposure", "tonemap", "aovs", "variant", "output")
@@ -100,9 +102,9 @@ def read_toml(path) -> dict:
     if not path.is_file():
         raise MirrorenvError(f"job '{path}': file not found")
     if sys.version_info >= (3, 11):
-        import tomllib
+        import tomllib    # Python 3.11+; tomli before
     else:
-        import tomli as tomllib
+        import tomli as tomllib    # Python < 3.11
     try:
         with open(path, "rb") as f:
             return tomllib.load(f)
@@ -311,8 +313,6 @@ def plan(job, *, output=None, format=None, base=None, image_format=None, exposur
     expand it into tasks. ``format``, ``image_format``, ``exposure`` and ``tonemap``,
     when given, override the job's keys. Loads every scene once (a scene that does not load is an error
     here, before any work) and checks environments, integrators and the output folder."""
-    from ..rendering import renderer
-    from ..rendering.registry import set_variant
     path = None
     if isinstance(job, (str, os.PathLike)):
         path = Path(job)
@@ -327,7 +327,6 @@ def plan(job, *, output=None, format=None, base=None, image_format=None, exposur
     fmt = _choice(format or raw.get("format", "images"), FORMATS, "format")
     image_format = _choice(image_format or raw.get("image_format", "png" if fmt == "nerf" else "exr"),
                            IMAGE_FORMATS, "image_format")
-    from ..io.images import check_display_options
     exposure = raw.get("exposure", 0.0) if exposure is None else exposure
     tonemap = raw.get("tonemap", "clip") if tonemap is None else tonemap
     if isinstance(exposure, bool) or not isinstance(exposure, (int, float)):

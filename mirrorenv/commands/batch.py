@@ -7,9 +7,11 @@ from __future__ import annotations
 import sys
 
 from ..batch.job import IMAGE_FORMATS
+from ..batch import run as run_job
 from ..batch.run import check_timeout
 from ..runtime.errors import MirrorenvError
-from .options import add_display_options, add_output, add_quiet, add_threads
+from .options import (add_display_options, add_output, add_quiet, add_threads,
+                      check_display_flags)
 
 NAME = "batch"
 ORDER = 60
@@ -38,14 +40,12 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ..batch import run as run_job
     # The flags in the command's words first; the library checks its parameters again.
     check_timeout(args.timeout, "--timeout")
     for flag, value in (("--workers", args.workers), ("--threads", args.threads)):
         if value is not None and value < 1:
             raise MirrorenvError(f"{flag}: must be at least 1, got {value}")
     if args.exposure is not None or args.tonemap is not None:      # the flags' range
-        from .options import check_display_flags
         check_display_flags("image.png", 0.0 if args.exposure is None else args.exposure,
                             args.tonemap or "clip")
     if args.scheduler is not None and args.workers is not None:

@@ -10,13 +10,25 @@ nothing is written.
 
 from __future__ import annotations
 
+import math
+
+from ..forms import Sphere, form_class, names as form_names
+from ..io.cubelayouts import is_pattern
+from ..io.images import check_writable, read_image, write_image
 from ..io.texels import check_texels
+from ..runtime.errors import MirrorenvError
+from ..runtime.resources import check_capture
+from ..tools.capture import capture
+from ..tools.convert import convert
 from .options import add_output, add_quiet
 
 NAME = "capture"
 ORDER = 30
 HELP = "turn a photo of a mirror ball into a sphere map"
 HINT = "lower --size or --samples"     # what to change when the work cannot fit
+#: The forms a photographed ball converts to without loss of its disk: the sphere map
+#: and its kin (the forms registry's Sphere subclasses: sphere, angular).
+DISK_FORMS = tuple(n for n in form_names() if issubclass(form_class(n), Sphere))
 
 
 def add_arguments(p) -> None:
@@ -34,7 +46,7 @@ def add_arguments(p) -> None:
     p.add_argument("--samples", type=int, default=None, metavar="S",
                    help="S x S bilinear samples per texel (default: enough to cover "
                         "a texel's footprint, at least 2)")
-    p.add_argument("--to", choices=("sphere", "angular"), default="sphere",
+    p.add_argument("--to", choices=DISK_FORMS, default="sphere",
                    help="output form: sphere map (default) or Debevec's angular map (light "
                         "probe, HDRShop's mirror ball -> light probe: same centre, up and "
                         "right, radius linear in angle)")
@@ -43,9 +55,6 @@ def add_arguments(p) -> None:
 
 def parse_center(text: str | None):
     """``"X,Y"`` -> ``(x, y)`` floats (``None`` passes through)."""
-    import math
-
-    from ..runtime.errors import MirrorenvError
     if text is None:
         return None
     parts = text.replace(" ", "").split(",")
@@ -61,12 +70,6 @@ def parse_center(text: str | None):
 
 
 def run(args) -> int:
-    import math
-
-    from ..tools.capture import capture
-    from ..io.cubelayouts import is_pattern
-    from ..runtime.errors import MirrorenvError
-    from ..io.images import check_writable, read_image, write_image
     # Validate everything before work: no output on any error.
     if is_pattern(args.output):
         raise MirrorenvError(f"-o '{args.output}': a sphere map is one image; {{face}} and * "
@@ -79,7 +82,6 @@ def run(args) -> int:
         raise MirrorenvError(f"--size: must be at least 1, got {args.size}")
     if args.samples is not None and args.samples < 1:
         raise MirrorenvError(f"--samples: must be at least 1, got {args.samples}")
-    from ..runtime.resources import check_capture
     if args.size is not None:       # refuse work that cannot fit before reading the photo
         check_capture(args.size, args.samples or 2, 4, hint=HINT)
     param = f"photo '{args.photo}'"
@@ -90,7 +92,6 @@ def run(args) -> int:
     smap, info = capture(photo, center=center, radius=args.radius, size=args.size,
                          samples=args.samples, param=param, progress=not args.quiet)
     if args.to != "sphere":          # the photographed ball is a sphere map: convert it
-        from ..tools.convert import convert
         smap = convert(smap, "sphere", args.to, size=smap.shape[0],
                        samples=args.samples or 4, progress=not args.quiet)
     write_image(out, smap)

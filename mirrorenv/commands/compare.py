@@ -12,6 +12,17 @@ nothing is written unless both renders succeed.
 
 from __future__ import annotations
 
+from pathlib import Path
+import json
+import os
+
+from ..data import find_scene
+from ..io.images import atomic_output, write_image
+from ..rendering import renderer
+from ..rendering.registry import set_variant
+from ..runtime.errors import MirrorenvError
+from ..tools import compare as cmp
+
 from .options import (INTEGRATOR_SYNTAX, add_display_options, add_output, add_quiet,
                       check_display_flags,
                       add_scene_options, add_seed, add_spp, make_integrator,
@@ -46,9 +57,6 @@ def _slug(integrator: str) -> str:
 
 
 def _check_output_dir(out):
-    import os
-    from pathlib import Path
-    from ..runtime.errors import MirrorenvError
     out = Path(out)
     if out.exists():
         if not out.is_dir():
@@ -65,17 +73,8 @@ def _check_output_dir(out):
 
 
 def run(args) -> int:
-    import json
-    from pathlib import Path
-
-    from ..rendering import renderer
-    from ..tools import compare as cmp
-    from ..runtime.errors import MirrorenvError
-    from ..io.images import atomic_output, write_image
-    from ..rendering.registry import set_variant
 
     # Validation first: nothing is rendered or written for bad input.
-    from ..data import find_scene
     scene_path = find_scene(args.scene)        # a file, else a bundled scene by name
     if not scene_path.is_file():
         raise MirrorenvError(f"scene '{scene_path}': file not found")

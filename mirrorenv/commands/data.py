@@ -11,6 +11,9 @@ own executable takes them: ``mitsuba -a "$(mirrorenv data --folder)" scene.xml``
 
 from __future__ import annotations
 
+from .. import data
+from ..runtime.errors import MirrorenvError
+
 NAME = "data"
 ORDER = 80
 HELP = "list the bundled HDRIs and scenes with their licences; NAME prints its path"
@@ -25,8 +28,6 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from .. import data
-    from ..runtime.errors import MirrorenvError
     if args.folder:
         if args.name is not None:
             raise MirrorenvError("--folder: takes no NAME")

@@ -11,8 +11,16 @@ folder for ``compare``). The readers (:func:`parse_defines`, :func:`apply_thread
 
 from __future__ import annotations
 
+from pathlib import Path
+import sys
+
+from ..data import find_scene
 from ..io.images import MAX_EXPOSURE, TONEMAPS, check_display_options
+from ..rendering.renderer import make_integrator as make
 from ..runtime.errors import MirrorenvError, number
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 
 # ------------------------------------------------------------------------------------
@@ -30,8 +38,6 @@ def default_output(scene: str, suffix: str = ".exr"):
     ``-o``: ``SCENE.exr`` next to a scene file; for a bundled scene named without a
     file (``teapot``), ``NAME.exr`` in the working folder (the package's folder is not
     the user's)."""
-    from pathlib import Path
-    from ..data import find_scene
     given = Path(scene)
     if given.is_file():
         return given.with_suffix(suffix)
@@ -189,7 +195,6 @@ def make_integrator(text: str | None, flag: str = "--integrator"):
     the flag."""
     if text is None:
         return None
-    from ..rendering.renderer import make_integrator as make
     kind, props = parse_integrator(text, flag)
     try:
         return make(kind, **props)
@@ -206,7 +211,6 @@ def plain_mitsuba_log(stream=None) -> bool:
     whether or not it is a terminal) by one that writes the same lines without them,
     when ``stream`` (default ``sys.stdout``) is not a terminal. Returns whether it did.
     Progress bars are dropped there too (mirrorenv draws its own)."""
-    import sys
     stream = sys.stdout if stream is None else stream
     try:
         if stream.isatty():

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..io.images import check_writable, DISPLAY_EXTENSIONS, read_image, write_image
+from ..runtime.errors import MirrorenvError
 from .options import add_display_options, add_output, add_quiet, check_display_flags
 
 NAME = "tonemap"
@@ -27,8 +29,6 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ..io.images import DISPLAY_EXTENSIONS, check_writable, read_image, write_image
-    from ..runtime.errors import MirrorenvError
     src = Path(args.input)
     out = Path(args.output) if args.output else src.with_suffix(".png")
     if out.suffix.lower() not in DISPLAY_EXTENSIONS:

@@ -5,8 +5,12 @@
 from __future__ import annotations
 
 import sys
+import webbrowser
 
 from ..runtime.errors import MirrorenvError
+from ..viewer.core import MAX_SIDE, ViewerCore
+from ..viewer.server import is_loopback, serve
+from .render import add_scene_options, apply_threads, parse_defines
 
 NAME = "view"
 ORDER = 15
@@ -31,19 +35,15 @@ def add_arguments(p) -> None:
     p.add_argument("--export-dir", default="mirrorenv-view", metavar="DIR",
                    help="where 'save this view' writes (default ./mirrorenv-view)")
     p.add_argument("--open", action="store_true", help="open the page in the default browser")
-    from .render import add_scene_options
     add_scene_options(p)                 # -D, -m, -t as every scene command spells them
 
 
 def run(args) -> int:
-    from .render import apply_threads, parse_defines
-    from ..viewer.server import is_loopback, serve
     if not 0 <= args.port <= 65535:
         raise MirrorenvError(f"--port: must be in [0, 65535], got {args.port}")
     if not is_loopback(args.host):
         print(f"mirrorenv view: warning: --host {args.host}: the viewer is reachable from "
               f"other machines and has no authentication", file=sys.stderr)
-    from ..viewer.core import MAX_SIDE
     for flag, v in (("--width", args.width), ("--height", args.height)):
         if not 8 <= v <= MAX_SIDE:
             raise MirrorenvError(f"{flag}: must be in [8, {MAX_SIDE}] pixels, got {v}")
@@ -51,7 +51,6 @@ def run(args) -> int:
     apply_threads(args.threads)
 
     def make_core():
-        from ..viewer.core import ViewerCore
         try:
             return ViewerCore(args.scene, defines=defines, width=args.width, height=args.height,
                               variant=args.variant, renderer=args.renderer,
@@ -67,7 +66,6 @@ def run(args) -> int:
     def ready(url):
         print(f"mirrorenv view: {url} (Ctrl-C stops)", flush=True)
         if args.open:
-            import webbrowser
             webbrowser.open(url)
 
     serve(make_core, args.host, args.port, ready=ready, export_dir=args.export_dir)

@@ -12,7 +12,11 @@ from __future__ import annotations
 import numpy as np
 
 from .. import forms
-from .metrics import _resolution, evaluate_environment, latlong_directions, relative_rmse
+from ..runtime.errors import MirrorenvError
+from .metrics import evaluate_environment, latlong_directions, relative_rmse
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 #: Share of the sphere's solid angle that counts as the "sun": the brightest texels.
 SUN_FRACTION = 0.001
@@ -104,9 +108,8 @@ def compare_energy(result, truth_texels, fraction: float = SUN_FRACTION) -> dict
     """A fit's energy against a ground truth of the same form and resolution, over the
     observed texels, each map's brightest ``fraction`` of them its own:
     ``{"total", "top"}`` as ratios fit / truth."""
-    f = forms.get(result.form, _resolution(np.shape(truth_texels)))
+    f = forms.get(result.form, forms.form_class(result.form).resolution_of(np.shape(truth_texels)))
     if f.grid != result.observed.shape:
-        from ..runtime.errors import MirrorenvError
         raise MirrorenvError(f"truth_texels: shape {np.shape(truth_texels)} is not the fit's "
                              f"{result.texels.shape}")
     a = map_energy(result.texels, result.solid_angle, result.observed, fraction)

@@ -27,7 +27,10 @@ import numpy as np
 
 from . import mapping
 from .base import Form, np3
-from .latlong import LatLong
+from .latlong import LatLong, subpoints
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 
 class Cylinder(LatLong):
@@ -91,7 +94,6 @@ class Cylinder(LatLong):
         """Stratified in ``u`` and ``sin(elevation)`` over the texel's band (caps
         included for the first and last row): equal solid angle."""
         import mitsuba as mi
-        from .latlong import subpoints
         texel, ox, oy = subpoints(texel0, count, samples)
         return self._texel_point(texel, ox, oy), mi.Bool(True)
 

@@ -10,7 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from . import mapping
-from .base import Form, np3
+from .base import Form, np3, total
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 
 class LatLong(Form):
@@ -145,7 +148,6 @@ class LatLong(Form):
         angle apart) times solid angle; an all-black map by solid angle."""
         import drjit as dr
         import mitsuba as mi
-        from .base import total
         h, w = self.grid
         with dr.suspend_grad():
             lum = dr.zeros(mi.Float, h * w)

@@ -37,6 +37,9 @@ from __future__ import annotations
 
 import numpy as np
 
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
+
 #: Level-of-detail bias of :func:`footprint` (levels): ``-log2(sqrt(3))`` from the
 #: width match in the module docstring, confirmed by measurement: on a 96 px mirror
 #: ball in a 6 x 128^2 cube map, RMSE against 16 x 16 supersampling 0.231 / 0.122 /

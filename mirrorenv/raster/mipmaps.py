@@ -21,6 +21,11 @@ import ctypes.util
 
 import numpy as np
 
+from ..forms.pyramid import Pyramid
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
+
 GL_TEXTURE_2D = 0x0DE1
 GL_TEXTURE_CUBE_MAP = 0x8513
 GL_TEXTURE_CUBE_MAP_POSITIVE_X = 0x8515
@@ -57,7 +62,7 @@ def _formats(channels: int):
 
 
 def _targets(texture):
-    import moderngl
+    import moderngl    # optional: the raster extra
     if isinstance(texture, moderngl.TextureCube):
         return GL_TEXTURE_CUBE_MAP, [GL_TEXTURE_CUBE_MAP_POSITIVE_X + f for f in range(6)]
     return GL_TEXTURE_2D, [GL_TEXTURE_2D]
@@ -68,7 +73,7 @@ def upload_levels(texture, levels) -> None:
     0 = GL's first row) the mip chain of the moderngl ``texture`` (a ``TextureCube``
     or ``Texture``, float32, created at level 0's size), and select trilinear
     minification (``GL_LINEAR_MIPMAP_LINEAR``) over exactly these levels."""
-    import moderngl
+    import moderngl    # optional: the raster extra
     target, faces = _targets(texture)
     glTexImage2D = _gl("glTexImage2D", None, ctypes.c_uint, ctypes.c_int, ctypes.c_int, ctypes.c_int,
                        ctypes.c_int, ctypes.c_int, ctypes.c_uint, ctypes.c_uint, ctypes.c_void_p)
@@ -91,7 +96,7 @@ def upload_levels(texture, levels) -> None:
 
 def generate_levels(texture, levels: int) -> None:
     """OpenGL's own chain (``glGenerateMipmap``) for ``levels`` levels, trilinear."""
-    import moderngl
+    import moderngl    # optional: the raster extra
     texture.build_mipmaps(0, levels - 1)
     texture.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
 
@@ -116,7 +121,6 @@ def pyramid_levels(form, texels: np.ndarray) -> list:
     """mirrorenv's pyramid of ``texels`` (``form.grid + (C,)``, NumPy) as NumPy levels
     (needs a Mitsuba variant set; :class:`mirrorenv.forms.pyramid.Pyramid`)."""
     import mitsuba as mi
-    from ..forms.pyramid import Pyramid
     pyr = Pyramid(form)
     c = texels.shape[-1]
     if c not in (1, 3):

@@ -15,11 +15,18 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from ..runtime.errors import MirrorenvError, is_whole, number, one_line
 from ..runtime.resources import check_render
 from ..io.images import read_image, write_image  # noqa: F401  (re-exported)
 from .envemitter import attach_scene_bounds
+from ..data import find_scene
+from .determinism import render as ordered_render
+from .registry import constructor_errors, set_variant, take_plugin_error
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 
 def _scalar(value: str):
@@ -38,7 +45,6 @@ def load_scene(scene, defines: dict | None = None, variant: str | None = None):
     scene that declares both ``res`` (the width) and ``height``, a ``res`` given without
     ``height`` keeps the scene's aspect ratio (:func:`follow_aspect`).
     """
-    from .registry import set_variant
     set_variant(variant)
     import mitsuba as mi
     if isinstance(scene, mi.Scene):
@@ -54,7 +60,6 @@ def load_scene(scene, defines: dict | None = None, variant: str | None = None):
         _check_defines(text, defines, "scene XML string")
         defines = follow_aspect(text, defines)
         return attach_scene_bounds(load_guarded(lambda: mi.load_string(text, parallel=False, **defines), "scene XML string"))
-    from ..data import find_scene
     path = find_scene(text)          # a file, else a bundled scene by name ("teapot")
     if not path.is_file():
         raise MirrorenvError(f"scene '{path}': file not found")
@@ -88,7 +93,6 @@ def follow_aspect(xml: str, defines: dict) -> dict:
     least 1. ``{"res": "400"}`` on a 200 x 150 scene gives height 300. Otherwise
     ``defines`` unchanged (a scene whose ``res`` sets width and height alike declares
     no ``height``)."""
-    import re
     if "res" not in defines or "height" in defines:
         return defines
     found = dict(re.findall(r'<default\s+name\s*=\s*"(res|height)"\s+value\s*=\s*"\s*(\d+)\s*"', xml))
@@ -105,7 +109,6 @@ def follow_aspect(xml: str, defines: dict) -> dict:
 def _check_defines(xml: str, defines: dict, what: str) -> None:
     # Mitsuba ignores a -D name the XML never declares (a typo would go unnoticed):
     # every name must be a <default name="..."> or appear as $name.
-    import re
     declared = set(re.findall(r'<default\s+name\s*=\s*"([^"]+)"', xml))
     declared |= set(re.findall(r"\$([A-Za-z_][A-Za-z0-9_]*)", xml))
     unknown = sorted(set(defines) - declared)
@@ -120,7 +123,6 @@ def load_guarded(fn, what: str):
     # parallel=False: Mitsuba's parallel loader constructs plugins on worker threads,
     # where a C++ exception (e.g. a truncated EXR read by the stock envmap) terminates
     # the process (std::terminate, exit 134) instead of reaching Python.
-    from .registry import constructor_errors
     del constructor_errors[:]
     try:
         with _exr_safe_threads():
@@ -150,7 +152,6 @@ def input_error(e: BaseException, what: str) -> MirrorenvError:
     line and column (or the dictionary node) and the plugin type are kept, C++ source
     positions and tracebacks dropped.
     """
-    from .registry import constructor_errors
     text = str(e)
     flat = one_line(text, keep_traceback=True)
     message = None
@@ -220,7 +221,6 @@ def reraise_input_error(e: BaseException) -> None:
     """Mitsuba and Dr.Jit wrap exceptions raised inside plugins (``drjit.custom(...):
     error ...``); re-raise the plugin's own :class:`MirrorenvError`, if that is the
     cause, so that the user sees its message naming the parameter."""
-    from .registry import take_plugin_error
     refused = take_plugin_error(e)     # a plugin that does not serve this variant
     if refused is not None:
         raise refused from None
@@ -235,7 +235,6 @@ def reraise_input_error(e: BaseException) -> None:
 def make_integrator(type_name: str, **props):
     """An integrator of plugin type ``type_name`` (stock or mirrorenv's)."""
     import mitsuba as mi
-    from .registry import constructor_errors
     del constructor_errors[:]
     try:
         return mi.load_dict({"type": type_name, **props})
@@ -332,14 +331,12 @@ def _render_passes(scene, integrator, sensor, spp, seed, params, pixels, progres
                    deterministic=True):
     import drjit as dr
     import mitsuba as mi
-    from .determinism import render as ordered_render
     render_pass = ordered_render if deterministic else mi.render
     passes = _passes(spp, pixels, params is not None)
     if passes == 1:
         image = render_pass(scene, params, integrator=integrator, sensor=sensor,
                             spp=spp, seed=seed)
     else:
-        from tqdm.auto import tqdm
         per = [spp // passes + (i < spp % passes) for i in range(passes)]
         image = None
         # Ray footprints shrink with the render's spp, not a pass's (footprint.spp_scale).

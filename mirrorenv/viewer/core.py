@@ -40,10 +40,25 @@ import xml.etree.ElementTree as ET
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+import shutil
 
 import numpy as np
 
+from ..data import find_scene, hdri, hdris
+from ..io.cubelayouts import write_cube
+from ..io.images import (atomic_output, check_writable, linear_to_srgb, read_image, tonemap,
+                         TONEMAPS, write_image)
+from ..raster import create_context, Renderer
+from ..rendering.registry import set_variant
+from ..rendering.renderer import load_scene, make_integrator, render
+from ..rendering.views import (_basis, camera_angle_x, frame, look_at, orbit_target, rotation,
+                               safe_name, sensor_to_world, set_sensor_to_world, vec3, world_up)
 from ..runtime.errors import MirrorenvError
+from ..runtime.resources import check_render
+from ..tools.convert import convert
+
+# mitsuba and drjit are imported inside the functions that use them: they resolve
+# to the variant set at call time.
 
 #: Renderer names: Mitsuba integrators and the OpenGL pipeline, each lookup.
 RENDERERS = ("mirror", "envmapping-fragment", "envmapping-vertex", "raster-fragment",
@@ -110,7 +125,6 @@ class Camera:
 
     @classmethod
     def from_sensor(cls, to_world, bbox_min, bbox_max, x_fov: float) -> "Camera":
-        from ..rendering.views import frame, orbit_target, world_up
         origin, _, _ = frame(to_world)
         target = orbit_target(to_world, bbox_min, bbox_max)
         up = world_up(to_world)
@@ -130,7 +144,6 @@ class Camera:
 
     def to_world(self) -> np.ndarray:
         """Camera-to-world ``(4, 4)`` (Mitsuba's frame), float32-representable values."""
-        from ..rendering.views import look_at
         m = look_at(self.origin(), self.target, self.up)
         return m.astype(np.float32).astype(np.float64)
 
@@ -152,7 +165,6 @@ class Camera:
 def _tangents(up):
     """Two unit vectors ``(t1, t2)`` with ``(t1, t2, up)`` right-handed orthonormal:
     yaw 0 is along ``t1``, yaw 90 along ``t2``."""
-    from ..rendering.views import _basis
     b = _basis(up)
     return b[0], b[1]
 
@@ -180,7 +192,6 @@ _SRGB8_SHIFT = 12
 def _srgb8_tables():
     """The code at the start of every bucket of float32 bit patterns in [0, 1], and the
     threshold of the next code (+inf after 255): each bucket holds at most one step."""
-    from ..io.images import linear_to_srgb
 
     def code(bits):
         return np.round(linear_to_srgb(bits.view(np.float32)) * 255.0)
@@ -251,8 +262,6 @@ class ViewerCore:
 
     def __init__(self, scene, *, defines: dict | None = None, width: int = 320,
                  height: int = 240, variant: str | None = None, **settings):
-        from ..data import find_scene
-        from ..rendering.registry import set_variant
         set_variant(variant)
         import mitsuba as mi
         if not mi.is_rgb:
@@ -268,7 +277,6 @@ class ViewerCore:
                                if d.get("name")}
         self.width = _integer(width, "width", 8, MAX_SIDE)
         self.height = _integer(height, "height", 8, MAX_SIDE)
-        from ..runtime.resources import check_render
         check_render(self.width, self.height, 1, 1, what="viewer")
         self._cache = Path(tempfile.mkdtemp(prefix="mirrorenv-view-"))
         self.settings = {"renderer": "envmapping-fragment", "environment": SCENE_ENV,
@@ -297,8 +305,6 @@ class ViewerCore:
     def _load_original(self):
         """Read the scene once as written: its sensor's pose and field of view, its
         bounds (for the orbit target) and its environment's rotation."""
-        from ..rendering.renderer import load_scene
-        from ..rendering.views import camera_angle_x, sensor_to_world
         scene = load_scene(str(self.path), self._user_defines())
         sensors = scene.sensors()
         if not sensors:
@@ -379,8 +385,6 @@ class ViewerCore:
         ``compare`` (a second renderer or ``None``), ``compare_mode`` (``split`` or
         ``difference``), ``split`` (the split line's position, 0-1); ``max_spp``
         (progressive limit); ``defines`` (scene parameters, a mapping)."""
-        from ..data import hdris
-        from ..io.images import TONEMAPS
         new = dict(self.settings)
         defines = None
         for key, value in changes.items():
@@ -466,7 +470,6 @@ class ViewerCore:
 
     def set_camera(self, yaw=None, pitch=None, distance=None, target=None) -> None:
         """Set the orbit's parameters directly (degrees, scene units)."""
-        from ..rendering.views import vec3
         if yaw is not None:
             self.camera.yaw = _number(yaw, "yaw", -360, 360)
         if pitch is not None:
@@ -488,8 +491,6 @@ class ViewerCore:
         s = self.settings
         if s["environment"] == SCENE_ENV and s["form"] == "latlong" and s["rotation"] == 0.0:
             return None
-        from ..data import hdri
-        from ..rendering.views import rotation
         source = self._scene_env_file if s["environment"] == SCENE_ENV else hdri(s["environment"])
         r = np.eye(4)
         r[:3, :3] = rotation(self.home.up, s["rotation"])
@@ -508,9 +509,6 @@ class ViewerCore:
         out = self._cache / f"{source.stem}_{form}.exr"
         if out.is_file():
             return out
-        from ..io.cubelayouts import write_cube
-        from ..io.images import read_image, write_image
-        from ..tools.convert import convert
         latlong = read_image(source)[..., :3]
         # Resolution of the bundled 1024 x 512 HDRIs: cube faces of 256 (the lat-long's
         # density at the equator), sphere/angular maps of 512.
@@ -613,7 +611,6 @@ class ViewerCore:
     # ------------------------------------------------------------------ rendering
 
     def _load(self):
-        from ..rendering.renderer import load_scene
         xml = self.scene_xml()
         try:
             with _resolver_with(self.path.parent):   # the scene's own relative files ($envmap ...)
@@ -629,7 +626,6 @@ class ViewerCore:
     def _load_pipelines(self):
         """The integrators and the OpenGL renderer the renderer choices need (the
         OpenGL scene is uploaded once per loaded scene)."""
-        from ..rendering.renderer import make_integrator
         self._integrators = {}
         for name in {self.settings["renderer"], self.settings["compare"]} - {None}:
             if not name.startswith("raster"):
@@ -640,13 +636,11 @@ class ViewerCore:
                 self._integrators[name] = make_integrator(el.get("type"), **props)
         if self._raster is None and any(n and n.startswith("raster") for n in
                                         (self.settings["renderer"], self.settings["compare"])):
-            from ..raster import Renderer, create_context
             if self._gl is None:
                 self._gl = create_context()
             self._raster = Renderer(self._scene, ctx=self._gl)
 
     def _move_camera(self):
-        from ..rendering.views import set_sensor_to_world
         m = self.camera.to_world()
         set_sensor_to_world(self._scene.sensors()[0], m)
         if self._raster is not None:
@@ -654,7 +648,6 @@ class ViewerCore:
 
     def _render(self, channel: _Channel, preview: bool) -> np.ndarray:
         """One pass of ``channel``'s renderer: ``(H, W, 3)`` float32."""
-        from ..rendering.renderer import render
         name = channel.name
         if name.startswith("raster"):
             return self._raster.render(name.split("-", 1)[1])
@@ -720,7 +713,6 @@ class ViewerCore:
         return None
 
     def _frame(self, kind: str, t0: float) -> Frame:
-        from ..io.images import tonemap
         s = self.settings
         a = self._channels[0].image
         if len(self._channels) > 1:
@@ -743,8 +735,6 @@ class ViewerCore:
 
     def status(self) -> dict:
         """Everything the page shows and can set (JSON-serializable)."""
-        from ..data import hdris
-        from ..io.images import TONEMAPS
         c = self.camera
         return {"scene": str(self.path), "width": self.width, "height": self.height,
                 "settings": dict(self.settings), "defines": self.live_defines(),
@@ -760,9 +750,6 @@ class ViewerCore:
         snippet), ``NAME.xml`` (the whole scene as the viewer renders it; environment
         files converted to another form are copied beside it), and, with ``frame``,
         ``NAME.exr`` (linear radiance) and ``NAME.png`` (as displayed). Returns the paths."""
-        import shutil
-        from ..io.images import atomic_output, check_writable, write_image
-        from ..rendering.views import safe_name
         name = safe_name(name) or "view"
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
@@ -780,7 +767,7 @@ class ViewerCore:
             out[key] = str(path)
         if frame is not None:
             out["exr"] = str(write_image(folder / f"{name}.exr", frame.image))
-            from PIL import Image
+            from PIL import Image    # optional: Pillow
             png = check_writable(folder / f"{name}.png")
             with atomic_output(png) as tmp:
                 Image.fromarray(frame.pixels).save(tmp, format="PNG")
@@ -788,7 +775,6 @@ class ViewerCore:
         return out
 
     def close(self):
-        import shutil
         if self._raster is not None:
             self._raster.release()
             self._raster = None

@@ -30,7 +30,14 @@ import re
 import struct
 from pathlib import Path
 
+try:
+    from aiohttp import web, WSMsgType
+except ImportError:            # the `viewer` extra is not installed: serve() says so
+    web = WSMsgType = None
+
+from ..data import HDRI_DIR, scenes_dir
 from ..runtime.errors import MirrorenvError
+from .session import Session
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 #: Largest WebSocket message accepted from a page (settings and camera moves are small).
@@ -65,7 +72,6 @@ def _listed(folder: Path, name: str, suffixes) -> Path | None:
 
 def bundled_folders() -> dict:
     """The bundled folders ``/data/KIND/`` serves, with the suffixes allowed."""
-    from ..data import HDRI_DIR, scenes_dir
     return {"hdri": (HDRI_DIR, (".exr",)), "previews": (scenes_dir() / "previews", (".png",))}
 
 
@@ -73,7 +79,6 @@ class Server:
     """The aiohttp application around one :class:`Session` (built from ``make_core``)."""
 
     def __init__(self, make_core, export_dir=None):
-        from .session import Session
         self.clients: dict = {}           # WebSocketResponse -> _Client
         self.loop = None
         self.loopback = True              # set by _serve from the address it binds
@@ -98,7 +103,6 @@ class Server:
     # ------------------------------------------------------------------ routes
 
     def app(self):
-        from aiohttp import web
 
         @web.middleware
         async def same_origin(request, handler):
@@ -122,7 +126,6 @@ class Server:
         return app
 
     def _file(self, path: Path | None):
-        from aiohttp import web
         if path is None:
             raise web.HTTPNotFound(text="not found")
         return web.Response(body=path.read_bytes(),
@@ -150,7 +153,6 @@ class Server:
         return self._file(_listed(self.session.export_dir, name, (".xml", ".exr", ".png")))
 
     async def websocket(self, request):
-        from aiohttp import WSMsgType, web
         ws = web.WebSocketResponse(max_msg_size=MAX_MESSAGE_BYTES, heartbeat=30)
         await ws.prepare(request)
         client = _Client(ws)
@@ -209,7 +211,6 @@ class _Client:
 
 
 async def _serve(server: Server, host: str, port: int, ready=None, stop=None):
-    from aiohttp import web
     server.loop = asyncio.get_running_loop()
     server.loopback = is_loopback(host)
     runner = web.AppRunner(server.app(), access_log=None, handle_signals=False)
@@ -247,6 +248,9 @@ def serve(make_core, host: str = "127.0.0.1", port: int = 8765, ready=None, stop
     """Run the viewer's server until Ctrl-C (``KeyboardInterrupt`` propagates) or until
     ``stop`` (a ``threading.Event``) is set. The core is built first (errors in the scene
     are raised before anything listens); ``ready(url)`` is called once it listens."""
+    if web is None:
+        raise MirrorenvError('the viewer needs its extra: pip install "mirrorenv[viewer]" '
+                             '(aiohttp, anywidget)')
     server = Server(make_core, export_dir)
     server.session.start()
     try:

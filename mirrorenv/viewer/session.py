@@ -28,6 +28,7 @@ import io
 import threading
 from pathlib import Path
 
+from ..rendering.renderer import input_error
 from ..runtime.errors import MirrorenvError
 
 #: JPEG quality of the frames sent while the view changes or refines (final frames are PNG).
@@ -38,7 +39,7 @@ MAX_QUEUE = 1000
 
 def encode(pixels, mime: str) -> bytes:
     """``(H, W, 3)`` uint8 as JPEG or PNG bytes (Pillow)."""
-    from PIL import Image
+    from PIL import Image    # optional: Pillow
     buf = io.BytesIO()
     im = Image.fromarray(pixels)
     if mime == "image/jpeg":
@@ -119,7 +120,6 @@ class Session:
                     core.reset_after_error()
                     continue
                 except Exception as e:          # a bug: reported, and the session goes on
-                    from ..rendering.renderer import input_error
                     self._error(f"internal error: {input_error(e, 'render')}")
                     core.reset_after_error()
                     continue

@@ -10,6 +10,7 @@ view as it is when displayed: the static fallback.
 from __future__ import annotations
 
 import time
+import base64
 
 from ..runtime.errors import MirrorenvError
 
@@ -93,13 +94,12 @@ if anywidget is not None:
 
         def snapshot(self, timeout: float = 120.0):
             """The current view (once final) as an ``IPython.display.Image`` (PNG)."""
-            from IPython.display import Image
+            from IPython.display import Image    # optional: notebooks
             return Image(data=encode(self.frame(timeout).pixels, "image/png"), format="png")
 
         def _repr_mimebundle_(self, **kwargs):
             bundle = super()._repr_mimebundle_(**kwargs)
             try:
-                import base64
                 png = encode(self.frame(60.0).pixels, "image/png")
                 data = bundle[0] if isinstance(bundle, tuple) else bundle
                 data["image/png"] = base64.b64encode(png).decode()

@@ -168,11 +168,11 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from mirrorenv.runtime.errors import MirrorenvError
-from mirrorenv.rendering.lighting import fresnel, reflect, refract
 from mirrorenv.rendering.dispersion import (LANE_STATE, channel_indices, channel_weights,
                                             decode_lane, lane_count)
+from mirrorenv.rendering.lighting import fresnel, reflect, refract
 from mirrorenv.rendering.props import props_choice, props_float
+from mirrorenv.runtime.errors import MirrorenvError
 
 #: The helium d line (nm): where ``dispersion="off"`` evaluates a dispersive index.
 D_LINE_NM = 587.5618
