@@ -140,7 +140,7 @@ plt.tight_layout(); plt.show()
 # %%
 from pathlib import Path
 xml = Path(SCENE).read_text()
-start, end = xml.index('<emitter type="envmap">'), xml.index("</emitter>") + len("</emitter>")
+start, end = xml.index('<emitter type="envmap"'), xml.index("</emitter>") + len("</emitter>")
 cube_file = Path("../scenes/envmaps/courtyard_cross.exr").resolve()
 xml = xml[:start] + f'<emitter type="cubemap"><string name="filename" value="{cube_file}"/></emitter>' + xml[end:]
 scene_cube = mirrorenv.load_scene(xml, defines={"res": str(RES), "spp": "1"})

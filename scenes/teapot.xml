@@ -15,8 +15,8 @@
      from the teapot, which shows the room only. scenes/README.md has the commands and
      the difference image.
          mirrorenv render teapot -o teapot.png
-         mirrorenv render teapot -o teapot_em.png --integrator envmapping
-         mirrorenv compare teapot --a mirror --b envmapping -o teapot_compare
+         mirrorenv render teapot -o teapot_em.png -D integrator=envmapping
+         (and `mirrorenv compare teapot` with a = mirror, b = envmapping)
      Parameters: res (image width; the height follows at 4:3 unless `height` is given),
      height, spp, integrator, envmap, ior (index of refraction of the coating: its
      reflectance is 25 % at normal incidence for 3.0, 4 % for 1.5). -->

@@ -175,6 +175,34 @@ def test05_quiz_layout(variant_llvm_ad_rgb):
     assert np.allclose(em[b_pixels].mean(axis=0), t["E"][b_pixels].mean(axis=0), rtol=0.1)
 
 
+def _ply_parts(path):
+    """``(header, vertex floats, the rest)`` of a binary little-endian PLY whose vertex
+    properties are all ``float`` (as :meth:`TriangleMesh.write_ply` writes them)."""
+    data = path.read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:end].decode()
+    lines = header.splitlines()
+    count = int(next(l for l in lines if l.startswith("element vertex")).split()[-1])
+    i = next(k for k, l in enumerate(lines) if l.startswith("element vertex"))
+    props = 0
+    for l in lines[i + 1:]:
+        if not l.startswith("property float"):
+            break
+        props += 1
+    vertices = np.frombuffer(data, "<f4", count * props, end).reshape(count, props)
+    return header, vertices, data[end + 4 * count * props:]
+
+
+def _assert_same_ply(committed, fresh, name):
+    """Same header and faces, and the same vertices up to float32 rounding of the
+    tessellation (NumPy versions differ in the last bit of a few products): 1e-5 of the
+    model's unit size, far below a visible change."""
+    h0, v0, rest0 = _ply_parts(committed)
+    h1, v1, rest1 = _ply_parts(fresh)
+    assert h0 == h1 and rest0 == rest1, f"{name}: rerun scenes/make_meshes.py"
+    assert np.allclose(v0, v1, rtol=0, atol=1e-5), f"{name}: rerun scenes/make_meshes.py"
+
+
 def test06_meshes_are_current(tmp_path):
     """scenes/meshes/ holds what scenes/make_meshes.py writes now (regenerate and
     compare the geometry), and stays small."""
@@ -187,7 +215,7 @@ def test06_meshes_are_current(tmp_path):
     for name, mesh in make_meshes.build().items():
         path = SCENES / "meshes" / name
         fresh = mesh.write_ply(tmp_path / name)
-        assert path.read_bytes() == fresh.read_bytes(), f"{name}: rerun scenes/make_meshes.py"
+        _assert_same_ply(path, fresh, name)
         total += path.stat().st_size
     assert total < 2 * 1024 * 1024
 
@@ -200,3 +228,13 @@ def test07_flagship_from_the_cli(cli, tmp_path):
     assert r.returncode == 0, r.stderr
     img = mirrorenv.read_image(out)
     assert img.shape == (12, 16, 3) and img.mean() > 0.01
+
+
+@pytest.mark.parametrize("path", sorted(SCENES.glob("*.xml")) + sorted(SCENES.glob("jobs/*.xml")),
+                         ids=lambda p: p.name)
+def test08_scenes_are_well_formed_xml(path):
+    """Every bundled scene parses with a strict XML parser, not only with Mitsuba's
+    lenient one: the viewer and other tools read them with ElementTree (a ``--`` inside
+    a comment, say, is not XML)."""
+    import xml.etree.ElementTree as ET
+    ET.parse(path)
