@@ -23,6 +23,10 @@ def _opt(default, flag, help, **cli):
     return field(default=default, metadata=dict(flag=flag, help=help, **cli))
 
 
+#: Coarse-to-fine levels by default (fewer where the resolution has fewer).
+DEFAULT_LEVELS = 3
+
+
 @dataclass(frozen=True)
 class FitConfig:
     """Options of an environment fit (defaults measured by ``bench/bench_fit.py``,
@@ -41,9 +45,10 @@ class FitConfig:
                                 "implied map, the references back-projected through the "
                                 "transport; its texels over 100x the median start the fit's "
                                 "sun component (default 20; 0: no sun component)")
-    coarse_to_fine: int = _opt(3, "--levels", "coarse-to-fine levels: start at resolution "
-                               "/ 2^(L-1) and upsample the latent map L-1 times (default 3; "
-                               "1: full resolution throughout)")
+    coarse_to_fine: int | None = _opt(None, "--levels", "coarse-to-fine levels: start at "
+                                      "resolution / 2^(L-1) and upsample the latent map L-1 "
+                                      "times (default 3, or as many distinct resolutions as "
+                                      "the resolution has; 1: full resolution throughout)")
     spp: int = _opt(4, "--spp", "samples per pixel per view and iteration (default 4)")
     integrator: object = _opt("mirror", "--integrator", "differentiable integrator: mirror, "
                               "envmapping, or a stock one such as prb (default mirror)")
@@ -101,11 +106,15 @@ class FitConfig:
         _float(self.lr_final, "lr_final")
         _float(self.ior_lr, "ior_lr")
         _int(self.init_iterations, "init_iterations", 0)
-        _int(self.coarse_to_fine, "coarse_to_fine", 1)
         # Each level halves the resolution (rounding up, at least the form's minimum):
-        # levels beyond that would repeat one (FitProblem drops repeats) unannounced.
+        # levels beyond that would repeat one (FitProblem drops repeats) unannounced, so
+        # the default takes as many as there are and an explicit count is checked.
         lowest = forms.form_class(self.form).min_resolution
         sizes = [max(math.ceil(self.resolution / 2 ** k), lowest) for k in range(64)]
+        if self.coarse_to_fine is None:
+            object.__setattr__(self, "coarse_to_fine",
+                               min(DEFAULT_LEVELS, len(set(sizes))))
+        _int(self.coarse_to_fine, "coarse_to_fine", 1)
         if len(set(sizes[:self.coarse_to_fine])) < self.coarse_to_fine:
             raise MirrorenvError(f"coarse_to_fine: {self.coarse_to_fine} levels from resolution "
                                  f"{self.resolution}: at most {len(set(sizes))} distinct "
@@ -188,7 +197,7 @@ def add_arguments(parser) -> None:
             kw.update(nargs=meta["nargs"], type=float, metavar="X")
         elif f.name in ("fit_ior",):
             kw.update(type=float, metavar="ETA0")
-        elif isinstance(f.default, int) or f.name == "mask_spp":
+        elif isinstance(f.default, int) or f.name in ("mask_spp", "coarse_to_fine"):
             kw.update(type=int, metavar="N")
         elif isinstance(f.default, float):
             kw.update(type=float, metavar="X")
