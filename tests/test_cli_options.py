@@ -159,9 +159,16 @@ def test08_data_folder_is_what_stock_mitsuba_needs(tmp_path):
 
 
 def test09_no_colour_codes_in_a_pipe(tmp_path):
-    # The dispersive diamond warns in an RGB variant: the warning reaches the pipe as
-    # plain text.
-    r = run_cli("render", "diamond", "-o", tmp_path / "d.exr", "-D", "res=8", "--spp", "1")
+    # Mitsuba's own warning (a stratified sampler's count that is no square power of
+    # two) reaches the pipe as plain text.
+    scene = tmp_path / "warn.xml"
+    scene.write_text('<scene version="3.0.0"><integrator type="mirror"/>'
+                     '<sensor type="perspective"><sampler type="stratified">'
+                     '<integer name="sample_count" value="5"/></sampler><film type="hdrfilm">'
+                     '<integer name="width" value="8"/><integer name="height" value="8"/>'
+                     '</film></sensor><emitter type="constant"/>'
+                     '<shape type="sphere"><bsdf type="conductor"/></shape></scene>')
+    r = run_cli("render", scene, "-o", tmp_path / "d.exr", "--spp", "1")
     assert r.returncode == 0, r.stderr
     assert "WARN" in r.stdout and "\x1b[" not in r.stdout and "\x1b[" not in r.stderr
 

@@ -377,7 +377,9 @@ def test10_integrators_carry_footprints(variant_llvm_ad_rgb, integrator, props, 
 
 #: The integrators as last changed before footprints (h25's ray tree, merged): "today's
 #: code path". Update it when a later change to the integrators' point path is merged.
-BASE_COMMIT = "7f2cec332668392a56055cc648f37f094ec4f402"
+#: The integrators just before footprints joined them: h19's (the ray tree with dispersion),
+#: merged into main together with the footprints.
+BASE_COMMIT = "84d05dcb5b26179b0dcff4f12efff002df416528"
 
 
 def _base_integrator(name):
@@ -393,6 +395,10 @@ def _base_integrator(name):
     except (OSError, subprocess.CalledProcessError):
         pytest.skip(f"git history with {BASE_COMMIT[:7]} not available")
     import sys
+    # lighting.prepare_environment (then an alias of scene.environment()) is gone since
+    # issue 22: read the old source with its body inlined.
+    src = src.replace(", prepare_environment,", ",").replace("prepare_environment(scene)",
+                                                              "scene.environment()")
     module = types.ModuleType(f"base_{name}")
     sys.modules[module.__name__] = module      # (dataclass type hints resolve through it)
     exec(compile(src, f"{BASE_COMMIT[:7]}:{name}.py", "exec"), module.__dict__)
