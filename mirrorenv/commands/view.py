@@ -10,6 +10,7 @@ import webbrowser
 from ..runtime.errors import MirrorenvError
 from ..viewer.core import MAX_SIDE, ViewerCore
 from ..viewer.server import is_loopback, serve
+from .options import quiet_mitsuba
 from .render import add_scene_options, apply_threads, parse_defines
 
 NAME = "view"
@@ -51,6 +52,7 @@ def run(args) -> int:
     apply_threads(args.threads)
 
     def make_core():
+        quiet_mitsuba()          # a server's terminal: Mitsuba's per-load log is noise
         try:
             return ViewerCore(args.scene, defines=defines, width=args.width, height=args.height,
                               variant=args.variant, renderer=args.renderer,
