@@ -32,6 +32,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import report  # noqa: E402
 
 
 def mirror_ball(p: int, sub: int = 1, jitter=None):
@@ -167,6 +169,9 @@ def main(argv=None):
         print(f"{name:14s} {e:9.4f} {e / rows[0][1]:9.3f} {t / t_point:7.2f}")
     best = min(rows[2:], key=lambda x: x[1])
     print(f"best: {best[0]} ({best[1]:.4f}; gl {rows[2][1]:.4f}, point {rows[0][1]:.4f})")
+    # the headline: the emitter's default lookup against the point lookup, same run
+    report("eval_footprint (defaults) vs point lookup, rel. RMSE", rows[-1][1], rows[0][1],
+           unit="", target="as low as the best row")
 
 
 if __name__ == "__main__":
