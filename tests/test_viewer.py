@@ -57,21 +57,26 @@ def _settle(core):
 
 def test01_camera_starts_at_the_sensor_and_orbits_its_target(core):
     from mirrorenv.rendering.views import frame, look_at
-    # The scene's <lookat origin="5.5, 5.0, 10.5" target="0.25, 1.35, 0">.
-    origin = np.array([5.5, 5.0, 10.5])
+    # The scene's own <lookat origin=... target=...>, read from the file.
+    import xml.etree.ElementTree as ET
+    from conftest import SCENES
+    lookat = ET.parse(SCENES / "teapot.xml").find(".//sensor//lookat")
+    origin = np.array([float(x) for x in lookat.get("origin").split(",")])
+    target_xml = [float(x) for x in lookat.get("target").split(",")]
     m = core.home.to_world()
     o, forward, _ = frame(m)
     # float32 matrix entries: |origin| ~ 13, so ~1e-6 relative.
     assert np.allclose(o, origin, atol=1e-5)
-    want = look_at(origin, [0.25, 1.35, 0.0])
+    want = look_at(origin, target_xml)
     assert np.allclose(forward, want[:3, 2], atol=1e-6)       # looks where the sensor looks
     c = core.home.__class__(**vars(core.home))
     target = c.target.copy()
+    o1 = c.origin()                    # (the file's origin through a float32 matrix)
     c.orbit(90.0, 0.0)
     o2 = c.origin()
     # A quarter turn about +Y through the target: same distance, same height, the
     # horizontal offset turned by 90 degrees.
-    r1, r2 = origin - target, o2 - target
+    r1, r2 = o1 - target, o2 - target
     assert math.isclose(np.linalg.norm(r2), np.linalg.norm(r1), rel_tol=1e-9)
     assert math.isclose(r2[1], r1[1], abs_tol=1e-9)
     assert abs(np.dot(r1[[0, 2]], r2[[0, 2]])) < 1e-9 * np.dot(r1, r1)
