@@ -18,6 +18,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import mirrorenv  # noqa: F401  (selects a usable LLVM before drjit is imported)
@@ -128,3 +129,29 @@ def assert_renders_like_envmap(latlong, emitter: dict, scene, spp: int = 64, res
     err = np.abs(c - a).mean()
     assert err < 1.5 * noise + 0.03 * a.mean(), (err, noise, a.mean())
     assert abs(c.mean() / a.mean() - 1) < 0.02
+
+
+def check_direction_sampling(em, n: int = 100000, seed: int = 1):
+    """The checks every environment emitter's sampler passes: ``sample_direction``'s pdf
+    equals ``pdf_direction``'s, its weight is ``eval / pdf`` (float32: 1e-4), and the
+    pdf integrates to 1 over the sphere (mean over uniform directions x 4 pi, within 3
+    sigma measured from the same samples). Returns ``(it, ds, e, p, rng)``: the
+    interaction, the ``n`` samples, their radiance and pdf, and the random stream (left
+    where the checks left it), for a plugin's own further checks."""
+    import drjit as dr
+    import mitsuba as mi
+    rng = np.random.default_rng(seed)
+    it = dr.zeros(mi.Interaction3f)
+    ds, w = em.sample_direction(it, mi.Point2f(rng.random(n), rng.random(n)))
+    si = dr.zeros(mi.SurfaceInteraction3f, n)
+    si.wi = -ds.d
+    e, p = np.array(em.eval(si)), np.array(em.pdf_direction(it, ds))
+    np.testing.assert_allclose(np.array(ds.pdf), p, rtol=1e-6)
+    np.testing.assert_allclose(np.array(w), e / p, rtol=1e-4, atol=1e-6)
+    d = rng.normal(size=(400000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    ds2 = dr.zeros(mi.DirectionSample3f, len(d))
+    ds2.d = mi.Vector3f(d[:, 0], d[:, 1], d[:, 2])
+    q = np.array(em.pdf_direction(it, ds2)) * 4 * np.pi
+    assert abs(q.mean() - 1) < 3 * q.std() / np.sqrt(len(q))
+    return it, ds, e, p, rng

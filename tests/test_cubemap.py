@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import DATA, assert_renders_like_envmap
+from conftest import DATA, assert_renders_like_envmap, check_direction_sampling
 
 
 def _hdri(h=64, name="courtyard"):
@@ -171,24 +171,8 @@ def test05_weights_and_pdf_normalization(variants_all_ad_rgb):
     import drjit as dr
     import mitsuba as mi
     em = _emitter(_maps()["hdr"], scale=2.0, to_world=mi.ScalarTransform4f().rotate([0, 0.6, 0.8], 33))
-    n = 100000
-    rng = np.random.default_rng(1)
-    it = dr.zeros(mi.Interaction3f)
-    ds, w = em.sample_direction(it, mi.Point2f(rng.random(n), rng.random(n)))
-    si = dr.zeros(mi.SurfaceInteraction3f, n)
-    si.wi = -ds.d
-    e, p = np.array(em.eval(si)), np.array(em.pdf_direction(it, ds))
-    np.testing.assert_allclose(np.array(ds.pdf), p, rtol=1e-6)
-    np.testing.assert_allclose(np.array(w), e / p, rtol=1e-4, atol=1e-6)
+    it, ds, e, p, rng = check_direction_sampling(em)   # pdf, weights, its integral
     np.testing.assert_allclose(np.array(em.eval_direction(it, ds)), e, rtol=1e-6)
-    # pdf integrates to 1: mean over uniform directions times 4 pi. Its std is
-    # measured from the same samples (3 sigma).
-    d = rng.normal(size=(400000, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    ds2 = dr.zeros(mi.DirectionSample3f, len(d))
-    ds2.d = mi.Vector3f(d[:, 0], d[:, 1], d[:, 2])
-    q = np.array(em.pdf_direction(it, ds2)) * 4 * np.pi
-    assert abs(q.mean() - 1) < 3 * q.std() / np.sqrt(len(q))
 
 
 @pytest.mark.parametrize("integrator", ["path", "direct", "prb", "volpath", "ptracer"])

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import DATA, assert_renders_like_envmap
+from conftest import DATA, assert_renders_like_envmap, check_direction_sampling
 
 
 def _v3(a):
@@ -127,21 +127,7 @@ def test04_weights_and_pdf(variant_llvm_ad_rgb, plugin):
     if plugin == "latlongmap":
         a = np.ascontiguousarray(a[:, :16])
     em = mi.load_dict({"type": plugin, "data": mi.TensorXf(a), "scale": 2.0})
-    n = 100000
-    rng = np.random.default_rng(1)
-    it = dr.zeros(mi.Interaction3f)
-    ds, w = em.sample_direction(it, mi.Point2f(rng.random(n), rng.random(n)))
-    si = dr.zeros(mi.SurfaceInteraction3f, n)
-    si.wi = -ds.d
-    e, p = np.array(em.eval(si)), np.array(em.pdf_direction(it, ds))
-    np.testing.assert_allclose(np.array(ds.pdf), p, rtol=1e-6)
-    np.testing.assert_allclose(np.array(w), e / p, rtol=1e-4, atol=1e-6)
-    d = rng.normal(size=(400000, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    ds2 = dr.zeros(mi.DirectionSample3f, len(d))
-    ds2.d = _v3(d)
-    q = np.array(em.pdf_direction(it, ds2)) * 4 * np.pi
-    assert abs(q.mean() - 1) < 3 * q.std() / np.sqrt(len(q))
+    it, ds, e, p, rng = check_direction_sampling(em)   # pdf, weights, its integral
 
 
 def test05_latlongmap_is_envmaps_lookup(variant_llvm_ad_rgb):

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import DATA, assert_renders_like_envmap
+from conftest import DATA, assert_renders_like_envmap, check_direction_sampling
 
 
 def _hdri(h=64, name="courtyard"):
@@ -192,26 +192,12 @@ def test06_weights_pdf_and_disk(variants_all_ad_rgb):
     from mirrorenv.forms import mapping as M
     em = _emitter(_maps()["hdr"], scale=3.0)
     n = 100000
-    rng = np.random.default_rng(1)
-    it = dr.zeros(mi.Interaction3f)
-    ds, w = em.sample_direction(it, mi.Point2f(rng.random(n), rng.random(n)))
-    si = dr.zeros(mi.SurfaceInteraction3f, n)
-    si.wi = -ds.d
-    e, p = np.array(em.eval(si)), np.array(em.pdf_direction(it, ds))
-    np.testing.assert_allclose(np.array(ds.pdf), p, rtol=1e-6)
-    np.testing.assert_allclose(np.array(w), e / p, rtol=1e-4, atol=1e-6)
+    it, ds, e, p, rng = check_direction_sampling(em, n)   # pdf, weights, its integral
     # every sample lies in the disk, on a texel that overlaps it
     st = M.sphere_map_st(ds.d)
     i = np.clip((np.array(st.x) * 8).astype(int), 0, 7)
     j = np.clip(((1 - np.array(st.y)) * 8).astype(int), 0, 7)
     assert np.all(_disk(8)[j, i]) and np.all(p > 0)
-    # the pdf integrates to 1 (Monte Carlo over uniform directions, 3 sigma)
-    d = rng.normal(size=(400000, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    ds2 = dr.zeros(mi.DirectionSample3f, len(d))
-    ds2.d = mi.Vector3f(d[:, 0], d[:, 1], d[:, 2])
-    q = np.array(em.pdf_direction(it, ds2)) * 4 * np.pi
-    assert abs(q.mean() - 1) < 3 * q.std() / np.sqrt(len(q))
     # a lone rim texel is found by the sampler: the samples go near -z, and most of
     # them where it shines (cells are weighted by 4 probes of the lookup, so a cell's
     # edge may reach past the texel's bilinear footprint)
