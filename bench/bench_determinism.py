@@ -17,22 +17,11 @@ samples), where the difference is concentrated.
 from __future__ import annotations
 
 import sys
-import time
 
-from common import REPO, report
-
-CPU = "--cpu" in sys.argv
-clock = time.process_time if CPU else time.perf_counter
+from common import best_of_interleaved, REPO, report
 
 
-def best_of_interleaved(fns, repeat=5):
-    times = [[] for _ in fns]
-    for _ in range(repeat):
-        for t, fn in zip(times, fns):
-            t0 = clock()
-            fn()
-            t.append(clock() - t0)
-    return [min(t) for t in times]
+
 
 
 def main() -> None:
@@ -60,7 +49,7 @@ def main() -> None:
             dr.sync_thread()
 
         std(), ordered()            # compile the kernels
-        t_ours, t_std = best_of_interleaved([ordered, std])
+        t_ours, t_std = best_of_interleaved([ordered, std], 5)
         w, h = scene.sensors()[0].film().crop_size()
         report(f"{name} {w}x{h} {spp} spp, ordered splats vs mi.render", t_ours, t_std,
                target="<= 1.1")
@@ -88,7 +77,7 @@ def main() -> None:
     atomic = put(lambda b: b.put(pos, vals))
     ordered = put(lambda b: determinism.put_ordered(b, film, pos, vals))
     atomic(), ordered()
-    t_ours, t_std = best_of_interleaved([ordered, atomic])
+    t_ours, t_std = best_of_interleaved([ordered, atomic], 5)
     report(f"splat alone, {w}x{h} {spp} spp: put_ordered vs ImageBlock.put", t_ours, t_std,
            target="info")
 

@@ -15,28 +15,15 @@ environment lookup per ray.
 from __future__ import annotations
 
 import sys
-import time
 
-from common import REPO, report
+from common import best_of_interleaved, REPO, report
 
 QUICK = "--quick" in sys.argv
-#: ``--cpu``: CPU seconds of this process (all threads) instead of wall seconds: on a
-#: machine shared with other jobs the wall clock also counts their time slices.
-CPU = "--cpu" in sys.argv
-clock = time.process_time if CPU else time.perf_counter
 RES = 64 if QUICK else 256
 SPP = 2 if QUICK else 16
 HDRI = REPO / "mirrorenv" / "data" / "hdri" / "courtyard.exr"
 
 
-def best_of_interleaved(fns, repeat=15):
-    times = [[] for _ in fns]
-    for _ in range(repeat):
-        for t, fn in zip(times, fns):
-            t0 = clock()
-            fn()
-            t.append(clock() - t0)
-    return [min(t) for t in times]
 
 
 def _emitters():
@@ -107,7 +94,7 @@ def main():
             dr.sync_thread()
 
         raw(), one_lookup(), ours()
-        t_ours, t_raw, t_one = best_of_interleaved([ours, raw, one_lookup])
+        t_ours, t_raw, t_one = best_of_interleaved([ours, raw, one_lookup], 15)
         report(f"envmapping vs raw primary rays, two spheres ({name})", t_ours, t_raw, target="<= 2")
         report(f"  raw rays + one lookup per ray ({name})", t_one, t_raw, target="info")
 

@@ -54,25 +54,11 @@ import time
 
 import numpy as np
 
-from common import REPO, best_of, report
+from common import best_of, best_of_interleaved, REPO, report
 
 
-#: ``--cpu``: CPU seconds of this process (all threads) instead of wall seconds: on a
-#: machine shared with other jobs the wall clock also counts their time slices.
-CPU = "--cpu" in sys.argv
-clock = time.process_time if CPU else time.perf_counter
 
 
-def best_of_interleaved(fns, repeat=7):
-    """Smallest time of each function, calls interleaved (ours, raw, ours, ...), so
-    that load from other processes on a shared machine hits both alike."""
-    times = [[] for _ in fns]
-    for _ in range(repeat):
-        for t, fn in zip(times, fns):
-            t0 = clock()
-            fn()
-            t.append(clock() - t0)
-    return [min(t) for t in times]
 
 HDRI = str(REPO / "mirrorenv" / "data" / "hdri" / "courtyard.exr")
 QUICK = "--quick" in sys.argv

@@ -28,9 +28,8 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 
-from common import REPO, report
+from common import best_of_interleaved, CPU, REPO, report
 
 QUICK = "--quick" in sys.argv
 HDRI = str(REPO / "mirrorenv" / "data" / "hdri" / "courtyard.exr")
@@ -38,23 +37,8 @@ MIRROR = {"type": "conductor", "material": "none"}
 GLASS = {"type": "glass", "eta": 1.5}
 
 
-#: ``--cpu``: time = CPU seconds of this process (all its threads), not wall seconds. On
-#: a machine shared with other jobs wall time counts the time the scheduler gives to
-#: others; CPU time counts the work (what the ratios are about). Default: wall time.
-CPU = "--cpu" in sys.argv
-clock = time.process_time if CPU else time.perf_counter
 
 
-def best_of_interleaved(fns, repeat=7):
-    """Smallest time of each function, calls interleaved, so that load from other
-    processes on a shared machine hits all alike."""
-    times = [[] for _ in fns]
-    for _ in range(repeat):
-        for t, fn in zip(times, fns):
-            t0 = clock()
-            fn()
-            t.append(clock() - t0)
-    return [min(t) for t in times]
 
 
 def scene_dict(w, h, two_mirrors=False, integrator=None):

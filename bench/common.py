@@ -29,6 +29,25 @@ def report(name: str, ours: float, baseline: float, unit: str = "s", target: str
         raise SystemExit(0)      # unwinds: clusters, GL contexts and temporaries are closed
 
 
+#: ``--cpu``: time = CPU seconds of this process (all its threads), not wall seconds. On
+#: a shared machine wall time swings with the others' load; CPU time counts the work
+#: (what the ratios are about). Default: wall time.
+CPU = "--cpu" in sys.argv
+clock = time.process_time if CPU else time.perf_counter
+
+
+def best_of_interleaved(fns, repeat: int = 7) -> list[float]:
+    """Smallest :data:`clock` time of each function, calls interleaved (ours, baseline,
+    ours, ...), so that load from other processes on a shared machine hits all alike."""
+    times = [[] for _ in fns]
+    for _ in range(repeat):
+        for t, fn in zip(times, fns):
+            t0 = clock()
+            fn()
+            t.append(clock() - t0)
+    return [min(t) for t in times]
+
+
 def best_of(fn, repeat: int = 3) -> float:
     """Smallest wall time of ``repeat`` calls of ``fn()`` (warm figures)."""
     times = []
