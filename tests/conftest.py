@@ -48,9 +48,14 @@ def _use_variant(variant: str):
     import mirrorenv
     if variant.startswith("cuda") and not dr.has_backend(dr.JitBackend.CUDA):
         pytest.skip("no CUDA device")
+    before = mi.variant()
     mirrorenv.set_variant(variant)
     flags = {f: dr.flag(f) for f in dr.JitFlag.__members__.values()}
     yield variant
+    # Put back the variant found: a test without a variant fixture renders in the
+    # active one, which must not depend on the tests that ran before it.
+    if before and mi.variant() != before:
+        mirrorenv.set_variant(before)
     for f, v in flags.items():
         if dr.flag(f) != v:
             dr.set_flag(f, v)

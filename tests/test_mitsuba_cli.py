@@ -64,7 +64,9 @@ def test01_teapot_with_mitsubas_flags_matches_mirrorenv_render(tmp_path):
     # The same scene, sampler and seed 0 through the Python API: the same estimator and
     # samples. hdrfilm stores half floats (11-bit mantissa: relative rounding <= 2^-11
     # = 4.9e-4), so equal to within 1e-3 relative.
+    # The CLI's variant is the default one; name it, as earlier tests may have left another.
     ref = mirrorenv.render(SCENES / "teapot.xml", defines={"res": 24, "height": 18, "spp": 4},
+                           variant=mirrorenv.DEFAULT_VARIANT,
                            numpy=True, progress=False)
     assert img.shape == ref.shape == (18, 24, 3)
     assert np.allclose(img, ref, rtol=1e-3, atol=1e-6)
@@ -152,6 +154,7 @@ def test06_the_films_format_picks_the_extension(tmp_path):
     assert r.returncode == 0, r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["demo_pfm.xml", "x.pfm"]
     ref = mirrorenv.render(tmp_path / "demo_pfm.xml", defines={"res": 12, "spp": 2}, numpy=True,
+                           variant=mirrorenv.DEFAULT_VARIANT,
                            progress=False)
     # float32 film: equal up to the film's atomic splats (float rounding).
     # ref by mirrorenv.render (film summed in a fixed order), x.pfm by mi.render (atomic
