@@ -60,7 +60,9 @@ case "${1:-install}" in
         ;;
     test)
         shift
-        .venv/bin/python -m pytest tests notebooks --nbmake "$@"
+        # -n auto: one worker per core (pytest-xdist); --dist loadscope keeps a module's
+        # tests on one worker, so a module's shared renders (its fixtures) are made once.
+        .venv/bin/python -m pytest tests notebooks --nbmake -n auto --dist loadscope "$@"
         ;;
     notebooks)
         # Re-execute every notebook in place, its outputs stored with the hash of the

@@ -48,14 +48,9 @@ def _use_variant(variant: str):
     import mirrorenv
     if variant.startswith("cuda") and not dr.has_backend(dr.JitBackend.CUDA):
         pytest.skip("no CUDA device")
-    before = mi.variant()
     mirrorenv.set_variant(variant)
     flags = {f: dr.flag(f) for f in dr.JitFlag.__members__.values()}
     yield variant
-    # Put back the variant found: a test without a variant fixture renders in the
-    # active one, which must not depend on the tests that ran before it.
-    if before and mi.variant() != before:
-        mirrorenv.set_variant(before)
     for f, v in flags.items():
         if dr.flag(f) != v:
             dr.set_flag(f, v)
@@ -63,6 +58,20 @@ def _use_variant(variant: str):
     gc.collect()
     dr.sync_thread()
     dr.flush_malloc_cache()
+
+
+@pytest.fixture(autouse=True)
+def _restore_variant():
+    """Put back the variant active before each test: a test without a variant fixture
+    renders in the active one, which must not depend on the tests that ran before it
+    (a test that switches variants itself, test_glass's per-variant loops, left
+    ``llvm_ad_mono`` active for test_mitsuba_cli)."""
+    import mitsuba as mi
+    import mirrorenv
+    before = mi.variant()
+    yield
+    if before and mi.variant() != before:
+        mirrorenv.set_variant(before)
 
 
 @pytest.fixture

@@ -12,6 +12,8 @@ a cycle: it only hides it until the function runs)."""
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 from conftest import REPO
@@ -180,7 +182,8 @@ def test03_the_reader_sees_every_kind_of_import(tmp_path):
 #: What a function may import: the variant-dependent modules, and optional or slow
 #: dependencies (everything else is imported at the top of the module).
 LAZY = {"mitsuba", "drjit", "moderngl", "dask", "distributed", "PIL", "matplotlib", "tomllib",
-        "tomli", "resource", "IPython", "jupytext", "websockets", "py360convert"}
+        "tomli", "resource", "IPython", "jupytext", "websockets", "py360convert", "aiohttp",
+        "anywidget"}
 
 
 def test04_project_imports_are_at_the_top():
@@ -204,3 +207,16 @@ def test04_project_imports_are_at_the_top():
                         bad.append(f"{path.relative_to(REPO)}:{node.lineno}: {name}")
     assert not bad, "imports inside functions (move them to the top of the module):\n" + \
         "\n".join(sorted(set(bad)))
+
+
+def test05_import_mirrorenv_loads_no_optional_dependency():
+    """``import mirrorenv`` (every command's start) loads none of the optional extras:
+    each costs start-up (aiohttp and anywidget with IPython were 0.8 s of a 1.7 s
+    command) and must not be needed by a command that does not use it."""
+    optional = ("aiohttp", "anywidget", "ipywidgets", "IPython", "moderngl", "dask",
+                "distributed", "matplotlib", "jupytext")
+    code = ("import sys, mirrorenv, mirrorenv.cli; "
+            f"print(' '.join(m for m in {optional!r} if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "", f"import mirrorenv loaded: {r.stdout.strip()}"

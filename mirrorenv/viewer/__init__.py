@@ -6,7 +6,7 @@
 from __future__ import annotations
 
 from .core import FORMS, RENDERERS, ViewerCore  # noqa: F401  (re-exported)
-from .widget import ViewerWidget
+from .widget import widget_class
 
 __all__ = ["FORMS", "RENDERERS", "ViewerCore", "view"]
 
@@ -15,4 +15,4 @@ def view(scene, **kwargs):
     """An interactive view of ``scene`` in Jupyter: returns an ``anywidget`` widget
     (:class:`mirrorenv.viewer.widget.ViewerWidget`; keywords as
     :class:`~mirrorenv.viewer.core.ViewerCore`). Needs ``pip install "mirrorenv[viewer]"``."""
-    return ViewerWidget(scene, **kwargs)
+    return widget_class()(scene, **kwargs)

@@ -30,14 +30,21 @@ import re
 import struct
 from pathlib import Path
 
-try:
-    from aiohttp import web, WSMsgType
-except ImportError:            # the `viewer` extra is not installed: serve() says so
-    web = WSMsgType = None
-
 from ..data import HDRI_DIR, scenes_dir
 from ..runtime.errors import MirrorenvError
 from .session import Session
+
+
+def _web():
+    """``aiohttp.web``, imported on first use: an optional dependency (the ``viewer``
+    extra), and ~0.3 s of start-up that every other command would pay."""
+    try:
+        from aiohttp import web
+    except ImportError:
+        raise MirrorenvError('the viewer needs its extra: pip install "mirrorenv[viewer]" '
+                             '(aiohttp, anywidget)') from None
+    return web
+
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 #: Largest WebSocket message accepted from a page (settings and camera moves are small).
@@ -103,6 +110,7 @@ class Server:
     # ------------------------------------------------------------------ routes
 
     def app(self):
+        web = _web()
 
         @web.middleware
         async def same_origin(request, handler):
@@ -126,6 +134,7 @@ class Server:
         return app
 
     def _file(self, path: Path | None):
+        web = _web()
         if path is None:
             raise web.HTTPNotFound(text="not found")
         return web.Response(body=path.read_bytes(),
@@ -153,6 +162,7 @@ class Server:
         return self._file(_listed(self.session.export_dir, name, (".xml", ".exr", ".png")))
 
     async def websocket(self, request):
+        web = _web()
         ws = web.WebSocketResponse(max_msg_size=MAX_MESSAGE_BYTES, heartbeat=30)
         await ws.prepare(request)
         client = _Client(ws)
@@ -163,14 +173,14 @@ class Server:
             client.put(*self.session.last_sent)     # the view as it is, at once
         try:
             async for msg in ws:
-                if msg.type == WSMsgType.TEXT:
+                if msg.type == web.WSMsgType.TEXT:
                     try:
                         message = json.loads(msg.data)
                     except ValueError as e:
                         client.put({"type": "error", "message": f"message: not JSON ({e})"}, None)
                         continue
                     self.session.submit(message)
-                elif msg.type == WSMsgType.BINARY:
+                elif msg.type == web.WSMsgType.BINARY:
                     client.put({"type": "error", "message": "message: binary messages are not accepted"}, None)
         finally:
             self.clients.pop(ws, None)
@@ -213,6 +223,7 @@ class _Client:
 async def _serve(server: Server, host: str, port: int, ready=None, stop=None):
     server.loop = asyncio.get_running_loop()
     server.loopback = is_loopback(host)
+    web = _web()
     runner = web.AppRunner(server.app(), access_log=None, handle_signals=False)
     await runner.setup()
     site = web.TCPSite(runner, host, port)
@@ -248,9 +259,7 @@ def serve(make_core, host: str = "127.0.0.1", port: int = 8765, ready=None, stop
     """Run the viewer's server until Ctrl-C (``KeyboardInterrupt`` propagates) or until
     ``stop`` (a ``threading.Event``) is set. The core is built first (errors in the scene
     are raised before anything listens); ``ready(url)`` is called once it listens."""
-    if web is None:
-        raise MirrorenvError('the viewer needs its extra: pip install "mirrorenv[viewer]" '
-                             '(aiohttp, anywidget)')
+    _web()                              # the extra is there, before the core is built
     server = Server(make_core, export_dir)
     server.session.start()
     try:

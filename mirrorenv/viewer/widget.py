@@ -9,16 +9,11 @@ view as it is when displayed: the static fallback.
 
 from __future__ import annotations
 
-import time
 import base64
+import functools
+import time
 
 from ..runtime.errors import MirrorenvError
-
-try:
-    import anywidget
-except ImportError:            # the `viewer` extra is not installed
-    anywidget = None
-
 from .core import ViewerCore
 from .server import STATIC_DIR
 from .session import Session, encode
@@ -43,7 +38,16 @@ def _esm() -> str:
     return (STATIC_DIR / "viewer.js").read_text() + _ADAPTER
 
 
-if anywidget is not None:
+@functools.cache
+def widget_class():
+    """The :class:`ViewerWidget` class (an ``anywidget.AnyWidget``), made on first use:
+    anywidget is an optional dependency (the ``viewer`` extra) and, with IPython and
+    ipywidgets, ~0.5 s of start-up that no command but a notebook's needs."""
+    try:
+        import anywidget
+    except ImportError:
+        raise MirrorenvError('mirrorenv.view: needs anywidget (pip install "mirrorenv[viewer]")') from None
+
     class ViewerWidget(anywidget.AnyWidget):
         """The viewer in a notebook cell. ``scene`` and keywords as
         :class:`~mirrorenv.viewer.core.ViewerCore`; ``export_dir``: where "save this
@@ -110,7 +114,5 @@ if anywidget is not None:
         def close(self):
             self._session.stop()
             super().close()
-else:
-    class ViewerWidget:                            # noqa: D101  (the extra is missing)
-        def __init__(self, *args, **kwargs):
-            raise MirrorenvError('mirrorenv.view: needs anywidget (pip install "mirrorenv[viewer]")')
+
+    return ViewerWidget
