@@ -563,9 +563,10 @@ def test16_ior_fit_is_reproducible(variant_llvm_ad_rgb):
     n = dr.thread_count()
     dr.set_thread_count(2)
     try:
-        # 40 iterations: the IOR first dips while the texels settle (to ~1.26 by
-        # iteration 10), then climbs (1.42 at 40 with mirror's default ray tree)
-        runs = [fitting.fit_environment(scene, refs, form="cube", resolution=3, iterations=40,
+        # 20 iterations: enough for the IOR's line search and the texels' Adam steps to
+        # have summed gradients of every kind many times (a split showed within 1-40);
+        # test11 checks where the IOR goes.
+        runs = [fitting.fit_environment(scene, refs, form="cube", resolution=3, iterations=20,
                                         spp=4, integrator="mirror", fit_ior=1.3, ior_lr=0.05,
                                         progress=False) for _ in range(2)]
     finally:
@@ -573,7 +574,7 @@ def test16_ior_fit_is_reproducible(variant_llvm_ad_rgb):
     a, b = runs
     assert a.eta_history == b.eta_history and a.losses == b.losses
     assert np.array_equal(a.texels, b.texels)
-    assert a.eta_history[-1] > 1.3             # and it did move towards 1.5
+    assert len(set(a.eta_history)) > 5          # the IOR did move (a frozen one would agree trivially)
 
 
 def test17_photographs_with_exposure_and_srgb(variant_llvm_ad_rgb, tmp_path):

@@ -20,6 +20,7 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 import urllib.error
 import urllib.request
 
@@ -373,3 +374,33 @@ def test13_display_table_is_the_png_encoding_bit_for_bit():
     x = x.astype(np.float32)
     assert len(steps) == 255
     assert np.array_equal(viewer_core.srgb8(x), np.round(linear_to_srgb(x) * 255).astype(np.uint8))
+
+
+def test14_a_closed_page_stops_the_refinement():
+    """With no page open the session renders nothing: the view refines (one pass after
+    another up to ``max_spp``) only while a WebSocket is connected, and resumes when a
+    page connects again. Frame counts are read after the last page's socket closed and
+    a pass in flight had time to end (each pass at 48 x 36 is milliseconds)."""
+    from mirrorenv.viewer.core import MAX_SPP, ViewerCore
+    from mirrorenv.viewer.server import Server, _serve
+    srv = Server(lambda: ViewerCore("teapot", width=W, height=H, max_spp=MAX_SPP))
+    srv.session.start()
+    srv.session.wait_ready()
+    stop, ready = threading.Event(), threading.Event()
+    t = threading.Thread(target=lambda: asyncio.run(_serve(srv, "127.0.0.1", 0, lambda u: ready.set(), stop)),
+                         daemon=True)
+    t.start()
+    try:
+        assert ready.wait(30)
+        asyncio.run(_talk(srv.url, [], lambda g: sum(m["type"] == "frame" for m in g) >= 3))
+        time.sleep(0.5)                          # the socket's close reached the server
+        closed = srv.session.frames
+        time.sleep(1.5)
+        assert srv.session.frames <= closed + 1, (closed, srv.session.frames)
+        before = srv.session.frames
+        asyncio.run(_talk(srv.url, [], lambda g: sum(m["type"] == "frame" for m in g) >= 3))
+        assert srv.session.frames > before + 1   # a page again: it refines again
+    finally:
+        stop.set()
+        t.join(10)
+        srv.session.stop()

@@ -167,6 +167,7 @@ class Server:
         await ws.prepare(request)
         client = _Client(ws)
         self.clients[ws] = client
+        self.session.watch(True)
         sender = asyncio.ensure_future(client.run())
         self.session.submit({"type": "status"})
         if self.session.last_sent is not None:
@@ -185,6 +186,8 @@ class Server:
         finally:
             self.clients.pop(ws, None)
             sender.cancel()
+            if not self.clients:                  # the last page closed: stop refining
+                self.session.watch(False)
         return ws
 
 

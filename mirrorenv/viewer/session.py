@@ -68,6 +68,7 @@ class Session:
         self.last_sent = None       # (header, data) of the last frame published
         self.exported: set[str] = set()
         self.frames = 0
+        self._watched = True        # a page or widget shows the frames (refine only then)
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._run, name="mirrorenv-viewer", daemon=True)
@@ -79,6 +80,13 @@ class Session:
             if len(self._queue) >= MAX_QUEUE:
                 self._queue.pop(0)
             self._queue.append(message)
+            self._lock.notify()
+
+    def watch(self, watched: bool) -> None:
+        """Whether anyone shows the frames: unwatched, the session applies messages but
+        renders nothing (a closed page must not keep the cores busy refining)."""
+        with self._lock:
+            self._watched = bool(watched)
             self._lock.notify()
 
     def stop(self, timeout: float = 10.0) -> None:
@@ -104,14 +112,15 @@ class Session:
         try:
             while True:
                 with self._lock:
-                    while not self._stop and not self._queue and not core.needs_work():
+                    while not self._stop and not self._queue and not (self._watched and core.needs_work()):
                         self._lock.wait(0.25)
                     if self._stop:
                         return
                     batch, self._queue = self._queue, []
+                    watched = self._watched
                 for msg in batch:
                     seq = max(seq, self._apply(msg))
-                if not core.needs_work():
+                if not (watched and core.needs_work()):
                     continue
                 try:
                     frame = core.step()
