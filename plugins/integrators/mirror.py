@@ -58,8 +58,10 @@ the Fresnel weights: ``L = F L(r) + (1 - F) L(t)``, no noise. ``split_depth = s`
 does so at the first ``s`` delta vertices of every path (tree levels ``0 .. s-1``);
 from depth ``s`` on, each of the tree's chains continues alone, choosing one child at
 random from the same two one-lobe samples: the reflected one with probability
-``p = |w_r| / (|w_r| + |w_t|)`` (channel sums of the two weights; weight ``w / p``),
-so a glass vertex costs two BSDF calls whether it splits or not. ``split_depth = 0``
+``p = |w_r| / (|w_r| + eta^2 |w_t|)`` (channel sums of the two weights, ``eta`` the
+refraction's relative index, which undoes the radiance scale ``1 / eta^2``: a
+dielectric's ``p`` is its Fresnel ``F``; weight ``w / p``), so a glass vertex costs two
+BSDF calls whether it splits or not. ``split_depth = 0``
 is today's single chain with the BSDF's own Fresnel coin (probability ``F``, weight
 ``F / F``), which also serves scenes without a two-lobe BSDF: a mirrors-only scene
 traces no tree. Both estimate the same expectation (unbiased), and the loop is
@@ -180,6 +182,11 @@ probability ``N^(1-k)``. In the tree's levels (the spectral ray tree) a dispersi
 glass spawns, besides the reflected child, one refracted child *per lane* the path
 carries, each with its own index and Fresnel weight ``(1 - F_k)`` on its lane alone;
 those children carry one lane and split in two (reflected, refracted) further down.
+Below the levels the coin's two one-lobe samples get the lane state too: its
+transmitted child keeps the branch's lane, or, where the branch carries all, draws
+lane ``j`` with probability ``(1 - F_j) / sum_k (1 - F_k)`` (weight ``sum_k (1 - F_k)``
+on lane ``j``), so the coin refracts lane ``j`` with probability ``(1 - F_j) / N``,
+weight ``N``, as the glass's own sampling does, and the lane kept is the branch's.
 Ray budget with a dispersive glass in the scene: a vertex has at most ``N + 1``
 children while its path carries all lanes, 2 once it carries one, so at most
 ``(N + 1)^s`` chains per camera ray (spectral, ``s = 2``: 25; RGB: 16), at most
@@ -214,9 +221,7 @@ import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.rendering import dispersion, footprint
 from mirrorenv.rendering.lighting import delta_context, direct_lighting, scene_bsdf_flags
-from mirrorenv.rendering.props import props_int
 from mirrorenv.rendering.props import props_bool, props_int
-from mirrorenv.runtime.errors import MirrorenvError
 from mirrorenv.runtime.errors import MirrorenvError
 
 DEFAULT_MAX_DEPTH = 16
@@ -295,21 +300,34 @@ def _branch(parent, si, ray, weight, fp=(), lane=None):
                    parent.lane if lane is None else mi.UInt32(lane), fp)
 
 
-def _delta_children(si, bsdf, sampler, hit, with_eta=False):
+def _delta_children(si, bsdf, sampler, hit, with_eta=False, lane=None):
     """Both delta children at ``si`` (Whitted's split): ``[(ray, weight, ok), ...]`` for
     the reflected and the transmitted lobe, weight relative to the parent (Fresnel and
     the lobe's scale; ``mi.Spectrum``). A conductor has only the first, a null BSDF only
     the second, total internal reflection gives only the first (``with_eta``: each entry
     ends with the sample's relative index ``bs.eta``, for footprints). The 1D sample picks a
     ``blendbsdf``'s component (unbiased); one-lobe contexts of dielectrics, conductors
-    and plastics ignore it."""
+    and plastics ignore it. ``lane = (lane, on)``: dispersion's path state, the lane the
+    branch carries (``mi.UInt32``) told to the dispersive glasses (``on``, ``mi.Bool``)
+    through :func:`mirrorenv.rendering.dispersion.encode_lane`: the reflected child then
+    weighs that lane alone, and the transmitted one keeps it, or draws one lane if the
+    branch carries all."""
     out = []
     for ctx in (_reflection_context(), _transmission_context()):
-        bs, w = bsdf.sample(ctx, si, sampler.next_1d(hit), sampler.next_2d(hit), hit)
+        u1 = sampler.next_1d(hit)
+        if lane is not None:
+            ctx = dispersion.lane_context(ctx.mode, ctx.type_mask)
+            u1 = dr.select(lane[1], dispersion.encode_lane(lane[0], u1, dispersion.lane_count()), u1)
+        bs, w = bsdf.sample(ctx, si, u1, sampler.next_2d(hit), hit)
         ok = hit & (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta) \
             & dr.any(w != 0.0)
         out.append((si.spawn_ray(si.to_world(bs.wo)), w, ok) + ((bs.eta,) if with_eta else ()))
     return out
+
+
+def _unpolarized(w):
+    """The intensity part of a weight (``mi.Spectrum``; a Mueller matrix's ``[0][0]``)."""
+    return mi.unpolarized_spectrum(w) if mi.is_polarized else w
 
 
 def _concat(values):
@@ -461,7 +479,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         reflected one and pushes the transmitted one (a :class:`TreeRay`) onto its
         stack, slot = the vertex's depth (the slot is free: everything traced before
         that child is pops is deeper in the reflected subtree); from depth ``split``
-        on a branch chooses one lobe at random (Fresnel coin, as :meth:`_chain`). A
+        on a branch picks one of the same two one-lobe samples at random (probability
+        ``F`` for a dielectric, weight ``w / p``: the Fresnel coin of :meth:`_chain`). A
         branch that ends (escaped, no delta lobe, ``max_depth``, zero throughput) pops
         the deepest waiting child; the lane is done when its stack is empty. Each
         branch adds ``beta L`` with ``beta`` the product of the delta weights along
@@ -476,11 +495,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         camera rays' footprints (carried in :class:`TreeRay`) or None (point lookups)."""
         env, area_emitters, any_smooth = cfg["env"], cfg["area_emitters"], cfg["any_smooth"]
         max_depth, hide = cfg["max_depth"], self.hide_emitters
-        coin_ctx = delta_context()
         one, zero = mi.UInt32(1), mi.UInt32(0)
         disp, n_lanes = cfg["dispersive"], dispersion.lane_count()
-        if disp:
-            coin_ctx = dispersion.lane_context(mi.TransportMode.Radiance, mi.BSDFFlags.Delta)
         # Children per split: reflected, transmitted (and, at a dispersive glass, one
         # refracted child per lane: the spectral tree). All but the followed one wait
         # on the stack: ``kinds - 1`` slots per level, bit ``j (kinds - 1) + i - 1`` of
@@ -546,51 +562,61 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             # -------- Delta lobes: both children (tree) or one (a coin) ------------
             # The same two one-lobe samples serve both: at a split the lane follows the
             # reflected child (else the transmitted one); below the splits it picks the
-            # reflected one with probability p_r = |w_r| / (|w_r| + |w_t|) (channel sums)
-            # (weight w / p, unbiased for any p; p detached: a sampling decision). Two
-            # BSDF calls per iteration instead of three.
+            # reflected one with probability p_r = |w_r| / (|w_r| + |w_t| eta^2)
+            # (channel sums; eta^2 undoes the radiance scale 1 / eta^2 of the
+            # transmitted weight, so that a dielectric's p_r is the Fresnel coin's F
+            # and the weights in a closed glass stay 1). Weight w / p: unbiased for any
+            # p (detached: a sampling decision). Two BSDF calls per iteration, not three.
             cont = hit & (depth < max_depth)
-            split_here = cont & (depth < split)
-            coin = cont & (depth >= split)
+            splits = depth < split
+            on = dispersion.is_one_of(bsdf, disp) if disp else None
+            (ray_r, w_r, ok_r, eta_r), (ray_t, w_t, ok_t, eta_t) = _delta_children(
+                si, bsdf, sampler, cont, with_eta=True, lane=(cur.lane, on) if disp else None)
+            # (Channel sums: dr.mean would bake the lane count into the kernel as a
+            # literal, i.e. compile a new kernel at every render size.)
+            m_r = dr.select(ok_r, dr.sum(dr.detach(_unpolarized(w_r)), axis=0), 0.0)
+            m_t = dr.select(ok_t, dr.sum(dr.detach(_unpolarized(w_t)), axis=0)
+                            * dr.square(dr.detach(eta_t)), 0.0)
+            p_r = dr.select(ok_r & ok_t, m_r / (m_r + m_t), dr.select(ok_r, 1.0, 0.0))
+            u = sampler.next_1d(cont & ~splits)
+            take_r = ok_r & (splits | (u < p_r))
+            take_t = ok_t & (splits | ~take_r)
+            p = dr.select(take_r, p_r, 1.0 - p_r)
+            scale = dr.select(splits | (p <= 0.0), 1.0, dr.rcp(p))    # (finite: AD)
+            lane_t = cur.lane
+            if disp:
+                # Path state: the lane a dispersive refraction kept (the transmission-only
+                # sample draws it as the coin did: lane j with probability
+                # (1 - F_j) / sum_k (1 - F_k)) is the branch's from then on.
+                lane_t = dr.select(on & (cur.lane == n_lanes), dispersion.lane_of(w_t), cur.lane)
             children = []
-            for c, lobe in zip(_delta_children(si, bsdf, sampler, split_here, with_eta=True), "rt"):
+            for ray_k, w_k, ok_k, eta_k, lane_k, lobe in ((ray_r, w_r, take_r, eta_r, cur.lane, "r"),
+                                                          (ray_t, w_t, take_t, eta_t, lane_t, "t")):
                 # Each child's footprint, through its lobe at this vertex.
                 fp_k = () if fp is None else footprint.through_vertex(
-                    cfg["surfaces"], si, cur.ray.d, cur.footprint, c[0].d, c[3], c[2], lobe)
-                children.append((c[0], c[1], c[2], cur.lane, fp_k))
+                    cfg["surfaces"], si, cur.ray.d, cur.footprint, ray_k.d, eta_k, ok_k, lobe)
+                children.append((ray_k, w_k, ok_k, lane_k, fp_k))
             if disp:
-                # Spectral tree: one refracted child per lane at a dispersive glass (each
-                # with the footprint of the single transmitted child: the lanes' indices
-                # differ by a few percent).
-                per_lane, on = dispersion.lane_children(si, bsdf, split_here, cur.lane, disp)
-                ray_t, w_t, ok_t, lane_t, fp_t = children[1]
-                children = [children[0], (ray_t, w_t, ok_t & ~on, lane_t, fp_t)] + \
-                    [c + (fp_t,) for c in per_lane]
-            u1 = sampler.next_1d(coin)
-            if disp:
-                # Path state: a dispersive glass is told the lane(s) the branch carries.
-                on_c = dispersion.is_one_of(bsdf, disp)
-                u1 = dr.select(on_c, dispersion.encode_lane(cur.lane, u1, n_lanes), u1)
-            bs, w_c = bsdf.sample(coin_ctx, si, u1, sampler.next_2d(coin), coin)
-            ok_c = coin & (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
-            ray_c = si.spawn_ray(si.to_world(bs.wo))
-            lane_c = cur.lane
-            if disp:
-                # ... and the lane its refraction kept is the branch's from then on.
-                kept = ok_c & on_c & (cur.lane == n_lanes) & \
-                    mi.has_flag(bs.sampled_type, mi.BSDFFlags.DeltaTransmission)
-                lane_c = dr.select(kept, dispersion.lane_of(w_c), cur.lane)
-            fp_c = () if fp is None else footprint.through_vertex(
-                cfg["surfaces"], si, cur.ray.d, cur.footprint, ray_c.d, bs.eta, ok_c)
-            # Followed now: the coin's child, else the first child that exists.
-            nxt = _branch(cur, si, ray_c, w_c, fp_c, lane_c)
+                # Spectral tree: at a split at a dispersive glass, one refracted child per
+                # lane instead of the one transmitted child (each with the footprint of
+                # that child: the lanes' indices differ by a few percent).
+                per_lane, on_split = dispersion.lane_children(si, bsdf, cont & splits, cur.lane, disp)
+                fp_t = children[1][4]
+                children[1] = children[1][:2] + (take_t & ~on_split,) + children[1][3:]
+                children += [c + (fp_t,) for c in per_lane]
+            # Followed now: the first child that exists (below the splits, the coin's:
+            # the only one), with the coin's 1 / p.
             followed = mi.Bool(False)
             first = []
-            for ray_k, w_k, ok_k, lane_k, fp_k in children:
+            for _, _, ok_k, _, _ in children:
                 first.append(ok_k & ~followed)
-                nxt = dr.select(first[-1], _branch(cur, si, ray_k, w_k, fp_k, lane_k), nxt)
                 followed |= ok_k
-            go = (ok_c | followed) & dr.any(nxt.beta != 0.0)
+            sel = children[-1]
+            for i in reversed(range(len(children) - 1)):
+                sel = dr.select(first[i], children[i], sel)
+            ray_f, w_f, _, lane_f, fp_f = sel
+            nxt = _branch(cur, si, ray_f, w_f * scale, fp_f, lane_f)
+            go = followed & dr.any(nxt.beta != 0.0)
             # Pushed: every other child, to its slot (depth j, kind i).
             stack = list(stack)
             for i in range(1, kinds):
