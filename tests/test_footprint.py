@@ -380,20 +380,24 @@ def test10_integrators_carry_footprints(variant_llvm_ad_rgb, integrator, props, 
 #: The integrators just before footprints joined them: h19's (the ray tree with dispersion),
 #: merged into main together with the footprints.
 BASE_COMMIT = "84d05dcb5b26179b0dcff4f12efff002df416528"
+#: The ray tree's point path as last changed (issue 25: the coin below split_depth picks
+#: one of the two one-lobe samples, a different sample stream from h19's third BSDF
+#: call, the same expectation; test_mirror checks it against stock path).
+TREE_BASE_COMMIT = "ee6759a0b4d8caf8f1fb63846b613b2e3ade6be5"
 
 
-def _base_integrator(name):
-    """The ``name`` integrator class as of :data:`BASE_COMMIT`, read from git (the test
+def _base_integrator(name, commit=BASE_COMMIT):
+    """The ``name`` integrator class as of ``commit``, read from git (the test
     is skipped outside a git checkout that has it)."""
     import subprocess
     import types
     from pathlib import Path
     repo = Path(__file__).resolve().parents[1]
     try:
-        src = subprocess.run(["git", "show", f"{BASE_COMMIT}:plugins/integrators/{name}.py"],
+        src = subprocess.run(["git", "show", f"{commit}:plugins/integrators/{name}.py"],
                              cwd=repo, capture_output=True, text=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError):
-        pytest.skip(f"git history with {BASE_COMMIT[:7]} not available")
+        pytest.skip(f"git history with {commit[:7]} not available")
     import sys
     # lighting.prepare_environment (then an alias of scene.environment()) is gone since
     # issue 22: read the old source with its body inlined.
@@ -401,7 +405,7 @@ def _base_integrator(name):
                                                               "scene.environment()")
     module = types.ModuleType(f"base_{name}")
     sys.modules[module.__name__] = module      # (dataclass type hints resolve through it)
-    exec(compile(src, f"{BASE_COMMIT[:7]}:{name}.py", "exec"), module.__dict__)
+    exec(compile(src, f"{commit[:7]}:{name}.py", "exec"), module.__dict__)
     return module
 
 
@@ -417,7 +421,8 @@ def test11_filter_none_is_the_old_code_path(variant_llvm_ad_rgb, integrator, pro
     ``envmap`` (no ``eval_footprint``): the point path, bit for bit."""
     import mitsuba as mi
     from mirrorenv.geometry.shapes import revolve
-    old = _base_integrator(integrator)
+    tree = integrator == "mirror" and props.get("split_depth", 1) > 0
+    old = _base_integrator(integrator, TREE_BASE_COMMIT if tree else BASE_COMMIT)
     cls = old.MirrorIntegrator if integrator == "mirror" else old.EnvMappingIntegrator
     a = np.linspace(-np.pi / 2, np.pi / 2, 7)
     mesh = revolve(np.column_stack([0.5 * np.cos(a), 0.5 * np.sin(a)]), segments=10)
@@ -439,7 +444,9 @@ def test11_filter_none_is_the_old_code_path(variant_llvm_ad_rgb, integrator, pro
                       @ mi.ScalarTransform4f().rotate([1, 0, 0], -90).scale(3.0)}})
 
     s = scene(cube)
-    before = np.array(mi.render(s, integrator=cls(_props(props)), spp=3, seed=7))
+    # (the tree's base has footprints: told filter="none" too)
+    before = np.array(mi.render(s, integrator=cls(_props({**props, "filter": "none"} if tree else props)),
+                                spp=3, seed=7))
     now = np.array(mi.render(s, integrator=mi.load_dict({"type": integrator, "filter": "none",
                                                          **props}), spp=3, seed=7))
     assert np.isfinite(before).all() and before.max() > 0.1
