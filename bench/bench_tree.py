@@ -16,6 +16,11 @@ Scenes (lat-long ``envmap`` of a bundled HDRI, box filter, warm kernels unless s
 * ``kernels per level``: ``dr.kernel_history`` of one warm ``split_depth=2`` render:
   number of kernels, their sizes (lanes) and run time, and how many were compiled.
 
+Measured (``--cpu balls``, 2 shared cores, two runs each, issue 25's fold-back of the
+coin into the two one-lobe samples): the tree's loop 1393 -> 1203 operations; mirror vs
+path 1.205, 1.205 -> 1.098, 1.149; time per traced ray vs the chain 1.39, 1.51 -> 1.29,
+1.38; tree rays/s vs raw 0.375, 0.341 -> 0.370, 0.336 (open: target 0.7).
+
 Also writes a time-per-sample vs lanes plot (2^16 to 2^24, log-log, labelled) to the
 path it prints (``$TMPDIR/bench_tree_lanes.png`` by default, ``--plot PATH``).
 

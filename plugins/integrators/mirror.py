@@ -21,8 +21,9 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
      under total internal reflection); deeper vertices choose one lobe at random as
      with 0. 0 is a single chain per camera ray with the Fresnel coin, as stock
      ``path``. At most ``2^split_depth`` chains per camera ray. An integer in [0, 12].
-     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.1x stock ``path``'s time at equal
-     spp on a mirror and a glass ball, ~1.3x ``split_depth=0``'s time per traced ray)
+     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.1-1.15x stock ``path``'s time at
+     equal spp on a mirror and a glass ball, ~1.3-1.4x ``split_depth=0``'s time per
+     traced ray)
  * - hide_emitters
    - |bool|
    - Hide directly visible emitters (area lights and the environment seen by camera
@@ -89,10 +90,16 @@ glass in an environment is deterministic apart from the pixel jitter.
   kernels were different ones (compiled at the first wide call). Storing both children
   of every lane (~100 B) cost as much as the lane's intersection and BSDF samples
   together. It took 2.7x stock ``path``'s time, 3.3x ``split_depth=0``'s per traced
-  ray, 0.19x raw ``ray_intersect``'s rays/s. The stack's loop is one kernel (~1400
-  operations): 1.1x ``path``, 1.3x the chain's time per ray, 0.4x raw rays/s (the
-  chain itself reaches 0.55x: two BSDF calls, the environment lookup and the
-  throughput bookkeeping per ray), and no new kernel at any lane count. Across 2^16 to
+  ray, 0.19x raw ``ray_intersect``'s rays/s. The stack's loop is one kernel: ~1200
+  operations (1390 while the coin below ``split_depth`` was a third BSDF call beside
+  the two one-lobe samples: masked code costs its arithmetic in every iteration),
+  1.10-1.15x ``path`` (was 1.2x), 1.3-1.4x the chain's time per ray (was 1.4-1.5x),
+  0.35x raw rays/s on these balls and 0.57x on ``bench_integrators``' glass tree
+  (was 0.49x; the chain reaches 0.55x: two BSDF calls, the environment lookup and
+  the throughput bookkeeping per ray; the stack's selects, ``2 split_depth`` full
+  :class:`TreeRay` selects per iteration, ~25 floats each, some 100 operations by a
+  count of their fields), and no new
+  kernel at any lane count. Across 2^16 to
   2^24 lanes (two mirror balls and a glass ball, 320x240 x 1-218 spp) the time per
   sample falls steadily (largest step 1.08x, was 1.22x at 2^20, where 5 new kernels
   appeared), and a first call at a new size costs 1.2x a warm one (was 1.8x with the
