@@ -104,6 +104,16 @@ glass in an environment is deterministic apart from the pixel jitter.
   sample falls steadily (largest step 1.08x, was 1.22x at 2^20, where 5 new kernels
   appeared), and a first call at a new size costs 1.2x a warm one (was 1.8x with the
   kernel cache on disk warm, 10-13x without).
+* What the body costs (ablations of a bare loop that intersects and reflects, same
+  rays, CPU time): that loop alone casts 1.13x raw ``ray_intersect``'s rays/s (the
+  loop is not the cost, its body is: time follows its operation count, ~0.04 ns per
+  operation per ray). On top of it the in-loop environment lookup (stock ``envmap``,
+  a symbolic branch) costs 1.0-1.1x the bare loop (322 operations), two one-lobe BSDF
+  calls 0.36x, the stack's selects 0.03-0.05x. Tried and not kept: the escaped
+  branches' lookups deferred to a loop after the tree (slots in the loop state: 1.7x
+  ``path``'s time instead of 1.3x), one ``dr.dispatch`` for both one-lobe samples (64
+  operations fewer, no measurable gain; 3-7% slower in ``envmapping``), one shared 1D
+  sample for both (11 operations fewer: unused samples are dead code already).
 * Memory: the loop state only (the stack: ``split_depth`` x ~12 floats per lane), no
   level is stored.
 
