@@ -33,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import report  # noqa: E402
+from common import SMOKE, report  # noqa: E402
 
 
 def mirror_ball(p: int, sub: int = 1, jitter=None):
@@ -156,8 +156,9 @@ def main(argv=None):
     run("jitter", point,
         small=(v3(jit), DX, DY), timed=(jit_big, big[1], big[2]))
     run("gl", lambda R, DX, DY: trilinear(R, DX, DY, gl=True))
-    for n in ((1, 4, 8) if args.quick else (1, 2, 4, 8, 16)):
-        for b in (0.0, -0.5, pyramid.LOD_BIAS, -1.0):
+    # (the smoke run: one row of the sweep, each row is a compile of its own)
+    for n in ((4,) if SMOKE else (1, 4, 8) if args.quick else (1, 2, 4, 8, 16)):
+        for b in ((pyramid.LOD_BIAS,) if SMOKE else (0.0, -0.5, pyramid.LOD_BIAS, -1.0)):
             run(f"fp {n:2d} {b:+.2f}", lambda R, DX, DY, n=n, b=b: trilinear(R, DX, DY, n=n, bias=b))
     run("eval_footprint", lambda R, DX, DY: em.eval_footprint(R, DX, DY))
     _ = zero_big

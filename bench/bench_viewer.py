@@ -25,14 +25,16 @@ import subprocess
 import sys
 import time
 
-from common import REPO, report
+from common import REPO, SMOKE, report
 
 QUICK = "--quick" in sys.argv
 W, H = (64, 48) if QUICK else (320, 240)
-SECONDS = 1.0 if QUICK else 5.0
-LATENCY_REPEATS = 3 if QUICK else 15
+SECONDS = 0.3 if SMOKE else 1.0 if QUICK else 5.0
+LATENCY_REPEATS = 1 if SMOKE else 3 if QUICK else 15
 RENDERERS = [("raster-fragment", ">= 30 frames/s"), ("envmapping-fragment", ">= 30 frames/s"),
              ("mirror", ">= 10 frames/s")]
+if SMOKE:                     # the smoke run: the two GL renderers through the whole loop
+    RENDERERS = RENDERERS[:2]  # (each switch must change the page's renderer)
 
 
 class InProcess:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import gc
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -22,6 +23,12 @@ import numpy as np
 import pytest
 
 import mirrorenv  # noqa: F401  (selects a usable LLVM before drjit is imported)
+
+# pytest-xdist's workers run with SIGINT ignored, and a child inherits an ignored
+# signal across exec: the commands that tests interrupt (Ctrl-C: exit 130, one line)
+# must get it as a terminal gives it.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 REPO = Path(__file__).resolve().parents[1]
 SCENES = REPO / "scenes"

@@ -16,7 +16,7 @@ from .metrics import (clipped_metrics, compare_maps, evaluate_environment,
                       latlong_directions, psnr, relative_rmse)
 from .optimize import (Adam, FitState, MemoryProbe, ProgressBar, Validation,
                        optimize)
-from .problem import FitProblem
+from .problem import FitProblem, ordered
 from .result import FitResult, plot_losses, rerender_error
 from .scene import ENV_ID, build_fit_scene
 from .transport import CachedTransport, ChainCache, RenderTransport, Transport
@@ -25,11 +25,15 @@ from .transport import CachedTransport, ChainCache, RenderTransport, Transport
 # to the variant set at call time.
 
 
-
 def run(problem: FitProblem, *, progress: bool = True, callbacks=()) -> FitResult:
     """Fit ``problem``; returns a :class:`FitResult`. Writes only the checkpoint (also
     when interrupted: the last completed iteration). ``callbacks``: extra objects with
     any of ``begin/before/after/interrupted/end`` (see :mod:`.optimize`)."""
+    with ordered():          # the whole fit on one thread (its sums in lane order)
+        return _run(problem, progress, callbacks)
+
+
+def _run(problem: FitProblem, progress: bool, callbacks) -> FitResult:
     cfg = problem.config
     t_start = time.perf_counter()
     if cfg.resume:

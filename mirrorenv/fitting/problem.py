@@ -47,10 +47,19 @@ def ordered():
     the additions depends on thread scheduling, and float addition is not associative:
     the last bits differ from run to run, and a fitted IOR, where the path depends
     chaotically on the parameters, then drifts to different values. One thread adds in
-    lane order (pixel-major samples), which makes the sums reproducible bit for bit."""
+    lane order (pixel-major samples), which makes the sums reproducible bit for bit.
+
+    Re-entrant: inside an ordered block (:func:`mirrorenv.fitting.fit.run` wraps the
+    whole fit in one) it changes nothing. Shrinking Dr.Jit's pool joins its threads,
+    and nanothread's ``pool_set_size`` was seen to hang in that join (a notebook's fit
+    under load, after some hundred shrinks): a fit shrinks it once."""
     import drjit as dr
     n = dr.thread_count()
     dr.sync_thread()
+    if n == 1:
+        yield
+        dr.sync_thread()
+        return
     dr.set_thread_count(1)
     try:
         yield
