@@ -122,6 +122,63 @@ def run_cli(*args, cwd=None, env=None, timeout=600) -> subprocess.CompletedProce
                           env=e, capture_output=True, text=True, timeout=timeout)
 
 
+_CLI_WORKER = r"""
+import ctypes, json, os, sys, tempfile
+cases = json.load(open(sys.argv[1]))
+import mirrorenv.cli
+libc = ctypes.CDLL(None)
+results = []
+for case in cases:
+    files = [tempfile.TemporaryFile(), tempfile.TemporaryFile()]
+    saved = [os.dup(1), os.dup(2)]
+    sys.stdout.flush(); sys.stderr.flush()
+    os.dup2(files[0].fileno(), 1); os.dup2(files[1].fileno(), 2)
+    try:
+        rc = mirrorenv.cli.main(case["argv"])
+    except SystemExit as e:
+        rc = e.code if isinstance(e.code, int) else 1
+    except BaseException as e:       # a failure of the CLI's own handling
+        import traceback
+        traceback.print_exc()
+        rc = -1
+    sys.stdout.flush(); sys.stderr.flush(); libc.fflush(None)
+    os.dup2(saved[0], 1); os.dup2(saved[1], 2)
+    for fd in saved:
+        os.close(fd)
+    out = []
+    for f in files:
+        f.seek(0)
+        out.append(f.read().decode("utf-8", "replace"))
+        f.close()
+    results.append({"rc": rc, "stdout": out[0], "stderr": out[1]})
+json.dump(results, open(sys.argv[2], "w"))
+"""
+
+
+def run_cli_cases(argvs, cwd=None, timeout=900) -> list[subprocess.CompletedProcess]:
+    """Run ``mirrorenv ARGV`` for each of ``argvs`` (lists of str or paths) in one fresh
+    process, one after the other through ``mirrorenv.cli.main`` with file descriptors
+    1 and 2 captured per case (C++ output included): a real process and the real
+    streams, with Python's start-up and the plugin registration paid once (a command
+    in its own process is ~1 s of start-up). Returns one ``CompletedProcess`` per case
+    (``returncode``, ``stdout``, ``stderr``). For cases that fail before any render (bad
+    input): state a render leaves (a variant, ``-t``) carries over to the next case."""
+    import json
+    import tempfile
+    argvs = [[str(a) for a in argv] for argv in argvs]
+    with tempfile.TemporaryDirectory() as d:
+        d = Path(d)
+        (d / "cases.json").write_text(json.dumps([{"argv": argv} for argv in argvs]))
+        (d / "worker.py").write_text(_CLI_WORKER)
+        res = subprocess.run([sys.executable, str(d / "worker.py"), str(d / "cases.json"),
+                              str(d / "results.json")], cwd=cwd or REPO, capture_output=True,
+                             text=True, timeout=timeout)
+        assert res.returncode == 0, res.stdout + res.stderr
+        results = json.loads((d / "results.json").read_text())
+    return [subprocess.CompletedProcess(["mirrorenv", *argv], r["rc"], r["stdout"], r["stderr"])
+            for argv, r in zip(argvs, results)]
+
+
 @pytest.fixture
 def cli():
     """The :func:`run_cli` helper as a fixture."""

@@ -11,6 +11,8 @@ import pytest
 from mirrorenv.io.cubelayouts import read_cube
 from mirrorenv.io.images import read_image, write_image
 
+from conftest import run_cli_cases
+
 
 # ---- analytic environments ---------------------------------------------------------------
 
@@ -58,18 +60,25 @@ def files(folder):
     return sorted(p.name for p in folder.iterdir())
 
 
-def expect_error(cli, tmp_path, args, match, cmd="convert"):
-    """Run ``mirrorenv CMD ARGS``: exit 1, one line ``mirrorenv CMD: error: ...`` that
-    contains ``match`` (a regex), and no new file in ``tmp_path``."""
+def expect_errors(tmp_path, cases, cmd="convert"):
+    """Run ``mirrorenv CMD ARGS`` for each ``(ARGS, match)`` of ``cases`` (in one process,
+    :func:`conftest.run_cli_cases`): each exits 1 with one line ``mirrorenv CMD: error:
+    ...`` that contains ``match`` (a regex), and no new file appears in ``tmp_path``."""
     import re
     before = files(tmp_path)
-    res = cli(cmd, *args)
-    assert res.returncode == 1, (res.stdout, res.stderr)
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"mirrorenv {cmd}: error: "), res.stderr
-    assert re.search(match, lines[0]), lines[0]
+    results = run_cli_cases([[cmd, *args] for args, _ in cases])
+    for (args, match), res in zip(cases, results):
+        assert res.returncode == 1, (args, res.stdout, res.stderr)
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith(f"mirrorenv {cmd}: error: "), res.stderr
+        assert re.search(match, lines[0]), lines[0]
     assert files(tmp_path) == before
-    return lines[0]
+    return [r.stderr.strip() for r in results]
+
+
+def expect_error(cli, tmp_path, args, match, cmd="convert"):
+    """:func:`expect_errors` of one case; returns its line."""
+    return expect_errors(tmp_path, [(args, match)], cmd)[0]
 
 
 # ---- convert: results ----------------------------------------------------------------------
@@ -169,27 +178,26 @@ def test05_bad_texels_and_shapes(cli, tmp_path, name):
 
 
 def test06_bad_files(cli, tmp_path):
-    expect_error(cli, tmp_path, [tmp_path / "nope.exr", "-o", tmp_path / "o.exr", "--to", "cube"],
-                 r"input '.*nope\.exr': file not found")
     (tmp_path / "junk.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"not really" * 10)
-    expect_error(cli, tmp_path, [tmp_path / "junk.png", "-o", tmp_path / "o.exr", "--to", "cube"],
-                 r"input '.*junk\.png': unreadable image \(")
     (tmp_path / "a.tga").write_bytes(b"x")
-    expect_error(cli, tmp_path, [tmp_path / "a.tga", "-o", tmp_path / "o.exr", "--to", "cube"],
-                 r"input '.*a\.tga': cannot read '\.tga' files")
+    expect_errors(tmp_path, [
+        ([tmp_path / "nope.exr", "-o", tmp_path / "o.exr", "--to", "cube"],
+         r"input '.*nope\.exr': file not found"),
+        ([tmp_path / "junk.png", "-o", tmp_path / "o.exr", "--to", "cube"],
+         r"input '.*junk\.png': unreadable image \("),
+        ([tmp_path / "a.tga", "-o", tmp_path / "o.exr", "--to", "cube"],
+         r"input '.*a\.tga': cannot read '\.tga' files")])
 
 
 def test07_wrong_aspect_ratio_for_the_form(cli, tmp_path):
     write_image(tmp_path / "c.exr", np.ones((24, 32, 3), np.float32))        # a 4:3 cross
-    expect_error(cli, tmp_path, [tmp_path / "c.exr", "-o", tmp_path / "o.exr", "--to", "cube",
-                                 "--from", "latlong"],
-                 r"input '.*c\.exr': wrong aspect ratio 4:3 \(32x24\) for a lat-long map \(expected 2:1\)")
-    expect_error(cli, tmp_path, [tmp_path / "c.exr", "-o", tmp_path / "o.exr", "--to", "latlong",
-                                 "--from", "sphere"],
-                 r"input '.*c\.exr': non-square sphere map 32x24")
-    expect_error(cli, tmp_path, [tmp_path / "c.exr", "-o", tmp_path / "o.exr", "--to", "latlong",
-                                 "--in-layout", "strip_h"],
-                 r"input '.*c\.exr': wrong aspect ratio 4:3 \(32x24\) for layout strip_h \(expected 6:1\)")
+    expect_errors(tmp_path, [
+        ([tmp_path / "c.exr", "-o", tmp_path / "o.exr", "--to", "cube", "--from", "latlong"],
+         r"input '.*c\.exr': wrong aspect ratio 4:3 \(32x24\) for a lat-long map \(expected 2:1\)"),
+        ([tmp_path / "c.exr", "-o", tmp_path / "o.exr", "--to", "latlong", "--from", "sphere"],
+         r"input '.*c\.exr': non-square sphere map 32x24"),
+        ([tmp_path / "c.exr", "-o", tmp_path / "o.exr", "--to", "latlong", "--in-layout", "strip_h"],
+         r"input '.*c\.exr': wrong aspect ratio 4:3 \(32x24\) for layout strip_h \(expected 6:1\)")])
 
 
 def test08_bad_face_files(cli, tmp_path):
@@ -200,16 +208,16 @@ def test08_bad_face_files(cli, tmp_path):
         write_image(tmp_path / f"b_{k}.exr", rng.random((8, 8 if k != "pz" else 10, 3)))
         if k != "py":
             write_image(tmp_path / f"c_{k}.exr", rng.random((8, 8, 3)))
-    expect_error(cli, tmp_path, [tmp_path / "a_{face}.exr", "-o", tmp_path / "o.exr", "--to", "latlong"],
-                 r"input '.*a_ny\.exr': faces of different sizes: face -y is 4x4, face \+x "
-                 r"\('.*a_px\.exr'\) is 8x8")
-    expect_error(cli, tmp_path, [tmp_path / "b_*.exr", "-o", tmp_path / "o.exr", "--to", "latlong"],
-                 r"input '.*b_pz\.exr': non-square face \+z of 10x8")
-    expect_error(cli, tmp_path, [tmp_path / "c_{face}.exr", "-o", tmp_path / "o.exr", "--to", "latlong"],
-                 r"input '.*c_\{face\}\.exr': missing face file\(s\) \+y \('.*c_py\.exr'\)")
-    expect_error(cli, tmp_path, [tmp_path / "a_{face}.exr", "-o", tmp_path / "o.exr", "--to", "latlong",
-                                 "--from", "sphere"],
-                 r"a pattern names six cube faces, not a sphere map")
+    expect_errors(tmp_path, [
+        ([tmp_path / "a_{face}.exr", "-o", tmp_path / "o.exr", "--to", "latlong"],
+         r"input '.*a_ny\.exr': faces of different sizes: face -y is 4x4, face \+x "
+         r"\('.*a_px\.exr'\) is 8x8"),
+        ([tmp_path / "b_*.exr", "-o", tmp_path / "o.exr", "--to", "latlong"],
+         r"input '.*b_pz\.exr': non-square face \+z of 10x8"),
+        ([tmp_path / "c_{face}.exr", "-o", tmp_path / "o.exr", "--to", "latlong"],
+         r"input '.*c_\{face\}\.exr': missing face file\(s\) \+y \('.*c_py\.exr'\)"),
+        ([tmp_path / "a_{face}.exr", "-o", tmp_path / "o.exr", "--to", "latlong", "--from", "sphere"],
+         r"a pattern names six cube faces, not a sphere map")])
 
 
 def test09_bad_output_and_options(cli, tmp_path):
@@ -230,8 +238,7 @@ def test09_bad_output_and_options(cli, tmp_path):
         (["-o", tmp_path / "o.exr", "--to", "latlong", "--size", "1"], r"--size: must be at least 2"),
         (["-o", tmp_path / "o.exr", "--to", "cube", "--samples", "0"], r"--samples: must be at least 1"),
     ]
-    for args, match in cases:
-        expect_error(cli, tmp_path, [src, *args], match)
+    expect_errors(tmp_path, [([src, *args], match) for args, match in cases])
     res = cli("convert", src, "-o", tmp_path / "o.exr", "--to", "dice")
     assert res.returncode == 2 and "invalid choice: 'dice'" in res.stderr     # argparse usage
     assert files(tmp_path) == ["ll.exr"]
@@ -315,5 +322,4 @@ def test11_capture_bad_input(cli, tmp_path):
         ([flat, "-o", tmp_path / "o_{face}.exr"], r"a sphere map is one image"),
         ([flat, "-o", tmp_path / "o.gif"], r"-o '.*o\.gif': cannot write '\.gif' files"),
     ]
-    for args, match in cases:
-        expect_error(cli, tmp_path, args, match, cmd="capture")
+    expect_errors(tmp_path, cases, cmd="capture")

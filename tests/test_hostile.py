@@ -17,7 +17,6 @@ SIGINT at several moments always ends in ``interrupted`` with exit 130.
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import signal
@@ -29,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REPO, SCENES, run_cli
+from conftest import REPO, SCENES, run_cli, run_cli_cases
 
 CROSS = SCENES / "envmaps" / "courtyard_cross.exr"
 SPHERE = SCENES / "envmaps" / "city_sphere.exr"
@@ -38,37 +37,6 @@ HDRI = REPO / "mirrorenv" / "data" / "hdri" / "courtyard.exr"
 # Noise that must never reach a user.
 FORBIDDEN = re.compile(r"Traceback|\[\w+\.(cpp|h|inl):\d+\]|\.cpp:\d+|EXR_ERR|Warning:")
 
-WORKER = r"""
-import ctypes, json, os, sys, tempfile
-cases = json.load(open(sys.argv[1]))
-import mirrorenv.cli
-libc = ctypes.CDLL(None)
-results = []
-for case in cases:
-    files = [tempfile.TemporaryFile(), tempfile.TemporaryFile()]
-    saved = [os.dup(1), os.dup(2)]
-    sys.stdout.flush(); sys.stderr.flush()
-    os.dup2(files[0].fileno(), 1); os.dup2(files[1].fileno(), 2)
-    try:
-        rc = mirrorenv.cli.main(case["argv"])
-    except SystemExit as e:
-        rc = e.code if isinstance(e.code, int) else 1
-    except BaseException as e:       # a failure of the CLI's own handling
-        import traceback
-        traceback.print_exc()
-        rc = -1
-    sys.stdout.flush(); sys.stderr.flush(); libc.fflush(None)
-    os.dup2(saved[0], 1); os.dup2(saved[1], 2)
-    for fd in saved:
-        os.close(fd)
-    out = []
-    for f in files:
-        f.seek(0)
-        out.append(f.read().decode("utf-8", "replace"))
-        f.close()
-    results.append({"rc": rc, "stdout": out[0], "stderr": out[1]})
-json.dump(results, open(sys.argv[2], "w"))
-"""
 
 
 # ------------------------------------------------------------------------------------
@@ -477,13 +445,7 @@ def _cases(d: Path) -> list[dict]:
 def batch(tmp_path_factory):
     d = tmp_path_factory.mktemp("hostile")
     cases = _cases(d)
-    (d / "cases.json").write_text(json.dumps(cases))
-    (d / "worker.py").write_text(WORKER)
-    res = subprocess.run([sys.executable, str(d / "worker.py"), str(d / "cases.json"),
-                          str(d / "results.json")], cwd=REPO, capture_output=True, text=True,
-                         timeout=900)
-    assert res.returncode == 0, res.stdout + res.stderr
-    results = json.loads((d / "results.json").read_text())
+    results = _run_in_one_process(d, [c["argv"] for c in cases])
     if os.environ.get("MIRRORENV_HOSTILE_DUMP"):
         for c, r in zip(cases, results):
             print(r["rc"], " ".join(c["argv"][:1] + [a for a in c["argv"][1:] if "/" not in a]),
@@ -738,14 +700,8 @@ def _small_defines(scene: Path) -> list[str]:
 def _run_in_one_process(tmp_path, argvs: list[list[str]]) -> list[dict]:
     """``mirrorenv.cli.main(argv)`` for each of ``argvs`` in one worker process (imports
     and plugin registration paid once): ``[{"rc", "stdout", "stderr"}]``."""
-    (tmp_path / "cases.json").write_text(json.dumps([{"argv": [str(a) for a in argv]}
-                                                     for argv in argvs]))
-    (tmp_path / "worker.py").write_text(WORKER)
-    res = subprocess.run([sys.executable, str(tmp_path / "worker.py"), str(tmp_path / "cases.json"),
-                          str(tmp_path / "results.json")], cwd=REPO, capture_output=True,
-                         text=True, timeout=900)
-    assert res.returncode == 0, res.stdout + res.stderr
-    return json.loads((tmp_path / "results.json").read_text())
+    return [{"rc": r.returncode, "stdout": r.stdout, "stderr": r.stderr}
+            for r in run_cli_cases(argvs)]
 
 
 def test10_one_thread_every_scene(tmp_path):
