@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REPO, run_cli
+from conftest import REPO, run_cli, run_cli_cases
 
 JOB = REPO / "scenes" / "jobs" / "example.toml"
 BALL = REPO / "scenes" / "jobs" / "shiny_ball.xml"
@@ -280,7 +280,7 @@ def _job(tmp_path, text) -> Path:
     return p
 
 
-@pytest.mark.parametrize("text,needle", [
+BAD_JOBS = [
     (f'scenes = ["{BALL.as_posix()}"]\nframes = 3\n', "unknown key 'frames'"),
     (f'scenes = ["{BALL.as_posix()}"]\n[[views]]\nturntable = 3\norbit = 1\n', "views[0]: unknown key 'orbit'"),
     ('scenes = ["nowhere.xml"]\n', "scenes[0] 'nowhere.xml': file not found"),
@@ -290,12 +290,23 @@ def _job(tmp_path, text) -> Path:
     (f'scenes = ["{BALL.as_posix()}"]\nspp = 0\n', "spp: must be"),
     (f'scenes = ["{BALL.as_posix()}"]\nenvironments = [{{ hdri = "studio", turn = 3 }}]\n', "environments[0]: unknown key 'turn'"),
     ('scenes = [', "not valid TOML"),
-])
-def test09_bad_job_is_one_line_and_writes_nothing(tmp_path, text, needle):
-    job = _job(tmp_path, text)
-    res = run_cli("batch", job, "-o", tmp_path / "out", "-q")
-    assert needle in _one_line_error(res)
-    assert not (tmp_path / "out").exists()
+]
+
+
+@pytest.fixture(scope="module")
+def bad_jobs(tmp_path_factory):
+    """Every job of :data:`BAD_JOBS` in a folder of its own, all run in one process
+    (:func:`conftest.run_cli_cases`): ``[(folder, result)]``."""
+    folders = [tmp_path_factory.mktemp("badjob") for _ in BAD_JOBS]
+    argvs = [["batch", _job(d, text), "-o", d / "out", "-q"] for d, (text, _) in zip(folders, BAD_JOBS)]
+    return list(zip(folders, run_cli_cases(argvs)))
+
+
+@pytest.mark.parametrize("i", range(len(BAD_JOBS)), ids=[n for _, n in BAD_JOBS])
+def test09_bad_job_is_one_line_and_writes_nothing(bad_jobs, i):
+    folder, res = bad_jobs[i]
+    assert BAD_JOBS[i][1] in _one_line_error(res)
+    assert not (folder / "out").exists()
 
 
 def test10_silent_scheduler_is_a_bounded_one_line_error(tmp_path):

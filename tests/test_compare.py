@@ -9,6 +9,8 @@ import pytest
 from mirrorenv import MirrorenvError, read_image
 from mirrorenv.tools import compare as cmp
 
+from conftest import run_cli_cases
+
 TINY_SCENE = """<scene version="3.0.0">
     <default name="spp" value="4"/>
     <default name="res" value="24"/>
@@ -149,17 +151,14 @@ def test07_cli_bad_input_writes_nothing(cli, tmp_path):
         (["--a", "path", "--b", "direct", "-D", "nope=1"], "unknown parameter"),
         (["--a", "path", "--b", "direct", "--spp", "0"], "--spp: must be a positive integer"),
     ]
-    for extra, msg in cases:
-        r = cli("compare", scene, *extra, "-o", out, "-q")
-        assert r.returncode == 1 and msg in r.stderr, (extra, r.stderr)
-        assert r.stderr.startswith("mirrorenv compare: error:")
-        assert not out.exists()
-    r = cli("compare", tmp_path / "missing.xml", "--a", "path", "--b", "direct", "-o", out)
-    assert r.returncode == 1 and "file not found" in r.stderr and not out.exists()
-    r = cli("compare", scene, "--a", "path", "--b", "direct", "-o", tmp_path / "no" / "dir")
-    assert r.returncode == 1 and "parent folder" in r.stderr
-    assert not (tmp_path / "no").exists()
     (tmp_path / "file").write_text("x")
-    r = cli("compare", scene, "--a", "path", "--b", "direct", "-o", tmp_path / "file")
-    assert r.returncode == 1 and "is not a folder" in r.stderr
+    argvs = [["compare", scene, *extra, "-o", out, "-q"] for extra, _ in cases] + [
+        ["compare", tmp_path / "missing.xml", "--a", "path", "--b", "direct", "-o", out],
+        ["compare", scene, "--a", "path", "--b", "direct", "-o", tmp_path / "no" / "dir"],
+        ["compare", scene, "--a", "path", "--b", "direct", "-o", tmp_path / "file"]]
+    msgs = [m for _, m in cases] + ["file not found", "parent folder", "is not a folder"]
+    for argv, msg, r in zip(argvs, msgs, run_cli_cases(argvs)):    # (one process)
+        assert r.returncode == 1 and msg in r.stderr, (argv, r.stderr)
+        assert r.stderr.startswith("mirrorenv compare: error:") and r.stderr.count("\n") == 1
+    assert not out.exists() and not (tmp_path / "no").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "tiny.xml"]

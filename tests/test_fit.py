@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import REPO
+from conftest import REPO, run_cli_cases
 
 RES = 32
 
@@ -328,29 +328,42 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("args,message", BAD, ids=[m.split(":")[0][:24] + m.split(":")[-1][:20]
-                                                   for _, m in BAD])
-def test07_cli_bad_input(cli, tmp_path, args, message):
+@pytest.fixture(scope="module")
+def bad_fits(tmp_path_factory):
+    """Every case of :data:`BAD` in a folder of its own, all run in one process
+    (:func:`conftest.run_cli_cases`): ``[(subst, files before, files after, result)]``."""
     from mirrorenv import write_image
-    (tmp_path / "scene.xml").write_text(_xml([[0, 0, 4], [4, 0, 0]]))
     ok = np.ones((RES, RES, 3), np.float32)
     nan = ok.copy()
     nan[2, 3, 0] = np.nan
-    subst = {"r0": str(write_image(tmp_path / "r0.exr", ok)),
-             "small": str(write_image(tmp_path / "small.exr", ok[:16, :16])),
-             "nan": str(write_image(tmp_path / "nan.exr", nan)),
-             "missing": str(tmp_path / "missing.exr"), "tmp": str(tmp_path)}
-    before = sorted(p.name for p in tmp_path.iterdir())
-    out = tmp_path / "env.exr"
-    # (the case's own arguments last: argparse keeps the last of a repeated option)
-    res = cli("fit", tmp_path / "scene.xml", "-o", out, "--param", "latlong", "--res", "4",
-              "--iters", "2", "--integrator", "prb", *[a.format(**subst) for a in args])
+    folders, argvs = [], []
+    for args, _ in BAD:
+        d = tmp_path_factory.mktemp("badfit")
+        (d / "scene.xml").write_text(_xml([[0, 0, 4], [4, 0, 0]]))
+        subst = {"r0": str(write_image(d / "r0.exr", ok)),
+                 "small": str(write_image(d / "small.exr", ok[:16, :16])),
+                 "nan": str(write_image(d / "nan.exr", nan)),
+                 "missing": str(d / "missing.exr"), "tmp": str(d)}
+        folders.append((d, subst, sorted(p.name for p in d.iterdir())))
+        # (the case's own arguments last: argparse keeps the last of a repeated option)
+        argvs.append(["fit", d / "scene.xml", "-o", d / "env.exr", "--param", "latlong", "--res",
+                      "4", "--iters", "2", "--integrator", "prb", *[a.format(**subst) for a in args]])
+    results = run_cli_cases(argvs)
+    return [(subst, before, sorted(p.name for p in d.iterdir()), r)
+            for (d, subst, before), r in zip(folders, results)]
+
+
+@pytest.mark.parametrize("i", range(len(BAD)), ids=[m.split(":")[0][:24] + m.split(":")[-1][:20]
+                                                    for _, m in BAD])
+def test07_cli_bad_input(bad_fits, i):
+    subst, before, after, res = bad_fits[i]
+    message = BAD[i][1]
     assert res.returncode == 1, res.stdout + res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1, res.stderr
     assert lines[0].startswith("mirrorenv fit: error: ")
     assert message.format(**subst) in lines[0]
-    assert sorted(p.name for p in tmp_path.iterdir()) == before     # nothing written
+    assert after == before     # nothing written
 
 
 def test08_fit_cube_mirror_integrator(variant_llvm_ad_rgb, tmp_path):
