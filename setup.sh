@@ -62,7 +62,8 @@ case "${1:-install}" in
         shift
         # -n auto: one worker per core (pytest-xdist); --dist loadscope keeps a module's
         # tests on one worker, so a module's shared renders (its fixtures) are made once.
-        .venv/bin/python -m pytest tests notebooks --nbmake -n auto --dist loadscope "$@"
+        # The notebooks first: the longest single items, handed out before the short ones.
+        .venv/bin/python -m pytest notebooks tests --nbmake -n auto --dist loadscope "$@"
         ;;
     notebooks)
         # Re-execute every notebook in place, its outputs stored with the hash of the

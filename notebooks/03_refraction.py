@@ -361,6 +361,9 @@ print(cmp.summary(gl_stats, "ray traced", "env. mapped"))
 # camera ray; deeper ones continue with the coin). Same spp, same scene: `split_depth=0`
 # against the default, each against a reference (the default at 8x the spp; both
 # estimate the same image, `tests/test_mirror.py` checks it), with the time per image.
+# The glass's RMSE is decided by a few fireflies, the studio's lamps seen through it,
+# which splitting does not touch; the coin's noise is everywhere on the glass, and its
+# median error shows it.
 
 # %%
 import time
@@ -378,6 +381,7 @@ split_ref = mirrorenv.render(glasses, integrator=split_integrators["split_depth=
                              spp=8 * SPLIT_SPP, seed=99, numpy=True, progress=False)
 split_err = {k: np.abs((v - split_ref)[..., :3] @ LUM) for k, v in split_img.items()}
 split_rmse = {k: float(np.sqrt(np.mean(e[is_glass] ** 2))) for k, e in split_err.items()}
+split_median = {k: float(np.median(e[is_glass])) for k, e in split_err.items()}
 vmax = np.percentile(split_err["split_depth=0"], 99)
 fig, ax = plt.subplots(2, 2, figsize=(11, 10))
 for col, (name, img) in enumerate(split_img.items()):
@@ -385,14 +389,14 @@ for col, (name, img) in enumerate(split_img.items()):
     ax[0, col].set_title(f"mirror {name}, {SPLIT_SPP} spp, {split_time[name]:.2f} s")
     h = ax[1, col].imshow(split_err[name], cmap="inferno", vmin=0, vmax=vmax)
     ax[1, col].set_title(f"|luminance error| vs reference ({8 * SPLIT_SPP} spp)\n"
-                         f"RMSE on the glass {split_rmse[name]:.4f}")
+                         f"on the glass: median {split_median[name]:.4f}, RMSE {split_rmse[name]:.3f}")
     fig.colorbar(h, ax=ax[1, col], fraction=0.046, label="|error| (linear luminance)")
 for a_ in ax.ravel(): a_.axis("off")
 plt.show()
-split_gain = (split_rmse["split_depth=0"] / split_rmse["split_depth=2"]) ** 2
+split_gain = (split_median["split_depth=0"] / split_median["split_depth=2"]) ** 2
 split_cost = split_time["split_depth=2"] / split_time["split_depth=0"]
-print(f"glass pixels: error variance {split_gain:.1f} x lower with the tree, at {split_cost:.1f} x "
-      f"the time: {split_gain / split_cost:.1f} x faster to equal error on the glass")
+print(f"glass pixels: squared median error {split_gain:.1f} x lower with the tree, at "
+      f"{split_cost:.1f} x the time: {split_gain / split_cost:.1f} x faster to equal error on the glass")
 
 # %% [markdown]
 # ## Conclusions
@@ -440,8 +444,8 @@ assert tir[is_glass].mean() > 0.01 and seen_board[is_glass].mean() > 0.2
 assert beyond["glass"] > 0.25 and gl_ratio["glass"] > 4
 assert beyond["board"] < 0.02 and beyond["environment"] < 0.02
 assert gl_ratio["board"] < 1.5 and gl_ratio["environment"] < 1.5
-# The ray tree removes the Fresnel coin's noise on the glass: lower error at the same spp.
-assert split_rmse["split_depth=2"] < split_rmse["split_depth=0"]
+# The ray tree removes the Fresnel coin's noise on the glass: lower median error at the same spp.
+assert split_median["split_depth=2"] < split_median["split_depth=0"]
 for name in ETAS:
     print(f"{name}: critical angle {crit[name][0]:.2f} deg = asin(1/{ETAS[name]}) "
           f"({crit[name][1]:.2f}); F(0) = {curve[name]['F_enter'][0]:.3f}")
@@ -453,7 +457,7 @@ print(f"glasses: TIR on {100 * tir[is_glass].mean():.0f} % of the glass pixels, 
       f"through {100 * seen_board[is_glass].mean():.0f} %; differ on {100 * beyond['glass']:.0f} % "
       f"of the glass (squared difference {gl_ratio['glass']:.0f} x the noise), "
       f"{100 * beyond['board']:.1f} % of the board, {100 * beyond['environment']:.1f} % of the background")
-print(f"ray tree (split_depth 2 vs 0, {SPLIT_SPP} spp): glass error variance {split_gain:.1f} x lower, "
+print(f"ray tree (split_depth 2 vs 0, {SPLIT_SPP} spp): glass median error squared {split_gain:.1f} x lower, "
       f"{split_cost:.1f} x the time")
 
 # %% [markdown]
