@@ -274,15 +274,53 @@ class Form:
         (``mi.Int32``: a mip level per lane), indices into that level's grid."""
         raise NotImplementedError
 
-    #: Whether the form has :meth:`level_store_lookup` (a padded per-level store).
+    #: Whether the form has a padded per-level store (:meth:`store_coords`).
     def has_level_store(self) -> bool:
-        return type(self).level_store_lookup is not Form.level_store_lookup
+        return type(self).store_coords is not Form.store_coords
+
+    #: Whether :meth:`level_store_fetch` divides by the interpolated validity (forms
+    #: whose store masks texels outside the domain: the sphere's disk).
+    store_renormalize = False
+
+    def store_coords(self, d_local):
+        """Where ``d_local`` falls in the padded per-level store: ``(plane, s, t)``,
+        ``plane`` a ``mi.Int32`` (the cube's face; ``None`` for one plane) and ``s``,
+        ``t`` in ``[0, 1]`` across it. The same at every level: a filtered lookup maps
+        a tap once and fetches both of its levels from it."""
+        raise NotImplementedError
+
+    def level_store_fetch(self, store, coords, resolution, base):
+        """The bilinear 2 x 2 block at :meth:`store_coords`' ``coords`` of the level of
+        ``resolution`` (``mi.Int32``) whose padded ``(planes, n + 2, n + 2, 4)`` store
+        starts at ``base`` (``mi.UInt32``) in ``store``: ``mi.Vector4f``."""
+        import drjit as dr
+        import mitsuba as mi
+        plane, s, t = coords
+        n = resolution
+        m = n + 2
+        nf = mi.Float(n)
+        x, y = s * nf - 0.5, t * nf - 0.5
+        x0f, y0f = dr.floor(x), dr.floor(y)
+        fx, fy = x - x0f, y - y0f
+        x0 = dr.clip(mi.Int32(x0f) + 1, 0, n)
+        y0 = dr.clip(mi.Int32(y0f) + 1, 0, n)
+        cell = (plane * m + y0) * m + x0 if plane is not None else y0 * m + x0
+        idx = base + mi.UInt32(cell)
+        mu = mi.UInt32(m)
+        v = (1.0 - fx) * (1.0 - fy) * dr.gather(mi.Vector4f, store, idx)
+        v += fx * (1.0 - fy) * dr.gather(mi.Vector4f, store, idx + 1)
+        v += (1.0 - fx) * fy * dr.gather(mi.Vector4f, store, idx + mu)
+        v += fx * fy * dr.gather(mi.Vector4f, store, idx + mu + 1)
+        if self.store_renormalize:
+            inv = dr.select(v.w > 0, dr.rcp(dr.maximum(v.w, 1e-30)), 0.0)
+            v = mi.Vector4f(v.x * inv, v.y * inv, v.z * inv, v.w)
+        return v
 
     def level_store_lookup(self, store, d_local, resolution, base):
         """:meth:`store_lookup` at a lane-varying level (``resolution`` ``mi.Int32``,
         ``base`` ``mi.UInt32``: the level's first stored texel in ``store``, the
         per-level :meth:`texel_store` layouts one after the other)."""
-        raise NotImplementedError
+        return self.level_store_fetch(store, self.store_coords(d_local), resolution, base)
 
     def texel_xy(self, d_local):
         """Continuous level-0 texel coordinates ``mi.Point2f`` of ``d_local`` (unit) in

@@ -187,27 +187,10 @@ class Cube(Form):
         v += fx * fy * dr.gather(mi.Vector4f, store, base + m + 1, active)
         return v
 
-    def level_store_lookup(self, store, d_local, resolution, base):
-        """:meth:`store_lookup` at a lane-varying level: ``resolution`` (``mi.Int32``)
-        and ``base`` (``mi.UInt32``, the level's first padded texel in ``store``)."""
-        import drjit as dr
+    def store_coords(self, d_local):
         import mitsuba as mi
-        n = resolution
-        m = n + 2
         face, uv = mapping.cube_face_uv(mapping.local_to_cube(d_local))
-        nf = mi.Float(n)
-        x, y = uv.x * nf - 0.5, uv.y * nf - 0.5
-        x0f, y0f = dr.floor(x), dr.floor(y)
-        fx, fy = x - x0f, y - y0f
-        x0 = dr.clip(mi.Int32(x0f) + 1, 0, n)
-        y0 = dr.clip(mi.Int32(y0f) + 1, 0, n)
-        idx = base + mi.UInt32((mi.Int32(face) * m + y0) * m + x0)
-        mu = mi.UInt32(m)
-        v = (1.0 - fx) * (1.0 - fy) * dr.gather(mi.Vector4f, store, idx)
-        v += fx * (1.0 - fy) * dr.gather(mi.Vector4f, store, idx + 1)
-        v += (1.0 - fx) * fy * dr.gather(mi.Vector4f, store, idx + mu)
-        v += fx * fy * dr.gather(mi.Vector4f, store, idx + mu + 1)
-        return v
+        return mi.Int32(face), uv.x, uv.y
 
     def sampling_pmf(self, lookup_luminance):
         import drjit as dr

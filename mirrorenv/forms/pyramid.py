@@ -166,44 +166,77 @@ class Pyramid:
         return dr.concat(parts) if len(parts) > 1 else parts[0]
 
     def store_footprint_lookup(self, store, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
-                               lod_bias: float = LOD_BIAS):
+                               lod_bias: float = LOD_BIAS, active=True):
         """:meth:`footprint_taps`' filtered value read from :meth:`build_store`'s
-        layout (the same lookup to float rounding): ``mi.Color3f``."""
+        layout (the same lookup to float rounding): ``mi.Color3f``. Lanes with both
+        differentials zero read level 0 with one tap of weight 1: exactly the form's
+        :meth:`~mirrorenv.forms.base.Form.store_lookup` on level 0's store.
+
+        The taps run in a symbolic loop of per-lane length ``count`` (a packet of
+        lanes costs its longest), each mapped once (:meth:`~mirrorenv.forms.base.Form.store_coords`)
+        for both of its levels."""
         import drjit as dr
         import mitsuba as mi
         res_t, _ = self._level_tables()
-        lam, major = footprint(self.forms[0], d_local, dd_x, dd_y, anisotropy, lod_bias)
-        lam = dr.clip(lam, 0.0, float(self.levels - 1))
+        lam, major, count = footprint_count(self.forms[0], d_local, dd_x, dd_y, anisotropy,
+                                            lod_bias)
+        zero = dr.all((dd_x == 0) & (dd_y == 0))
+        lam = dr.select(zero, 0.0, dr.clip(lam, 0.0, float(self.levels - 1)))
+        count = dr.select(zero, 1, count)
         l0f = dr.floor(lam)
         f = lam - l0f
         l0 = mi.UInt32(l0f)
         l1 = dr.minimum(l0 + 1, self.levels - 1)
-        lv = [(l0, dr.gather(mi.Int32, res_t, l0), dr.gather(mi.UInt32, self._store_table, l0)),
-              (l1, dr.gather(mi.Int32, res_t, l1), dr.gather(mi.UInt32, self._store_table, l1))]
-        n = int(anisotropy)
-        out = mi.Color3f(0.0)
+        res0, base0 = dr.gather(mi.Int32, res_t, l0), dr.gather(mi.UInt32, self._store_table, l0)
+        res1, base1 = dr.gather(mi.Int32, res_t, l1), dr.gather(mi.UInt32, self._store_table, l1)
+        nf = mi.Float(count)
+        inv = 1.0 / nf
+        w0, w1 = (1.0 - f) * inv, f * inv
         form = self.forms[0]
-        for k in range(n):
-            t = (k + 0.5) / n - 0.5
-            d = d_local if n == 1 else dr.normalize(d_local + t * major)
-            for (_, res, base), w in zip(lv, (1.0 - f, f)):
-                v = form.level_store_lookup(store, d, res, base)
-                out += (w * (1.0 / n)) * mi.Color3f(v.x, v.y, v.z)
+
+        def body(k, out):
+            t = (mi.Float(k) + 0.5) / nf - 0.5
+            d = dr.select(t == 0, d_local, dr.normalize(d_local + t * major))
+            c = form.store_coords(d)
+            v = form.level_store_fetch(store, c, res0, base0)
+            out += w0 * mi.Color3f(v.x, v.y, v.z)
+            v = form.level_store_fetch(store, c, res1, base1)
+            out += w1 * mi.Color3f(v.x, v.y, v.z)
+            return k + 1, out
+
+        _, out = dr.while_loop((mi.UInt32(0), mi.Color3f(0.0)),
+                               lambda k, out: active & (k < count), body,
+                               labels=("k", "out"), label="footprint taps")
         return out
 
     def footprint_taps(self, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
-                       lod_bias: float = LOD_BIAS):
-        """All taps of the filtered lookup (:func:`footprint`): ``anisotropy`` trilinear
-        lookups, each weighted ``1/anisotropy``. Directions and differentials in the
-        form's local frame."""
+                       lod_bias: float = LOD_BIAS, adaptive: bool = True):
+        """All taps of the filtered lookup (:func:`footprint_count`): ``count`` (per
+        lane, at most ``anisotropy``) trilinear lookups, each weighted ``1/count``;
+        unrolled to ``anisotropy``, the taps beyond ``count`` of weight 0 (at the
+        centre, masked off). ``adaptive=False``: always ``anisotropy`` taps (the
+        fixed-count rule measured before, kept for the benchmark's comparison).
+        Directions and differentials in the form's local frame."""
         import drjit as dr
-        lam, major = footprint(self.forms[0], d_local, dd_x, dd_y, anisotropy, lod_bias)
+        import mitsuba as mi
         n = int(anisotropy)
+        if adaptive:
+            lam, major, count = footprint_count(self.forms[0], d_local, dd_x, dd_y, n, lod_bias)
+            nf = mi.Float(count)
+        else:
+            lam, major = footprint(self.forms[0], d_local, dd_x, dd_y, n, lod_bias)
+            nf = None
         taps = []
         for k in range(n):
-            t = (k + 0.5) / n - 0.5
-            d = d_local if n == 1 else dr.normalize(d_local + t * major)
-            taps += [(i, w * (1.0 / n)) for i, w in self.trilinear_taps(d, lam)]
+            if nf is None:
+                t, wk = (k + 0.5) / n - 0.5, mi.Float(1.0 / n)
+                d = d_local if n == 1 else dr.normalize(d_local + t * major)
+            else:
+                on = mi.Float(k) < nf
+                t = dr.select(on, (k + 0.5) / nf - 0.5, 0.0)
+                wk = dr.select(on, 1.0 / nf, 0.0)
+                d = dr.select(t == 0, d_local, dr.normalize(d_local + t * major))
+            taps += [(i, w * wk) for i, w in self.trilinear_taps(d, lam)]
         return taps
 
 
@@ -244,6 +277,25 @@ def footprint(form, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY, lod_bias:
     return lam, dd_x * vx + dd_y * vy
 
 
+def footprint_count(form, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
+                    lod_bias: float = LOD_BIAS):
+    """:func:`footprint` and the number of taps it needs: ``(lam, major, count)``,
+    ``count`` (``mi.UInt32``) ``= min(ceil(s1 / s2), anisotropy)``, as
+    GL_EXT_texture_filter_anisotropic's ``N``: an isotropic footprint costs one
+    trilinear tap. ``lam`` is :func:`footprint`'s: with ``N`` taps over ``s1`` the
+    taps are at most ``s2`` apart, the width of each tap."""
+    import drjit as dr
+    import mitsuba as mi
+    jx, jy = form.texel_jacobian(d_local, dd_x, dd_y)
+    s1, s2, vx, vy = singular_axes(jx, jy)
+    n = int(anisotropy)
+    width = dr.maximum(s2, s1 * (1.0 / n))
+    lam = dr.log2(dr.maximum(width, 1e-30)) + lod_bias
+    ratio = dr.select(width > 0, s1 / dr.maximum(width, 1e-30), 1.0)
+    count = mi.UInt32(dr.clip(dr.ceil(ratio), 1.0, float(n)))
+    return lam, dd_x * vx + dd_y * vy, count
+
+
 def gl_lod(form, d_local, dd_x, dd_y):
     """OpenGL's ``textureGrad`` level of detail, ``log2(max(|J_x|, |J_y|))`` (OpenGL
     4.6 §8.14.1, eq. 8.7-8.9, the exact ``rho``), ``J`` in level-0 texels."""
@@ -262,5 +314,5 @@ def max_levels(resolution: int) -> int:
     return k
 
 
-__all__ = ["Pyramid", "footprint", "singular_axes", "gl_lod", "LOD_BIAS", "ANISOTROPY",
+__all__ = ["Pyramid", "footprint", "footprint_count", "singular_axes", "gl_lod", "LOD_BIAS", "ANISOTROPY",
            "max_levels"]

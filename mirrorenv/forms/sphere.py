@@ -169,28 +169,12 @@ class Sphere(Form):
         inv = dr.select(v.w > 0, dr.rcp(dr.maximum(v.w, 1e-30)), 0.0)
         return mi.Vector4f(v.x * inv, v.y * inv, v.z * inv, v.w)
 
-    def level_store_lookup(self, store, d_local, resolution, base):
-        """:meth:`store_lookup` at a lane-varying level (``resolution`` ``mi.Int32``,
-        ``base`` the level's first padded texel), renormalized by validity."""
-        import drjit as dr
-        import mitsuba as mi
-        n = resolution
-        m = n + 2
+    #: the store masks texels outside the disk: fetches divide by the validity
+    store_renormalize = True
+
+    def store_coords(self, d_local):
         st = self._st(d_local)
-        nf = mi.Float(n)
-        x, y = st.x * nf - 0.5, (1.0 - st.y) * nf - 0.5
-        x0f, y0f = dr.floor(x), dr.floor(y)
-        fx, fy = x - x0f, y - y0f
-        x0 = dr.clip(mi.Int32(x0f) + 1, 0, n)
-        y0 = dr.clip(mi.Int32(y0f) + 1, 0, n)
-        idx = base + mi.UInt32(y0 * m + x0)
-        mu = mi.UInt32(m)
-        v = (1.0 - fx) * (1.0 - fy) * dr.gather(mi.Vector4f, store, idx)
-        v += fx * (1.0 - fy) * dr.gather(mi.Vector4f, store, idx + 1)
-        v += (1.0 - fx) * fy * dr.gather(mi.Vector4f, store, idx + mu)
-        v += fx * fy * dr.gather(mi.Vector4f, store, idx + mu + 1)
-        inv = dr.select(v.w > 0, dr.rcp(dr.maximum(v.w, 1e-30)), 0.0)
-        return mi.Vector4f(v.x * inv, v.y * inv, v.z * inv, v.w)
+        return None, st.x, 1.0 - st.y
 
     def _cell_direction(self, u):
         r, _ = mapping.sphere_map_direction(mapping.sphere_square_st(u))

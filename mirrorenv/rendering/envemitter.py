@@ -395,9 +395,8 @@ def _make_base() -> type:
             if spectral and wavelengths is None:
                 raise MirrorenvError(f"{self._plugin}: eval_footprint needs the wavelengths "
                                      f"in spectral variants")
-            point = self._radiance(d_world, wavelengths, active)
             if not self._mipmap:
-                return point
+                return self._radiance(d_world, wavelengths, active)
             dd_dx, dd_dy = mi.Vector3f(dd_dx), mi.Vector3f(dd_dy)
             zero = dr.all((dd_dx == 0) & (dd_dy == 0))
             if dr.grad_enabled(self.data) and (self._pyr_rgb is None
@@ -412,6 +411,15 @@ def _make_base() -> type:
             else:                        # derivatives wanted: taps into the pyramid itself
                 taps = self._pyramid.footprint_taps(self._local(d_world), self._local(dd_dx),
                                                     self._local(dd_dy), self._anisotropy)
+            if taps is None and not mono:
+                # RGB: the store's level 0 is the point lookup's store, and lanes with
+                # zero differentials read it with one tap of weight 1: the point
+                # lookup's bits without a second lookup (a fifth of the cost)
+                rgb = self._pyramid.store_footprint_lookup(
+                    self._pyr_store, self._local(d_world), self._local(dd_dx),
+                    self._local(dd_dy), self._anisotropy, active=active)
+                return dr.select(active, rgb * self.scale, 0.0)
+            point = self._radiance(d_world, wavelengths, active)
             on = active & ~zero
             if spectral:
                 s = dr.zeros(mi.UnpolarizedSpectrum)
@@ -427,7 +435,7 @@ def _make_base() -> type:
                 if taps is None:
                     rgb = self._pyramid.store_footprint_lookup(
                         self._pyr_store, self._local(d_world), self._local(dd_dx),
-                        self._local(dd_dy), self._anisotropy)
+                        self._local(dd_dy), self._anisotropy, active=on)
                 else:
                     rgb = mi.Color3f(0.0)
                     for idx, w in taps:
