@@ -27,6 +27,8 @@ needs ``level_taps`` (the lookup at a lane-varying resolution) and ``texel_xy`` 
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from ..io.images import read_image, write_image
@@ -290,36 +292,57 @@ class Form:
         raise NotImplementedError
 
     def level_store_fetch(self, store, coords, resolution, base):
-        """The bilinear 2 x 2 block at :meth:`store_coords`' ``coords`` of the level of
-        ``resolution`` (``mi.Int32``) whose padded ``(planes, n + 2, n + 2, 4)`` store
-        starts at ``base`` (``mi.UInt32``) in ``store``: ``mi.Vector4f``."""
+        """The bilinear lookup at :meth:`store_coords`' ``coords`` of the level of
+        ``resolution`` (``mi.Int32``) from :meth:`quad_store`'s layout starting at
+        quad ``base`` (``mi.UInt32``) of ``store``: ``mi.Vector4f``, the arithmetic of
+        :meth:`store_lookup` on the same texels (the same bits)."""
         import drjit as dr
         import mitsuba as mi
         plane, s, t = coords
         n = resolution
-        m = n + 2
         nf = mi.Float(n)
         x, y = s * nf - 0.5, t * nf - 0.5
         x0f, y0f = dr.floor(x), dr.floor(y)
         fx, fy = x - x0f, y - y0f
         x0 = dr.clip(mi.Int32(x0f) + 1, 0, n)
         y0 = dr.clip(mi.Int32(y0f) + 1, 0, n)
+        m = n + 1                          # quads per row: padded columns 0 .. n
         cell = (plane * m + y0) * m + x0 if plane is not None else y0 * m + x0
         idx = base + mi.UInt32(cell)
-        mu = mi.UInt32(m)
-        v = (1.0 - fx) * (1.0 - fy) * dr.gather(mi.Vector4f, store, idx)
-        v += fx * (1.0 - fy) * dr.gather(mi.Vector4f, store, idx + 1)
-        v += (1.0 - fx) * fy * dr.gather(mi.Vector4f, store, idx + mu)
-        v += fx * fy * dr.gather(mi.Vector4f, store, idx + mu + 1)
+        # one 64-byte packet: the 2 x 2 block (a point lookup reads two rows)
+        array_xf = sys.modules[mi.Float.__module__].ArrayXf       # the variant's backend
+        q = dr.gather(array_xf, store, idx, shape=(16, dr.width(idx)))
+        v = (1.0 - fx) * (1.0 - fy) * mi.Vector4f(q[0], q[1], q[2], q[3])
+        v += fx * (1.0 - fy) * mi.Vector4f(q[4], q[5], q[6], q[7])
+        v += (1.0 - fx) * fy * mi.Vector4f(q[8], q[9], q[10], q[11])
+        v += fx * fy * mi.Vector4f(q[12], q[13], q[14], q[15])
         if self.store_renormalize:
             inv = dr.select(v.w > 0, dr.rcp(dr.maximum(v.w, 1e-30)), 0.0)
             v = mi.Vector4f(v.x * inv, v.y * inv, v.z * inv, v.w)
         return v
 
+    def quad_store(self, store):
+        """:meth:`texel_store`'s padded ``(planes, n + 2, n + 2, 4)`` layout (``store``)
+        rearranged for filtered lookups: per block origin ``(plane, row, column)``,
+        rows and columns ``0 .. n``, the 16 floats of the 2 x 2 block it starts (its
+        texels in :meth:`store_lookup`'s order), so that a bilinear lookup is one
+        aligned 64-byte packet gather instead of four 16-byte ones over two rows
+        (4x the memory of ``store``)."""
+        import drjit as dr
+        import mitsuba as mi
+        n = self.resolution
+        m = n + 2
+        planes = dr.width(store) // (4 * m * m)
+        p, y, x = np.meshgrid(np.arange(planes), np.arange(n + 1), np.arange(n + 1), indexing="ij")
+        src = ((p * m + y) * m + x).ravel()
+        texel = np.stack([src, src + 1, src + m, src + m + 1], -1)        # (Q, 4)
+        idx = (texel[..., None] * 4 + np.arange(4)).reshape(-1)
+        return dr.gather(mi.Float, store, mi.UInt32(idx.astype(np.uint32)))
+
     def level_store_lookup(self, store, d_local, resolution, base):
         """:meth:`store_lookup` at a lane-varying level (``resolution`` ``mi.Int32``,
-        ``base`` ``mi.UInt32``: the level's first stored texel in ``store``, the
-        per-level :meth:`texel_store` layouts one after the other)."""
+        ``base`` ``mi.UInt32``: the level's first quad in ``store``, the per-level
+        :meth:`quad_store` layouts one after the other)."""
         return self.level_store_fetch(store, self.store_coords(d_local), resolution, base)
 
     def texel_xy(self, d_local):

@@ -146,10 +146,11 @@ class Pyramid:
 
     # -- the fast layout: every level's padded texel store (forms that have one) --------
     def build_store(self, flat_rgb):
-        """Every level's :meth:`~mirrorenv.forms.base.Form.texel_store` (4 floats per
-        stored texel, padded so that a bilinear lookup reads one 2 x 2 block) from
-        :meth:`build`'s array, one after the other; ``None`` where the form has no
-        per-level store lookup. Sets :attr:`store_offsets` (in stored texels)."""
+        """Every level's :meth:`~mirrorenv.forms.base.Form.quad_store` (16 floats per
+        2 x 2 block of the padded :meth:`~mirrorenv.forms.base.Form.texel_store`: one
+        packet gather per bilinear lookup) from :meth:`build`'s array, one after the
+        other; ``None`` where the form has no per-level store lookup. Sets
+        :attr:`store_offsets` (in quads)."""
         import drjit as dr
         import mitsuba as mi
         if not self.forms[0].has_level_store():
@@ -157,9 +158,9 @@ class Pyramid:
         parts, offsets, o = [], [], 0
         for f, off in zip(self.forms, self.offsets):
             idx = dr.arange(mi.UInt32, 3 * f.texel_count) + 3 * off
-            s = f.texel_store(dr.gather(mi.Float, flat_rgb, idx), 3)
+            s = f.quad_store(f.texel_store(dr.gather(mi.Float, flat_rgb, idx), 3))
             offsets.append(o)
-            o += dr.width(s) // 4
+            o += dr.width(s) // 16
             parts.append(s)
         self.store_offsets = offsets
         self._store_table = mi.UInt32(np.array(offsets, np.uint32))

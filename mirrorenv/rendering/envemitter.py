@@ -286,9 +286,6 @@ def _make_base() -> type:
             # the fast layout for lookups without derivatives (as the point lookup's)
             self._pyr_store = self._pyramid.build_store(dr.detach(pyr_rgb)) \
                 if not spectral else None
-            if self._pyr_store is not None and not mono:
-                # its level 0 is the point lookup's store, bit for bit: one copy
-                self._texels = self._pyr_store
             if spectral:
                 self._pyr_spec = self._spectral_texels(np.array(dr.detach(pyr_rgb)).reshape(-1, 3))
             # the RGB pyramid itself is kept only where lookups read it (derivatives,
