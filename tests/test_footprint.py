@@ -463,3 +463,34 @@ def _props(d):
     for k, v in d.items():
         p[k] = v
     return p
+
+
+def test12_flat_meshes_skip_the_mesh_derivative(variant_llvm_ad_rgb):
+    """Mitsuba's ``rectangle`` is a mesh whose faces have three equal vertex normals:
+    :class:`~mirrorenv.rendering.footprint.Surfaces` leaves it out (its normal
+    derivative is exactly zero; tracing it cost ~150 ops per pixel axis), and the
+    footprint through it is the one of the mesh derivative itself (to signed zeros);
+    a mesh with interpolated normals is kept."""
+    import mitsuba as mi
+    from mirrorenv.geometry.shapes import revolve
+    from mirrorenv.rendering import footprint as fpm
+    scene = _scene(plane={"type": "rectangle", "bsdf": MIRROR,
+                          "to_world": mi.ScalarTransform4f().scale(3.0)
+                          @ mi.ScalarTransform4f().rotate([1, 0, 0], 20.0)})
+    plane = scene.shapes()[0]
+    assert plane.is_mesh() and plane.has_vertex_normals()
+    surfaces = fpm.Surfaces(scene)
+    assert surfaces.meshes == []
+    o, d, dirs = _rays()
+    fp0 = tuple(_vec(a) for a in dirs)
+    si = scene.ray_intersect(mi.Ray3f(mi.Point3f(_vec(o)), _vec(d)))
+    bs, _ = si.bsdf().sample(mi.BSDFContext(), si, 0.5, mi.Point2f(0.5))
+    args = (si, _vec(d), fp0, si.to_world(bs.wo), bs.eta, si.is_valid())
+    full = fpm.Surfaces(scene)
+    full.meshes = [plane]
+    for a, b in zip(fpm.through_vertex(surfaces, *args), fpm.through_vertex(full, *args)):
+        np.testing.assert_array_equal(_np(a), _np(b))
+    a = np.linspace(-np.pi / 2, np.pi / 2, 9)
+    ball = revolve(np.column_stack([np.cos(a), np.sin(a)]), segments=12)
+    smooth = mi.load_dict({"type": "scene", "ball": ball.to_mitsuba("ball", bsdf=mi.load_dict(MIRROR))})
+    assert len(fpm.Surfaces(smooth).meshes) == 1

@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 
 import drjit as dr
+import numpy as np
 import mitsuba as mi
 
 from ..runtime.errors import MirrorenvError
@@ -158,10 +159,37 @@ def mesh_normal_derivative(mesh, si, dp_du, active):
     return dr.select(active & dr.all(dr.isfinite(dn)), dn, 0.0)
 
 
+#: ``(id(mesh), normals' index, faces' index) -> bool``: whether each face's three
+#: vertex normals are equal (see :class:`Surfaces`); the indices change when the
+#: buffers are updated.
+_FLAT_MESHES: dict = {}
+
+
+def _flat_normals(mesh) -> bool:
+    """Whether every triangle of ``mesh`` has three equal vertex normals: its
+    interpolated normal is then constant per face and
+    :func:`mesh_normal_derivative` exactly zero (``dN = 0``)."""
+    normals, faces = mesh.vertex_normals_buffer(), mesh.faces_buffer()
+    key = (id(mesh), getattr(normals, "index", None), getattr(faces, "index", None))
+    flat = _FLAT_MESHES.get(key)
+    if flat is None:
+        nv = np.array(dr.detach(normals)).reshape(-1, 3)
+        f = np.array(faces).reshape(-1, 3)
+        flat = bool(np.all(nv[f[:, 1]] == nv[f[:, 0]]) and np.all(nv[f[:, 2]] == nv[f[:, 0]]))
+        if len(_FLAT_MESHES) > 256:
+            _FLAT_MESHES.clear()
+        _FLAT_MESHES[key] = flat
+    return flat
+
+
 class Surfaces:
     """What :func:`normal_derivative` needs to know of a scene's shapes, gathered once
     on the host per render (masked-off code still costs, so only the kinds present are
-    traced): its spheres (``(ShapePtr, centre)``) and its meshes with vertex normals."""
+    traced): its spheres (``(ShapePtr, centre)``) and its meshes with vertex normals
+    that vary over a face. Meshes whose faces have three equal vertex normals (Mitsuba
+    3's ``rectangle`` is such a mesh) count as flat: their derivative is exactly zero,
+    and tracing it cost ~150 ops per pixel axis (a third of a footprint's ops in
+    ``bench_footprint``'s scene)."""
 
     def __init__(self, scene):
         self.spheres, self.meshes = [], []
@@ -170,7 +198,7 @@ class Surfaces:
             if kind == int(mi.ShapeType.Sphere):
                 c = shape.bbox().center()
                 self.spheres.append((mi.ShapePtr(shape), mi.Point3f(c)))
-            elif shape.is_mesh() and shape.has_vertex_normals():
+            elif shape.is_mesh() and shape.has_vertex_normals() and not _flat_normals(shape):
                 self.meshes.append(shape)
 
 
