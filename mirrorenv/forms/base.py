@@ -294,7 +294,8 @@ class Form:
     def level_store_fetch(self, store, coords, resolution, base):
         """The bilinear lookup at :meth:`store_coords`' ``coords`` of the level of
         ``resolution`` (``mi.Int32``) from :meth:`quad_store`'s layout starting at
-        quad ``base`` (``mi.UInt32``) of ``store``: ``mi.Vector4f``, the arithmetic of
+        quad ``base`` (``mi.UInt32``) of ``store``: ``mi.Vector4f`` (``mi.Vector3f``, the
+        values only, where the form does not renormalize), the arithmetic of
         :meth:`store_lookup` on the same texels (the same bits)."""
         import drjit as dr
         import mitsuba as mi
@@ -312,10 +313,13 @@ class Form:
         # one 64-byte packet: the 2 x 2 block (a point lookup reads two rows)
         array_xf = sys.modules[mi.Float.__module__].ArrayXf       # the variant's backend
         q = dr.gather(array_xf, store, idx, shape=(16, dr.width(idx)))
-        v = (1.0 - fx) * (1.0 - fy) * mi.Vector4f(q[0], q[1], q[2], q[3])
-        v += fx * (1.0 - fy) * mi.Vector4f(q[4], q[5], q[6], q[7])
-        v += (1.0 - fx) * fy * mi.Vector4f(q[8], q[9], q[10], q[11])
-        v += fx * fy * mi.Vector4f(q[12], q[13], q[14], q[15])
+        # (the validity weight is read only where the form renormalizes by it)
+        k = 4 if self.store_renormalize else 3
+        vec = mi.Vector4f if k == 4 else mi.Vector3f
+        v = (1.0 - fx) * (1.0 - fy) * vec(*(q[j] for j in range(0, k)))
+        v += fx * (1.0 - fy) * vec(*(q[j] for j in range(4, 4 + k)))
+        v += (1.0 - fx) * fy * vec(*(q[j] for j in range(8, 8 + k)))
+        v += fx * fy * vec(*(q[j] for j in range(12, 12 + k)))
         if self.store_renormalize:
             inv = dr.select(v.w > 0, dr.rcp(dr.maximum(v.w, 1e-30)), 0.0)
             v = mi.Vector4f(v.x * inv, v.y * inv, v.z * inv, v.w)

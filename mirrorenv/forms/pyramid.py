@@ -195,14 +195,21 @@ class Pyramid:
         w0, w1 = (1.0 - f) * inv, f * inv
         form = self.forms[0]
 
+        def second(out, c, w1, res1, base1):
+            v = form.level_store_fetch(store, c, res1, base1)
+            return (out + w1 * mi.Color3f(v.x, v.y, v.z),)
+
         def body(k, out):
             t = (mi.Float(k) + 0.5) / nf - 0.5
             d = dr.select(t == 0, d_local, dr.normalize(d_local + t * major))
             c = form.store_coords(d)
             v = form.level_store_fetch(store, c, res0, base0)
             out += w0 * mi.Color3f(v.x, v.y, v.z)
-            v = form.level_store_fetch(store, c, res1, base1)
-            out += w1 * mi.Color3f(v.x, v.y, v.z)
+            # The coarser level only where it has weight (exact: its weight is 0
+            # elsewhere), as a symbolic branch: the LLVM backend skips it for a SIMD
+            # packet of magnified lanes (at lam <= 0, most of a render's at 16 spp).
+            out = dr.if_stmt((out, c, w1, res1, base1), f > 0, second,
+                             lambda out, c, w1, res1, base1: (out,), mode="symbolic")[0]
             return k + 1, out
 
         _, out = dr.while_loop((mi.UInt32(0), mi.Color3f(0.0)),
@@ -293,6 +300,10 @@ def footprint_count(form, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
     width = dr.maximum(s2, s1 * (1.0 / n))
     lam = dr.log2(dr.maximum(width, 1e-30)) + lod_bias
     ratio = dr.select(width > 0, s1 / dr.maximum(width, 1e-30), 1.0)
+    # One tap where even the major axis is magnified: level 0's bilinear tent is as
+    # wide as a box of 2^-lod_bias texels (module docstring), spread taps would only
+    # widen it
+    ratio = dr.select(s1 <= 2.0 ** -lod_bias, 1.0, ratio)
     count = mi.UInt32(dr.clip(dr.ceil(ratio), 1.0, float(n)))
     return lam, dd_x * vx + dd_y * vy, count
 
