@@ -224,8 +224,10 @@ def bench_time_to_error(sc, refs, faces):
 
 def bench_cost(sc, faces):
     # The same scene with the emitter's lookup options (issue 24's mip-mapped forms):
-    # mipmap=false (the differentials carried, the lookup a point one: the integrators'
-    # share of the cost) and anisotropy=1 (isotropic trilinear), where the emitter has them.
+    # mipmap=false (the lookup a point one) and anisotropy=1 (one trilinear tap). With
+    # mipmap=false the differentials go unused and Dr.Jit leaves them out of the kernel
+    # (its ratio is ~1.0 whatever they cost): it does not measure them. Measured with a
+    # point lookup that still reads them (issue 24): ~1.15 of the defaults' ratio.
     variants = [("defaults", sc)]
     for label, props in (("emitter mipmap=false", {"mipmap": False}),
                          ("emitter anisotropy=1", {"anisotropy": 1})):

@@ -13,7 +13,13 @@ pixel (a box pixel filter). Error: RMSE over the pixels with ``rho = |(x, y)| < 
 
 Rows: ``point`` (one lookup at the pixel centre, what a 1-spp render without
 footprints sees; ``jitter`` one at a random point in the pixel), ``gl`` (trilinear at
-OpenGL's ``log2 max(|J_x|, |J_y|)``), ``fp N b`` (footprint rule, N taps, bias b).
+OpenGL's ``log2 max(|J_x|, |J_y|)``), ``fp N b`` (footprint rule, always N taps, bias
+b: the study that chose :data:`~mirrorenv.forms.pyramid.ANISOTROPY` and the bias),
+``cap N b`` (the emitters' rule since issue 24: at most N taps, as many as the
+footprint's eccentricity needs, :func:`~mirrorenv.forms.pyramid.footprint_count`).
+Measured (cube 128, 96 px): fp 4 -0.79 0.110, cap 4 -0.79 0.114; sphere 256: 0.118 and
+0.115. The ``cost x`` of the ``fp``/``cap`` rows is that of the unrolled taps into the
+pyramid (the derivative path); ``eval_footprint`` is the emitters' fast path.
 Cost: time of 2^20 lookups of each row relative to ``point`` (the emitter's ``eval``),
 same run, compiled first (on a loaded 2-core machine the ratios vary by ~30 %);
 ``eval_footprint`` is the emitter's default (both the point and the filtered lookup,
@@ -122,11 +128,11 @@ def main(argv=None):
     values = em.pyramid_values()                 # every level's texels, built once
     dr.eval(values)
 
-    def trilinear(R, DX, DY, gl=False, n=1, bias=0.0):
+    def trilinear(R, DX, DY, gl=False, n=1, bias=0.0, adaptive=False):
         if gl:
             taps = pyr.trilinear_taps(R, pyramid.gl_lod(pyr.forms[0], R, DX, DY))
         else:
-            taps = pyr.footprint_taps(R, DX, DY, n, bias)
+            taps = pyr.footprint_taps(R, DX, DY, n, bias, adaptive=adaptive)
         c = mi.Color3f(0.0)
         for i, w in taps:
             c += w * dr.gather(mi.Color3f, values, i, w > 0)
@@ -159,6 +165,9 @@ def main(argv=None):
     for n in ((1, 4, 8) if args.quick else (1, 2, 4, 8, 16)):
         for b in (0.0, -0.5, pyramid.LOD_BIAS, -1.0):
             run(f"fp {n:2d} {b:+.2f}", lambda R, DX, DY, n=n, b=b: trilinear(R, DX, DY, n=n, bias=b))
+    for n in (4, 8):
+        run(f"cap {n:2d} {pyramid.LOD_BIAS:+.2f}",
+            lambda R, DX, DY, n=n: trilinear(R, DX, DY, n=n, bias=pyramid.LOD_BIAS, adaptive=True))
     run("eval_footprint", lambda R, DX, DY: em.eval_footprint(R, DX, DY))
     _ = zero_big
     t_point = rows[0][2]

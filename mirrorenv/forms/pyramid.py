@@ -29,6 +29,30 @@ pyramid, then the bilinear tent of half-width ``2^lambda``) has about ``2^lambda
 equal at ``lambda = log2(s) - 0.79``. The measured optimum on a minified mirror ball is
 the same (``bench/bench_footprint_filter.py``), see :data:`LOD_BIAS`.
 
+Tap count (:func:`footprint_count`): ``N = min(ceil(s1 / s2), anisotropy)`` per lane, as
+GL_EXT_texture_filter_anisotropic's, and 1 where the major axis itself is magnified
+(``s1 <= 2^-LOD_BIAS`` texels: level 0's tent is that wide already). ``lambda`` is the
+rule above unchanged (with ``N`` taps over ``s1`` they are at most ``s2`` apart), so
+``anisotropy`` is a cap. Against always ``anisotropy`` taps (bench_footprint_filter,
+96 px ball): cube 0.110 -> 0.114, sphere 0.118 -> 0.115; bench_footprint's 1-spp RMSE
+away from boundaries envmapping 0.2532 -> 0.2563, mirror 0.4738 -> 0.4777 (the
+magnified-major rule's share: 0.2545 / 0.4767 without it, for 0.1 of envmapping's
+cost ratio). Fewer taps for a nearly isotropic footprint (``ceil(s1 / (1.25 s2))``)
+lost: sphere 0.115 -> 0.160.
+
+Cost (:meth:`Pyramid.store_footprint_lookup`, lookups without derivatives): every
+level's padded store rearranged in 2 x 2 quads (16 floats, one 64-byte packet gather
+per bilinear fetch; 4x the padded store's memory), the taps a symbolic loop of
+per-lane length (a SIMD packet runs its longest; unrolled masked taps cost full price
+in LLVM), each tap mapped once for both levels, the coarser level's fetch a symbolic
+branch taken only where its weight is non-zero (magnified lanes skip it), and lanes
+with zero differentials served by the same loop (one tap at level 0: the point
+lookup's bits). Render cost per sample against ``filter="none"`` (bench_footprint's
+scene, 128 x 96 x 16 spp, one thread, kernel time): envmapping 2.56 -> 1.70, mirror
+2.02 -> 1.51; of what is left about 0.15 is the differentials themselves (measured
+with the lookup made a point one that still reads them: ``mipmap=false`` does not
+measure them, Dr.Jit drops the unused differentials from the kernel).
+
 GL rules (:func:`gl_lod`) are here too, for the truth tests against a real OpenGL:
 ``textureGrad``'s ``rho = max(|J_x|, |J_y|)`` (the spec's exact form, eq. 8.7-8.9).
 """
@@ -46,12 +70,13 @@ import numpy as np
 #: 0.110 / 0.123 at bias 0 / -0.5 / -0.79 / -1 (4 taps; ``bench_footprint_filter``).
 LOD_BIAS = -0.79
 
-#: Default number of anisotropic taps (:func:`footprint`'s ``N``), measured by
-#: ``bench/bench_footprint_filter.py``: relative RMSE on the minified ball (cube
-#: 6 x 128^2) point 0.434, OpenGL's isotropic rule 0.399, 1 / 2 / 4 / 8 / 16 taps
-#: 0.173 / 0.114 / 0.110 / 0.112 / 0.113 (sphere map 256^2: point 0.369, GL 0.318,
-#: 0.160 / 0.115 / 0.118 / 0.121 / 0.122). Four taps is within 3 % of the best on
-#: both, and costs half of eight.
+#: Default cap on the anisotropic taps (:func:`footprint`'s ``N``), measured by
+#: ``bench/bench_footprint_filter.py`` with always ``N`` taps: relative RMSE on the
+#: minified ball (cube 6 x 128^2) point 0.434, OpenGL's isotropic rule 0.399,
+#: 1 / 2 / 4 / 8 / 16 taps 0.173 / 0.114 / 0.110 / 0.112 / 0.113 (sphere map 256^2:
+#: point 0.369, GL 0.318, 0.160 / 0.115 / 0.118 / 0.121 / 0.122). Four taps is within
+#: 3 % of the best on both, and costs half of eight. As a cap (:func:`footprint_count`,
+#: the default) 4 and 8 give the same (cube 0.114, sphere 0.115).
 ANISOTROPY = 4
 
 

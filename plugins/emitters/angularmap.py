@@ -25,9 +25,10 @@ Angular-map (light probe) environment emitter (:monosp:`angularmap`)
      by solid angle, halving while the resolution is even (at most 1/3 more texels).
  * - anisotropy
    - |int|
-   - Trilinear taps of ``eval_footprint`` along a footprint's major axis, at the level
-     of ``max(minor, major / anisotropy)`` (default 4, 1 to 64;
-     :mod:`mirrorenv.forms.pyramid`).
+   - At most this many trilinear taps of ``eval_footprint`` along a footprint's major
+     axis, at the level of ``max(minor, major / anisotropy)``; a footprint takes
+     ``min(ceil(major / minor), anisotropy)`` (GL's rule: an isotropic or magnified
+     one costs one tap) (default 4, 1 to 64; :mod:`mirrorenv.forms.pyramid`).
  * - scale, to_world
    - |float|, |transform|
    - The environment-emitter base's, as for ``cubemap``: a positive radiance factor

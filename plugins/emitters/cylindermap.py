@@ -21,7 +21,8 @@ Cylindrical environment emitter (:monosp:`cylindermap`)
    - Build the mip pyramid for ``eval_footprint`` (default true).
  * - anisotropy
    - |int|
-   - Trilinear taps along a footprint's major axis (default 4, 1 to 64).
+   - At most this many trilinear taps along a footprint's major axis, as many as its
+     eccentricity needs (default 4, 1 to 64; :mod:`mirrorenv.forms.pyramid`).
  * - scale, to_world
    - |float|, |transform|
    - The environment-emitter base's, as for ``cubemap``: a positive radiance factor

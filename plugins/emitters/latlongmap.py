@@ -21,7 +21,8 @@ Lat-long environment emitter with filtered lookups (:monosp:`latlongmap`)
      base's, as for every mirrorenv environment emitter).
  * - anisotropy
    - |int|
-   - Trilinear taps along a footprint's major axis (default 4, 1 to 64).
+   - At most this many trilinear taps along a footprint's major axis, as many as its
+     eccentricity needs (default 4, 1 to 64; :mod:`mirrorenv.forms.pyramid`).
  * - scale, to_world
    - |float|, |transform|
    - The environment-emitter base's, as for ``cubemap``.
