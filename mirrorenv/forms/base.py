@@ -337,11 +337,12 @@ class Form:
         n = self.resolution
         m = n + 2
         planes = dr.width(store) // (4 * m * m)
-        p, y, x = np.meshgrid(np.arange(planes), np.arange(n + 1), np.arange(n + 1), indexing="ij")
-        src = ((p * m + y) * m + x).ravel()
-        texel = np.stack([src, src + 1, src + m, src + m + 1], -1)        # (Q, 4)
-        idx = (texel[..., None] * 4 + np.arange(4)).reshape(-1)
-        return dr.gather(mi.Float, store, mi.UInt32(idx.astype(np.uint32)))
+        # indices computed inside the gather's kernel (no host array of 16 per quad)
+        i = dr.arange(mi.UInt32, planes * (n + 1) * (n + 1) * 16)
+        quad, k, c = i // 16, (i // 4) % 4, i % 4
+        x, y, p = quad % (n + 1), (quad // (n + 1)) % (n + 1), quad // ((n + 1) * (n + 1))
+        src = (p * m + y) * m + x + (k % 2) + (k // 2) * m
+        return dr.gather(mi.Float, store, src * 4 + c)
 
     def level_store_lookup(self, store, d_local, resolution, base):
         """:meth:`store_lookup` at a lane-varying level (``resolution`` ``mi.Int32``,

@@ -180,16 +180,24 @@ class Pyramid:
         import mitsuba as mi
         if not self.forms[0].has_level_store():
             return None
-        parts, offsets, o = [], [], 0
+        padded, offsets, o = [], [], 0
         for f, off in zip(self.forms, self.offsets):
             idx = dr.arange(mi.UInt32, 3 * f.texel_count) + 3 * off
-            s = f.quad_store(f.texel_store(dr.gather(mi.Float, flat_rgb, idx), 3))
+            padded.append(f.texel_store(dr.gather(mi.Float, flat_rgb, idx), 3))
+            dr.eval(padded[-1])
+            n = f.resolution
             offsets.append(o)
-            o += dr.width(s) // 16
-            parts.append(s)
+            o += dr.width(padded[-1]) // (4 * (n + 2) * (n + 2)) * (n + 1) * (n + 1)
+        # each level's quads scattered into one array (no per-level copies to concatenate:
+        # the quads are 4x the padded store)
+        out = dr.zeros(mi.Float, 16 * o)
+        for f, s, off in zip(self.forms, padded, offsets):
+            q = f.quad_store(s)
+            dr.scatter(out, q, dr.arange(mi.UInt32, dr.width(q)) + 16 * off)
+        dr.eval(out)
         self.store_offsets = offsets
         self._store_table = mi.UInt32(np.array(offsets, np.uint32))
-        return dr.concat(parts) if len(parts) > 1 else parts[0]
+        return out
 
     def store_footprint_lookup(self, store, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
                                lod_bias: float = LOD_BIAS, active=True):

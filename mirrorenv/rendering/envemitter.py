@@ -283,6 +283,7 @@ def _make_base() -> type:
             if self._pyramid is None or self._pyramid.forms[0].grid != self.form.grid:
                 self._pyramid = pyramid.Pyramid(self.form)
             pyr_rgb = self._pyramid.build(rgb, 3)
+            self._pyr_store = None       # (the old quads released before the new are built)
             # the fast layout for lookups without derivatives (as the point lookup's)
             self._pyr_store = self._pyramid.build_store(dr.detach(pyr_rgb)) \
                 if not spectral else None
