@@ -48,10 +48,15 @@ in LLVM), each tap mapped once for both levels, the coarser level's fetch a symb
 branch taken only where its weight is non-zero (magnified lanes skip it), and lanes
 with zero differentials served by the same loop (one tap at level 0: the point
 lookup's bits). Render cost per sample against ``filter="none"`` (bench_footprint's
-scene, 128 x 96 x 16 spp, one thread, kernel time): envmapping 2.56 -> 1.70, mirror
-2.02 -> 1.51; of what is left about 0.15 is the differentials themselves (measured
-with the lookup made a point one that still reads them: ``mipmap=false`` does not
-measure them, Dr.Jit drops the unused differentials from the kernel).
+scene, 128 x 96 x 16 spp, one thread, kernel time, min of 9): envmapping 2.4 -> 1.75,
+mirror 2.1-2.3 -> 1.6 (anisotropy=1: 1.8 -> 1.4, 1.8 -> 1.3). What is left: ~0.15 the
+differentials themselves (measured with the lookup made a point one that still reads
+them: ``mipmap=false`` does not measure them, Dr.Jit drops the unused differentials
+from the kernel), ~0.2 the first tap (footprint, ``log2``, loop: ~350 ops where the
+point lookup is ~130), ~0.25-0.3 the further taps. The quads alone took the lookup
+(2^18 coherent lanes, cube 128) from 6.2x to 3.2x ``eval`` with one tap, and cost
+``4 x`` the padded store's memory (bench_footprint's reverse-mode peak 90.8 -> 130.8
+MiB with a 256 cube).
 
 GL rules (:func:`gl_lod`) are here too, for the truth tests against a real OpenGL:
 ``textureGrad``'s ``rho = max(|J_x|, |J_y|)`` (the spec's exact form, eq. 8.7-8.9).
