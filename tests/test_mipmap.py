@@ -476,3 +476,34 @@ def test14_padded_store_is_the_same_lookup(variant_llvm_ad_rgb, name):
     for i, w in em._pyramid.footprint_taps(_v3(d), _v3(ex), _v3(ey)):
         v += w * dr.gather(mi.Color3f, em.pyramid_values(), i, w > 0)
     np.testing.assert_allclose(fast, np.array(v), atol=1e-5)
+
+
+@pytest.mark.parametrize("name", ("cube", "sphere"))
+def test15_direction_derivatives_through_the_fast_path(variant_llvm_ad_rgb, name):
+    """Texels without derivatives, directions with them (a glass's ``eta`` moving the
+    escaped rays): the padded-store path's symbolic tap loop differentiates in both
+    modes (reverse needs the loop's bound), against central differences."""
+    import drjit as dr
+    import mitsuba as mi
+    a, _ = _random_texels(name)
+    em = _emitter(name, a)
+    m = 200
+    dx, dy = mi.Vector3f(0.03, 0.0, 0.0), mi.Vector3f(0.0, 0.01, 0.0)
+    offs = dr.arange(mi.Float, m) * (0.5 / m)
+
+    def loss(x):
+        d = dr.normalize(mi.Vector3f(x + offs, 0.2, 1.0))
+        return dr.sum(em.eval_footprint(d, dx, dy).y)
+    x = mi.Float(0.1)
+    dr.enable_grad(x)
+    dr.backward(loss(x))
+    rev = float(dr.grad(x)[0])
+    x = mi.Float(0.1)
+    dr.enable_grad(x)
+    y = loss(x)
+    dr.forward(x)
+    fwd = float(dr.grad(y)[0])
+    h = 1e-3
+    fd = float((loss(mi.Float(0.1 + h)) - loss(mi.Float(0.1 - h)))[0]) / (2 * h)
+    assert abs(rev - fwd) <= 1e-4 * abs(fwd) + 1e-6, (rev, fwd)
+    assert abs(rev - fd) <= 0.02 * abs(fd) + 1e-3, (rev, fd)

@@ -250,6 +250,21 @@ class Pyramid:
                              lambda out, c, w1, res1, base1: (out,), mode="symbolic")[0]
             return k + 1, out
 
+        if dr.grad_enabled(d_local, dd_x, dd_y):
+            # Directions with derivatives (a glass's eta moving the rays): the taps
+            # unrolled, those beyond a lane's count of weight 0 at the centre (the same
+            # values; Dr.Jit 1.5's reverse mode fails on the loop with its branch)
+            out = mi.Color3f(0.0)
+            for k in range(int(anisotropy)):
+                on = active & (k < count)
+                t = dr.select(on, (k + 0.5) / nf - 0.5, 0.0)
+                d = dr.select(t == 0, d_local, dr.normalize(d_local + t * major))
+                c = form.store_coords(d)
+                v = form.level_store_fetch(store, c, res0, base0)
+                out += dr.select(on, w0, 0.0) * mi.Color3f(v.x, v.y, v.z)
+                v = form.level_store_fetch(store, c, res1, base1)
+                out += dr.select(on, w1, 0.0) * mi.Color3f(v.x, v.y, v.z)
+            return out
         _, out = dr.while_loop((mi.UInt32(0), mi.Color3f(0.0)),
                                lambda k, out: active & (k < count), body,
                                labels=("k", "out"), label="footprint taps")
