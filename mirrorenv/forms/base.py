@@ -27,8 +27,6 @@ needs ``level_taps`` (the lookup at a lane-varying resolution) and ``texel_xy`` 
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 
 from ..io.images import read_image, write_image
@@ -293,61 +291,46 @@ class Form:
 
     def level_store_fetch(self, store, coords, resolution, base):
         """The bilinear lookup at :meth:`store_coords`' ``coords`` of the level of
-        ``resolution`` (``mi.Int32``) from :meth:`quad_store`'s layout starting at
-        quad ``base`` (``mi.UInt32``) of ``store``: ``mi.Vector4f`` (``mi.Vector3f``, the
-        values only, where the form does not renormalize), the arithmetic of
-        :meth:`store_lookup` on the same texels (the same bits)."""
+        ``resolution`` (``mi.Int32``) whose padded ``(planes, n + 2, n + 2, 4)`` store
+        (:meth:`texel_store`) starts at texel ``base`` (``mi.UInt32``) of ``store``:
+        ``mi.Vector4f`` (``mi.Vector3f``, the values only, where the form does not
+        renormalize), the arithmetic of :meth:`store_lookup` on the same texels (the
+        same bits)."""
         import drjit as dr
         import mitsuba as mi
         plane, s, t = coords
         n = resolution
+        m = n + 2
         nf = mi.Float(n)
         x, y = s * nf - 0.5, t * nf - 0.5
         x0f, y0f = dr.floor(x), dr.floor(y)
         fx, fy = x - x0f, y - y0f
         x0 = dr.clip(mi.Int32(x0f) + 1, 0, n)
         y0 = dr.clip(mi.Int32(y0f) + 1, 0, n)
-        m = n + 1                          # quads per row: padded columns 0 .. n
         cell = (plane * m + y0) * m + x0 if plane is not None else y0 * m + x0
         idx = base + mi.UInt32(cell)
-        # one 64-byte packet: the 2 x 2 block (a point lookup reads two rows)
-        array_xf = sys.modules[mi.Float.__module__].ArrayXf       # the variant's backend
-        q = dr.gather(array_xf, store, idx, shape=(16, dr.width(idx)))
+        mu = mi.UInt32(m)
         # (the validity weight is read only where the form renormalizes by it)
-        k = 4 if self.store_renormalize else 3
-        vec = mi.Vector4f if k == 4 else mi.Vector3f
-        v = (1.0 - fx) * (1.0 - fy) * vec(*(q[j] for j in range(0, k)))
-        v += fx * (1.0 - fy) * vec(*(q[j] for j in range(4, 4 + k)))
-        v += (1.0 - fx) * fy * vec(*(q[j] for j in range(8, 8 + k)))
-        v += fx * fy * vec(*(q[j] for j in range(12, 12 + k)))
+        if self.store_renormalize:
+            def tap(i):
+                return dr.gather(mi.Vector4f, store, i)
+        else:
+            def tap(i):
+                v = dr.gather(mi.Vector4f, store, i)
+                return mi.Vector3f(v.x, v.y, v.z)
+        v = (1.0 - fx) * (1.0 - fy) * tap(idx)
+        v += fx * (1.0 - fy) * tap(idx + 1)
+        v += (1.0 - fx) * fy * tap(idx + mu)
+        v += fx * fy * tap(idx + mu + 1)
         if self.store_renormalize:
             inv = dr.select(v.w > 0, dr.rcp(dr.maximum(v.w, 1e-30)), 0.0)
             v = mi.Vector4f(v.x * inv, v.y * inv, v.z * inv, v.w)
         return v
 
-    def quad_store(self, store):
-        """:meth:`texel_store`'s padded ``(planes, n + 2, n + 2, 4)`` layout (``store``)
-        rearranged for filtered lookups: per block origin ``(plane, row, column)``,
-        rows and columns ``0 .. n``, the 16 floats of the 2 x 2 block it starts (its
-        texels in :meth:`store_lookup`'s order), so that a bilinear lookup is one
-        aligned 64-byte packet gather instead of four 16-byte ones over two rows
-        (4x the memory of ``store``)."""
-        import drjit as dr
-        import mitsuba as mi
-        n = self.resolution
-        m = n + 2
-        planes = dr.width(store) // (4 * m * m)
-        # indices computed inside the gather's kernel (no host array of 16 per quad)
-        i = dr.arange(mi.UInt32, planes * (n + 1) * (n + 1) * 16)
-        quad, k, c = i // 16, (i // 4) % 4, i % 4
-        x, y, p = quad % (n + 1), (quad // (n + 1)) % (n + 1), quad // ((n + 1) * (n + 1))
-        src = (p * m + y) * m + x + (k % 2) + (k // 2) * m
-        return dr.gather(mi.Float, store, src * 4 + c)
-
     def level_store_lookup(self, store, d_local, resolution, base):
         """:meth:`store_lookup` at a lane-varying level (``resolution`` ``mi.Int32``,
-        ``base`` ``mi.UInt32``: the level's first quad in ``store``, the per-level
-        :meth:`quad_store` layouts one after the other)."""
+        ``base`` ``mi.UInt32``: the level's first stored texel in ``store``, the
+        per-level :meth:`texel_store` layouts one after the other)."""
         return self.level_store_fetch(store, self.store_coords(d_local), resolution, base)
 
     def texel_xy(self, d_local):

@@ -40,23 +40,22 @@ magnified-major rule's share: 0.2545 / 0.4767 without it, for 0.1 of envmapping'
 cost ratio). Fewer taps for a nearly isotropic footprint (``ceil(s1 / (1.25 s2))``)
 lost: sphere 0.115 -> 0.160.
 
-Cost (:meth:`Pyramid.store_footprint_lookup`, lookups without derivatives): every
-level's padded store rearranged in 2 x 2 quads (16 floats, one 64-byte packet gather
-per bilinear fetch; 4x the padded store's memory), the taps a symbolic loop of
-per-lane length (a SIMD packet runs its longest; unrolled masked taps cost full price
-in LLVM), each tap mapped once for both levels, the coarser level's fetch a symbolic
-branch taken only where its weight is non-zero (magnified lanes skip it), and lanes
-with zero differentials served by the same loop (one tap at level 0: the point
-lookup's bits). Render cost per sample against ``filter="none"`` (bench_footprint's
-scene, 128 x 96 x 16 spp, one thread, kernel time, min of 9): envmapping 2.4 -> 1.75,
-mirror 2.1-2.3 -> 1.6 (anisotropy=1: 1.8 -> 1.4, 1.8 -> 1.3). What is left: ~0.15 the
-differentials themselves (measured with the lookup made a point one that still reads
-them: ``mipmap=false`` does not measure them, Dr.Jit drops the unused differentials
-from the kernel), ~0.2 the first tap (footprint, ``log2``, loop: ~350 ops where the
-point lookup is ~130), ~0.25-0.3 the further taps. The quads alone took the lookup
-(2^18 coherent lanes, cube 128) from 6.2x to 3.2x ``eval`` with one tap, and cost
-``4 x`` the padded store's memory (bench_footprint's reverse-mode peak 90.8 -> 130.8
-MiB with a 256 cube).
+Cost (:meth:`Pyramid.store_footprint_lookup`, lookups without derivatives): the taps
+a symbolic loop of per-lane length (a SIMD packet runs its longest; unrolled masked
+taps cost full price in LLVM), each tap mapped once for both levels, the coarser
+level's fetch a symbolic branch taken only where its weight is non-zero (magnified
+lanes skip it), and lanes with zero differentials served by the same loop (one tap at
+level 0: the point lookup's bits, no second lookup). Render cost per sample against
+``filter="none"`` (bench_footprint's scene, 128 x 96 x 16 spp, one thread, kernel
+time, min of 9): envmapping 2.4 -> 1.5, mirror 2.1-2.3 -> 1.4 (anisotropy=1: 1.8 ->
+1.4, 1.8 -> 1.3). What is left: ~0.15 the differentials themselves (measured with the
+lookup made a point one that still reads them: ``mipmap=false`` does not measure
+them, Dr.Jit drops the unused differentials from the kernel), ~0.2 the first tap
+(footprint, ``log2``, loop: ~350 ops where the point lookup is ~130), ~0.1-0.15 the
+further taps. Tried and lost: the padded store rearranged in 2 x 2 quads (16 floats,
+one 64-byte packet gather per bilinear fetch): 2x faster on coherent lanes of a
+128 cube, but in renders (256 cube) 1.70 / 1.50 against 1.55 / 1.40 with the padded
+store, at 4x its memory.
 
 GL rules (:func:`gl_lod`) are here too, for the truth tests against a real OpenGL:
 ``textureGrad``'s ``rho = max(|J_x|, |J_y|)`` (the spec's exact form, eq. 8.7-8.9).
@@ -176,33 +175,24 @@ class Pyramid:
 
     # -- the fast layout: every level's padded texel store (forms that have one) --------
     def build_store(self, flat_rgb):
-        """Every level's :meth:`~mirrorenv.forms.base.Form.quad_store` (16 floats per
-        2 x 2 block of the padded :meth:`~mirrorenv.forms.base.Form.texel_store`: one
-        packet gather per bilinear lookup) from :meth:`build`'s array, one after the
-        other; ``None`` where the form has no per-level store lookup. Sets
-        :attr:`store_offsets` (in quads)."""
+        """Every level's :meth:`~mirrorenv.forms.base.Form.texel_store` (4 floats per
+        stored texel, padded so that a bilinear lookup reads one 2 x 2 block) from
+        :meth:`build`'s array, one after the other; ``None`` where the form has no
+        per-level store lookup. Sets :attr:`store_offsets` (in stored texels)."""
         import drjit as dr
         import mitsuba as mi
         if not self.forms[0].has_level_store():
             return None
-        padded, offsets, o = [], [], 0
+        parts, offsets, o = [], [], 0
         for f, off in zip(self.forms, self.offsets):
             idx = dr.arange(mi.UInt32, 3 * f.texel_count) + 3 * off
-            padded.append(f.texel_store(dr.gather(mi.Float, flat_rgb, idx), 3))
-            dr.eval(padded[-1])
-            n = f.resolution
+            s = f.texel_store(dr.gather(mi.Float, flat_rgb, idx), 3)
             offsets.append(o)
-            o += dr.width(padded[-1]) // (4 * (n + 2) * (n + 2)) * (n + 1) * (n + 1)
-        # each level's quads scattered into one array (no per-level copies to concatenate:
-        # the quads are 4x the padded store)
-        out = dr.zeros(mi.Float, 16 * o)
-        for f, s, off in zip(self.forms, padded, offsets):
-            q = f.quad_store(s)
-            dr.scatter(out, q, dr.arange(mi.UInt32, dr.width(q)) + 16 * off)
-        dr.eval(out)
+            o += dr.width(s) // 4
+            parts.append(s)
         self.store_offsets = offsets
         self._store_table = mi.UInt32(np.array(offsets, np.uint32))
-        return out
+        return dr.concat(parts) if len(parts) > 1 else parts[0]
 
     def store_footprint_lookup(self, store, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
                                lod_bias: float = LOD_BIAS, active=True):

@@ -283,10 +283,13 @@ def _make_base() -> type:
             if self._pyramid is None or self._pyramid.forms[0].grid != self.form.grid:
                 self._pyramid = pyramid.Pyramid(self.form)
             pyr_rgb = self._pyramid.build(rgb, 3)
-            self._pyr_store = None       # (the old quads released before the new are built)
+            self._pyr_store = None       # (the old store released before the new is built)
             # the fast layout for lookups without derivatives (as the point lookup's)
             self._pyr_store = self._pyramid.build_store(dr.detach(pyr_rgb)) \
                 if not spectral else None
+            if self._pyr_store is not None and not mono:
+                # its level 0 is the point lookup's store, bit for bit: one copy
+                self._texels = self._pyr_store
             if spectral:
                 self._pyr_spec = self._spectral_texels(np.array(dr.detach(pyr_rgb)).reshape(-1, 3))
             # the RGB pyramid itself is kept only where lookups read it (derivatives,
