@@ -29,6 +29,34 @@ pyramid, then the bilinear tent of half-width ``2^lambda``) has about ``2^lambda
 equal at ``lambda = log2(s) - 0.79``. The measured optimum on a minified mirror ball is
 the same (``bench/bench_footprint_filter.py``), see :data:`LOD_BIAS`.
 
+Tap count (:func:`footprint_count`): ``N = min(ceil(s1 / s2), anisotropy)`` per lane, as
+GL_EXT_texture_filter_anisotropic's, and 1 where the major axis itself is magnified
+(``s1 <= 2^-LOD_BIAS`` texels: level 0's tent is that wide already). ``lambda`` is the
+rule above unchanged (with ``N`` taps over ``s1`` they are at most ``s2`` apart), so
+``anisotropy`` is a cap. Against always ``anisotropy`` taps (bench_footprint_filter,
+96 px ball): cube 0.110 -> 0.114, sphere 0.118 -> 0.115; bench_footprint's 1-spp RMSE
+away from boundaries envmapping 0.2532 -> 0.2563, mirror 0.4738 -> 0.4777 (the
+magnified-major rule's share: 0.2545 / 0.4767 without it, for 0.1 of envmapping's
+cost ratio). Fewer taps for a nearly isotropic footprint (``ceil(s1 / (1.25 s2))``)
+lost: sphere 0.115 -> 0.160.
+
+Cost (:meth:`Pyramid.store_footprint_lookup`, lookups without derivatives): the taps
+a symbolic loop of per-lane length (a SIMD packet runs its longest; unrolled masked
+taps cost full price in LLVM), each tap mapped once for both levels, the coarser
+level's fetch a symbolic branch taken only where its weight is non-zero (magnified
+lanes skip it), and lanes with zero differentials served by the same loop (one tap at
+level 0: the point lookup's bits, no second lookup). Render cost per sample against
+``filter="none"`` (bench_footprint's scene, 128 x 96 x 16 spp, one thread, kernel
+time, min of 9): envmapping 2.4 -> 1.5, mirror 2.1-2.3 -> 1.4 (anisotropy=1: 1.8 ->
+1.4, 1.8 -> 1.3). What is left: ~0.15 the differentials themselves (measured with the
+lookup made a point one that still reads them: ``mipmap=false`` does not measure
+them, Dr.Jit drops the unused differentials from the kernel), ~0.2 the first tap
+(footprint, ``log2``, loop: ~350 ops where the point lookup is ~130), ~0.1-0.15 the
+further taps. Tried and lost: the padded store rearranged in 2 x 2 quads (16 floats,
+one 64-byte packet gather per bilinear fetch): 2x faster on coherent lanes of a
+128 cube, but in renders (256 cube) 1.70 / 1.50 against 1.55 / 1.40 with the padded
+store, at 4x its memory.
+
 GL rules (:func:`gl_lod`) are here too, for the truth tests against a real OpenGL:
 ``textureGrad``'s ``rho = max(|J_x|, |J_y|)`` (the spec's exact form, eq. 8.7-8.9).
 """
@@ -46,12 +74,13 @@ import numpy as np
 #: 0.110 / 0.123 at bias 0 / -0.5 / -0.79 / -1 (4 taps; ``bench_footprint_filter``).
 LOD_BIAS = -0.79
 
-#: Default number of anisotropic taps (:func:`footprint`'s ``N``), measured by
-#: ``bench/bench_footprint_filter.py``: relative RMSE on the minified ball (cube
-#: 6 x 128^2) point 0.434, OpenGL's isotropic rule 0.399, 1 / 2 / 4 / 8 / 16 taps
-#: 0.173 / 0.114 / 0.110 / 0.112 / 0.113 (sphere map 256^2: point 0.369, GL 0.318,
-#: 0.160 / 0.115 / 0.118 / 0.121 / 0.122). Four taps is within 3 % of the best on
-#: both, and costs half of eight.
+#: Default cap on the anisotropic taps (:func:`footprint`'s ``N``), measured by
+#: ``bench/bench_footprint_filter.py`` with always ``N`` taps: relative RMSE on the
+#: minified ball (cube 6 x 128^2) point 0.434, OpenGL's isotropic rule 0.399,
+#: 1 / 2 / 4 / 8 / 16 taps 0.173 / 0.114 / 0.110 / 0.112 / 0.113 (sphere map 256^2:
+#: point 0.369, GL 0.318, 0.160 / 0.115 / 0.118 / 0.121 / 0.122). Four taps is within
+#: 3 % of the best on both, and costs half of eight. As a cap (:func:`footprint_count`,
+#: the default) 4 and 8 give the same (cube 0.114, sphere 0.115).
 ANISOTROPY = 4
 
 
@@ -166,44 +195,99 @@ class Pyramid:
         return dr.concat(parts) if len(parts) > 1 else parts[0]
 
     def store_footprint_lookup(self, store, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
-                               lod_bias: float = LOD_BIAS):
+                               lod_bias: float = LOD_BIAS, active=True):
         """:meth:`footprint_taps`' filtered value read from :meth:`build_store`'s
-        layout (the same lookup to float rounding): ``mi.Color3f``."""
+        layout (the same lookup to float rounding): ``mi.Color3f``. Lanes with both
+        differentials zero read level 0 with one tap of weight 1: exactly the form's
+        :meth:`~mirrorenv.forms.base.Form.store_lookup` on level 0's store.
+
+        The taps run in a symbolic loop of per-lane length ``count`` (a packet of
+        lanes costs its longest), each mapped once (:meth:`~mirrorenv.forms.base.Form.store_coords`)
+        for both of its levels."""
         import drjit as dr
         import mitsuba as mi
         res_t, _ = self._level_tables()
-        lam, major = footprint(self.forms[0], d_local, dd_x, dd_y, anisotropy, lod_bias)
-        lam = dr.clip(lam, 0.0, float(self.levels - 1))
+        lam, major, count = footprint_count(self.forms[0], d_local, dd_x, dd_y, anisotropy,
+                                            lod_bias)
+        zero = dr.all((dd_x == 0) & (dd_y == 0))
+        lam = dr.select(zero, 0.0, dr.clip(lam, 0.0, float(self.levels - 1)))
+        count = dr.select(zero, 1, count)
         l0f = dr.floor(lam)
         f = lam - l0f
         l0 = mi.UInt32(l0f)
         l1 = dr.minimum(l0 + 1, self.levels - 1)
-        lv = [(l0, dr.gather(mi.Int32, res_t, l0), dr.gather(mi.UInt32, self._store_table, l0)),
-              (l1, dr.gather(mi.Int32, res_t, l1), dr.gather(mi.UInt32, self._store_table, l1))]
-        n = int(anisotropy)
-        out = mi.Color3f(0.0)
+        res0, base0 = dr.gather(mi.Int32, res_t, l0), dr.gather(mi.UInt32, self._store_table, l0)
+        res1, base1 = dr.gather(mi.Int32, res_t, l1), dr.gather(mi.UInt32, self._store_table, l1)
+        nf = mi.Float(count)
+        inv = 1.0 / nf
+        w0, w1 = (1.0 - f) * inv, f * inv
         form = self.forms[0]
-        for k in range(n):
-            t = (k + 0.5) / n - 0.5
-            d = d_local if n == 1 else dr.normalize(d_local + t * major)
-            for (_, res, base), w in zip(lv, (1.0 - f, f)):
-                v = form.level_store_lookup(store, d, res, base)
-                out += (w * (1.0 / n)) * mi.Color3f(v.x, v.y, v.z)
+
+        def second(out, c, w1, res1, base1):
+            v = form.level_store_fetch(store, c, res1, base1)
+            return (out + w1 * mi.Color3f(v.x, v.y, v.z),)
+
+        def body(k, out):
+            t = (mi.Float(k) + 0.5) / nf - 0.5
+            d = dr.select(t == 0, d_local, dr.normalize(d_local + t * major))
+            c = form.store_coords(d)
+            v = form.level_store_fetch(store, c, res0, base0)
+            out += w0 * mi.Color3f(v.x, v.y, v.z)
+            # The coarser level only where it has weight (exact: its weight is 0
+            # elsewhere), as a symbolic branch: the LLVM backend skips it for a SIMD
+            # packet of magnified lanes (at lam <= 0, most of a render's at 16 spp).
+            out = dr.if_stmt((out, c, w1, res1, base1), f > 0, second,
+                             lambda out, c, w1, res1, base1: (out,), mode="symbolic")[0]
+            return k + 1, out
+
+        if dr.grad_enabled(d_local, dd_x, dd_y):
+            # Directions with derivatives (a glass's eta moving the rays): the taps
+            # unrolled, those beyond a lane's count of weight 0 at the centre (the same
+            # values; Dr.Jit 1.5's reverse mode fails on the loop with its branch)
+            out = mi.Color3f(0.0)
+            for k in range(int(anisotropy)):
+                on = active & (k < count)
+                t = dr.select(on, (k + 0.5) / nf - 0.5, 0.0)
+                d = dr.select(t == 0, d_local, dr.normalize(d_local + t * major))
+                c = form.store_coords(d)
+                v = form.level_store_fetch(store, c, res0, base0)
+                out += dr.select(on, w0, 0.0) * mi.Color3f(v.x, v.y, v.z)
+                v = form.level_store_fetch(store, c, res1, base1)
+                out += dr.select(on, w1, 0.0) * mi.Color3f(v.x, v.y, v.z)
+            return out
+        _, out = dr.while_loop((mi.UInt32(0), mi.Color3f(0.0)),
+                               lambda k, out: active & (k < count), body,
+                               labels=("k", "out"), label="footprint taps")
         return out
 
     def footprint_taps(self, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
-                       lod_bias: float = LOD_BIAS):
-        """All taps of the filtered lookup (:func:`footprint`): ``anisotropy`` trilinear
-        lookups, each weighted ``1/anisotropy``. Directions and differentials in the
-        form's local frame."""
+                       lod_bias: float = LOD_BIAS, adaptive: bool = True):
+        """All taps of the filtered lookup (:func:`footprint_count`): ``count`` (per
+        lane, at most ``anisotropy``) trilinear lookups, each weighted ``1/count``;
+        unrolled to ``anisotropy``, the taps beyond ``count`` of weight 0 (at the
+        centre, masked off). ``adaptive=False``: always ``anisotropy`` taps (the
+        fixed-count rule measured before, kept for the benchmark's comparison).
+        Directions and differentials in the form's local frame."""
         import drjit as dr
-        lam, major = footprint(self.forms[0], d_local, dd_x, dd_y, anisotropy, lod_bias)
+        import mitsuba as mi
         n = int(anisotropy)
+        if adaptive:
+            lam, major, count = footprint_count(self.forms[0], d_local, dd_x, dd_y, n, lod_bias)
+            nf = mi.Float(count)
+        else:
+            lam, major = footprint(self.forms[0], d_local, dd_x, dd_y, n, lod_bias)
+            nf = None
         taps = []
         for k in range(n):
-            t = (k + 0.5) / n - 0.5
-            d = d_local if n == 1 else dr.normalize(d_local + t * major)
-            taps += [(i, w * (1.0 / n)) for i, w in self.trilinear_taps(d, lam)]
+            if nf is None:
+                t, wk = (k + 0.5) / n - 0.5, mi.Float(1.0 / n)
+                d = d_local if n == 1 else dr.normalize(d_local + t * major)
+            else:
+                on = mi.Float(k) < nf
+                t = dr.select(on, (k + 0.5) / nf - 0.5, 0.0)
+                wk = dr.select(on, 1.0 / nf, 0.0)
+                d = dr.select(t == 0, d_local, dr.normalize(d_local + t * major))
+            taps += [(i, w * wk) for i, w in self.trilinear_taps(d, lam)]
         return taps
 
 
@@ -244,6 +328,29 @@ def footprint(form, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY, lod_bias:
     return lam, dd_x * vx + dd_y * vy
 
 
+def footprint_count(form, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
+                    lod_bias: float = LOD_BIAS):
+    """:func:`footprint` and the number of taps it needs: ``(lam, major, count)``,
+    ``count`` (``mi.UInt32``) ``= min(ceil(s1 / s2), anisotropy)``, as
+    GL_EXT_texture_filter_anisotropic's ``N``: an isotropic footprint costs one
+    trilinear tap. ``lam`` is :func:`footprint`'s: with ``N`` taps over ``s1`` the
+    taps are at most ``s2`` apart, the width of each tap."""
+    import drjit as dr
+    import mitsuba as mi
+    jx, jy = form.texel_jacobian(d_local, dd_x, dd_y)
+    s1, s2, vx, vy = singular_axes(jx, jy)
+    n = int(anisotropy)
+    width = dr.maximum(s2, s1 * (1.0 / n))
+    lam = dr.log2(dr.maximum(width, 1e-30)) + lod_bias
+    ratio = dr.select(width > 0, s1 / dr.maximum(width, 1e-30), 1.0)
+    # One tap where even the major axis is magnified: level 0's bilinear tent is as
+    # wide as a box of 2^-lod_bias texels (module docstring), spread taps would only
+    # widen it
+    ratio = dr.select(s1 <= 2.0 ** -lod_bias, 1.0, ratio)
+    count = mi.UInt32(dr.clip(dr.ceil(ratio), 1.0, float(n)))
+    return lam, dd_x * vx + dd_y * vy, count
+
+
 def gl_lod(form, d_local, dd_x, dd_y):
     """OpenGL's ``textureGrad`` level of detail, ``log2(max(|J_x|, |J_y|))`` (OpenGL
     4.6 §8.14.1, eq. 8.7-8.9, the exact ``rho``), ``J`` in level-0 texels."""
@@ -262,5 +369,5 @@ def max_levels(resolution: int) -> int:
     return k
 
 
-__all__ = ["Pyramid", "footprint", "singular_axes", "gl_lod", "LOD_BIAS", "ANISOTROPY",
+__all__ = ["Pyramid", "footprint", "footprint_count", "singular_axes", "gl_lod", "LOD_BIAS", "ANISOTROPY",
            "max_levels"]
