@@ -29,7 +29,8 @@ def _sensor(res=32, origin=(0, 1.0, 5.0), target=(0, 0.5, 0), fov=40):
 
 def _scene(shapes, env=None, res=32, integrator="mirror", **kw):
     import mitsuba as mi
-    d = {"type": "scene", "sensor": _sensor(res, **kw), "integrator": {"type": integrator}}
+    d = {"type": "scene", "sensor": _sensor(res, **kw),
+         "integrator": integrator if isinstance(integrator, dict) else {"type": integrator}}
     d["env"] = env if env is not None else {"type": "envmap", "filename": HDRI}
     d.update(shapes)
     return mi.load_dict(d)
@@ -192,9 +193,11 @@ def test09_facing_mirrors_terminate(variant_llvm_ad_rgb):
         assert bounces[0] == depth and np.all(L == 0)
 
 
-def _fd_scene(env=None):
-    return _scene({"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR),
-                   "g": _sphere((0.7, 0.6, 0), 0.6, GLASS)}, env=env, res=24)
+def _fd_scene(env=None, **integrator):
+    scene = _scene({"m": _sphere((-0.7, 0.6, 0), 0.6, MIRROR),
+                    "g": _sphere((0.7, 0.6, 0), 0.6, GLASS)}, env=env, res=24,
+                   integrator={"type": "mirror", **integrator} if integrator else "mirror")
+    return scene
 
 
 def _ad_vs_fd(scene, key, index, h, mode, spp=16, seed=7):
@@ -432,10 +435,14 @@ def test15_grad_project_environments(variant_llvm_ad_rgb, emitter):
     rng = np.random.default_rng(3)
     shape = (6, 8, 8, 3) if emitter == "cubemap" else (16, 16, 3)
     env = {"type": emitter, "data": mi.TensorXf(rng.random(shape).astype(np.float32) + 0.1)}
-    scene = _fd_scene(env)
+    # One chain per camera ray (split_depth=0): the filtered lookups' gradients (the
+    # pyramid rebuilt inside mi.render's AD scope, forward mode included) do not depend
+    # on the tree, which test10/test13 differentiate; the tree's forward-mode kernels
+    # through the pyramid's taps cost a minute of LLVM compilation on a cold cache.
+    scene = _fd_scene(env, split_depth=0)
     index = _visible_texel(scene)
     for mode in ("reverse", "forward"):
-        ad, fd = _ad_vs_fd(_fd_scene(env), "env.data", index, h=0.05, mode=mode)
+        ad, fd = _ad_vs_fd(_fd_scene(env, split_depth=0), "env.data", index, h=0.05, mode=mode)
         assert abs(ad) > 0 and ad == pytest.approx(fd, rel=1e-3), mode
 
 
