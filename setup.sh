@@ -60,10 +60,11 @@ case "${1:-install}" in
         ;;
     test)
         shift
-        # -n auto: one worker per core (pytest-xdist); --dist loadscope keeps a module's
-        # tests on one worker, so a module's shared renders (its fixtures) are made once.
-        # The notebooks first: the longest single items, handed out before the short ones.
-        .venv/bin/python -m pytest notebooks tests --nbmake -n auto --dist loadscope "$@"
+        # -n auto: one worker per core (pytest-xdist); --dist worksteal: each worker takes
+        # half the items in order, and an idle one takes over the tail of the other's
+        # (loadscope handed out the notebooks last, as scopes of one test: a 2-minute
+        # notebook alone at the end). The notebooks first: the longest single items.
+        .venv/bin/python -m pytest notebooks tests --nbmake -n auto --dist worksteal "$@"
         ;;
     notebooks)
         # Re-execute every notebook in place, its outputs stored with the hash of the

@@ -729,7 +729,7 @@ def test26_split_in_every_variant(variants_all):
     assert np.abs(out[0] - out[1]).max() <= 1e-6 * np.abs(out[0]).max()
 
 
-@pytest.mark.parametrize("split_depth", [1, 3])
+@pytest.mark.parametrize("split_depth", [1, 2])     # (2: the default, nested splits on the stack)
 @pytest.mark.parametrize("key", ["m.bsdf.specular_reflectance.value", "g.bsdf.eta"])
 def test27_split_forward_equals_reverse(variant_llvm_ad_rgb, split_depth, key):
     # With the same gradient seed both modes differentiate the same samples: the
