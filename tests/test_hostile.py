@@ -445,17 +445,17 @@ def _cases(d: Path) -> list[dict]:
 def batch(tmp_path_factory):
     d = tmp_path_factory.mktemp("hostile")
     cases = _cases(d)
-    results = _run_in_one_process(d, [c["argv"] for c in cases])
+    results = run_cli_cases([c["argv"] for c in cases])
     if os.environ.get("MIRRORENV_HOSTILE_DUMP"):
         for c, r in zip(cases, results):
-            print(r["rc"], " ".join(c["argv"][:1] + [a for a in c["argv"][1:] if "/" not in a]),
-                  "\n   ", r["stderr"].strip().splitlines()[-1:] if r["stderr"].strip() else r)
+            print(r.returncode, " ".join(c["argv"][:1] + [a for a in c["argv"][1:] if "/" not in a]),
+                  "\n   ", r.stderr.strip().splitlines()[-1:] if r.stderr.strip() else r)
     return list(zip(cases, results))
 
 
 def _check(case, result):
     argv = " ".join(case["argv"])
-    err, out, rc = result["stderr"], result["stdout"], result["rc"]
+    err, out, rc = result.stderr, result.stdout, result.returncode
     lines = err.strip().splitlines()
     cmd = case["argv"][0]
     assert not FORBIDDEN.search(err), f"{argv}\n{err}"
@@ -697,13 +697,6 @@ def _small_defines(scene: Path) -> list[str]:
     return out
 
 
-def _run_in_one_process(tmp_path, argvs: list[list[str]]) -> list[dict]:
-    """``mirrorenv.cli.main(argv)`` for each of ``argvs`` in one worker process (imports
-    and plugin registration paid once): ``[{"rc", "stdout", "stderr"}]``."""
-    return [{"rc": r.returncode, "stdout": r.stdout, "stderr": r.stderr}
-            for r in run_cli_cases(argvs)]
-
-
 def test10_one_thread_every_scene(tmp_path):
     """`-t 1` finishes on every scene (stock `envmap` reading an EXR used to deadlock
     in OpenEXR's thread pool), with the same bits as two threads. One process renders
@@ -712,9 +705,9 @@ def test10_one_thread_every_scene(tmp_path):
     scenes = sorted(SCENES.glob("*.xml"))
     argvs = [["render", path, "-o", tmp_path / f"{path.stem}_t{t}.npy", "-q", "-t", t,
               *_small_defines(path)] for path in scenes for t in ("1", "2")]
-    results = _run_in_one_process(tmp_path, argvs)
+    results = run_cli_cases(argvs)            # (one process)
     for argv, r in zip(argvs, results):
-        assert r["rc"] == 0, f"{' '.join(map(str, argv))}\n{r['stderr']}"
+        assert r.returncode == 0, f"{' '.join(map(str, argv))}\n{r.stderr}"
     for path in scenes:
         a, b = (np.load(tmp_path / f"{path.stem}_t{t}.npy") for t in ("1", "2"))
         assert a.tobytes() == b.tobytes(), path.name

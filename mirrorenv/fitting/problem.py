@@ -56,16 +56,14 @@ def ordered():
     import drjit as dr
     n = dr.thread_count()
     dr.sync_thread()
-    if n == 1:
-        yield
-        dr.sync_thread()
-        return
-    dr.set_thread_count(1)
+    if n != 1:
+        dr.set_thread_count(1)
     try:
         yield
         dr.sync_thread()
     finally:
-        dr.set_thread_count(n)
+        if n != 1:
+            dr.set_thread_count(n)
 
 
 def _check_checkpoint_path(path) -> "os.PathLike":

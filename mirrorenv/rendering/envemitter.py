@@ -346,17 +346,26 @@ def _make_base() -> type:
         def _local(self, d_world):
             return mi.Vector3f(d_world) if self._identity else self._to_local @ d_world
 
+        @staticmethod
+        def _srgb_taps(store, taps, wavelengths, active):
+            """Spectral variants: the weighted sum over ``taps`` (``(index, weight)``
+            pairs) of the spectra of ``store``'s 4-float texels (sRGB model
+            coefficients and a scale, :meth:`_spectral_texels`), as ``(spectrum,
+            scale)``."""
+            s = dr.zeros(mi.UnpolarizedSpectrum)
+            f = mi.Float(0.0)
+            for idx, w in taps:
+                c = dr.gather(mi.Vector4f, store, idx, active & (w > 0))
+                s += w * mi.srgb_model_eval(mi.Vector3f(c.x, c.y, c.z), wavelengths)
+                f += w * c.w
+            return s, f
+
         def _radiance(self, d_world, wavelengths, active, whitepoint=True):
             """Radiance (``mi.UnpolarizedSpectrum``) arriving along ``-d_world``."""
             d_local = self._local(d_world)
             if spectral:
-                taps = self.form.lookup_taps(d_local)
-                s = dr.zeros(mi.UnpolarizedSpectrum)
-                f = mi.Float(0.0)
-                for idx, w in taps:
-                    c = dr.gather(mi.Vector4f, self._texels, idx, active & (w > 0))
-                    s += w * mi.srgb_model_eval(mi.Vector3f(c.x, c.y, c.z), wavelengths)
-                    f += w * c.w
+                s, f = self._srgb_taps(self._texels, self.form.lookup_taps(d_local),
+                                       wavelengths, active)
                 value = s * (f * self.scale)
                 if whitepoint:
                     si = dr.zeros(mi.SurfaceInteraction3f)
@@ -423,12 +432,7 @@ def _make_base() -> type:
             point = self._radiance(d_world, wavelengths, active)
             on = active & ~zero
             if spectral:
-                s = dr.zeros(mi.UnpolarizedSpectrum)
-                f = mi.Float(0.0)
-                for idx, w in taps:
-                    c = dr.gather(mi.Vector4f, self._pyr_spec, idx, on & (w > 0))
-                    s += w * mi.srgb_model_eval(mi.Vector3f(c.x, c.y, c.z), wavelengths)
-                    f += w * c.w
+                s, f = self._srgb_taps(self._pyr_spec, taps, wavelengths, on)
                 si = dr.zeros(mi.SurfaceInteraction3f)
                 si.wavelengths = wavelengths
                 value = s * (f * self.scale) * self._d65.eval(si, on)
