@@ -103,8 +103,11 @@ def connect(scheduler: str | None, workers: int, threads: int, timeout: float = 
         # Dask's scheduler serves its HTTP routes on 8787 even without a dashboard, and
         # warns when another cluster holds that port; it then takes a free one.
         warnings.filterwarnings("ignore", message="Port .* is already in use")
+        # Dask's own log stays off stderr up to ERROR: a worker whose heartbeat races the
+        # scheduler's shutdown logs a traceback at ERROR (seen once, under load) after a
+        # job ended. Task failures and dead workers reach the job through its futures.
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+                               dashboard_address=None, silence_logs=logging.CRITICAL)
     client = Client(cluster)
     client._mirrorenv_cluster = cluster
     return client
