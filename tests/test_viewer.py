@@ -148,7 +148,8 @@ def test04_split_and_difference_views(core):
     ({"max_depth": 2.5}, "max_depth"), ({"tonemap": "filmic"}, "tonemap"),
     ({"environment": "../../etc/passwd"}, "environment"), ({"defines": {"res": "9"}}, "define 'res'"),
     ({"defines": {"ior": "<x/>"}}, "define 'ior'"), ({"defines": {"nope": "1"}}, "define 'nope'"),
-    ({"max_spp": 0}, "max_spp"), ({"secret": 1}, "secret"),
+    ({"max_spp": 0}, "max_spp"), ({"secret": 1}, "secret"), ({"filter": "trilinear"}, "filter"),
+    ({"form": "octahedral"}, "form"),
 ])
 def test05_bad_settings_are_refused_naming_them(core, bad, name):
     before = (dict(core.settings), dict(core.defines), core.version)
@@ -404,3 +405,28 @@ def test14_a_closed_page_stops_the_refinement():
         stop.set()
         t.join(10)
         srv.session.stop()
+
+
+@pytest.mark.parametrize("form", ["latlong", "cylinder"])
+def test15_the_footprint_filter_reaches_every_renderer(core, form):
+    """The page's ``filter`` is the integrators' (``footprint``, their default, or
+    ``none``) and raster's mipmaps (the pyramid, or none): on the teapot's curved mirror,
+    which minifies the map, each renderer's image changes with it, and the environment
+    the viewer writes is a mirrorenv emitter in every form (``latlongmap`` for the
+    lat-long form, ``cylindermap`` for Blinn's cylinder), so the filter applies."""
+    core.update(environment="courtyard", form=form, rotation=0.0, max_spp=1, compare=None)
+    plugin = {"latlong": "latlongmap", "cylinder": "cylindermap"}[form]
+    assert f'type="{plugin}"' in core.scene_xml()
+    for renderer in ("envmapping-fragment", "raster-fragment"):
+        images = {}
+        for value in ("none", "footprint"):
+            core.update(renderer=renderer, filter=value)
+            assert core.status()["settings"]["filter"] == value
+            images[value] = _settle(core).image
+        changed = np.abs(images["none"] - images["footprint"]).max(axis=-1) > 1e-4
+        assert changed.any(), renderer
+        # A filter only blurs: the mean over the image moves far less than a texel's
+        # contrast (a few per cent of the mean, the filtered pixels' share at most).
+        assert abs(images["footprint"].mean() / images["none"].mean() - 1) < 0.05, renderer
+    core.update(filter=None, environment="scene", form="latlong")
+    assert 'name="filter"' not in core.scene_xml()

@@ -58,10 +58,9 @@ FORMATS = ("images", "nerf")
 IMAGE_FORMATS = ("exr", "png", "hdr", "npy", "jpg")
 AOVS = ("depth", "normal", "mask")
 HDRI_EXTENSIONS = (".exr", ".hdr", ".png", ".jpg", ".jpeg", ".npy", ".pfm")
-#: Environment-emitter plugin types a job's environment replaces in a scene: every
-#: form's emitter (the forms registry: envmap, cubemap, spheremap, angularmap, ...) and
-#: Mitsuba's other infinite emitters.
-ENV_TYPES = tuple(forms.form_class(name).plugin for name in forms.names()) + ("constant", "sunsky")
+#: Environment-emitter plugin types a job's environment replaces in a scene
+#: (:func:`mirrorenv.forms.emitter_types`).
+ENV_TYPES = forms.emitter_types()
 
 
 @dataclass

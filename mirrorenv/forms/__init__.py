@@ -65,6 +65,15 @@ def names() -> tuple[str, ...]:
     return tuple(_REGISTRY)
 
 
+def emitter_types() -> tuple[str, ...]:
+    """The emitter plugin types that draw an environment (what replacing a scene's
+    environment must remove): every form's emitter (``envmap``, ``cubemap``,
+    ``spheremap``, ``angularmap``, ``cylindermap``, ...), ``latlongmap`` (the lat-long
+    form's emitter with filtered lookups) and Mitsuba's other infinite emitters
+    (``constant``, ``sunsky``)."""
+    return tuple(form_class(name).plugin for name in names()) + ("latlongmap", "constant", "sunsky")
+
+
 def form_class(name: str, param: str = "form") -> type:
     """The :class:`Form` subclass registered as ``name``."""
     cls = _REGISTRY.get(name) if isinstance(name, str) else None

@@ -49,6 +49,8 @@ from ..io.cubelayouts import write_cube
 from ..io.images import (atomic_output, check_writable, linear_to_srgb, read_image, tonemap,
                          TONEMAPS, write_image)
 from ..raster import create_context, Renderer
+from .. import forms
+from ..rendering.footprint import FILTERS
 from ..rendering.registry import set_variant
 from ..rendering.renderer import load_scene, make_integrator, render
 from ..rendering.views import (_basis, camera_angle_x, frame, look_at, orbit_target, rotation,
@@ -64,12 +66,12 @@ from ..tools.convert import convert
 RENDERERS = ("mirror", "envmapping-fragment", "envmapping-vertex", "raster-fragment",
              "raster-vertex")
 #: Environment forms (:mod:`mirrorenv.forms`), each drawn by its emitter plugin.
-FORMS = ("latlong", "cube", "sphere", "angular")
-#: Emitter plugin of each form (``envmap`` is Mitsuba's lat-long emitter).
-FORM_EMITTER = {"latlong": "envmap", "cube": "cubemap", "sphere": "spheremap",
-                "angular": "angularmap"}
-#: Environment emitter types replaced by the viewer's environment.
-ENV_TYPES = ("envmap", "constant", "cubemap", "spheremap", "angularmap")
+FORMS = forms.names()
+#: Emitter plugin of each form: the form's own, except that the lat-long form is drawn
+#: by ``latlongmap`` (``envmap``'s lookup, with the footprint filter's pyramid).
+FORM_EMITTER = {name: forms.form_class(name).plugin for name in FORMS} | {"latlong": "latlongmap"}
+#: Emitter types the viewer's environment replaces (:func:`mirrorenv.forms.emitter_types`).
+ENV_TYPES = forms.emitter_types()
 #: The environment named "scene": the scene's own emitter.
 SCENE_ENV = "scene"
 COMPARE_MODES = ("split", "difference")
@@ -332,7 +334,7 @@ class ViewerCore:
         """The file of the scene's ``envmap`` (lat-long), resolved, or ``None``."""
         import mitsuba as mi
         for el in self._xml.findall("emitter"):
-            if el.get("type") == "envmap":
+            if el.get("type") in ("envmap", "latlongmap"):
                 for s in el.findall("string"):
                     if s.get("name") == "filename":
                         name = self._substitute(s.get("value", ""))
@@ -380,8 +382,11 @@ class ViewerCore:
         name); ``form`` (:data:`FORMS`); ``rotation`` (degrees about the world up axis);
         ``eta`` (the index of refraction: the scene's ``ior``/``eta`` define);
         ``max_depth``, ``split_depth`` (``mirror``'s, ``None``: the integrator's
-        defaults); ``filter`` (the integrators' footprint filter, passed on as is when
-        they have one); ``exposure`` (EV), ``tonemap`` (:data:`mirrorenv.io.images.TONEMAPS`);
+        defaults); ``filter`` (:data:`mirrorenv.rendering.footprint.FILTERS`: the
+        integrators' footprint filter, ``None``: their default ``"footprint"``; for
+        ``raster``, ``"none"`` draws without mipmaps and otherwise with mirrorenv's
+        pyramid; it filters mirrorenv's emitters, which draw every environment the
+        viewer writes, while a scene's own stock ``envmap`` stays point-sampled); ``exposure`` (EV), ``tonemap`` (:data:`mirrorenv.io.images.TONEMAPS`);
         ``compare`` (a second renderer or ``None``), ``compare_mode`` (``split`` or
         ``difference``), ``split`` (the split line's position, 0-1); ``max_spp``
         (progressive limit); ``defines`` (scene parameters, a mapping)."""
@@ -407,8 +412,7 @@ class ViewerCore:
             elif key == "split_depth":
                 new[key] = None if value in (None, "") else _integer(value, key, 0, 8)
             elif key == "filter":
-                new[key] = None if value in (None, "", "none") else _choice(
-                    value, key, ("none", "box", "trilinear", "anisotropic"))
+                new[key] = None if value in (None, "") else _choice(value, key, FILTERS)
             elif key == "exposure":
                 new[key] = _number(value, key, -20.0, 20.0)
             elif key == "tonemap":
@@ -510,9 +514,11 @@ class ViewerCore:
         if out.is_file():
             return out
         latlong = read_image(source)[..., :3]
-        # Resolution of the bundled 1024 x 512 HDRIs: cube faces of 256 (the lat-long's
-        # density at the equator), sphere/angular maps of 512.
-        size = max(16, latlong.shape[0] // 2) if form == "cube" else latlong.shape[0]
+        # Resolutions for the bundled 1024 x 512 HDRIs, each with the lat-long's density
+        # at the equator: cube faces of 256, cylinder rows of 341 (3:1, 1023 columns),
+        # sphere/angular maps of 512.
+        size = {"cube": max(16, latlong.shape[0] // 2),
+                "cylinder": max(1, latlong.shape[1] // 3)}.get(form, latlong.shape[0])
         env = convert(latlong, "latlong", form, size=size, samples=2, progress=False)
         if form == "cube":
             write_cube(str(out), env, layout="cross_h")
@@ -638,7 +644,10 @@ class ViewerCore:
                                         (self.settings["renderer"], self.settings["compare"])):
             if self._gl is None:
                 self._gl = create_context()
-            self._raster = Renderer(self._scene, ctx=self._gl)
+            # The footprint filter's OpenGL form: mirrorenv's pyramid, levels chosen by
+            # GL's trilinear rule (filter="none": the base level only, as a point lookup).
+            self._raster = Renderer(self._scene, ctx=self._gl,
+                                    mipmaps="none" if self.settings["filter"] == "none" else "pyramid")
 
     def _move_camera(self):
         m = self.camera.to_world()
@@ -741,7 +750,7 @@ class ViewerCore:
                 "camera": {"yaw": c.yaw, "pitch": c.pitch, "distance": c.distance,
                            "target": [float(x) for x in c.target]},
                 "choices": {"renderer": list(RENDERERS), "environment": [SCENE_ENV] + hdris(),
-                            "form": list(FORMS), "tonemap": list(TONEMAPS),
+                            "form": list(FORMS), "tonemap": list(TONEMAPS), "filter": list(FILTERS),
                             "compare_mode": list(COMPARE_MODES)},
                 "eta_define": self._eta_define()}
 

@@ -20,6 +20,11 @@ encoded image as ``data``; ``{"type": "status", ...}`` (:meth:`ViewerCore.status
 Input never waits on a frame: messages are queued, and before each frame the render
 thread applies *all* queued messages, so camera moves that arrive while a frame renders
 merge into the next one (the latest camera state wins; stale states are never rendered).
+
+Frames are encoded and published on a second thread while the render thread renders
+the next one (JPEG encoding and the kernels both run without the GIL, so the two
+overlap). Its mailbox holds one frame: a frame not yet encoded when a newer one is
+ready is replaced by it (dropped, never queued).
 """
 
 from __future__ import annotations
@@ -67,11 +72,19 @@ class Session:
         self.last_frame = None
         self.last_sent = None       # (header, data) of the last frame published
         self.exported: set[str] = set()
-        self.frames = 0
+        self.frames = 0             # frames published
+        self.dropped = 0            # frames replaced in the mailbox before their encoding
         self._watched = True        # a page or widget shows the frames (refine only then)
+        self._mailbox = None        # (header, frame) rendered, waiting for the encoder
+        self._mail = threading.Condition()
+        self._closing = False
+        self._encoder = None
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._run, name="mirrorenv-viewer", daemon=True)
+        self._encoder = threading.Thread(target=self._encode_loop, name="mirrorenv-viewer-encoder",
+                                         daemon=True)
+        self._encoder.start()
         self._thread.start()
 
     def submit(self, message) -> None:
@@ -95,6 +108,9 @@ class Session:
             self._lock.notify()
         if self._thread is not None:
             self._thread.join(timeout)
+        self._close_mailbox()
+        if self._encoder is not None:
+            self._encoder.join(timeout)
 
     # ------------------------------------------------------------------ the thread
 
@@ -138,18 +154,44 @@ class Session:
                 # Lossless once final (the still view, exact); JPEG while it changes or
                 # refines (a third of PNG's encoding time at 320 x 240).
                 mime = "image/png" if frame.final else "image/jpeg"
-                data = encode(frame.pixels, mime)
-                self.frames += 1
                 header = {"type": "frame", "mime": mime, "spp": frame.spp,
                           "final": frame.final, "kind": frame.kind,
                           "render_ms": round(frame.seconds * 1e3, 2), "input": seq,
                           "version": frame.version, "width": core.width,
                           "height": core.height, "exposure": core.settings["exposure"],
                           "tonemap": core.settings["tonemap"]}
-                self.last_sent = (header, data)
-                self._publish(header, data)
+                with self._mail:
+                    if self._mailbox is not None:
+                        self.dropped += 1
+                    self._mailbox = (header, frame)
+                    self._mail.notify()
         finally:
+            self._close_mailbox()
             core.close()
+
+    def _close_mailbox(self):
+        """No more frames: the encoder publishes the one waiting, if any, and ends."""
+        with self._mail:
+            self._closing = True
+            self._mail.notify()
+
+    def _encode_loop(self):
+        """The encoder thread: encode and publish the newest rendered frame."""
+        while True:
+            with self._mail:
+                while self._mailbox is None and not self._closing:
+                    self._mail.wait()
+                if self._mailbox is None:
+                    return
+                (header, frame), self._mailbox = self._mailbox, None
+            try:
+                data = encode(frame.pixels, header["mime"])
+            except Exception as e:                # a bug: reported, and the session goes on
+                self._error(f"internal error: {input_error(e, 'encode')}")
+                continue
+            self.frames += 1
+            self.last_sent = (header, data)
+            self._publish(header, data)
 
     def _status(self) -> dict:
         return {"type": "status", **self.core.status(), "export_dir": str(self.export_dir)}

@@ -86,7 +86,7 @@ export function mount(root, transport, options = {}) {
     el("div", { class: "row" }, reset, save),
     status, error, files);
   root.append(ui);
-  fill(filter, ["none", "box", "trilinear", "anisotropic"], "none");
+  fill(filter, ["footprint", "none"], "footprint");
 
   function send(msg) {
     state.seq += 1;
@@ -206,7 +206,7 @@ export function mount(root, transport, options = {}) {
       fill(env, c.environment, s.environment);
       fill(form, c.form, s.form);
       fill(tonemap, c.tonemap, s.tonemap);
-      fill(filter, ["none", "box", "trilinear", "anisotropic"], s.filter);
+      fill(filter, c.filter, s.filter === null ? "footprint" : s.filter);
       if (document.activeElement !== rotation) rotation.value = s.rotation;
       if (document.activeElement !== exposure) exposure.value = s.exposure;
       if (document.activeElement !== split) split.value = s.split;
