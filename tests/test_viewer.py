@@ -430,3 +430,22 @@ def test15_the_footprint_filter_reaches_every_renderer(core, form):
         assert abs(images["footprint"].mean() / images["none"].mean() - 1) < 0.05, renderer
     core.update(filter=None, environment="scene", form="latlong")
     assert 'name="filter"' not in core.scene_xml()
+
+
+@pytest.mark.parametrize("renderer", ["envmapping-fragment", "mirror"])
+def test16_frozen_previews_are_the_unfrozen_render(core, renderer):
+    """Preview frames replay a frozen ``mi.render`` (``dr.freeze``): after camera moves
+    the replay must be exactly the traced render of the same camera (were the sensor's
+    pose not an input of the recording, the replay would show the recorded camera)."""
+    import drjit as dr
+    import mitsuba as mi
+    core.update(renderer=renderer, environment="scene", form="latlong", compare=None,
+                filter=None, max_spp=1)
+    core.step()
+    for k in range(3):
+        core.orbit(9.0, 4.0)
+        frame = core.step()
+        assert frame.kind == "preview"
+        traced = mi.render(core._scene, integrator=core._integrators[renderer], spp=1, seed=0)
+        assert np.array_equal(frame.image, np.array(traced)[..., :3]), k
+    _settle(core)

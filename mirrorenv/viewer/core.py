@@ -52,7 +52,8 @@ from ..raster import create_context, Renderer
 from .. import forms
 from ..rendering.footprint import FILTERS
 from ..rendering.registry import set_variant
-from ..rendering.renderer import load_scene, make_integrator, render
+from ..rendering.renderer import (check_film, load_scene, make_integrator, render,
+                                  reraise_input_error)
 from ..rendering.views import (_basis, camera_angle_x, frame, look_at, orbit_target, rotation,
                                safe_name, sensor_to_world, set_sensor_to_world, vec3, world_up)
 from ..runtime.errors import MirrorenvError
@@ -293,6 +294,7 @@ class ViewerCore:
         self._raster = None
         self._gl = None
         self._integrators = {}
+        self._previews = {}         # renderer name -> its frozen preview render (this scene)
         self._pipelines = None      # (renderer, compare) the integrators were built for
         self._channels = []
         self._rendered = -1         # the version of the last preview frame
@@ -628,11 +630,13 @@ class ViewerCore:
             raise
         self._raster = None
         self._integrators = {}
+        self._previews = {}
 
     def _load_pipelines(self):
         """The integrators and the OpenGL renderer the renderer choices need (the
         OpenGL scene is uploaded once per loaded scene)."""
         self._integrators = {}
+        self._previews = {}
         for name in {self.settings["renderer"], self.settings["compare"]} - {None}:
             if not name.startswith("raster"):
                 root = ET.fromstring(self.scene_xml(name))
@@ -660,10 +664,47 @@ class ViewerCore:
         name = channel.name
         if name.startswith("raster"):
             return self._raster.render(name.split("-", 1)[1])
-        seed = 0 if preview else channel.passes
-        img = render(self._scene, spp=1, seed=seed, integrator=self._integrators[name],
-                     numpy=True, progress=False, deterministic=not preview)
+        if preview:
+            img = self._preview(name)
+        else:
+            img = render(self._scene, spp=1, seed=channel.passes, integrator=self._integrators[name],
+                         numpy=True, progress=False)
         return np.ascontiguousarray(img[..., :3], dtype=np.float32)
+
+    def _preview(self, name: str) -> np.ndarray:
+        """A preview frame of integrator ``name``: ``mi.render`` at 1 spp, seed 0, atomic
+        splats (the box filter puts each sample in its own pixel), as a *frozen* function
+        (``dr.freeze``). Its first call per loaded scene records the kernels; each later
+        call (a moved camera: the sensor's new ``to_world`` is an input found in the
+        scene) replays them, without tracing the integrator in Python again: 7 of the
+        45 ms of CPU time of an ``envmapping`` teapot frame at 320 x 240. The same
+        floats as the unfrozen render (``tests/test_viewer.py`` test16).
+
+        A scene whose plugins hold Dr.Jit state that Dr.Jit cannot traverse (state in
+        plain Python objects of a Python plugin) cannot be recorded: Dr.Jit refuses the
+        recording, and that scene's previews are traced each time instead."""
+        import drjit as dr
+        import mitsuba as mi
+
+        def traced(scene, integrator):
+            return mi.render(scene, integrator=integrator, spp=1, seed=0)
+        run = self._previews.get(name)
+        if run is None:
+            check_film(self._scene, 0, 1)             # the resource guard, once per scene
+            run = self._previews[name] = dr.freeze(traced)
+        try:
+            try:
+                return np.array(run(self._scene, self._integrators[name]))
+            except RuntimeError as e:
+                if run is traced or "error encountered while recording" not in str(e):
+                    raise
+                self._previews[name] = traced
+                return np.array(traced(self._scene, self._integrators[name]))
+        except MirrorenvError:
+            raise
+        except Exception as e:
+            reraise_input_error(e)
+            raise
 
     def reset_after_error(self) -> None:
         """After :meth:`step` raised (a setting the scene or an integrator refused):
