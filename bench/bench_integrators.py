@@ -399,7 +399,8 @@ def bench_envmapping():
             dr.sync_thread()
         raw(), raw_one_lookup(), ours()
         t_ours, t_raw, t_one = best_of_interleaved([ours, raw, raw_one_lookup])
-        target = "<= 1.2" if "floor" not in label else "info"
+        # Issue 25: two spheres (a glass one needs a second lookup) <= 2, teapot <= 1.2.
+        target = {"mirrors and glass": "<= 2", "mirror teapot mesh and glass": "<= 1.2"}.get(label, "info")
         report(f"envmapping vs raw primary rays ({label})", t_ours, t_raw, target=target)
         report(f"  raw rays + one envmap lookup per ray ({label})", t_one, t_raw, target="info")
 
