@@ -4,6 +4,7 @@
 #   bash setup.sh test    runs the whole test suite (tests/ and every notebook)
 #   bash setup.sh notebooks   re-executes every notebook in place (outputs are committed)
 #   bash setup.sh docs    builds the documentation site into docs/_build/html (warnings are errors)
+#   bash setup.sh cycles  makes .venv-cycles with Blender's bpy (bench/bench_cycles.py's peer; ~1.5 GB)
 #   bash setup.sh         installs only
 # Idempotent: a second run installs nothing and starts at once.
 set -euo pipefail
@@ -77,11 +78,22 @@ case "${1:-install}" in
         # their stored outputs, never executed here). -W: a warning fails the build.
         .venv/bin/sphinx-build -W --keep-going -b html docs docs/_build/html
         ;;
+    cycles)
+        # Blender 4.5 as a Python module needs Python 3.11 and NumPy < 2, so it gets an
+        # interpreter of its own; bench/bench_cycles.py runs Cycles through it.
+        if [ ! -x .venv-cycles/bin/python ]; then
+            py311=$(command -v python3.11 || true)
+            [ -n "$py311" ] || { echo "setup: bpy 4.5 needs python3.11 (set PATH)" >&2; exit 1; }
+            "$py311" -m venv .venv-cycles
+        fi
+        .venv-cycles/bin/python -m pip install -q "bpy==4.5.18" "numpy<2"
+        .venv-cycles/bin/python -c "import bpy; print('setup: Blender', bpy.app.version_string, 'in .venv-cycles')"
+        ;;
     install)
         .venv/bin/mirrorenv doctor
         ;;
     *)
-        echo "usage: bash setup.sh [demo|test|notebooks|docs|install]" >&2
+        echo "usage: bash setup.sh [demo|test|notebooks|docs|cycles|install]" >&2
         exit 2
         ;;
 esac

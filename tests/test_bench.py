@@ -27,4 +27,9 @@ def test01_benchmark_runs_and_reports_a_ratio(name):
     sections = re.split(r"^== (bench_\w+)$", res.stdout, flags=re.M)
     reported = {sections[i]: sections[i + 1] for i in range(1, len(sections) - 1, 2)}
     assert list(reported) == [name], res.stdout[-2000:]
+    # A benchmark against an optional peer (bench_cycles: Blender's bpy, in its own
+    # interpreter) says so in one line when the peer is not installed.
+    missing = re.search(rf"^{name}: no .*: skipped$", reported[name], flags=re.M)
+    if missing:
+        pytest.skip(missing.group(0))
     assert re.search(r"ours .*, baseline .*, ratio \d", reported[name]), reported[name][-2000:]
