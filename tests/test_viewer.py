@@ -432,14 +432,18 @@ def test15_the_footprint_filter_reaches_every_renderer(core, form):
     assert 'name="filter"' not in core.scene_xml()
 
 
-@pytest.mark.parametrize("renderer", ["envmapping-fragment", "mirror"])
-def test16_frozen_previews_are_the_unfrozen_render(core, renderer):
+@pytest.mark.parametrize("renderer, environment, form", [
+    ("envmapping-fragment", "scene", "latlong"), ("mirror", "scene", "latlong"),
+    ("envmapping-fragment", "courtyard", "cube"), ("mirror", "courtyard", "latlong")])
+def test16_frozen_previews_are_the_unfrozen_render(core, renderer, environment, form):
     """Preview frames replay a frozen ``mi.render`` (``dr.freeze``): after camera moves
     the replay must be exactly the traced render of the same camera (were the sensor's
-    pose not an input of the recording, the replay would show the recorded camera)."""
-    import drjit as dr
+    pose not an input of the recording, the replay would show the recorded camera), with
+    stock ``envmap`` and with mirrorenv's emitters (their forms' and pyramids' arrays
+    declared to Dr.Jit; were one missing, Dr.Jit would refuse to record and the viewer
+    would trace every frame: the recording is checked to exist)."""
     import mitsuba as mi
-    core.update(renderer=renderer, environment="scene", form="latlong", compare=None,
+    core.update(renderer=renderer, environment=environment, form=form, compare=None,
                 filter=None, max_spp=1)
     core.step()
     for k in range(3):
@@ -448,4 +452,5 @@ def test16_frozen_previews_are_the_unfrozen_render(core, renderer):
         assert frame.kind == "preview"
         traced = mi.render(core._scene, integrator=core._integrators[renderer], spp=1, seed=0)
         assert np.array_equal(frame.image, np.array(traced)[..., :3]), k
+    assert core._previews[renderer].n_recordings == 1
     _settle(core)

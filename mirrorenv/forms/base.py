@@ -113,6 +113,11 @@ class Form:
     #: A square image of this form is checked for being an angular map in disguise
     #: (:func:`mirrorenv.forms.rim.check_sphere_rim`).
     rim_checked = False
+    #: The Dr.Jit arrays a form uploads on first use, declared so that Dr.Jit traverses
+    #: them: a frozen render (``dr.freeze``) must find every array an emitter's lookup
+    #: reads, and it sees no attribute of a plain Python object.
+    DRJIT_STRUCT = {"_omega": object, "_cos_tables": tuple, "_pad_index": object}
+    _omega = _cos_tables = _pad_index = None
 
     @classmethod
     def image_ratios(cls) -> str:

@@ -90,6 +90,9 @@ class Pyramid:
     ``forms[l]``: the form at level ``l``; ``offsets[l]``: the flat index of level
     ``l``'s first texel in :meth:`build`'s array; ``texel_count``: all levels.
     """
+    #: Its Dr.Jit arrays, for Dr.Jit's traversal (:class:`~mirrorenv.forms.base.Form`'s).
+    DRJIT_STRUCT = {"forms": list, "_tables": tuple, "_store_table": object}
+    _store_table = None
 
     def __init__(self, form):
         self.forms = [form]

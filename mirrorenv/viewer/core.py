@@ -680,9 +680,12 @@ class ViewerCore:
         45 ms of CPU time of an ``envmapping`` teapot frame at 320 x 240. The same
         floats as the unfrozen render (``tests/test_viewer.py`` test16).
 
-        A scene whose plugins hold Dr.Jit state that Dr.Jit cannot traverse (state in
-        plain Python objects of a Python plugin) cannot be recorded: Dr.Jit refuses the
-        recording, and that scene's previews are traced each time instead."""
+        The first preview of a loaded scene is traced: the plugins make their lazy
+        state then (a pyramid's level tables, solid angles), which a recording would
+        otherwise create inside itself and keep. A scene whose plugins hold Dr.Jit state
+        that Dr.Jit cannot traverse (arrays in plain Python objects; mirrorenv's forms
+        and pyramids declare theirs) cannot be recorded: Dr.Jit refuses, and that
+        scene's previews stay traced."""
         import drjit as dr
         import mitsuba as mi
 
@@ -691,7 +694,7 @@ class ViewerCore:
         run = self._previews.get(name)
         if run is None:
             check_film(self._scene, 0, 1)             # the resource guard, once per scene
-            run = self._previews[name] = dr.freeze(traced)
+            run, self._previews[name] = traced, dr.freeze(traced)
         try:
             try:
                 return np.array(run(self._scene, self._integrators[name]))
