@@ -22,10 +22,11 @@ the issue's size (cube 64, 4 views of 256x256), ``--quick`` a smoke test.
 * ``ior``: a glass sphere (true IOR 1.5, references by stock ``dielectric``) beside a
   mirror sphere in ``sunset``; the fit starts at ``--fit-ior 1.3`` and must end within
   0.01 of 1.5 in at most 150 iterations.
-* ``eta``: the spread over 8 seeds of the estimate of d(data term)/d(IOR) that each
+* ``eta``: the spread over 8 seeds of the estimate of the IOR derivative that each
   step rule uses, at IOR 1.4 with the true map, on the ``ior`` problem: today's AD
-  gradient (one ``mi.render`` backward pass, 4 spp) and the line search's common-random-
-  number secant (:meth:`FitProblem.eta_search`). Target: a quarter of today's.
+  gradient of the data term (one ``mi.render`` backward pass, 4 spp) and the line
+  search's common-random-number secant of the image term (:meth:`FitProblem.eta_search`),
+  with the two other combinations for attribution. Target: a quarter of today's.
 * ``timing``: time per iteration, ours (``cubemap`` + ``mirror``, cached transport)
   against stock Mitsuba's recipe (``envmap`` of about the same texel count, ``prb``
   rendering every iteration) on the ``sun`` problem's references and loop.
@@ -134,6 +135,16 @@ def make_ior_scene(mi, views: int, res: int, eta_bsdf: dict):
     return _ring(mi, d, views, res, [0.0, 0.0, 0.0], 5.0, 40.0, elevation=20.0)
 
 
+def box_truth(convert, hdri, n):
+    """The lat-long ``hdri`` box-filtered into an ``n``-per-face cube: float32. The
+    sub-points per texel axis are four per source row the texel spans: convert's
+    default 4 x 4 misses a sun of a few source texels when a cube texel spans many
+    (the 512-row ``sunrise`` into cube 12 kept 57% of the energy, into cube 32 93%;
+    with two per row cube 32 is 0.7% below four per row, with four 0.2% below eight)."""
+    samples = max(4, math.ceil(4 * hdri.shape[0] / (2 * n)))
+    return convert.latlong_to_cube(hdri[..., :3], size=n, samples=samples).astype(np.float32)
+
+
 def _stock_references(mi, scene, hdri_path, views, spp, seed, max_depth=16):
     import mirrorenv
     ref = mirrorenv.load_scene(dict(scene, env={"type": "envmap", "filename": str(hdri_path)}))
@@ -155,6 +166,19 @@ def _light_figures(label, r, truth, fit, relight_spp):
             "median": med, "spi": r.seconds_per_iteration}
 
 
+def _map_line(fit, r, texels, truth):
+    """Energy, clipped PSNR and median texel error of ``texels`` against ``truth`` over
+    ``r``'s observed texels (one line)."""
+    from mirrorenv.fitting import relight
+    a = relight.map_energy(texels, r.solid_angle, r.observed)
+    b = relight.map_energy(truth, r.solid_angle, r.observed)
+    c = fit.clipped_metrics(texels, truth, weights=r.solid_angle, mask=r.observed)
+    t = truth.mean(-1)[r.observed]
+    med = float(np.median(np.abs(np.asarray(texels).mean(-1)[r.observed] - t) / np.maximum(t, 1e-12)))
+    return (f"energy {a['total'] / b['total']:.3f}, brightest 0.1% {a['top'] / b['top']:.3f}, "
+            f"clipped psnr {c['psnr']:.2f} dB, median texel error {med:.4f}")
+
+
 def _print_light(label, ours, base):
     def line(name, key, target, unit=""):
         report(f"{label}: {name}", ours[key], base[key], unit=unit, target=target)
@@ -169,29 +193,31 @@ def _print_light(label, ours, base):
 
 
 def eta_spread(mi, fit, scene, refs, truth, n, seeds=8, eta=1.4, h=0.01):
-    """Relative standard deviation over ``seeds`` of two estimates of d(data term)/d(IOR)
-    at ``eta`` with the true map: the AD gradient of one render (today's step input) and
-    the line search's common-random-number secant over +-h (ours)."""
+    """Relative standard deviations over ``seeds`` of estimates of the IOR derivative at
+    ``eta`` with the true map (the same seeds for all): ``{"ad", "crn", "ad_image",
+    "crn_image"}``, each ``(relative std, values)``. ``ad``: the AD gradient of the data
+    term of one render (today's step input); ``crn``: its common-random-number secant
+    over +-h; ``*_image``: the same of the image term alone, which the line search uses
+    (:meth:`FitProblem.eta_search`); ``crn_image`` is ours."""
     import drjit as dr
     from mirrorenv.fitting import FitConfig, FitProblem
     prob = FitProblem(scene, refs, FitConfig(resolution=n, fit_ior=eta))
     texels = mi.TensorXf(np.asarray(truth, np.float32))
-    ad, crn = [], []
+    w = prob.config.energy_weight
+    out = {k: [] for k in ("ad", "crn", "ad_image", "crn_image")}
     for s in range(seeds):
         sd = prob.seeds(10 * s + 7, prob.views)
-        e = mi.Float(eta)
-        dr.enable_grad(e)
-        loss = prob.data_term(prob.transport.images(texels, e, prob.views, sd), {})
-        dr.backward(loss)
-        ad.append(float(dr.grad(e)[0]))
+        for key, pick in (("ad", lambda t: t[0] + w * t[1]), ("ad_image", lambda t: t[0])):
+            e = mi.Float(eta)
+            dr.enable_grad(e)
+            dr.backward(pick(prob.data_terms(prob.transport.images(texels, e, prob.views, sd), {})))
+            out[key].append(float(dr.grad(e)[0]))
         with dr.suspend_grad():
-            lp, lm = (float(prob.data_term(prob.transport.images(texels, mi.Float(eta + d),
-                                                                  prob.views, sd), {})[0])
-                      for d in (h, -h))
-        crn.append((lp - lm) / (2 * h))
-    ad, crn = np.array(ad), np.array(crn)
-    return (float(ad.std(ddof=1) / abs(ad.mean())), float(crn.std(ddof=1) / abs(crn.mean())),
-            ad, crn)
+            tp, tm = (prob.data_terms(prob.transport.images(
+                texels, dr.opaque(mi.Float, eta + d), prob.views, sd), {}) for d in (h, -h))
+        out["crn"].append(float((tp[0] + w * tp[1] - tm[0] - w * tm[1])[0]) / (2 * h))
+        out["crn_image"].append(float((tp[0] - tm[0])[0]) / (2 * h))
+    return {k: (float(np.std(v, ddof=1) / abs(np.mean(v))), np.array(v)) for k, v in out.items()}
 
 
 def main() -> int:
@@ -223,7 +249,7 @@ def main() -> int:
         ior = dict(views=4, res=128, n=32, iters=150)
     else:
         views, res, n, iters, ref_spp, relight_spp = 4, 128, 32, FitConfig().iterations, 128, 128
-        ior = dict(views=3, res=64, n=16, iters=150)
+        ior = dict(views=3, res=64, n=32, iters=150)
     iters = args.iters or iters
     over = {}
     for kv in args.set:
@@ -238,7 +264,7 @@ def main() -> int:
 
     if "sun" in todo or "timing" in todo:
         path = hdri_dir / "sunrise.exr"
-        truth = convert.latlong_to_cube(read_image(path)[..., :3], size=n).astype(np.float32)
+        truth = box_truth(convert, read_image(path), n)
         share = fit.relight.map_energy(truth, fit.forms.get("cube", n).solid_angles())
         scene = make_sun_scene(mi, views, res)
         t0 = time.perf_counter()
@@ -252,6 +278,10 @@ def main() -> int:
         r = fit.fit_environment(scene, refs, cfg, progress=False)
         print("sun: " + r.summary(), flush=True)
         ours = _light_figures("sun", r, truth, fit, relight_spp)
+        print("sun: the implied map (EM start) against the truth: " + _map_line(fit, r, r.implied, truth),
+              flush=True)
+        print("sun: the fitted map against the truth: " + _map_line(fit, r, r.texels, truth),
+              flush=True)
         b = fit.fit_environment(scene, refs, cfg, init_iterations=0, energy_weight=0.0,
                                 progress=False)
         base = _light_figures("sun", b, truth, fit, relight_spp)
@@ -260,7 +290,7 @@ def main() -> int:
     if "ior" in todo or "eta" in todo:
         path = hdri_dir / "sunset.exr"
         m = ior["n"]
-        truth_i = convert.latlong_to_cube(read_image(path)[..., :3], size=m).astype(np.float32)
+        truth_i = box_truth(convert, read_image(path), m)
         stock = make_ior_scene(mi, ior["views"], ior["res"],
                                {"type": "dielectric", "int_ior": 1.5, "ext_ior": 1.0})
         t0 = time.perf_counter()
@@ -280,18 +310,22 @@ def main() -> int:
               f"<= 0.01); within 0.01 from iteration {within} on (target <= 150); "
               f"{r.seconds_per_iteration * 1e3:.0f} ms/iteration", flush=True)
     if "eta" in todo:
-        ours_rs, today_rs, ad, crn = None, None, None, None
-        today_rs, ours_rs, ad, crn = eta_spread(mi, fit, scene_i, refs_i, truth_i, ior["n"])
-        print(f"eta: d(loss)/d(IOR) at 1.4 over 8 seeds: AD gradient mean {ad.mean():.4g}, "
-              f"std {ad.std(ddof=1):.3g}; CRN secant (h = 0.01) mean {crn.mean():.4g}, std "
-              f"{crn.std(ddof=1):.3g}", flush=True)
-        report("eta: relative std of the IOR derivative estimate over seeds (line-search "
-               "secant vs AD gradient)", ours_rs, today_rs, unit="", target="<= 0.25")
+        sp = eta_spread(mi, fit, scene_i, refs_i, truth_i, ior["n"])
+        for key, what in (("ad", "AD gradient of the data term (today's step input)"),
+                          ("crn", "CRN secant of the data term (h = 0.01)"),
+                          ("ad_image", "AD gradient of the image term"),
+                          ("crn_image", "CRN secant of the image term (the line search's)")):
+            rs, v = sp[key]
+            print(f"eta: d(loss)/d(IOR) at 1.4 over 8 seeds, {what}: mean {v.mean():.4g}, "
+                  f"std {v.std(ddof=1):.3g}, relative std {rs:.3f}", flush=True)
+        report("eta: relative std of the IOR derivative estimate over seeds (line search's "
+               "image-term CRN secant vs today's AD gradient)", sp["crn_image"][0], sp["ad"][0],
+               unit="", target="<= 0.25")
 
     r_teapot = refs_teapot = scene_teapot = None
     if "teapot" in todo:
         hdri = read_image(hdri_dir / f"{args.hdri}.exr")
-        truth = convert.latlong_to_cube(hdri[..., :3], size=n).astype(np.float32)
+        truth = box_truth(convert, hdri, n)
         scene, name = make_scene(mi, views, res)
         print(f"teapot: mirror {name}, {views} views of {res}x{res}, truth '{args.hdri}' as "
               f"{n}x{n}-per-face cube map", flush=True)
@@ -315,7 +349,7 @@ def main() -> int:
     if "heldout" in todo:
         path = hdri_dir / "sunset.exr"
         hdri = read_image(path)[..., :3]
-        truth = convert.latlong_to_cube(hdri, size=n).astype(np.float32)
+        truth = box_truth(convert, hdri, n)
         scene = make_heldout_scene(mi, views, res)
         print(f"heldout: two mirror spheres, a mirror box, a glass sphere in sunset.exr "
               f"({hdri.shape[1]}x{hdri.shape[0]}); {views} views of {res}x{res} by stock path",

@@ -85,7 +85,12 @@ def _result(problem, state, foot_views, seconds) -> FitResult:
     if "white_balance" in state.params:
         g = np.exp(np.array(state.params["white_balance"], np.float64)).reshape(-1, 3)
         wb = [[1.0, 1.0, 1.0]] + g.tolist()
-    energy, relit = _light(problem, texels, observed, omega, exposure, wb, state.eta)
+    gains = [np.asarray(w if w else [1.0] * 3) * e
+             for e, w in zip(exposure, wb or [None] * len(exposure))]
+    if cfg.energy_weight > 0:
+        # the map's scale from its light (FitProblem.energy_scale)
+        texels = (texels * problem.energy_scale(texels, state.eta, gains)).astype(np.float32)
+    energy, relit = _light(problem, texels, observed, omega, gains, state.eta)
     return FitResult(form=cfg.form, resolution=cfg.resolution, texels=texels,
                      observed=observed, footprint=foot, solid_angle=omega, valid=valid,
                      losses=list(state.losses), total_losses=list(state.totals),
@@ -101,7 +106,7 @@ def _result(problem, state, foot_views, seconds) -> FitResult:
                      loss=cfg.loss + ("" if cfg.tonemap == "none" else f" of {cfg.tonemap} tone map"))
 
 
-def _light(problem, texels, observed, omega, exposure, wb, eta):
+def _light(problem, texels, observed, omega, gains, eta):
     """The fit's energy against the references' (map and views) and the relighting
     probe under the fitted map against the probe under the implied map (what the
     references imply through :meth:`FitProblem.implied_map`), see :mod:`.relight`."""
@@ -109,8 +114,6 @@ def _light(problem, texels, observed, omega, exposure, wb, eta):
     energy = relight.map_energy(texels, omega, observed)
     implied = relight.map_energy(problem.implied, omega, observed)
     energy.update(implied_total=implied["total"], implied_top=implied["top"])
-    gains = [np.asarray(w if w else [1.0] * 3) * e
-             for e, w in zip(exposure, wb or [None] * len(exposure))]
     views = relight.image_energy(problem.view_images(texels, eta, gains), problem.references,
                                  problem.weights)
     energy.update(image_total=views["total"], image_top=views["top"])

@@ -411,7 +411,8 @@ class FitProblem:
         with ordered():
             # (rendering included: the film splat adds samples into pixels atomically)
             imgs = self.transport.images(texels, eta, self.views, seeds)
-            data = self.data_term(imgs, p)
+            image, energy = self.data_terms(imgs, p)
+            data = image + cfg.energy_weight * energy if cfg.energy_weight > 0 else image
             total = data + cfg.smoothness * self.prior(p["latent"], level) \
                 if cfg.smoothness > 0 else data
             dr.backward(total)
@@ -423,7 +424,7 @@ class FitProblem:
         if "eta" in p:
             # (opaque: a literal IOR would be baked into the kernels, one compile per value)
             state.params["eta"] = dr.opaque(mi.Float, self.eta_search(
-                state, dr.detach(texels), p, seeds, l_data))
+                state, dr.detach(texels), p, seeds, float(image[0])))
         lrs = {"latent": self.lr(it), "sun": self.lr(it), "exposure": self.lr(it),
                "white_balance": self.lr(it)}
         new = {k: state.adam.step(k, dr.detach(p[k]), grads[k], lrs[k]) for k in p
@@ -437,7 +438,15 @@ class FitProblem:
         """The data term (``mi.Float`` of width 1) of the views' images ``imgs`` with the
         gains of parameters ``p``: ``--loss`` plus ``energy_weight`` times the
         I-divergence (``idiv``, :mod:`.losses`) on linear values, each over its
-        reference-only normalizer."""
+        reference-only normalizer (:meth:`data_terms`)."""
+        image, energy = self.data_terms(imgs, p)
+        return image + self.config.energy_weight * energy if self.config.energy_weight > 0 \
+            else image
+
+    def data_terms(self, imgs, p):
+        """``(image, energy)``: the ``--loss`` term and the I-divergence term of the data
+        term (each ``mi.Float`` of width 1 over its normalizer; energy 0 where
+        ``energy_weight`` is 0)."""
         import mitsuba as mi
         cfg = self.config
         data, energy = mi.Float(0.0), mi.Float(0.0)
@@ -451,16 +460,14 @@ class FitProblem:
             if cfg.energy_weight > 0:
                 energy = energy + losses.numerator("idiv", "none", img, self.linear_arrays[k],
                                                    self.weight_arrays[k], self.idiv_eps)
-        data = data / self.norm
-        if cfg.energy_weight > 0:
-            data = data + cfg.energy_weight * energy / self.energy_norm
-        return data
+        return data / self.norm, energy / self.energy_norm
 
     def eta_search(self, state, texels, p, seeds, l0) -> float:
         """One step of the IOR's own rule, on ``x = log(IOR - 1)``: a three-point line
-        search with common random numbers. The data term is evaluated at ``x - s`` and
-        ``x + s`` (``s`` the current step, ``state.eta_step``) with the same samples
-        (seeds) and map as the iteration's render at ``x`` (loss ``l0``); the step goes
+        search with common random numbers. The image term (``--loss``, without the
+        energy term: :meth:`data_terms`) is evaluated at ``x - s`` and ``x + s`` (``s``
+        the current step, ``state.eta_step``) with the same samples (seeds) and map as
+        the iteration's render at ``x`` (its image term ``l0``); the step goes
         to the minimum of the parabola through the three values (clipped to
         ``[-2 s, 2 s]``; to the lower end where the parabola opens downwards), and ``s``
         becomes twice the step taken, at least ``s / 2`` and at most ``4 s``.
@@ -472,15 +479,21 @@ class FitProblem:
         crawl. Differences of the loss at the same samples cancel most of the Monte
         Carlo noise, and over a step ``s`` they average the kinks: the secant of the
         loss, not its local slope (``bench/bench_fit.py`` measures both spreads).
-        Costs two primal renders per iteration. Returns the new ``x``."""
+        Why the image term alone: the IOR moves where pixels look, which every pixel's
+        log ratio tells; the energy term weighs pixels by their light, so the few that
+        see the sun through the glass, each a few noisy samples at ``spp``, decide its
+        derivative (measured at cube 16, 4 spp, over 8 seeds: relative spread 0.155 of
+        the data term's secant, 0.043 of the image term's). The energy term is there
+        for the map's sun (:meth:`set_sun`). Costs two primal renders per iteration.
+        Returns the new ``x``."""
         import drjit as dr
         import mitsuba as mi
         x = float(p["eta"][0])
         s = state.eta_step if state.eta_step is not None else self.config.ior_lr
         with dr.suspend_grad(), ordered():
             pd = {k: dr.detach(v) for k, v in p.items()}
-            lo, hi = (float(self.data_term(self.transport.images(
-                texels, dr.opaque(mi.Float, 1.0 + math.exp(x + d)), self.views, seeds), pd)[0])
+            lo, hi = (float(self.data_terms(self.transport.images(
+                texels, dr.opaque(mi.Float, 1.0 + math.exp(x + d)), self.views, seeds), pd)[0][0])
                 for d in (-s, s))
         curv = lo - 2.0 * l0 + hi
         if curv > 0:
@@ -546,14 +559,29 @@ class FitProblem:
             dr.disable_grad(t)
         return np.stack(out)
 
-    def view_images(self, texels, eta=None, gains=None) -> list:
+    def energy_scale(self, texels, eta=None, gains=None) -> np.ndarray:
+        """The map's RGB scale that gives the references' light back: ``sum w R / sum w I``
+        per channel over the views, ``I`` rendered with ``texels`` by
+        :meth:`view_images` (its own seed, not the one of the result's check). The
+        I-divergence's minimizer over one factor of a fixed map (the EM update of a
+        global scale): the log loss fits the map's shape, and its minimizer is a median,
+        which under the references' skewed Monte Carlo noise (a sun's pixels, a few
+        samples each) lies below the mean, so a fit's views come back a few percent
+        dim (measured: 0.958 of the references' light at cube 32, sunrise). ``(3,)``."""
+        imgs = self.view_images(texels, eta, gains, seed=10**6 + 4)
+        num = sum((r[..., :3] * w[..., None]).reshape(-1, 3).sum(0)
+                  for r, w in zip(self.references, self.weights))
+        den = sum((i * w[..., None]).reshape(-1, 3).sum(0) for i, w in zip(imgs, self.weights))
+        return np.where(den > 0, num / np.maximum(den, 1e-30), 1.0)
+
+    def view_images(self, texels, eta=None, gains=None, seed=10**6 + 3) -> list:
         """The reference views rendered with ``texels`` (``grid + (3,)``) and IOR ``eta``
-        through the fit's transport at ``mask_spp`` (fixed seed), times the per-view RGB
-        ``gains`` (default the given exposures). Returns K ``(H, W, 3)`` arrays."""
+        through the fit's transport at ``mask_spp`` (fixed ``seed``), times the per-view
+        RGB ``gains`` (default the given exposures). Returns K ``(H, W, 3)`` arrays."""
         import drjit as dr
         import mitsuba as mi
         tr = self._make_transport(self.transport_name, self.config.mask_samples)
-        seeds = self.seeds(10**6 + 3, self.views)
+        seeds = self.seeds(seed, self.views)
         if self.transport_name == "cached":
             tr = self._resample(tr, self.views, seeds)
         gains = [np.full(3, e) for e in self.exposure] if gains is None else gains
