@@ -67,9 +67,9 @@ def _result(problem, state, foot_views, seconds) -> FitResult:
     cfg = problem.config
     f = problem.form
     with dr.suspend_grad():
-        texels = np.array(problem.texels(state.params["latent"], state.level,
-                                         state.params.get("sun")),
-                          np.float32).reshape(f.grid + (3,))
+        E, S = problem.texel_parts(state.params["latent"], state.level, state.params.get("sun"))
+        E = np.array(E, np.float32).reshape(f.grid + (3,))
+        S = None if S is None else np.array(S, np.float32).reshape(f.grid + (3,))
     foot = foot_views.sum(0)
     valid = f.valid()
     observed = (foot >= cfg.observed_min) & (foot > 0) & valid
@@ -88,8 +88,12 @@ def _result(problem, state, foot_views, seconds) -> FitResult:
     gains = [np.asarray(w if w else [1.0] * 3) * e
              for e, w in zip(exposure, wb or [None] * len(exposure))]
     if cfg.energy_weight > 0:
-        # the map's scale from its light (FitProblem.energy_scale)
-        texels = (texels * problem.energy_scale(texels, state.eta, gains)).astype(np.float32)
+        # the sun's (or the map's) scale from the light (FitProblem.energy_scale)
+        c = problem.energy_scale(E, S, state.eta, gains)
+        texels = E * c if S is None else E + S * c
+    else:
+        texels = E if S is None else E + S
+    texels = texels.astype(np.float32)
     energy, relit = _light(problem, texels, observed, omega, gains, state.eta)
     return FitResult(form=cfg.form, resolution=cfg.resolution, texels=texels,
                      observed=observed, footprint=foot, solid_angle=omega, valid=valid,

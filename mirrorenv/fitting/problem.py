@@ -232,15 +232,24 @@ class FitProblem:
         latent, bilinearly upsampled to the full grid, plus the sun component
         ``S exp(s)`` (:meth:`set_sun`; ``sun`` the flat log scales ``s``, one RGB triple
         per sun texel and a last, unused one)."""
+        import mitsuba as mi
+        E, S = self.texel_parts(latent, level, sun)
+        return E if S is None else mi.TensorXf(E.array + S.array, self.form.grid + (3,))
+
+    def texel_parts(self, latent, level, sun=None):
+        """``(map, sun)``: the two terms of :meth:`texels` as ``mi.TensorXf`` (``sun``
+        ``None`` without a sun component)."""
         import drjit as dr
         import mitsuba as mi
         if self.upsample[level] is None:
             E = dr.exp(latent)
         else:
             E = dr.ravel(dr.exp(gather_taps(mi.Color3f, latent, self.upsample[level])))
+        S = None
         if sun is not None and self.sun_count:
-            E = E + self.sun_array * dr.exp(dr.gather(mi.Float, sun, self.sun_index))
-        return mi.TensorXf(E, self.form.grid + (3,))
+            S = mi.TensorXf(self.sun_array * dr.exp(dr.gather(mi.Float, sun, self.sun_index)),
+                            self.form.grid + (3,))
+        return mi.TensorXf(E, self.form.grid + (3,)), S
 
     def set_sun(self, implied) -> None:
         """The sun component from the map the references imply (:meth:`implied_map`,
@@ -405,13 +414,30 @@ class FitProblem:
         p = {k: mi.Float(v) for k, v in state.params.items()}
         for v in p.values():
             dr.enable_grad(v)
-        texels = self.texels(p["latent"], level, p.get("sun"))
+        E, S = self.texel_parts(p["latent"], level, p.get("sun"))
+        texels = E if S is None else mi.TensorXf(E.array + S.array, E.shape)
         eta = 1.0 + dr.exp(p["eta"]) if "eta" in p else None       # IOR > 1
         seeds = self.seeds(it, self.views)
         with ordered():
             # (rendering included: the film splat adds samples into pixels atomically)
-            imgs = self.transport.images(texels, eta, self.views, seeds)
-            image, energy = self.data_terms(imgs, p)
+            if S is None or cfg.energy_weight == 0 or self.transport_name != "cached":
+                imgs = self.transport.images(texels, eta, self.views, seeds)
+                image, energy = self.data_terms(imgs, p)
+            else:
+                # Each term fits its own part (the renders are linear in the texels, the
+                # same samples for both): the image term the log map, the energy term
+                # the sun. Both terms on every texel pull against each other: the energy
+                # term, ruled by the sun's few pixels, lifts the sky around it (clipped
+                # PSNR 35.6 -> 27.3 dB at cube 32, sunrise), the log term pulls the sun
+                # down to its noisy pixels' median (0.30 of its energy). Cached transport
+                # only: mi.render's backward pass renders the scene as it is then, so two
+                # renders of the rendered transport would share the second one's texels.
+                i_map = self.transport.images(E, eta, self.views, seeds)
+                i_sun = self.transport.images(S, eta, self.views, seeds)
+                image, _ = self.data_terms([mi.TensorXf(a.array + dr.detach(b.array), a.shape)
+                                            for a, b in zip(i_map, i_sun)], p, energy=False)
+                _, energy = self.data_terms([mi.TensorXf(dr.detach(a.array) + b.array, a.shape)
+                                             for a, b in zip(i_map, i_sun)], p, image=False)
             data = image + cfg.energy_weight * energy if cfg.energy_weight > 0 else image
             total = data + cfg.smoothness * self.prior(p["latent"], level) \
                 if cfg.smoothness > 0 else data
@@ -443,21 +469,23 @@ class FitProblem:
         return image + self.config.energy_weight * energy if self.config.energy_weight > 0 \
             else image
 
-    def data_terms(self, imgs, p):
+    def data_terms(self, imgs, p, image=True, energy=True):
         """``(image, energy)``: the ``--loss`` term and the I-divergence term of the data
-        term (each ``mi.Float`` of width 1 over its normalizer; energy 0 where
-        ``energy_weight`` is 0)."""
+        term (each ``mi.Float`` of width 1 over its normalizer; 0 where not asked for,
+        energy also where ``energy_weight`` is 0)."""
         import mitsuba as mi
         cfg = self.config
+        want_image, want_energy = image, energy and cfg.energy_weight > 0
         data, energy = mi.Float(0.0), mi.Float(0.0)
         for k, img in zip(self.views, imgs):
             if img.shape[-1] != 3:
                 raise MirrorenvError(f"sensor {k}: its film develops {img.shape[-1]} "
                                      "channels; the fit needs RGB")
             img = img.array * self._gain(p, k)
-            data = data + losses.numerator(cfg.loss, cfg.tonemap, img, self.ref_arrays[k],
-                                           self.weight_arrays[k])
-            if cfg.energy_weight > 0:
+            if want_image:
+                data = data + losses.numerator(cfg.loss, cfg.tonemap, img, self.ref_arrays[k],
+                                               self.weight_arrays[k])
+            if want_energy:
                 energy = energy + losses.numerator("idiv", "none", img, self.linear_arrays[k],
                                                    self.weight_arrays[k], self.idiv_eps)
         return data / self.norm, energy / self.energy_norm
@@ -559,19 +587,25 @@ class FitProblem:
             dr.disable_grad(t)
         return np.stack(out)
 
-    def energy_scale(self, texels, eta=None, gains=None) -> np.ndarray:
-        """The map's RGB scale that gives the references' light back: ``sum w R / sum w I``
-        per channel over the views, ``I`` rendered with ``texels`` by
-        :meth:`view_images` (its own seed, not the one of the result's check). The
-        I-divergence's minimizer over one factor of a fixed map (the EM update of a
-        global scale): the log loss fits the map's shape, and its minimizer is a median,
-        which under the references' skewed Monte Carlo noise (a sun's pixels, a few
-        samples each) lies below the mean, so a fit's views come back a few percent
-        dim (measured: 0.958 of the references' light at cube 32, sunrise). ``(3,)``."""
-        imgs = self.view_images(texels, eta, gains, seed=10**6 + 4)
-        num = sum((r[..., :3] * w[..., None]).reshape(-1, 3).sum(0)
+    def energy_scale(self, texels, sun=None, eta=None, gains=None) -> np.ndarray:
+        """The RGB scale of the sun component ``sun`` (of the map ``texels`` where there
+        is none) that gives the references' light back: the I-divergence's minimizer
+        over that one factor, ``sum w R = sum w (I_map + c I_sun)`` per channel over the
+        views, the images rendered by :meth:`view_images` (its own seed, not that of the
+        result's check). Why: the image (log) term fits the map and its minimizer is a
+        median, which under the references' skewed Monte Carlo noise lies below the
+        mean; the light that the map lacks is the sun's, which the energy term fits
+        with a few steps of decaying size. ``(3,)``, ``grid + (3,)`` arrays."""
+        def light(t):
+            imgs = self.view_images(t, eta, gains, seed=10**6 + 4)
+            return sum((i * w[..., None]).reshape(-1, 3).sum(0)
+                       for i, w in zip(imgs, self.weights))
+        ref = sum((r[..., :3] * w[..., None]).reshape(-1, 3).sum(0)
                   for r, w in zip(self.references, self.weights))
-        den = sum((i * w[..., None]).reshape(-1, 3).sum(0) for i, w in zip(imgs, self.weights))
+        if sun is None:
+            den, num = light(texels), ref
+        else:
+            den, num = light(sun), np.maximum(ref - light(texels), 0.0)
         return np.where(den > 0, num / np.maximum(den, 1e-30), 1.0)
 
     def view_images(self, texels, eta=None, gains=None, seed=10**6 + 3) -> list:
