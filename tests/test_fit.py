@@ -743,11 +743,14 @@ def test21_sun_energy_and_relighting(variant_llvm_ad_rgb):
     """A sun-dominated sky (one lat-long texel of 2e4, 85% of the energy) seen in a mirror
     sphere, references by stock `path` and stock `envmap` (the same paths as the fit's
     `mirror` with its own cube map: no modelling shared by both sides). The design
-    before issue 23 (no sun component, log loss only) keeps about a third of the sun's
-    energy (measured 0.35); the default must keep it within 25% (measured 1.08: the
-    box-filtered truth itself renders the references 11% too dim, its sun texel's
+    before issue 23 (no sun component, log loss only) keeps almost none of the sun's
+    energy (measured 0.001); the default must keep it within 25% (measured 1.10: the
+    box-filtered truth itself renders the references 10% too dim, its sun texel's
     bilinear lookup spread over ~40 pixels where the references hold it in 2; the fit
-    follows the references) and the relit diffuse probe within 15% of the truth's.
+    gives the references' light back, 0.997) and the relit diffuse probe within 15% of
+    the truth's (measured 1.08). The truth is box-filtered with 16 x 16 sub-points per
+    texel, 4 per source row (convert's default 4 x 4 samples the sun's one source
+    texel unevenly).
     The result reports what users light with: energies and the probe."""
     import mitsuba as mi
     import mirrorenv
@@ -757,7 +760,7 @@ def test21_sun_energy_and_relighting(variant_llvm_ad_rgb):
     scene = _scene([[0, 0, 4]])
     ref = mirrorenv.load_scene(dict(scene, env={"type": "envmap", "bitmap": mi.Bitmap(sky)}))
     refs = [np.array(mi.render(ref, integrator=mi.load_dict({"type": "path"}), spp=256, seed=3))]
-    truth = convert.latlong_to_cube(sky, size=8).astype(np.float32)
+    truth = convert.latlong_to_cube(sky, size=8, samples=16).astype(np.float32)
     kw = dict(form="cube", resolution=8, iterations=60, spp=8, relight_spp=16, progress=False)
     new = fitting.fit_environment(scene, refs, **kw)
     old = fitting.fit_environment(scene, refs, init_iterations=0, energy_weight=0.0, **kw)
