@@ -22,7 +22,7 @@ the issue's size (cube 64, 4 views of 256x256), ``--quick`` a smoke test.
 * ``ior``: a glass sphere (true IOR 1.5, references by stock ``dielectric``) beside a
   mirror sphere in ``sunset``; the fit starts at ``--fit-ior 1.3`` and must end within
   0.01 of 1.5 in at most 150 iterations.
-* ``eta``: the spread over 8 seeds of the estimate of the IOR derivative that each
+* ``eta``: the spread over 16 seeds of the estimate of the IOR derivative that each
   step rule uses, at IOR 1.4 with the true map, on the ``ior`` problem: today's AD
   gradient of the data term (one ``mi.render`` backward pass, 4 spp) and the line
   search's common-random-number secant of the image term (:meth:`FitProblem.eta_search`),
@@ -192,18 +192,20 @@ def _print_light(label, ours, base):
     line("median relative texel error", "median", "<= 0.03")
 
 
-def eta_spread(mi, fit, scene, refs, truth, n, seeds=8, eta=1.4, h=0.01):
+def eta_spread(mi, fit, scene, refs, truth, n, seeds=16, eta=1.4, h=0.01):
     """Relative standard deviations over ``seeds`` of estimates of the IOR derivative at
     ``eta`` with the true map (the same seeds for all): ``{"ad", "crn", "ad_image",
     "crn_image"}``, each ``(relative std, values)``. ``ad``: the AD gradient of the data
     term of one render (today's step input); ``crn``: its common-random-number secant
-    over +-h; ``*_image``: the same of the image term alone, which the line search uses
-    (:meth:`FitProblem.eta_search`); ``crn_image`` is ours."""
+    over +-h; ``*_image``: the same of the image term alone; ``crn_image`` is ours, the
+    line search's (:meth:`FitProblem.eta_search`: the image term at ``ior_spp``, twice
+    the fit's samples), the others at the fit's ``spp``."""
     import drjit as dr
     from mirrorenv.fitting import FitConfig, FitProblem
     prob = FitProblem(scene, refs, FitConfig(resolution=n, fit_ior=eta))
     texels = mi.TensorXf(np.asarray(truth, np.float32))
     w = prob.config.energy_weight
+    ior = prob._make_transport(prob.transport_name, prob.config.ior_samples)
     out = {k: [] for k in ("ad", "crn", "ad_image", "crn_image")}
     for s in range(seeds):
         sd = prob.seeds(10 * s + 7, prob.views)
@@ -215,8 +217,10 @@ def eta_spread(mi, fit, scene, refs, truth, n, seeds=8, eta=1.4, h=0.01):
         with dr.suspend_grad():
             tp, tm = (prob.data_terms(prob.transport.images(
                 texels, dr.opaque(mi.Float, eta + d), prob.views, sd), {}) for d in (h, -h))
+            ip, im = (prob.data_terms(ior.images(
+                texels, dr.opaque(mi.Float, eta + d), prob.views, sd), {})[0] for d in (h, -h))
         out["crn"].append(float((tp[0] + w * tp[1] - tm[0] - w * tm[1])[0]) / (2 * h))
-        out["crn_image"].append(float((tp[0] - tm[0])[0]) / (2 * h))
+        out["crn_image"].append(float((ip - im)[0]) / (2 * h))
     return {k: (float(np.std(v, ddof=1) / abs(np.mean(v))), np.array(v)) for k, v in out.items()}
 
 
@@ -314,9 +318,10 @@ def main() -> int:
         for key, what in (("ad", "AD gradient of the data term (today's step input)"),
                           ("crn", "CRN secant of the data term (h = 0.01)"),
                           ("ad_image", "AD gradient of the image term"),
-                          ("crn_image", "CRN secant of the image term (the line search's)")):
+                          ("crn_image", "CRN secant of the image term at ior_spp (the "
+                                        "line search's)")):
             rs, v = sp[key]
-            print(f"eta: d(loss)/d(IOR) at 1.4 over 8 seeds, {what}: mean {v.mean():.4g}, "
+            print(f"eta: d(loss)/d(IOR) at 1.4 over {len(v)} seeds, {what}: mean {v.mean():.4g}, "
                   f"std {v.std(ddof=1):.3g}, relative std {rs:.3f}", flush=True)
         report("eta: relative std of the IOR derivative estimate over seeds (line search's "
                "image-term CRN secant vs today's AD gradient)", sp["crn_image"][0], sp["ad"][0],

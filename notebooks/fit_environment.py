@@ -288,7 +288,10 @@ for setup, fov in (("ball fills the frame", 18.0), ("background visible", 30.0))
 # %%
 SUN_N, SUN_RES, SUN_ITERS = [(12, 48, 80), (32, 128, 300)][QUALITY]
 sun_hdri = read_image(mirrorenv.data.hdri("sunrise"))[..., :3]
-sun_truth = convert.convert(sun_hdri, "latlong", "cube", size=SUN_N, progress=False)
+# (the box filter with 4 sub-points per source row the texel spans: convert's default
+# 4 x 4 would miss most of the sun's few source texels at this size)
+sun_truth = convert.convert(sun_hdri, "latlong", "cube", size=SUN_N, progress=False,
+                            samples=math.ceil(4 * sun_hdri.shape[0] / (2 * SUN_N)))
 sun_scene = {"type": "scene",
              "a": {"type": "sphere", "center": [-1.1, 0, 0], "radius": 0.8,
                    "bsdf": {"type": "conductor", "material": "none"}},

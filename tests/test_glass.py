@@ -900,6 +900,67 @@ def test26_grad_eta_open_pane(variant_llvm_ad_rgb, eta, split_depth):
             se = g.std(axis=1, ddof=1) / np.sqrt(spp)
             z = ((g.mean(axis=1) - fd) / np.maximum(se, 1e-6))[smooth]
             assert np.all(np.abs(z) < 5) and np.mean(z ** 2) < 2, (z, se)
+def _sphere_fan_derivatives(scene, o, d, eta, split_depth, spp, seed, max_depth):
+    """Forward-mode d/deta of each sample's radiance (summed over RGB) of the rays
+    ``o, d`` through ``scene``'s glass ball by ``mirror``: ``(n, spp)`` float64."""
+    import drjit as dr
+    import mitsuba as mi
+    integ = mi.load_dict({"type": "mirror", "max_depth": max_depth, "split_depth": split_depth})
+    params = mi.traverse(scene)
+    e = dr.opaque(mi.Float, eta)         # (a literal would compile new kernels per value)
+    dr.enable_grad(e)
+    params["ball.bsdf.eta"] = e
+    params.update()
+    ray = mi.Ray3f(mi.Point3f(*[mi.Float(np.repeat(o[:, i], spp)) for i in range(3)]),
+                   mi.Vector3f(*[mi.Float(np.repeat(d[:, i], spp)) for i in range(3)]))
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(seed, len(o) * spp)
+    L, _, _ = integ.trace(scene, sampler, ray, loop_mode="evaluated")
+    s = L.x + L.y + L.z
+    dr.forward(e)
+    return np.array(s, np.float64).reshape(len(o), spp), \
+        np.array(dr.grad(s), np.float64).reshape(len(o), spp)
+
+
+def test28_grad_eta_closed_sphere_split_depth_0_and_max_depth(variant_llvm_ad_rgb):
+    # A fan of rays through a closed glass ball in a smooth environment, max_depth 4.
+    # Reference: central differences (h = 1e-3) of the full ray tree (split_depth =
+    # max_depth follows every Fresnel branch: a deterministic function of eta, so FD of
+    # the same render is exact up to truncation, ~h^2 on a smooth map, and float32
+    # rounding, ~1e-6 / 2h). Every split depth estimates the same expectation, so its
+    # AD derivative must match: at max_depth ray by ray (0.3% + 1e-3, the <= 2 rays
+    # whose tree crosses a bilinear cell edge within +-h, found by FD at h/4, aside); at
+    # split_depth 0 (one chain, a Fresnel coin at every vertex, weight F / detach(F)) in
+    # the fan's mean within 4 standard errors (from the per-sample derivatives) + 0.5%.
+    # (split_depth 2, the default, against the split recursion: test_mirror test12.)
+    import mitsuba as mi
+    max_depth = 4
+    scene = mi.load_dict({"type": "scene", "env": _pane_env(),
+                          "ball": {"type": "sphere", "radius": 0.6,
+                                   "bsdf": {"type": "glass", "eta": 1.5}}})
+    x = np.linspace(-0.5, 0.5, 48)                 # inside the silhouette (radius 0.6)
+    o = np.stack([x, np.full_like(x, 0.13), np.full_like(x, 3.0)], 1)
+    d = np.tile([0.0, 0.0, -1.0], (len(x), 1))
+
+    def tree(eta):
+        return _sphere_fan_derivatives(scene, o, d, eta, max_depth, 1, 0, max_depth)
+
+    h = 1e-3
+    fd = (tree(1.5 + h)[0] - tree(1.5 - h)[0])[:, 0] / (2 * h)
+    fd_q = (tree(1.5 + h / 4)[0] - tree(1.5 - h / 4)[0])[:, 0] / (h / 2)
+    smooth = np.isclose(fd_q, fd, rtol=2e-3, atol=1e-3)
+    assert smooth.sum() >= len(x) - 2 and np.mean(np.abs(fd)) > 0.05
+    g = tree(1.5)[1][:, 0]
+    bad = ~np.isclose(g, fd, rtol=3e-3, atol=1e-3) & smooth
+    assert not bad.any(), (np.flatnonzero(bad), g[bad], fd[bad])
+    spp = 4096
+    _, g = _sphere_fan_derivatives(scene, o, d, 1.5, 0, spp, 1, max_depth)
+    per_sample = g[smooth].mean(axis=0)              # spp estimates of the fan's mean
+    ad, se = per_sample.mean(), per_sample.std(ddof=1) / np.sqrt(spp)
+    ref = fd[smooth].mean()
+    assert abs(ad - ref) < 4 * se + 5e-3 * abs(ref), (ad, se, ref)
+
+
 def test27_lane_state_keeps_the_paths_lane(variants_rgb_spectral):
     # The integrator's path state (mirrorenv.rendering.dispersion: the LANE_STATE
     # context bit, sample1 = (h + u) / (N + 1)). For a path that carries only lane h,

@@ -41,6 +41,9 @@ class FitConfig:
                            "reached by exponential decay (default 0.005; = --lr: constant)")
     ior_lr: float = _opt(0.05, "--ior-lr", "initial step of the IOR's line search on "
                          "log(IOR - 1) (default 0.05; it then adapts)")
+    ior_spp: int | None = _opt(None, "--ior-spp", "samples per pixel of the IOR line "
+                               "search's three renders per iteration, the same samples for "
+                               "all three (default 2 x --spp)")
     init_iterations: int = _opt(20, "--init-iters", "EM (Richardson-Lucy) iterations of the "
                                 "implied map, the references back-projected through the "
                                 "transport; its texels over 100x the median start the fit's "
@@ -106,6 +109,8 @@ class FitConfig:
         _float(self.lr, "lr")
         _float(self.lr_final, "lr_final")
         _float(self.ior_lr, "ior_lr")
+        if self.ior_spp is not None:
+            _int(self.ior_spp, "ior_spp", 1)
         _int(self.init_iterations, "init_iterations", 0)
         # Each level halves the resolution (rounding up, at least the form's minimum):
         # levels beyond that would repeat one (FitProblem drops repeats) unannounced, so
@@ -150,6 +155,10 @@ class FitConfig:
     @property
     def mask_samples(self) -> int:
         return self.mask_spp if self.mask_spp is not None else max(self.spp, 16)
+
+    @property
+    def ior_samples(self) -> int:
+        return self.ior_spp if self.ior_spp is not None else 2 * self.spp
 
     def to_dict(self) -> dict:
         """The options as plain values (the integrator as its name), for checkpoints."""
@@ -198,7 +207,7 @@ def add_arguments(parser) -> None:
             kw.update(nargs=meta["nargs"], type=float, metavar="X")
         elif f.name in ("fit_ior",):
             kw.update(type=float, metavar="ETA0")
-        elif isinstance(f.default, int) or f.name in ("mask_spp", "coarse_to_fine"):
+        elif isinstance(f.default, int) or f.name in ("mask_spp", "ior_spp", "coarse_to_fine"):
             kw.update(type=int, metavar="N")
         elif isinstance(f.default, float):
             kw.update(type=float, metavar="X")

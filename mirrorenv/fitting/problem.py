@@ -412,8 +412,9 @@ class FitProblem:
             t0 = it - it % cfg.resample_every
             self._resample(self.transport, self.views, self.seeds(t0, self.views))
         p = {k: mi.Float(v) for k, v in state.params.items()}
-        for v in p.values():
-            dr.enable_grad(v)
+        for k, v in p.items():
+            if k != "eta":                 # (the IOR has its own rule: eta_search)
+                dr.enable_grad(v)
         E, S = self.texel_parts(p["latent"], level, p.get("sun"))
         texels = E if S is None else mi.TensorXf(E.array + S.array, E.shape)
         eta = 1.0 + dr.exp(p["eta"]) if "eta" in p else None       # IOR > 1
@@ -450,7 +451,7 @@ class FitProblem:
         if "eta" in p:
             # (opaque: a literal IOR would be baked into the kernels, one compile per value)
             state.params["eta"] = dr.opaque(mi.Float, self.eta_search(
-                state, dr.detach(texels), p, seeds, float(image[0])))
+                state, dr.detach(texels), p, seeds))
         lrs = {"latent": self.lr(it), "sun": self.lr(it), "exposure": self.lr(it),
                "white_balance": self.lr(it)}
         new = {k: state.adam.step(k, dr.detach(p[k]), grads[k], lrs[k]) for k in p
@@ -490,12 +491,12 @@ class FitProblem:
                                                    self.weight_arrays[k], self.idiv_eps)
         return data / self.norm, energy / self.energy_norm
 
-    def eta_search(self, state, texels, p, seeds, l0) -> float:
+    def eta_search(self, state, texels, p, seeds) -> float:
         """One step of the IOR's own rule, on ``x = log(IOR - 1)``: a three-point line
         search with common random numbers. The image term (``--loss``, without the
-        energy term: :meth:`data_terms`) is evaluated at ``x - s`` and ``x + s`` (``s``
-        the current step, ``state.eta_step``) with the same samples (seeds) and map as
-        the iteration's render at ``x`` (its image term ``l0``); the step goes
+        energy term: :meth:`data_terms`) is evaluated at ``x - s``, ``x`` and ``x + s``
+        (``s`` the current step, ``state.eta_step``) with the iteration's map and the
+        same samples, ``ior_spp`` per pixel (the iteration's seeds); the step goes
         to the minimum of the parabola through the three values (clipped to
         ``[-2 s, 2 s]``; to the lower end where the parabola opens downwards), and ``s``
         becomes twice the step taken, at least ``s / 2`` and at most ``4 s``.
@@ -512,17 +513,21 @@ class FitProblem:
         see the sun through the glass, each a few noisy samples at ``spp``, decide its
         derivative (measured at cube 16, 4 spp, over 8 seeds: relative spread 0.155 of
         the data term's secant, 0.043 of the image term's). The energy term is there
-        for the map's sun (:meth:`set_sun`). Costs two primal renders per iteration.
-        Returns the new ``x``."""
+        for the map's sun (:meth:`set_sun`). Why twice the fit's samples: the secant's
+        spread at cube 32, 16 seeds, was 0.078 at 4 spp and 0.044 at 8. Costs three
+        primal renders per iteration. Returns the new ``x``."""
         import drjit as dr
         import mitsuba as mi
         x = float(p["eta"][0])
         s = state.eta_step if state.eta_step is not None else self.config.ior_lr
+        if getattr(self, "_ior_transport", None) is None:
+            self._ior_transport = self._make_transport(self.transport_name,
+                                                       self.config.ior_samples)
         with dr.suspend_grad(), ordered():
             pd = {k: dr.detach(v) for k, v in p.items()}
-            lo, hi = (float(self.data_terms(self.transport.images(
-                texels, dr.opaque(mi.Float, 1.0 + math.exp(x + d)), self.views, seeds), pd)[0][0])
-                for d in (-s, s))
+            lo, l0, hi = (float(self.data_terms(self._ior_transport.images(
+                texels, dr.opaque(mi.Float, 1.0 + math.exp(x + d)), self.views, seeds), pd,
+                energy=False)[0][0]) for d in (-s, 0.0, s))
         curv = lo - 2.0 * l0 + hi
         if curv > 0:
             step = float(np.clip(0.5 * s * (lo - hi) / curv, -2 * s, 2 * s))
