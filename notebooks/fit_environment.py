@@ -128,10 +128,12 @@ def references(obj, K):
 # the gradient footprint: texel `t` is observed when the views put a total pixel weight of
 # at least 0.5 pixel on it (`d(sum of pixels)/dE_t`, one reverse-mode pass).
 #
-# The fits here spell out their settings (relative squared error, no prior, and at
-# `QUALITY = 0` full resolution throughout), so that the comparisons below change one
-# thing at a time; `FitConfig`'s defaults (log-L1 loss, a prior of 0.01, three
-# coarse-to-fine levels, measured by `bench/bench_fit.py`) are described in the README.
+# The fits here spell out their settings (relative squared error, no prior, at
+# `QUALITY = 0` full resolution throughout, and without the sun component and energy
+# term that the last section is about), so that the comparisons below change one thing
+# at a time; `FitConfig`'s defaults (log-L1 loss, a prior of 0.01, three coarse-to-fine
+# levels, the sun component, measured by `bench/bench_fit.py`) are described in the
+# fitting guide.
 
 # %%
 init = lambda refs: np.broadcast_to(np.mean([r.reshape(-1, 3).mean(0) for r in refs], 0), truth.shape)
@@ -145,6 +147,7 @@ for obj in OBJECTS:
         r = fit.fit_environment(scene(obj, AZ[:K]), refs, form="cube", resolution=N,
                                 iterations=ITERS, lr=LR, lr_final=LR_FINAL, spp=SPP,
                                 coarse_to_fine=LEVELS, loss="l2rel", smoothness=0.0,
+                                init_iterations=0, energy_weight=0.0,
                                 integrator="mirror", progress=False)
         w, m = r.solid_angle, r.observed
         rr = fit.rerender_error(r, "cube", truth, new_views[obj], scene=scene(obj, AZ[:K]),
@@ -205,6 +208,7 @@ for p, res in (("sphere", M), ("latlong", H)):
     param_fits[p] = fit.fit_environment(scene("sphere", AZ[:2]), refs2, form=p,
                                         resolution=res, iterations=ITERS, lr=LR, lr_final=LR_FINAL, spp=SPP,
                                         coarse_to_fine=LEVELS, loss="l2rel", smoothness=0.0,
+                                        init_iterations=0, energy_weight=0.0,
                                         integrator="mirror", progress=False)
 
 dirs, omega = fit.latlong_directions(4 * N)
@@ -261,6 +265,7 @@ for setup, fov in (("ball fills the frame", 18.0), ("background visible", 30.0))
     for eta0 in (1.3, 1.7):
         r = fit.fit_environment(glass_scene(fov, eta0), refs, form="cube", resolution=4,
                                 iterations=80, lr=0.05, lr_final=0.01, ior_lr=0.05, spp=4,
+                                ior_spp=4, init_iterations=0, energy_weight=0.0,
                                 coarse_to_fine=1, loss="l2rel", smoothness=0.0,
                                 integrator="mirror", fit_ior=eta0, progress=False)
         etas.append(r.eta)
@@ -276,8 +281,9 @@ for setup, fov in (("ball fills the frame", 18.0), ("background visible", 30.0))
 # about the learning rate, so from a constant start such a texel never gets there, and
 # the log loss favours the dim majority of the pixels. The fit therefore starts a **sun
 # component** from the map the references imply (EM back-projection through the
-# transport, `FitProblem.implied_map`), scales it beside the log map, and adds a linear
-# energy term to the loss (`energy_weight`). Every `FitResult` reports the energy of the
+# transport, `FitProblem.implied_map`), scales it beside the log map, and fits it with
+# an energy term, the I-divergence of linear values (`energy_weight`; the log loss fits
+# the rest); at the end the sun's scale is the I-divergence's minimizer. Every `FitResult` reports the energy of the
 # fitted map and of its brightest 0.1% against those implied values, the views'
 # re-rendered light against the references', and a relighting check: a white diffuse
 # sphere on a grey floor rendered by stock `path` under the map. Here the truth is

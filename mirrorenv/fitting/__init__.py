@@ -18,10 +18,16 @@ sun component ``S`` on the texels that the references imply to be over 100 times
 median (:meth:`FitProblem.implied_map`: EM back-projection, Richardson-Lucy/MLEM),
 each scaled by a fitted ``exp(s_t)``. Adam's steps on ``z`` are about the learning
 rate each, so from a constant start a texel climbs at most ~e^6 over 300 decaying
-steps, a sun needs 10^4: the component gives it its implied value from the start. The
+steps, a sun needs 10^4: the component gives it its implied value from the start.
+With the cached transport the energy term fits the sun alone (on every texel, the
+sun's few pixels that rule it lift the sky around the sun). At the end the sun
+(without one, the map) is scaled to the I-divergence's minimizer over that one factor
+(:meth:`FitProblem.energy_scale`): the log loss's minimizer is a median, which the
+skewed noise of the sun's pixels puts below the mean. The
 optional prior is a graph Laplacian on ``z`` over adjacent texels, across cube edges
 and the seam (not on the sun). A fitted IOR has its own step rule, a line search with
-common random numbers (:meth:`FitProblem.eta_search`).
+common random numbers on the log loss alone, at twice the samples
+(:meth:`FitProblem.eta_search`).
 
 A texel is *observed* when its footprint ``d(sum_pixels I_k)/dE_t`` summed over the
 views is at least ``observed_min`` pixels; unobserved texels get alpha 0 and RGB 0 in

@@ -66,9 +66,10 @@ class FitConfig:
     energy_weight: float = _opt(1.0, "--energy-weight", "weight of an energy term added to "
                                 "--loss: the I-divergence of linear values (Poisson deviance), "
                                 "whose minimum keeps the references' light; the log loss fits "
-                                "the dim majority of the pixels, this term a sun's few; "
-                                "the final map is then scaled so that its views give the "
-                                "references' light back (default 1; 0: off)")
+                                "the dim majority of the pixels, this term a sun's few "
+                                "(with the cached transport it fits the sun component "
+                                "alone, whose final scale is then its minimizer) "
+                                "(default 1; 0: off)")
     tonemap: str = _opt("none", "--tonemap", "tone map applied to render and reference "
                         "before the loss: none, log (log(1+x)) or srgb (sRGB of log(1+x)) "
                         "(default none)")

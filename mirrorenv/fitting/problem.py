@@ -35,6 +35,12 @@ LEVEL_SHARE = 0.35
 SUN_CONTRAST = 100.0
 #: Smallest step of the IOR line search on log(IOR - 1) (about 2e-5 in the IOR at 1.5).
 ETA_STEP_MIN = 4e-5
+#: Sample sets (``mask_spp`` each) of :meth:`FitProblem.energy_scale`'s renders,
+#: averaged before the per-pixel ratios (whose mean a noisy denominator would bias up).
+ENERGY_SCALE_SEEDS = 4
+#: EM iterations of :meth:`FitProblem.energy_scale` (a scalar per channel: converged to
+#: float precision within a few tens).
+ENERGY_SCALE_EM = 50
 #: Samples per pixel of the held-out validation renders (at least the fit's).
 VALIDATION_SPP = 16
 
@@ -425,20 +431,18 @@ class FitProblem:
                 imgs = self.transport.images(texels, eta, self.views, seeds)
                 image, energy = self.data_terms(imgs, p)
             else:
-                # Each term fits its own part (the renders are linear in the texels, the
-                # same samples for both): the image term the log map, the energy term
-                # the sun. Both terms on every texel pull against each other: the energy
-                # term, ruled by the sun's few pixels, lifts the sky around it (clipped
-                # PSNR 35.6 -> 27.3 dB at cube 32, sunrise), the log term pulls the sun
-                # down to its noisy pixels' median (0.30 of its energy). Cached transport
-                # only: mi.render's backward pass renders the scene as it is then, so two
-                # renders of the rendered transport would share the second one's texels.
-                i_map = self.transport.images(E, eta, self.views, seeds)
+                # The energy term fits the sun alone (the renders are linear in the
+                # texels; the same samples for both): on every texel it is ruled by the
+                # sun's few pixels and lifts the sky around the sun (clipped PSNR 35.6 ->
+                # 27.3 dB at cube 32, sunrise). Cached transport only: mi.render's
+                # backward pass renders the scene as it is then, so two renders of the
+                # rendered transport would share the second one's texels.
+                imgs = self.transport.images(texels, eta, self.views, seeds)
+                image, _ = self.data_terms(imgs, p, energy=False)
                 i_sun = self.transport.images(S, eta, self.views, seeds)
-                image, _ = self.data_terms([mi.TensorXf(a.array + dr.detach(b.array), a.shape)
-                                            for a, b in zip(i_map, i_sun)], p, energy=False)
-                _, energy = self.data_terms([mi.TensorXf(dr.detach(a.array) + b.array, a.shape)
-                                             for a, b in zip(i_map, i_sun)], p, image=False)
+                _, energy = self.data_terms([mi.TensorXf(dr.detach(a.array - b.array) + b.array,
+                                                         a.shape) for a, b in zip(imgs, i_sun)],
+                                            p, image=False)
             data = image + cfg.energy_weight * energy if cfg.energy_weight > 0 else image
             total = data + cfg.smoothness * self.prior(p["latent"], level) \
                 if cfg.smoothness > 0 else data
@@ -593,25 +597,38 @@ class FitProblem:
         return np.stack(out)
 
     def energy_scale(self, texels, sun=None, eta=None, gains=None) -> np.ndarray:
-        """The RGB scale of the sun component ``sun`` (of the map ``texels`` where there
-        is none) that gives the references' light back: the I-divergence's minimizer
-        over that one factor, ``sum w R = sum w (I_map + c I_sun)`` per channel over the
-        views, the images rendered by :meth:`view_images` (its own seed, not that of the
-        result's check). Why: the image (log) term fits the map and its minimizer is a
-        median, which under the references' skewed Monte Carlo noise lies below the
-        mean; the light that the map lacks is the sun's, which the energy term fits
-        with a few steps of decaying size. ``(3,)``, ``grid + (3,)`` arrays."""
-        def light(t):
-            imgs = self.view_images(t, eta, gains, seed=10**6 + 4)
-            return sum((i * w[..., None]).reshape(-1, 3).sum(0)
-                       for i, w in zip(imgs, self.weights))
-        ref = sum((r[..., :3] * w[..., None]).reshape(-1, 3).sum(0)
-                  for r, w in zip(self.references, self.weights))
+        """The RGB scale ``c`` of the sun component ``sun`` (of the map ``texels`` where
+        there is none) that minimizes the I-divergence of the views, the map fixed:
+        ``sum_p w_p I_sun,p (1 - R_p / (I_map,p + c I_sun,p)) = 0`` per channel, solved by
+        EM (``c <- c sum w I_sun R / I / sum w I_sun``, a fixed point; without a sun the
+        closed form ``sum w R / sum w I``). Pixels count by the sun's share of them, so
+        the light the sun's own pixels lack goes to the sun and the rest of the views
+        does not move it. Why: the log loss's minimizer is a median, which under the
+        references' skewed Monte Carlo noise where a few samples see the sun lies below
+        the mean (measured at cube 32, sunrise: the views gave back 0.958 of the light).
+        The images: :meth:`view_images` averaged over :data:`ENERGY_SCALE_SEEDS` sample
+        sets (seeds of their own, not those of the result's check). ``(3,)``; the maps
+        ``grid + (3,)``."""
+        def views(t):
+            out = None
+            for j in range(ENERGY_SCALE_SEEDS):
+                imgs = self.view_images(t, eta, gains, seed=10**6 + 4 + j)
+                flat = np.concatenate([i.reshape(-1, 3) for i in imgs])
+                out = flat if out is None else out + flat
+            return out / ENERGY_SCALE_SEEDS
+        R = np.concatenate([r[..., :3].reshape(-1, 3) for r in self.references]).astype(np.float64)
+        w = np.concatenate([x.ravel() for x in self.weights]).astype(np.float64)[:, None]
         if sun is None:
-            den, num = light(texels), ref
-        else:
-            den, num = light(sun), np.maximum(ref - light(texels), 0.0)
-        return np.where(den > 0, num / np.maximum(den, 1e-30), 1.0)
+            den = (w * views(texels)).sum(0)
+            return np.where(den > 0, (w * R).sum(0) / np.maximum(den, 1e-30), 1.0)
+        I_map, I_sun = views(texels), views(sun)
+        c = np.ones(3)
+        ws = (w * I_sun).sum(0)
+        for _ in range(ENERGY_SCALE_EM):
+            I = I_map + c * I_sun
+            ratio = np.where(I > 0, R / np.maximum(I, 1e-30), 0.0)
+            c = np.where(ws > 0, c * (w * I_sun * ratio).sum(0) / np.maximum(ws, 1e-30), c)
+        return c
 
     def view_images(self, texels, eta=None, gains=None, seed=10**6 + 3) -> list:
         """The reference views rendered with ``texels`` (``grid + (3,)``) and IOR ``eta``
