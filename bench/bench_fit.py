@@ -314,7 +314,7 @@ def main() -> int:
               f"<= 0.01); within 0.01 from iteration {within} on (target <= 150); "
               f"{r.seconds_per_iteration * 1e3:.0f} ms/iteration", flush=True)
     if "eta" in todo:
-        sp = eta_spread(mi, fit, scene_i, refs_i, truth_i, ior["n"])
+        sp = eta_spread(mi, fit, scene_i, refs_i, truth_i, ior["n"], seeds=4 if args.quick else 16)
         for key, what in (("ad", "AD gradient of the data term (today's step input)"),
                           ("crn", "CRN secant of the data term (h = 0.01)"),
                           ("ad_image", "AD gradient of the image term"),
