@@ -140,7 +140,7 @@ def box_truth(convert, hdri, n):
     sub-points per texel axis are four per source row the texel spans: convert's
     default 4 x 4 misses a sun of a few source texels when a cube texel spans many
     (the 512-row ``sunrise`` into cube 12 kept 57% of the energy, into cube 32 93%;
-    with two per row cube 32 is 0.7% below four per row, with four 0.2% below eight)."""
+    at cube 32 two per row give 0.7% less than four, eight 0.1% less than four)."""
     samples = max(4, math.ceil(4 * hdri.shape[0] / (2 * n)))
     return convert.latlong_to_cube(hdri[..., :3], size=n, samples=samples).astype(np.float32)
 

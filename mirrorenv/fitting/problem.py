@@ -433,10 +433,10 @@ class FitProblem:
             else:
                 # The energy term fits the sun alone (the renders are linear in the
                 # texels; the same samples for both): on every texel it is ruled by the
-                # sun's few pixels and lifts the sky around the sun (clipped PSNR 35.6 ->
-                # 27.3 dB at cube 32, sunrise). Cached transport only: mi.render's
-                # backward pass renders the scene as it is then, so two renders of the
-                # rendered transport would share the second one's texels.
+                # sun's few pixels and lifts the sky around the sun (clipped PSNR 27.3 dB
+                # at cube 32, sunrise, 34.3 on the sun alone). Cached transport only:
+                # mi.render's backward pass renders the scene as it is then, so two
+                # renders of the rendered transport would share the second one's texels.
                 imgs = self.transport.images(texels, eta, self.views, seeds)
                 image, _ = self.data_terms(imgs, p, energy=False)
                 i_sun = self.transport.images(S, eta, self.views, seeds)
