@@ -67,9 +67,9 @@ def _result(problem, state, foot_views, seconds) -> FitResult:
     cfg = problem.config
     f = problem.form
     with dr.suspend_grad():
-        texels = np.array(problem.texels(state.params["latent"], state.level,
-                                         state.params.get("sun")),
-                          np.float32).reshape(f.grid + (3,))
+        E, S = problem.texel_parts(state.params["latent"], state.level, state.params.get("sun"))
+        E = np.array(E, np.float32).reshape(f.grid + (3,))
+        S = None if S is None else np.array(S, np.float32).reshape(f.grid + (3,))
     foot = foot_views.sum(0)
     valid = f.valid()
     observed = (foot >= cfg.observed_min) & (foot > 0) & valid
@@ -85,7 +85,16 @@ def _result(problem, state, foot_views, seconds) -> FitResult:
     if "white_balance" in state.params:
         g = np.exp(np.array(state.params["white_balance"], np.float64)).reshape(-1, 3)
         wb = [[1.0, 1.0, 1.0]] + g.tolist()
-    energy, relit = _light(problem, texels, observed, omega, exposure, wb, state.eta)
+    gains = [np.asarray(w if w else [1.0] * 3) * e
+             for e, w in zip(exposure, wb or [None] * len(exposure))]
+    if cfg.energy_weight > 0:
+        # the sun's (or the map's) scale from the light (FitProblem.energy_scale)
+        c = problem.energy_scale(E, S, state.eta, gains)
+        texels = E * c if S is None else E + S * c
+    else:
+        texels = E if S is None else E + S
+    texels = texels.astype(np.float32)
+    energy, relit = _light(problem, texels, observed, omega, gains, state.eta)
     return FitResult(form=cfg.form, resolution=cfg.resolution, texels=texels,
                      observed=observed, footprint=foot, solid_angle=omega, valid=valid,
                      losses=list(state.losses), total_losses=list(state.totals),
@@ -101,7 +110,7 @@ def _result(problem, state, foot_views, seconds) -> FitResult:
                      loss=cfg.loss + ("" if cfg.tonemap == "none" else f" of {cfg.tonemap} tone map"))
 
 
-def _light(problem, texels, observed, omega, exposure, wb, eta):
+def _light(problem, texels, observed, omega, gains, eta):
     """The fit's energy against the references' (map and views) and the relighting
     probe under the fitted map against the probe under the implied map (what the
     references imply through :meth:`FitProblem.implied_map`), see :mod:`.relight`."""
@@ -109,8 +118,6 @@ def _light(problem, texels, observed, omega, exposure, wb, eta):
     energy = relight.map_energy(texels, omega, observed)
     implied = relight.map_energy(problem.implied, omega, observed)
     energy.update(implied_total=implied["total"], implied_top=implied["top"])
-    gains = [np.asarray(w if w else [1.0] * 3) * e
-             for e, w in zip(exposure, wb or [None] * len(exposure))]
     views = relight.image_energy(problem.view_images(texels, eta, gains), problem.references,
                                  problem.weights)
     energy.update(image_total=views["total"], image_top=views["top"])

@@ -35,6 +35,12 @@ LEVEL_SHARE = 0.35
 SUN_CONTRAST = 100.0
 #: Smallest step of the IOR line search on log(IOR - 1) (about 2e-5 in the IOR at 1.5).
 ETA_STEP_MIN = 4e-5
+#: Sample sets (``mask_spp`` each) of :meth:`FitProblem.energy_scale`'s renders,
+#: averaged before the per-pixel ratios (whose mean a noisy denominator would bias up).
+ENERGY_SCALE_SEEDS = 4
+#: EM iterations of :meth:`FitProblem.energy_scale` (a scalar per channel: converged to
+#: float precision within a few tens).
+ENERGY_SCALE_EM = 50
 #: Samples per pixel of the held-out validation renders (at least the fit's).
 VALIDATION_SPP = 16
 
@@ -232,15 +238,24 @@ class FitProblem:
         latent, bilinearly upsampled to the full grid, plus the sun component
         ``S exp(s)`` (:meth:`set_sun`; ``sun`` the flat log scales ``s``, one RGB triple
         per sun texel and a last, unused one)."""
+        import mitsuba as mi
+        E, S = self.texel_parts(latent, level, sun)
+        return E if S is None else mi.TensorXf(E.array + S.array, self.form.grid + (3,))
+
+    def texel_parts(self, latent, level, sun=None):
+        """``(map, sun)``: the two terms of :meth:`texels` as ``mi.TensorXf`` (``sun``
+        ``None`` without a sun component)."""
         import drjit as dr
         import mitsuba as mi
         if self.upsample[level] is None:
             E = dr.exp(latent)
         else:
             E = dr.ravel(dr.exp(gather_taps(mi.Color3f, latent, self.upsample[level])))
+        S = None
         if sun is not None and self.sun_count:
-            E = E + self.sun_array * dr.exp(dr.gather(mi.Float, sun, self.sun_index))
-        return mi.TensorXf(E, self.form.grid + (3,))
+            S = mi.TensorXf(self.sun_array * dr.exp(dr.gather(mi.Float, sun, self.sun_index)),
+                            self.form.grid + (3,))
+        return mi.TensorXf(E, self.form.grid + (3,)), S
 
     def set_sun(self, implied) -> None:
         """The sun component from the map the references imply (:meth:`implied_map`,
@@ -403,15 +418,32 @@ class FitProblem:
             t0 = it - it % cfg.resample_every
             self._resample(self.transport, self.views, self.seeds(t0, self.views))
         p = {k: mi.Float(v) for k, v in state.params.items()}
-        for v in p.values():
-            dr.enable_grad(v)
-        texels = self.texels(p["latent"], level, p.get("sun"))
+        for k, v in p.items():
+            if k != "eta":                 # (the IOR has its own rule: eta_search)
+                dr.enable_grad(v)
+        E, S = self.texel_parts(p["latent"], level, p.get("sun"))
+        texels = E if S is None else mi.TensorXf(E.array + S.array, E.shape)
         eta = 1.0 + dr.exp(p["eta"]) if "eta" in p else None       # IOR > 1
         seeds = self.seeds(it, self.views)
         with ordered():
             # (rendering included: the film splat adds samples into pixels atomically)
-            imgs = self.transport.images(texels, eta, self.views, seeds)
-            data = self.data_term(imgs, p)
+            if S is None or cfg.energy_weight == 0 or self.transport_name != "cached":
+                imgs = self.transport.images(texels, eta, self.views, seeds)
+                image, energy = self.data_terms(imgs, p)
+            else:
+                # The energy term fits the sun alone (the renders are linear in the
+                # texels; the same samples for both): on every texel it is ruled by the
+                # sun's few pixels and lifts the sky around the sun (clipped PSNR 27.3 dB
+                # at cube 32, sunrise, 34.3 on the sun alone). Cached transport only:
+                # mi.render's backward pass renders the scene as it is then, so two
+                # renders of the rendered transport would share the second one's texels.
+                imgs = self.transport.images(texels, eta, self.views, seeds)
+                image, _ = self.data_terms(imgs, p, energy=False)
+                i_sun = self.transport.images(S, eta, self.views, seeds)
+                _, energy = self.data_terms([mi.TensorXf(dr.detach(a.array - b.array) + b.array,
+                                                         a.shape) for a, b in zip(imgs, i_sun)],
+                                            p, image=False)
+            data = image + cfg.energy_weight * energy if cfg.energy_weight > 0 else image
             total = data + cfg.smoothness * self.prior(p["latent"], level) \
                 if cfg.smoothness > 0 else data
             dr.backward(total)
@@ -423,7 +455,7 @@ class FitProblem:
         if "eta" in p:
             # (opaque: a literal IOR would be baked into the kernels, one compile per value)
             state.params["eta"] = dr.opaque(mi.Float, self.eta_search(
-                state, dr.detach(texels), p, seeds, l_data))
+                state, dr.detach(texels), p, seeds))
         lrs = {"latent": self.lr(it), "sun": self.lr(it), "exposure": self.lr(it),
                "white_balance": self.lr(it)}
         new = {k: state.adam.step(k, dr.detach(p[k]), grads[k], lrs[k]) for k in p
@@ -437,30 +469,38 @@ class FitProblem:
         """The data term (``mi.Float`` of width 1) of the views' images ``imgs`` with the
         gains of parameters ``p``: ``--loss`` plus ``energy_weight`` times the
         I-divergence (``idiv``, :mod:`.losses`) on linear values, each over its
-        reference-only normalizer."""
+        reference-only normalizer (:meth:`data_terms`)."""
+        image, energy = self.data_terms(imgs, p)
+        return image + self.config.energy_weight * energy if self.config.energy_weight > 0 \
+            else image
+
+    def data_terms(self, imgs, p, image=True, energy=True):
+        """``(image, energy)``: the ``--loss`` term and the I-divergence term of the data
+        term (each ``mi.Float`` of width 1 over its normalizer; 0 where not asked for,
+        energy also where ``energy_weight`` is 0)."""
         import mitsuba as mi
         cfg = self.config
+        want_image, want_energy = image, energy and cfg.energy_weight > 0
         data, energy = mi.Float(0.0), mi.Float(0.0)
         for k, img in zip(self.views, imgs):
             if img.shape[-1] != 3:
                 raise MirrorenvError(f"sensor {k}: its film develops {img.shape[-1]} "
                                      "channels; the fit needs RGB")
             img = img.array * self._gain(p, k)
-            data = data + losses.numerator(cfg.loss, cfg.tonemap, img, self.ref_arrays[k],
-                                           self.weight_arrays[k])
-            if cfg.energy_weight > 0:
+            if want_image:
+                data = data + losses.numerator(cfg.loss, cfg.tonemap, img, self.ref_arrays[k],
+                                               self.weight_arrays[k])
+            if want_energy:
                 energy = energy + losses.numerator("idiv", "none", img, self.linear_arrays[k],
                                                    self.weight_arrays[k], self.idiv_eps)
-        data = data / self.norm
-        if cfg.energy_weight > 0:
-            data = data + cfg.energy_weight * energy / self.energy_norm
-        return data
+        return data / self.norm, energy / self.energy_norm
 
-    def eta_search(self, state, texels, p, seeds, l0) -> float:
+    def eta_search(self, state, texels, p, seeds) -> float:
         """One step of the IOR's own rule, on ``x = log(IOR - 1)``: a three-point line
-        search with common random numbers. The data term is evaluated at ``x - s`` and
-        ``x + s`` (``s`` the current step, ``state.eta_step``) with the same samples
-        (seeds) and map as the iteration's render at ``x`` (loss ``l0``); the step goes
+        search with common random numbers. The image term (``--loss``, without the
+        energy term: :meth:`data_terms`) is evaluated at ``x - s``, ``x`` and ``x + s``
+        (``s`` the current step, ``state.eta_step``) with the iteration's map and the
+        same samples, ``ior_spp`` per pixel (the iteration's seeds); the step goes
         to the minimum of the parabola through the three values (clipped to
         ``[-2 s, 2 s]``; to the lower end where the parabola opens downwards), and ``s``
         becomes twice the step taken, at least ``s / 2`` and at most ``4 s``.
@@ -472,16 +512,26 @@ class FitProblem:
         crawl. Differences of the loss at the same samples cancel most of the Monte
         Carlo noise, and over a step ``s`` they average the kinks: the secant of the
         loss, not its local slope (``bench/bench_fit.py`` measures both spreads).
-        Costs two primal renders per iteration. Returns the new ``x``."""
+        Why the image term alone: the IOR moves where pixels look, which every pixel's
+        log ratio tells; the energy term weighs pixels by their light, so the few that
+        see the sun through the glass, each a few noisy samples at ``spp``, decide its
+        derivative (measured at cube 16, 4 spp, over 8 seeds: relative spread 0.155 of
+        the data term's secant, 0.043 of the image term's). The energy term is there
+        for the map's sun (:meth:`set_sun`). Why twice the fit's samples: the secant's
+        spread at cube 32, 16 seeds, was 0.078 at 4 spp and 0.044 at 8. Costs three
+        primal renders per iteration. Returns the new ``x``."""
         import drjit as dr
         import mitsuba as mi
         x = float(p["eta"][0])
         s = state.eta_step if state.eta_step is not None else self.config.ior_lr
+        if getattr(self, "_ior_transport", None) is None:
+            self._ior_transport = self._make_transport(self.transport_name,
+                                                       self.config.ior_samples)
         with dr.suspend_grad(), ordered():
             pd = {k: dr.detach(v) for k, v in p.items()}
-            lo, hi = (float(self.data_term(self.transport.images(
-                texels, dr.opaque(mi.Float, 1.0 + math.exp(x + d)), self.views, seeds), pd)[0])
-                for d in (-s, s))
+            lo, l0, hi = (float(self.data_terms(self._ior_transport.images(
+                texels, dr.opaque(mi.Float, 1.0 + math.exp(x + d)), self.views, seeds), pd,
+                energy=False)[0][0]) for d in (-s, 0.0, s))
         curv = lo - 2.0 * l0 + hi
         if curv > 0:
             step = float(np.clip(0.5 * s * (lo - hi) / curv, -2 * s, 2 * s))
@@ -546,14 +596,48 @@ class FitProblem:
             dr.disable_grad(t)
         return np.stack(out)
 
-    def view_images(self, texels, eta=None, gains=None) -> list:
+    def energy_scale(self, texels, sun=None, eta=None, gains=None) -> np.ndarray:
+        """The RGB scale ``c`` of the sun component ``sun`` (of the map ``texels`` where
+        there is none) that minimizes the I-divergence of the views, the map fixed:
+        ``sum_p w_p I_sun,p (1 - R_p / (I_map,p + c I_sun,p)) = 0`` per channel, solved by
+        EM (``c <- c sum w I_sun R / I / sum w I_sun``, a fixed point; without a sun the
+        closed form ``sum w R / sum w I``). Pixels count by the sun's share of them, so
+        the light the sun's own pixels lack goes to the sun and the rest of the views
+        does not move it. Why: the log loss's minimizer is a median, which under the
+        references' skewed Monte Carlo noise where a few samples see the sun lies below
+        the mean (measured at cube 32, sunrise: the views gave back 0.958 of the light).
+        The images: :meth:`view_images` averaged over :data:`ENERGY_SCALE_SEEDS` sample
+        sets (seeds of their own, not those of the result's check). ``(3,)``; the maps
+        ``grid + (3,)``."""
+        def views(t):
+            out = None
+            for j in range(ENERGY_SCALE_SEEDS):
+                imgs = self.view_images(t, eta, gains, seed=10**6 + 4 + j)
+                flat = np.concatenate([i.reshape(-1, 3) for i in imgs])
+                out = flat if out is None else out + flat
+            return out / ENERGY_SCALE_SEEDS
+        R = np.concatenate([r[..., :3].reshape(-1, 3) for r in self.references]).astype(np.float64)
+        w = np.concatenate([x.ravel() for x in self.weights]).astype(np.float64)[:, None]
+        if sun is None:
+            den = (w * views(texels)).sum(0)
+            return np.where(den > 0, (w * R).sum(0) / np.maximum(den, 1e-30), 1.0)
+        I_map, I_sun = views(texels), views(sun)
+        c = np.ones(3)
+        ws = (w * I_sun).sum(0)
+        for _ in range(ENERGY_SCALE_EM):
+            I = I_map + c * I_sun
+            ratio = np.where(I > 0, R / np.maximum(I, 1e-30), 0.0)
+            c = np.where(ws > 0, c * (w * I_sun * ratio).sum(0) / np.maximum(ws, 1e-30), c)
+        return c
+
+    def view_images(self, texels, eta=None, gains=None, seed=10**6 + 3) -> list:
         """The reference views rendered with ``texels`` (``grid + (3,)``) and IOR ``eta``
-        through the fit's transport at ``mask_spp`` (fixed seed), times the per-view RGB
-        ``gains`` (default the given exposures). Returns K ``(H, W, 3)`` arrays."""
+        through the fit's transport at ``mask_spp`` (fixed ``seed``), times the per-view
+        RGB ``gains`` (default the given exposures). Returns K ``(H, W, 3)`` arrays."""
         import drjit as dr
         import mitsuba as mi
         tr = self._make_transport(self.transport_name, self.config.mask_samples)
-        seeds = self.seeds(10**6 + 3, self.views)
+        seeds = self.seeds(seed, self.views)
         if self.transport_name == "cached":
             tr = self._resample(tr, self.views, seeds)
         gains = [np.full(3, e) for e in self.exposure] if gains is None else gains
