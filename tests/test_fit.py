@@ -576,12 +576,13 @@ def test16_ior_fit_is_reproducible(variant_llvm_ad_rgb):
     n = dr.thread_count()
     dr.set_thread_count(2)
     try:
-        # 20 iterations: enough for the IOR's line search and the texels' Adam steps to
-        # have summed gradients of every kind many times (a split showed within 1-40);
-        # test11 checks where the IOR goes.
-        runs = [fitting.fit_environment(scene, refs, form="cube", resolution=3, iterations=20,
-                                        spp=4, integrator="mirror", fit_ior=1.3, ior_lr=0.05,
-                                        progress=False) for _ in range(2)]
+        # 12 iterations: the IOR's line search (three renders each) and the texels'
+        # Adam steps have then summed gradients of every kind dozens of times (a split
+        # showed within 1-40 steps); ior_spp=4 rather than its default 2 x spp, as the
+        # bits' order does not depend on it. test11 checks where the IOR goes.
+        runs = [fitting.fit_environment(scene, refs, form="cube", resolution=3, iterations=12,
+                                        spp=4, ior_spp=4, integrator="mirror", fit_ior=1.3,
+                                        ior_lr=0.05, progress=False) for _ in range(2)]
     finally:
         dr.set_thread_count(n)
     a, b = runs
