@@ -2,39 +2,59 @@
 spectral ray tree (issue 19) against today's lane redraw at every crossing, both
 measured in this run.
 
-Scenes: ``scenes/diamond.xml`` with ``integrator=mirror``, and prism.xml's SF11 prism
-seen from the camera side in the same studio HDRI (mirror cannot render prism.xml: see
-``_load``), in ``llvm_ad_spectral`` at a reduced size. "Today" is the same integrator with
-``lane_state = False`` (every dispersive refraction keeps one of the 4 hero lanes at
-random with weight 4, so a path through k crossings survives with probability
-4^(1-k)); "ours" keeps the lane of the first crossing and splits the lanes in the
-tree's levels (default ``split_depth = 2``). Both are unbiased estimates of one image.
+Scenes, in ``llvm_ad_spectral``, each at its own resolution (200 x 200) over a 64 x 64
+crop of the glass (where the dispersion is; the film's ``crop_offset``):
+``scenes/diamond.xml`` with ``integrator=mirror``, one crop on the brilliant (its
+"fire"), one on the BK7 ball; and prism.xml's SF11 prism seen from the camera side in
+the same studio HDRI (``mirror`` cannot render prism.xml: see ``_load``). Why the
+scene's resolution and not a small image: at 32 x 32 a pixel of the brilliant holds
+dozens of facets and lamp sparkles, so the noise of the pixel's own integral (the
+jitter), which both estimators share, is most of the error and one pixel held 70% of
+it; at the resolution users render, a pixel sees a facet or two.
 
-Method: the time per sample of each (warm kernels, best of interleaved repeats); the
-budget is the time today's takes for ``SPP_OLD`` samples per pixel, and ours gets the
-samples per pixel that fit the same time. RMSE against a ``REF_SPP`` reference
-rendered with ours (the reference's own error, sigma/sqrt(REF_SPP), is reported), over
-``SEEDS`` independent renders, over the whole image and over the pixels where the
-camera sees the glass (the dispersion is there; the environment seen directly has the
-same jitter noise in both). Target: RMSE ratio
-ours / today <= 0.25 at equal time.
+"Today" is the same integrator with ``lane_state = False`` (the code path of before
+issue 19: no lane state in the loop, the glass redraws one of the 4 hero lanes at every
+dispersive refraction with weight 4, so a path through k crossings survives with
+probability 4^(1-k) with weight 4^k); "ours" keeps the lane of the first crossing and
+splits the lanes in the tree's levels (default ``split_depth = 2``). Both are unbiased
+estimates of one image.
+
+Method: CPU time per sample of each (warm kernels, best of interleaved repeats; CPU
+time, not wall time: the machine is shared); the budget is the time today's takes for
+``SPP_OLD`` samples per pixel, and ours gets the samples per pixel that fit in it.
+RMSE against a ``REF_SPP`` reference rendered once with ours and cached in the
+temporary folder (``mirrorenv-bench-dispersion/``; its own error, from the spread of
+its four quarters, is printed). Today's error is heavy-tailed (a weight of 4^k on a
+lamp: one sample in millions decides its mean square), so its RMSE is the root of the
+mean square error over ``SEEDS_OLD`` independent renders, and the median over renders
+is printed beside it (what a typical render shows). Target: RMSE ratio ours / today
+<= 0.25 at equal time.
 
     .venv/bin/python bench/bench_dispersion.py [--quick]
 """
 
 from __future__ import annotations
 
+import hashlib
 import sys
+import tempfile
 import time
+from pathlib import Path
 
-from common import REPO, report
+from common import REPO, SMOKE, report
 
-QUICK = "--quick" in sys.argv
-RES = 16 if QUICK else 32
+QUICK = "--quick" in sys.argv or SMOKE
+RES = 200
+CROP = 16 if QUICK else 64
 REF_SPP = 256 if QUICK else 4096
 SPP_OLD = 16 if QUICK else 64
-SEEDS = 2 if QUICK else 4
-SCENES = ("diamond", "prism")
+SEEDS_OLD = 4 if QUICK else 48
+SEEDS = 2 if QUICK else 8
+#: (label, scene, crop offset (x, y) of the CROP x CROP window at RES x RES)
+VIEWS = (("diamond (brilliant)", "diamond", (26, 78)),
+         ("diamond (BK7 ball)", "diamond", (124, 44)),
+         ("prism", "prism", (68, 68)))
+CACHE = Path(tempfile.gettempdir()) / "mirrorenv-bench-dispersion"
 
 
 def _load(name, state):
@@ -63,6 +83,16 @@ def _load(name, state):
     return scene
 
 
+def _crop(scene, offset):
+    """Render only the CROP x CROP window at ``offset`` of the RES x RES film."""
+    import mitsuba as mi
+    params = mi.traverse(scene.sensors()[0])
+    params["film.crop_size"] = mi.ScalarVector2u(CROP, CROP)
+    params["film.crop_offset"] = mi.ScalarPoint2u(*offset)
+    params.update()
+    return scene
+
+
 def _render(scene, spp, seed):
     import mitsuba as mi
     import numpy as np
@@ -70,33 +100,36 @@ def _render(scene, spp, seed):
     return img
 
 
-def _glass_pixels(scene):
-    """Pixels whose centre ray first hits a glass shape (``(H, W)`` bool)."""
-    import mitsuba as mi
+def _reference(label, scene):
+    """The REF_SPP reference of ``scene`` (ours) and its RMS error, cached on disk."""
     import numpy as np
-    sensor = scene.sensors()[0]
-    w, h = sensor.film().crop_size()
-    y, x = np.mgrid[0:h, 0:w]
-    ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(((x + 0.5) / w).ravel(), ((y + 0.5) / h).ravel()),
-                               mi.Point2f(0.5))
-    si = scene.ray_intersect(ray)
-    glass = [s for s in scene.shapes() if s.bsdf() is not None and getattr(s.bsdf(), "dispersive", False)]
-    mask = mi.Bool(False)
-    for s in glass:
-        mask |= si.shape == mi.ShapePtr(s)
-    return np.array(mask & si.is_valid()).reshape(h, w)
+    import mitsuba as mi
+    xml = (REPO / "scenes" / "diamond.xml").read_text() if "diamond" in label else ""
+    key = hashlib.sha256(repr((label, RES, CROP, REF_SPP, mi.variant(), xml,
+                               str(scene.sensors()[0].film().crop_offset()))).encode()).hexdigest()[:16]
+    path = CACHE / f"{key}.npz"
+    if path.exists():
+        data = np.load(path)
+        return data["ref"], float(data["err"]), 0.0
+    t0 = time.perf_counter()
+    quarters = [_render(scene, REF_SPP // 4, 10_000 + i) for i in range(4)]
+    ref = np.mean(quarters, axis=0)
+    err = float(np.sqrt(np.mean(np.var(quarters, axis=0, ddof=1) / 4)))
+    CACHE.mkdir(exist_ok=True)
+    np.savez(path, ref=ref, err=err)
+    return ref, err, time.perf_counter() - t0
 
 
 def _time_per_spp(scenes, spp=4, repeat=3):
-    """Seconds per sample per pixel of each scene's render, best of interleaved repeats."""
+    """CPU seconds per sample per pixel of each scene's render, best of interleaved repeats."""
     times = [[] for _ in scenes]
     for s in scenes:                                     # warm-up: compile the kernels
         _render(s, spp, 0)
     for r in range(repeat):
         for t, s in zip(times, scenes):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             _render(s, spp, 100 + r)
-            t.append(time.perf_counter() - t0)
+            t.append(time.process_time() - t0)
     return [min(t) / spp for t in times]
 
 
@@ -105,41 +138,37 @@ def main():
     import mirrorenv
     mirrorenv.set_variant("llvm_ad_spectral")
     import mitsuba as mi
-    print(f"{'quick' if QUICK else 'full'} run: {RES}x{RES}, reference {REF_SPP} spp, "
-          f"today {SPP_OLD} spp, {SEEDS} seeds, {mi.variant()}")
-    for name in SCENES:
-        old, new = _load(name, False), _load(name, True)
+    print(f"{'quick' if QUICK else 'full'} run: {CROP}x{CROP} crops of {RES}x{RES}, reference "
+          f"{REF_SPP} spp, today {SPP_OLD} spp x {SEEDS_OLD} renders, ours {SEEDS} renders, "
+          f"{mi.variant()}")
+    for label, name, offset in VIEWS:
+        old, new = _crop(_load(name, False), offset), _crop(_load(name, True), offset)
         t_old, t_new = _time_per_spp([old, new])
         budget = t_old * SPP_OLD
         spp_new = max(1, int(round(budget / t_new)))
-        t0 = time.perf_counter()
-        quarters = [_render(new, REF_SPP // 4, 10_000 + i) for i in range(4)]
-        ref = np.mean(quarters, axis=0)
-        ref_err = np.sqrt(np.mean(np.var(quarters, axis=0, ddof=1) / 4))
-        print(f"{name}: time per spp today {t_old * 1e3:.1f} ms, ours {t_new * 1e3:.1f} ms "
+        ref, ref_err, t_ref = _reference(label, new)
+        print(f"{label}: CPU time per spp today {t_old * 1e3:.1f} ms, ours {t_new * 1e3:.1f} ms "
               f"({t_new / t_old:.2f}x); equal time: today {SPP_OLD} spp, ours {spp_new} spp; "
-              f"reference {time.perf_counter() - t0:.0f} s", flush=True)
-        mask = _glass_pixels(new)
-        rmse = {}
-        for label, scene, spp in (("today", old, SPP_OLD), ("ours", new, spp_new)):
-            errs = [_render(scene, spp, seed) - ref for seed in range(SEEDS)]
-            rmse[label] = (np.sqrt(np.mean([np.mean(e ** 2) for e in errs])),
-                           np.sqrt(np.mean([np.mean(e[mask] ** 2) for e in errs])))
-        # The reference's own error, from the spread of its four quarters' renders.
-        print(f"{name}: glass pixels {mask.mean():.0%} of the image; reference RMS error "
-              f"{ref_err:.3g} (ours {rmse['ours'][0]:.3g}, today {rmse['today'][0]:.3g})", flush=True)
-        report(f"{name} RMSE at equal time, whole image", rmse["ours"][0], rmse["today"][0],
-               unit="", target="<= 0.25")
-        report(f"{name} RMSE at equal time, glass pixels", rmse["ours"][1], rmse["today"][1],
-               unit="", target="<= 0.25")
+              f"reference RMS error {ref_err:.3g}" + (f" (rendered in {t_ref:.0f} s)" if t_ref else " (cached)"),
+              flush=True)
+        mse = {}
+        for who, scene, spp, seeds in (("today", old, SPP_OLD, SEEDS_OLD), ("ours", new, spp_new, SEEDS)):
+            mse[who] = np.array([np.mean((_render(scene, spp, seed) - ref) ** 2) for seed in range(seeds)])
+        rmse = {who: float(np.sqrt(m.mean())) for who, m in mse.items()}
+        med = {who: float(np.sqrt(np.median(m))) for who, m in mse.items()}
+        print(f"{label}: per-render RMSE today {np.sqrt(mse['today'].min()):.3g} .. "
+              f"{np.sqrt(mse['today'].max()):.3g} (median {med['today']:.3g}), ours "
+              f"{np.sqrt(mse['ours'].min()):.3g} .. {np.sqrt(mse['ours'].max()):.3g} "
+              f"(median {med['ours']:.3g}); median ratio {med['ours'] / med['today']:.3f}", flush=True)
+        report(f"{label} RMSE at equal time", rmse["ours"], rmse["today"], unit="", target="<= 0.25")
         # For information: the lane state alone (single chains, split_depth = 0), same budget.
-        alone = _load(name, True)
+        alone = _crop(_load(name, True), offset)
         alone.integrator().split_depth = 0
         t_alone = _time_per_spp([alone])[0]
         spp_alone = max(1, int(round(budget / t_alone)))
-        errs = [_render(alone, spp_alone, seed) - ref for seed in range(SEEDS)]
-        report(f"{name} RMSE at equal time, lane state alone (split_depth=0, {spp_alone} spp)",
-               np.sqrt(np.mean([np.mean(e ** 2) for e in errs])), rmse["today"][0], unit="")
+        m = np.array([np.mean((_render(alone, spp_alone, seed) - ref) ** 2) for seed in range(SEEDS)])
+        report(f"{label} RMSE at equal time, lane state alone (split_depth=0, {spp_alone} spp)",
+               float(np.sqrt(m.mean())), rmse["today"], unit="")
 
 
 if __name__ == "__main__":
