@@ -799,8 +799,14 @@ def test28_lane_state_white_furnace(variants_rgb_spectral, split_depth):
     assert np.all(std[False] > 0.1), std
     assert np.all(std[True] < std[False] / (4 if split_depth else 1.5)), std
     if not mi.is_spectral and split_depth > 0:
-        # RGB, the split channels: every chain carries one channel; the furnace is exact.
-        assert np.all(std[True] < 1e-5), std
+        # RGB, the split channels: every chain carries one channel, and what is left is
+        # the coin on the continuations past the levels (the escapes are taken out of
+        # it, exact). The first coin vertex is the ball's front seen from inside at
+        # depth 2, reached with beta <= F (1 - F) <= 1/4; its exit is exact and its
+        # internal reflection continues with probability F, weight 1: a sample's
+        # error has std <= beta sqrt(F (1 - F)) <= 1/8 (deeper coins: a factor F^2 each,
+        # ~3% more), a pixel's over 64 spp <= 1/64: below 0.02 (measured ~0.008).
+        assert np.all(std[True] < 0.02), std
 
 
 def test29_spectral_tree_converges_to_stock_path(variants_rgb_spectral):
@@ -890,5 +896,9 @@ def test32_rgb_dispersion_agrees_with_spectral(tmp_path):
     rgb, spectral = out["llvm_ad_rgb", "on"], out["llvm_ad_spectral", "on"]
     ratio = spectral.mean(axis=(0, 1)) / rgb.mean(axis=(0, 1))
     assert np.all(np.abs(ratio - 1.0) < 0.02), ratio
-    assert (np.ptp(rgb, axis=2) > 0.05).sum() >= 5
+    # Channels apart: with dispersion="off" every channel follows one path (spread
+    # < 1e-4); on, each its own (the tinted exits, per-channel Fresnel). (The count of
+    # pixels spread > 0.05 that stood here counted the coin's per-channel noise, which
+    # the spectral tree's escapes took out.)
+    assert np.ptp(rgb, axis=2).max() > 0.02, np.ptp(rgb, axis=2).max()
     assert np.ptp(out["llvm_ad_rgb", "off"], axis=2).max() < 1e-4

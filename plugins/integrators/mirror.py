@@ -204,14 +204,28 @@ transmitted child keeps the branch's lane, or, where the branch carries all, dra
 lane ``j`` with probability ``(1 - F_j) / sum_k (1 - F_k)`` (weight ``sum_k (1 - F_k)``
 on lane ``j``), so the coin refracts lane ``j`` with probability ``(1 - F_j) / N``,
 weight ``N``, as the glass's own sampling does, and the lane kept is the branch's.
-Ray budget with a dispersive glass in the scene: a vertex has at most ``N + 1``
+Two changes to the tree come with the lane state (they apply only where a dispersive
+glass is in the scene, so the plain tree keeps its bits): its levels count *forks*
+(vertices that spawned more than one child), not depth, because inside a gem most
+vertices are total internal reflections with one child, which spent the levels
+without splitting; and below the levels the coin no longer decides the *escapes*:
+where both children exist, each one's ray is shadow-tested first, a child that leaves
+the scene adds its environment radiance with its weight (no ``1 / p``), and the coin's
+choice is followed only if it hits (weight ``w / p``). Unbiased (the escapes are
+exact terms, the coin's expectation is the sum of the others' ``w L``), and a lamp
+seen through a gem's exit facet is no longer a coin flip between the exit and the
+internal reflection. (A uniform environment is then not exact any more: the internal
+continuation is still a coin.)
+Ray budget with a dispersive glass in the scene: a fork has at most ``N + 1``
 children while its path carries all lanes, 2 once it carries one, so at most
-``(N + 1)^s`` chains per camera ray (spectral, ``s = 2``: 25; RGB: 16), at most
-``((N + 1)^s - 1) / N`` rays in the tree's levels, and the stack has ``N + 1`` slots
-per level (the reflected child is followed, the others wait); measured on
-``scenes/diamond.xml`` (spectral, 32 px): ~2.3x the time per sample of the tree
-without the per-lane children, and at equal time ~0.5x its RMSE (a prism: ~0.17x;
-``bench/bench_dispersion.py``). ``lane_state = False`` (an attribute, for
+``(N + 1)^s`` chains per camera ray (spectral, ``s = 2``: 25; RGB: 16), each of at
+most ``max_depth + 1`` rays, at most two shadow tests per vertex below the levels, and
+the stack has ``N + 1`` slots per level (the reflected child is followed, the others
+wait). Measured (``bench/bench_dispersion.py``, spectral, 64 x 64 crops of the scenes
+at 200 x 200, CPU time, against the redraw at every crossing at equal time): RMSE
+0.26x on ``scenes/diamond.xml``'s brilliant (0.39x without forks and escapes), 0.55x
+on its BK7 ball (0.60x), 0.16x on an SF11 prism (0.19x); the time per sample is
+3.5-7x the redraw's (whose chains die). ``lane_state = False`` (an attribute, for
 benchmarks) restores the redraw at every crossing.
 
 .. tabs::
@@ -293,6 +307,7 @@ class TreeRay:
     beta: mi.Spectrum
     depth: mi.UInt32
     lane: mi.UInt32
+    level: mi.UInt32
     footprint: tuple = ()
 
 
@@ -309,12 +324,13 @@ def _env_radiance(env, d_world, wavelengths, dd=()):
 
 
 
-def _branch(parent, si, ray, weight, fp=(), lane=None):
+def _branch(parent, si, ray, weight, fp=(), lane=None, level=None):
     """The :class:`TreeRay` of a child of ``parent`` at ``si``, leaving along
-    ``ray`` with ``weight`` relative to its parent, with footprint ``fp`` and carrying
-    ``lane`` (default the parent's)."""
+    ``ray`` with ``weight`` relative to its parent, with footprint ``fp``, carrying
+    ``lane`` and at tree level ``level`` (defaults: the parent's)."""
     return TreeRay(ray, parent.beta * weight, parent.depth + 1,
-                   parent.lane if lane is None else mi.UInt32(lane), fp)
+                   parent.lane if lane is None else mi.UInt32(lane),
+                   parent.level if level is None else mi.UInt32(level), fp)
 
 
 def _delta_children(si, bsdf, sampler, hit, with_eta=False, lane=None):
@@ -519,6 +535,13 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         # on the stack: ``kinds - 1`` slots per level, bit ``j (kinds - 1) + i - 1`` of
         # ``pending`` for kind i >= 1 at depth j.
         kinds = 2 + (n_lanes if disp else 0)
+        # The spectral tree's levels count forks (vertices that spawned more than one
+        # child), not depth: inside a gem most vertices are total internal reflections
+        # (one child), which spent the levels without splitting anything (measured on
+        # diamond.xml's brilliant: the coin's variance 3x lower at split_depth 2).
+        # Only with the lane state, as are the escapes below (the plain tree's bits
+        # stay those of before).
+        by_forks = bool(disp)
         per_level = kinds - 1
         Pending = mi.UInt32 if split * per_level <= 32 else dr.uint64_array_t(mi.UInt32)
 
@@ -528,10 +551,10 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         # branch; ``valid`` 1 where the camera ray hit; ``bounces`` the deepest depth.
         alive0 = dr.select(mi.Bool(active), one, zero)
         cur = TreeRay(mi.Ray3f(ray), mi.Spectrum(1.0), mi.UInt32(0), mi.UInt32(n_lanes),
-                      fp if fp is not None else ())
+                      mi.UInt32(0), fp if fp is not None else ())
         n = max(dr.width(ray), dr.width(active))
         stack = tuple(TreeRay(dr.zeros(mi.Ray3f, n), dr.zeros(mi.Spectrum, n), dr.zeros(mi.UInt32, n),
-                              dr.zeros(mi.UInt32, n),
+                              dr.zeros(mi.UInt32, n), dr.zeros(mi.UInt32, n),
                               tuple(dr.zeros(mi.Vector3f, n) for _ in range(4)) if fp is not None else ())
                       for _ in range(split * per_level))
         state = (sampler, cur, stack, Pending(0), mi.Spectrum(0.0), alive0, mi.UInt32(0),
@@ -585,7 +608,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             # and the weights in a closed glass stay 1). Weight w / p: unbiased for any
             # p (detached: a sampling decision). Two BSDF calls per iteration, not three.
             cont = hit & (depth < max_depth)
-            splits = depth < split
+            splits = (cur.level if by_forks else depth) < split
             on = dispersion.is_one_of(bsdf, disp) if disp else None
             (ray_r, w_r, ok_r, eta_r), (ray_t, w_t, ok_t, eta_t) = _delta_children(
                 si, bsdf, sampler, cont, with_eta=True, lane=(cur.lane, on) if disp else None)
@@ -594,11 +617,41 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             m_r = dr.select(ok_r, dr.sum(dr.detach(_unpolarized(w_r)), axis=0), 0.0)
             m_t = dr.select(ok_t, dr.sum(dr.detach(_unpolarized(w_t)), axis=0)
                             * dr.square(dr.detach(eta_t)), 0.0)
+            if by_forks:
+                # Escapes taken out of the coin (the spectral tree): below the levels,
+                # where both children exist, each one's ray is tested first; one that
+                # leaves the scene adds its environment radiance with its weight (no
+                # 1 / p), and the coin's choice is followed only if it hits (weight
+                # w / p, as before). Unbiased: the escaping children's terms are exact,
+                # the coin's expectation is the sum of the others' w L. In a gem a lamp
+                # seen through an exit facet is then no longer a Fresnel coin flip
+                # between the exit and the internal reflection (what was left of the
+                # noise, bench/bench_dispersion.py), and the chains end as often as
+                # before (following every hitting child instead ran each chain to
+                # max_depth inside the gem: 2x the time). One shadow test per child.
+                both = cont & ~splits & ok_r & ok_t
+                escapes = []
+                for ray_k, w_k, eta_k, lobe in ((ray_r, w_r, eta_r, "r"), (ray_t, w_t, eta_t, "t")):
+                    esc_k = both & ~scene.ray_test(ray_k, both)
+                    escapes.append(esc_k)
+                    if env is None:
+                        continue
+                    dd_k = () if fp is None else footprint.through_vertex(
+                        cfg["surfaces"], si, cur.ray.d, cur.footprint, ray_k.d, eta_k, esc_k, lobe)[2:]
+                    if primal:
+                        L = dr.if_stmt((L, beta * w_k, ray_k.d, si.wavelengths, dd_k), esc_k,
+                                       lambda L, b, d, wav, dd: (L + b * _env_radiance(env, d, wav, dd),),
+                                       lambda L, b, d, wav, dd: (L,), mode="symbolic")[0]
+                    else:
+                        L = L + dr.select(esc_k, beta * w_k * _env_radiance(
+                            env, ray_k.d, si.wavelengths, dd_k), 0.0)
             p_r = dr.select(ok_r & ok_t, m_r / (m_r + m_t), dr.select(ok_r, 1.0, 0.0))
             u = sampler.next_1d(cont & ~splits)
             take_r = ok_r & (splits | (u < p_r))
             take_t = ok_t & (splits | ~take_r)
             p = dr.select(take_r, p_r, 1.0 - p_r)
+            if by_forks:
+                take_r, take_t = take_r & ~escapes[0], take_t & ~escapes[1]
             scale = dr.select(splits | (p <= 0.0), 1.0, dr.rcp(p))    # (finite: AD)
             lane_t = cur.lane
             if disp:
@@ -632,17 +685,21 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             for i in reversed(range(len(children) - 1)):
                 sel = dr.select(first[i], children[i], sel)
             ray_f, w_f, _, lane_f, fp_f = sel
-            nxt = _branch(cur, si, ray_f, w_f * scale, fp_f, lane_f)
+            forked = mi.Bool(False)
+            for i in range(1, kinds):
+                forked |= children[i][2] & ~first[i]
+            level = dr.select(forked, cur.level + 1, cur.level)
+            nxt = _branch(cur, si, ray_f, w_f * scale, fp_f, lane_f, level)
             go = followed & dr.any(nxt.beta != 0.0)
-            # Pushed: every other child, to its slot (depth j, kind i).
+            # Pushed: every other child, to its slot (level j, kind i).
             stack = list(stack)
             for i in range(1, kinds):
                 ray_k, w_k, ok_k, lane_k, fp_k = children[i]
                 push = ok_k & ~first[i]
-                waiting = _branch(cur, si, ray_k, w_k, fp_k, lane_k)
+                waiting = _branch(cur, si, ray_k, w_k, fp_k, lane_k, level)
                 for j in range(split):
                     slot = j * per_level + i - 1
-                    here = push & (depth == j)
+                    here = push & ((cur.level if by_forks else depth) == j)
                     stack[slot] = dr.select(here, waiting, stack[slot])
                     pending = dr.select(here, pending | Pending(1 << slot), pending)
 
@@ -659,6 +716,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
 
         b = kinds - 1 if disp else 2             # children per split, at most
         n_rays = (b ** split - 1) // max(b - 1, 1) + b ** split * (max_depth - split + 1)
+        if by_forks:
+            n_rays = b ** split * (max_depth + 1)
         sampler, cur, stack, pending, L, alive, valid, bounces = dr.while_loop(
             state, cond, body,
             labels=("sampler", "cur", "stack", "pending", "L", "alive", "valid", "bounces"),
