@@ -606,9 +606,13 @@ print("dispersion: BK7 minimum deviation", [round(float(x), 3) for x in bk7_dmin
 # dispersive refraction is the path's from then on, and the glass is told so instead
 # of drawing again. Within the ray tree's levels (`split_depth`) a dispersive interface
 # spawns one refracted child *per lane* (each with its own index and Fresnel split):
-# Whitted's tree, followed wavelength by wavelength. In RGB variants the lanes are the
-# three colour channels, each with its channel's index, so a prism shows a spectrum in
-# RGB too.
+# Whitted's tree, followed wavelength by wavelength. Its levels count forks, not
+# depth (a gem's total internal reflections have one child and no longer spend them),
+# and below them the Fresnel coin no longer decides the escapes: a child that leaves
+# the gem adds its environment radiance exactly, the coin only picks which hitting
+# child to follow (so a lamp seen through an exit facet is not a coin flip). In RGB
+# variants the lanes are the three colour channels, each with its channel's index, so
+# a prism shows a spectrum in RGB too.
 #
 # The real-time counterpart is the **chromatic-dispersion shader** (Fernando and
 # Kilgard, *The Cg Tutorial*, 2003, ch. 7): at the first surface, `F E(r) + (1 - F)
@@ -680,7 +684,8 @@ for name, state in (("old (lane redrawn at every crossing)", False), ("new (lane
 # these sample counts a few firefly pixels decide each estimate, so the points scatter
 # (clipping the averaged image does not help: a clipped firefly is as likely at 32 spp
 # as at 2); the gap between the curves is the point (bench/bench_dispersion.py
-# measures the RMSE against a 4096-spp reference).
+# measures the RMSE against a 4096-spp reference, at the scene's own resolution, where
+# a pixel sees a facet or two rather than dozens).
 curves = {}
 for name, it in integ.items():
     mi.render(diamond, integrator=it, spp=1, seed=0)           # compile
