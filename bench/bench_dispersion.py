@@ -15,9 +15,19 @@ it; at the resolution users render, a pixel sees a facet or two.
 "Today" is the same integrator with ``lane_state = False`` (the code path of before
 issue 19: no lane state in the loop, the glass redraws one of the 4 hero lanes at every
 dispersive refraction with weight 4, so a path through k crossings survives with
-probability 4^(1-k) with weight 4^k); "ours" keeps the lane of the first crossing and
-splits the lanes in the tree's levels (default ``split_depth = 2``). Both are unbiased
+probability 4^(1-k) with weight 4^k; its bits are those of before); "ours" keeps the
+lane of the first crossing, splits the lanes in the tree's levels (default
+``split_depth = 2``, levels counted in forks) and takes the escapes below them out of
+the Fresnel coin (``plugins/integrators/mirror.py``, Dispersion). Both are unbiased
 estimates of one image.
+
+Measured (2-core LLVM, shared machine; RMSE ratio ours / today at equal CPU time,
+median over renders in brackets): before the fork levels and the escapes, brilliant
+0.39 (0.47), BK7 ball 0.60 (0.59), prism 0.19 (0.19); after, brilliant 0.24-0.26
+(0.26-0.30), ball 0.55-0.63 (0.55-0.60), prism 0.14-0.16 (0.14-0.16). The ball's
+error is the pixel's own integral of the inverted studio (jitter: 0.097 of ours'
+0.094 per-sample variance with the pixel jitter alone), which today shares, at
+3.6x today's time per sample.
 
 Method: CPU time per sample of each (warm kernels, best of interleaved repeats; CPU
 time, not wall time: the machine is shared); the budget is the time today's takes for
