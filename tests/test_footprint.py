@@ -113,8 +113,9 @@ GLASS = {"type": "dielectric", "int_ior": 1.5, "ext_ior": 1.0}
 def test01_camera_footprint_is_one_pixel_and_scaled(variant_llvm_ad_rgb):
     """Mitsuba's neighbouring camera rays are one pixel away: the differences equal the
     change of ``sample_ray`` over one pixel (a perspective camera is smooth, so the
-    difference and the derivative agree to O(pixel^2)); 1/sqrt(spp) as pbrt, at most
-    1/8; a plain ray has none."""
+    difference and the derivative agree to O(pixel^2)); scaled per axis to the
+    sample's stratum (1/sqrt(spp) for square spp, 1/4 x 1/2 for 8 strata of 4 x 2, no
+    floor); a plain ray has none."""
     import mitsuba as mi
     from mirrorenv.rendering import footprint as fpm
     res = 64
@@ -131,7 +132,11 @@ def test01_camera_footprint_is_one_pixel_and_scaled(variant_llvm_ad_rgb):
     assert np.abs(_np(fp[2])).max() > 1e-2            # a real pixel step (40 deg / 64)
     fp16 = fpm.camera_footprint(ray, spp=16)
     assert np.allclose(_np(fp16[2]), _np(fp[2]) / 4.0, rtol=1e-6)
-    assert fpm.spp_scale(4096) == 0.125 and fpm.spp_scale(1) == 1.0
+    fp8 = fpm.camera_footprint(ray, spp=8)
+    assert np.allclose(_np(fp8[2]), _np(fp[2]) / 4.0, rtol=1e-6)
+    assert np.allclose(_np(fp8[3]), _np(fp[3]) / 2.0, rtol=1e-6)
+    assert fpm.strata(8) == (4, 2) and fpm.strata(7) == (7, 1) and fpm.strata(1) == (1, 1)
+    assert fpm.stratum_size(4096) == (1 / 64, 1 / 64) and fpm.stratum_size(1) == (1.0, 1.0)
     assert fpm.camera_footprint(mi.Ray3f(ray), spp=1) is None
 
 
@@ -494,3 +499,52 @@ def test12_flat_meshes_skip_the_mesh_derivative(variant_llvm_ad_rgb):
     ball = revolve(np.column_stack([np.cos(a), np.sin(a)]), segments=12)
     smooth = mi.load_dict({"type": "scene", "ball": ball.to_mitsuba("ball", bsdf=mi.load_dict(MIRROR))})
     assert len(fpm.Surfaces(smooth).meshes) == 1
+
+
+@pytest.mark.parametrize("integrator", ["mirror", "envmapping"])
+def test13_filtered_camera_samples_sit_at_strata_centres(variant_llvm_ad_rgb, integrator):
+    """With ``filter="footprint"`` and an emitter that filters, sample ``j`` of a pixel
+    at ``spp`` samples goes through the centre of stratum ``j`` of the ``nx x ny`` grid
+    (``footprint.strata``; at 1 spp the pixel centre, as a rasterizer samples), and a
+    render in passes continues the grid from ``footprint_first``; ``filter="none"``
+    and stock ``envmap`` keep Mitsuba's jittered positions. The ray's direction is
+    compared with ``sample_ray`` at the expected film point (float32 directions of a
+    40-degree, 8-pixel camera: equal to ~1e-6)."""
+    import mitsuba as mi
+    from mirrorenv.rendering import footprint as fpm
+    w, h = 8, 6
+    cube = {"type": "cubemap", "data": mi.TensorXf(np.ones((6, 4, 4, 3), np.float32))}
+    stock = {"type": "envmap", "bitmap": mi.Bitmap(np.ones((4, 8, 3), np.float32))}
+
+    def rays(env, spp, first=0, **props):
+        scene = mi.load_dict({"type": "scene", "env": env, "sensor": {
+            "type": "perspective", "fov": 40,
+            "film": {"type": "hdrfilm", "width": w, "height": h, "rfilter": {"type": "box"}}}})
+        integ = mi.load_dict({"type": integrator, **props})
+        integ.footprint_spp, integ.footprint_first = (8, first) if first else (None, 0)
+        sensor = scene.sensors()[0]
+        sampler, spp = integ.prepare(sensor, 3, spp)
+        ray, _, _ = integ.sample_rays(scene, sensor, sampler)
+        return sensor, _np(ray.d)
+
+    def expected(sensor, spp, total=None, first=0):
+        total = total or spp
+        nx, ny = fpm.strata(total)
+        i = np.arange(w * h * spp)
+        pix, j = i // spp, (i % spp + first) % total
+        x = (pix % w + (j % nx + 0.5) / nx) / w
+        y = (pix // w + (j // nx + 0.5) / ny) / h
+        r, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(x.astype(np.float32), y.astype(np.float32)),
+                                 mi.Point2f(0.5))
+        return _np(r.d)
+
+    for spp in (1, 4, 8):
+        sensor, d = rays(cube, spp)
+        np.testing.assert_allclose(d, expected(sensor, spp), atol=2e-6)
+        # jittered: not at the centres
+        for env, props in ((cube, {"filter": "none"}), (stock, {})):
+            sensor, d = rays(env, spp, **props)
+            assert np.abs(d - expected(sensor, spp)).max() > 1e-3
+    # the second pass (4 samples) of an 8-spp render: strata 4..7 of 4 x 2
+    sensor, d = rays(cube, 4, first=4)
+    np.testing.assert_allclose(d, expected(sensor, 4, total=8, first=4), atol=2e-6)

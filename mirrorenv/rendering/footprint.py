@@ -3,7 +3,8 @@ refractions to the environment lookup (Igehy 1999, "Tracing Ray Differentials").
 
 A ray ``x + t d`` carries, per image axis ``u`` in ``{x, y}``, the change of its origin
 ``dp_du`` and of its unit direction ``dd_du`` per *one-pixel* step (pbrt's convention),
-scaled by ``1 / sqrt(spp)`` (:func:`spp_scale`). Together they are a
+scaled to the sample's sub-pixel stratum (:func:`stratum_size`, ``1 / sqrt(spp)``
+for square ``spp``; camera samples sit at the strata's centres, :func:`sample_rays`). Together they are a
 :data:`Footprint`, the tuple ``(dp_dx, dp_dy, dd_dx, dd_dy)`` of ``mi.Vector3f`` in the
 world frame, one lane per ray. Where a ray escapes, ``(dd_dx, dd_dy)`` span the cone of
 directions the pixel sample stands for; :func:`environment_radiance` hands them to the
@@ -50,12 +51,26 @@ Footprint = tuple
 # Camera rays
 # ------------------------------------------------------------------------------------
 
-def spp_scale(spp: int) -> float:
-    """pbrt's scale of the camera differentials for ``spp`` samples per pixel:
-    ``max(1/8, 1/sqrt(spp))`` (``CameraBase::GenerateRayDifferential`` with
-    ``ScaleDifferentials``): as spp grows each sample stands for a smaller part of the
-    pixel, so the filtered estimate tends to the unfiltered one."""
-    return max(0.125, 1.0 / math.sqrt(max(int(spp), 1)))
+def strata(spp: int) -> tuple:
+    """The grid ``(nx, ny)`` of sub-pixel strata for ``spp`` samples per pixel:
+    ``nx * ny == spp``, ``ny`` the largest divisor of ``spp`` at most ``sqrt(spp)``
+    (16 -> 4 x 4, 8 -> 4 x 2, 7 -> 7 x 1)."""
+    n = max(int(spp), 1)
+    ny = math.isqrt(n)
+    while n % ny:
+        ny -= 1
+    return n // ny, ny
+
+
+def stratum_size(spp: int) -> tuple:
+    """The size ``(1/nx, 1/ny)`` (pixels) of one of :func:`strata` ``(spp)``: the
+    scale of the camera differentials per image axis. Like pbrt's ``1/sqrt(spp)``
+    (``CameraBase::GenerateRayDifferential``, ``ScaleDifferentials``) for square
+    ``spp``, without its ``1/8`` floor: each sample's footprint is its stratum, so
+    the strata tile the pixel at every ``spp`` and the filtered estimate tends to the
+    unfiltered one as ``spp`` grows."""
+    nx, ny = strata(spp)
+    return 1.0 / nx, 1.0 / ny
 
 
 def camera_footprint(ray, spp: int = 1):
@@ -64,15 +79,65 @@ def camera_footprint(ray, spp: int = 1):
     differentials (a plain ``mi.Ray3f``, ``has_differentials`` false).
 
     Mitsuba gives the *neighbouring rays* one pixel away (``o_x, d_x, o_y, d_y``), not
-    derivatives: their differences are the derivatives times one pixel. Each is scaled
-    by :func:`spp_scale` ``(spp)``. Returns world-frame ``mi.Vector3f`` (origin change
-    in scene units per pixel, unit-direction change in radians per pixel)."""
+    derivatives: their differences are the derivatives times one pixel. Those along
+    ``x`` and ``y`` are scaled by :func:`stratum_size` ``(spp)``. Returns world-frame
+    ``mi.Vector3f`` (origin change in scene units per pixel, unit-direction change in
+    radians per pixel)."""
     if not isinstance(ray, mi.RayDifferential3f) or not ray.has_differentials:
         return None
-    s = spp_scale(spp)
+    sx, sy = stratum_size(spp)
     o, d = dr.detach(ray.o), dr.detach(ray.d)
-    return (mi.Vector3f(dr.detach(ray.o_x) - o) * s, mi.Vector3f(dr.detach(ray.o_y) - o) * s,
-            mi.Vector3f(dr.detach(ray.d_x) - d) * s, mi.Vector3f(dr.detach(ray.d_y) - d) * s)
+    return (mi.Vector3f(dr.detach(ray.o_x) - o) * sx, mi.Vector3f(dr.detach(ray.o_y) - o) * sy,
+            mi.Vector3f(dr.detach(ray.d_x) - d) * sx, mi.Vector3f(dr.detach(ray.d_y) - d) * sy)
+
+
+class StratumSampler:
+    """A sampler (``mi.Sampler``, every call forwarded) whose *first* ``next_2d``
+    returns the centre of each sample's stratum (:func:`strata` of ``spp``) instead
+    of a uniform point: Mitsuba 3.9's ``ADIntegrator.sample_rays`` draws the film
+    position within the pixel first. Sample ``j`` of a pixel (Mitsuba's wavefronts
+    are pixel-major: lane ``i`` is sample ``i % sample_count()`` of pixel
+    ``i // sample_count()``) is sample ``first + j`` of the render's ``spp``
+    (``first``: the pass's first sample, where a render goes in passes). The uniform
+    point is still drawn, so every later dimension reads the same stream as with
+    jitter."""
+
+    def __init__(self, sampler, spp: int, first: int = 0):
+        self._sampler, self._spp, self._first, self._done = sampler, int(spp), int(first), False
+
+    def __getattr__(self, name):
+        return getattr(self._sampler, name)
+
+    def next_2d(self, *args, **kwargs):
+        u = self._sampler.next_2d(*args, **kwargs)
+        if self._done:
+            return u
+        self._done = True
+        nx, ny = strata(self._spp)
+        j = dr.arange(mi.UInt32, dr.width(u)) % self._sampler.sample_count() + self._first
+        j = j % self._spp
+        return mi.Point2f((mi.Float(j % nx) + 0.5) / nx, (mi.Float(j // nx) + 0.5) / ny)
+
+
+def sample_rays(base, integrator, scene, sensor, sampler):
+    """The integrators' ``sample_rays``: ``base`` (``ADIntegrator.sample_rays``,
+    bound) with camera samples at the centres of sub-pixel strata where
+    ``integrator`` filters its lookups (:func:`wants_footprint`), jittered otherwise
+    (``filter="none"``: the same bits as before footprints existed).
+
+    Why: a filtered lookup already averages its stratum, so jittering the sample in
+    it only adds noise (the footprint's position varies) and blurs twice (the jitter's
+    box convolved with the footprint's filter). A rasterizer samples pixel centres for
+    the same reason. Measured (``bench/bench_footprint.py``'s scene, 1 spp, RMSE away
+    from boundaries): envmapping 0.256 jittered -> 0.051 centred (64 spp point: 0.046).
+    The cost: geometry edges and surfaces that are not filtered (diffuse textures)
+    are sampled on a regular grid, aliased at low spp rather than noisy.
+    ``integrator.footprint_spp`` / ``footprint_first``: the render's spp and the
+    pass's first sample (``mirrorenv.render`` in passes); by default the sampler's."""
+    if wants_footprint(integrator.filter, scene.environment()):
+        spp = getattr(integrator, "footprint_spp", None) or sampler.sample_count()
+        sampler = StratumSampler(sampler, spp, getattr(integrator, "footprint_first", 0) or 0)
+    return base(scene, sensor, sampler)
 
 
 # ------------------------------------------------------------------------------------

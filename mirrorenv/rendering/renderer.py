@@ -339,13 +339,16 @@ def _render_passes(scene, integrator, sensor, spp, seed, params, pixels, progres
     else:
         per = [spp // passes + (i < spp % passes) for i in range(passes)]
         image = None
-        # Ray footprints shrink with the render's spp, not a pass's (footprint.spp_scale).
+        # Ray footprints and their strata follow the render's spp, not a pass's
+        # (footprint.stratum_size, footprint.sample_rays).
         integ = integrator if integrator is not None else scene.integrator()
         if hasattr(integ, "footprint_spp"):
             integ.footprint_spp = spp
         with tqdm(total=spp, unit="spp", desc="render", delay=1.0, disable=not progress,
                   leave=False) as bar:
             for i, n in enumerate(per):
+                if hasattr(integ, "footprint_first"):
+                    integ.footprint_first = sum(per[:i])
                 img = render_pass(scene, integrator=integrator, sensor=sensor, spp=n,
                                   seed=seed * passes + i)
                 image = img * (n / spp) if image is None else image + img * (n / spp)
@@ -353,7 +356,7 @@ def _render_passes(scene, integrator, sensor, spp, seed, params, pixels, progres
                 dr.sync_thread()      # kernels run asynchronously: wait, so the bar is true
                 bar.update(n)
         if hasattr(integ, "footprint_spp"):
-            integ.footprint_spp = None
+            integ.footprint_spp, integ.footprint_first = None, 0
     return image
 
 

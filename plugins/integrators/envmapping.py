@@ -253,13 +253,17 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
         self.shadows = shadows
         self.hide_emitters = hide
         self.filter = filter_
-        #: Samples per pixel the camera footprints are scaled for; None: the sampler's
-        #: (set by mirrorenv.render when it renders in passes).
-        self.footprint_spp = None
+        #: Samples per pixel the camera footprints are scaled for and the pass's first
+        #: sample; None, 0: the sampler's (set by mirrorenv.render in passes).
+        self.footprint_spp, self.footprint_first = None, 0
 
     def to_string(self):
         return (f"EnvMappingIntegrator[lookup={self.lookup}, shadows={self.shadows}, "
                 f"hide_emitters={self.hide_emitters}, filter={self.filter}]")
+
+    def sample_rays(self, scene, sensor, sampler):
+        # filter="footprint": camera samples at sub-pixel strata centres
+        return footprint.sample_rays(super().sample_rays, self, scene, sensor, sampler)
 
     def sample(self, mode, scene, sampler, ray, δL=None, state_in=None, active=True, **kwargs):
         L, valid, _ = self.trace(scene, sampler, ray, active, primal=mode == dr.ADMode.Primal)

@@ -404,9 +404,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         self.split_depth = split_depth
         self.hide_emitters = hide
         self.filter = filter_
-        #: Samples per pixel the camera footprints are scaled for; None: the sampler's
-        #: (set by mirrorenv.render when it renders in passes).
-        self.footprint_spp = None
+        #: Samples per pixel the camera footprints are scaled for and the pass's first
+        #: sample; None, 0: the sampler's (set by mirrorenv.render in passes).
+        self.footprint_spp, self.footprint_first = None, 0
         # Samplers of the wavefronts below the camera rays (one lane per chain).
         self._chain_sampler = mi.load_dict({"type": "independent"})
         #: Dispersion's path state (mirrorenv.rendering.dispersion); False: every
@@ -416,6 +416,10 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
     def to_string(self):
         return (f"MirrorIntegrator[max_depth={self.max_depth}, split_depth={self.split_depth}, "
                 f"hide_emitters={self.hide_emitters}, filter={self.filter}]")
+
+    def sample_rays(self, scene, sensor, sampler):
+        # filter="footprint": camera samples at sub-pixel strata centres
+        return footprint.sample_rays(super().sample_rays, self, scene, sensor, sampler)
 
     def sample(self, mode, scene, sampler, ray, δL=None, state_in=None, active=True, **kwargs):
         # Forward-mode AD with an environment *and* other emitters runs the loop in
