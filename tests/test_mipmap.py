@@ -507,3 +507,25 @@ def test15_direction_derivatives_through_the_fast_path(variant_llvm_ad_rgb, name
     fd = float((loss(mi.Float(0.1 + h)) - loss(mi.Float(0.1 - h)))[0]) / (2 * h)
     assert abs(rev - fwd) <= 1e-4 * abs(fwd) + 1e-6, (rev, fwd)
     assert abs(rev - fd) <= 0.02 * abs(fd) + 1e-3, (rev, fd)
+
+
+def test16_magnified_fast_path_is_the_same_lookup(variant_llvm_ad_rgb):
+    """The cube's bound on the footprint's major axis holds (``s1^2 <=``
+    ``footprint_bound_sq``, ``s1`` from the SVD of ``texel_jacobian``, float32: 1e-4
+    relative), and the lookup that serves the lanes under it with one level-0 tap has
+    the bits of the full filtered lookup, on footprints from 1e-3 to 1 rad (both
+    branches taken: asserted)."""
+    a, _ = _random_texels("cube")
+    em = _emitter("cube", a)
+    pyr, store, form = em._pyramid, em._pyr_store, em._pyramid.forms[0]
+    d = _dirs(4000)
+    ex, ey = _footprints(d, lo=-3, hi=0)
+    full = np.array(pyr.store_footprint_lookup(store, _v3(d), _v3(ex), _v3(ey)))
+    fast = np.array(pyr.store_lookup_magnified(store, _v3(d), _v3(ex), _v3(ey)))
+    np.testing.assert_array_equal(fast, full)
+    bound = np.array(form.footprint_bound_sq(_v3(d), _v3(ex), _v3(ey)))
+    jx, jy = form.texel_jacobian(_v3(d), _v3(ex), _v3(ey))
+    s1 = np.linalg.svd(np.stack([np.array(jx).T, np.array(jy).T], -1), compute_uv=False)[:, 0]
+    assert np.all(s1 ** 2 <= bound * (1 + 1e-4))
+    magnified = bound <= (0.99 * 2.0 ** 0.79) ** 2
+    assert 0.1 < magnified.mean() < 0.9

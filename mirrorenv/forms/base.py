@@ -343,6 +343,14 @@ class Form:
         across the seam is wrapped."""
         return None
 
+    def footprint_bound_sq(self, d_local, dd_x, dd_y):
+        """An upper bound of the square of the footprint's major axis ``s1`` (level-0
+        texels; :func:`mirrorenv.forms.pyramid.footprint`) that is cheaper than
+        :meth:`texel_jacobian`, for the filtered lookups' magnified fast path
+        (:meth:`mirrorenv.forms.pyramid.Pyramid.store_lookup_magnified`); ``None``
+        (this default): the form has none."""
+        return None
+
     def texel_jacobian(self, d_local, dd_x, dd_y):
         """The footprint in level-0 texels: ``(J_x, J_y)``, ``mi.Vector2f`` each, the
         change of :meth:`texel_xy` along the direction differentials ``dd_x``,

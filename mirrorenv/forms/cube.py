@@ -113,6 +113,19 @@ class Cube(Form):
                                    (dr.dot(e, et) * q - dr.dot(d, et) * dq) * k))
         return out[0], out[1]
 
+    def footprint_bound_sq(self, d_local, dd_x, dd_y):
+        """From :meth:`texel_jacobian`: the face's map ``dd -> (ds, dt)`` has rows
+        ``(e q - n (d . e)) N / (2 q^2)`` (``e`` = ``es``, ``et``), whose Frobenius norm
+        squared is ``(2 q^2 + (d . es)^2 + (d . et)^2) N^2 / (4 q^4) = (1 + q^2) N^2 /
+        (4 q^4)`` for unit ``d`` (``q`` its largest component's magnitude); ``s1^2``
+        is at most that times ``|dd_x|^2 + |dd_y|^2``."""
+        import drjit as dr
+        q = dr.maximum(dr.maximum(dr.abs(d_local.x), dr.abs(d_local.y)), dr.abs(d_local.z))
+        q2 = dr.square(q)
+        n2 = 0.25 * float(self.resolution) ** 2
+        m = dr.squared_norm(dd_x) + dr.squared_norm(dd_y)
+        return (1.0 + q2) * n2 * m / dr.maximum(dr.square(q2), 1e-30)
+
     def subtexel_directions(self, texel0, count, samples):
         import mitsuba as mi
         n = self.resolution

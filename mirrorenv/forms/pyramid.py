@@ -260,6 +260,38 @@ class Pyramid:
                                labels=("k", "out"), label="footprint taps")
         return out
 
+    def store_lookup_magnified(self, store, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
+                               lod_bias: float = LOD_BIAS, active=True):
+        """:meth:`store_footprint_lookup`, with lanes whose footprint is certainly
+        magnified (the form's :meth:`~mirrorenv.forms.base.Form.footprint_bound_sq`
+        below ``(0.99 * 2^-lod_bias)^2``) read by the one level-0 tap that lookup gives
+        them (the same bits), in a symbolic branch: a SIMD packet of such lanes skips
+        the footprint (Jacobian, singular values, ``log2``, the tap loop), about
+        two thirds of a filtered lookup's ops. Forms without a bound: the filtered
+        lookup for every lane. ``mi.Color3f``."""
+        import drjit as dr
+        import mitsuba as mi
+        form = self.forms[0]
+        bound_sq = form.footprint_bound_sq(d_local, dd_x, dd_y)
+        if bound_sq is None or dr.grad_enabled(d_local, dd_x, dd_y):
+            return self.store_footprint_lookup(store, d_local, dd_x, dd_y, anisotropy,
+                                               lod_bias, active)
+        # 0.99: lambda of such a lane is below -0.014 (clipped to level 0, no second
+        # level), and s1 below the one-tap limit, whatever the rounding
+        magnified = bound_sq <= (0.99 * 2.0 ** -lod_bias) ** 2
+
+        def point(d_local, dd_x, dd_y, active):
+            v = form.level_store_fetch(store, form.store_coords(d_local),
+                                       mi.Int32(form.resolution), mi.UInt32(0))
+            return dr.select(active, mi.Color3f(v.x, v.y, v.z), 0.0)
+
+        def filtered(d_local, dd_x, dd_y, active):
+            return self.store_footprint_lookup(store, d_local, dd_x, dd_y, anisotropy,
+                                               lod_bias, active)
+
+        return dr.if_stmt((d_local, dd_x, dd_y, active), magnified, point, filtered,
+                          mode="symbolic", label="magnified footprint")
+
     def footprint_taps(self, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
                        lod_bias: float = LOD_BIAS, adaptive: bool = True):
         """All taps of the filtered lookup (:func:`footprint_count`): ``count`` (per

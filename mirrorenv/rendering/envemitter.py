@@ -425,7 +425,7 @@ def _make_base() -> type:
                 # RGB: the store's level 0 is the point lookup's store, and lanes with
                 # zero differentials read it with one tap of weight 1: the point
                 # lookup's bits without a second lookup (a fifth of the cost)
-                rgb = self._pyramid.store_footprint_lookup(
+                rgb = self._pyramid.store_lookup_magnified(
                     self._pyr_store, self._local(d_world), self._local(dd_dx),
                     self._local(dd_dy), self._anisotropy, active=active)
                 return dr.select(active, rgb * self.scale, 0.0)
