@@ -19,13 +19,16 @@ face, converted in memory), box pixel filter. Mirrors and glass only, so ``mirro
 * ``time to equal error``: ``mirror`` at its defaults against stock ``path`` at 16 and
   64 spp (error: RMSE to the reference, its variance subtracted; time to equal error
   ``t rmse^2``; target ratio <= 0.2, i.e. 5x faster).
-* ``cost``: time per sample of the defaults against ``filter="none"`` (target <= 1.3).
+* ``cost``: time per sample of the defaults against ``filter="none"`` (target <= 1.3):
+  kernel time on one thread (Dr.Jit's kernel history), interleaved, min of 9.
 * ``memory``: Dr.Jit's allocation watermark in reverse mode (``dr.backward`` to the cube
   map's texels), defaults against ``filter="none"``, each in a fresh process (target
   <= 1.5).
 
-Until the environment emitters have ``eval_footprint`` (issue 24, the mip-mapped
-forms), the default is the point lookup and every ratio against ``filter="none"`` is 1.
+Rows marked ``info``: ``jittered`` is the defaults with the camera samples jittered in
+their strata (``footprint_strata = False``, before issue 24's strata centres);
+``split_depth`` rows show what the remaining error of ``mirror`` is (the Fresnel coin
+below the ray tree's split levels).
 
     .venv/bin/python bench/bench_footprint.py [--quick]
 """
@@ -179,6 +182,9 @@ def bench_clean_samples(sc, refs, mask):
                         share=at / tot if tot > 0 else 0.0, mean=mean)
 
         f1, n1 = stats(default, 1), stats(none, 1)
+        jittered = integrator(name)
+        jittered.footprint_strata = False
+        j1 = stats(jittered, 1)
         f64, n64 = stats(default, HIGH_SPP), stats(none, HIGH_SPP)
         print(f"{name}: RMSE away from boundaries ({(~mask).mean():.0%} of pixels): "
               f"footprint 1 spp {f1['away']:.4f}, none 1 spp {n1['away']:.4f}, "
@@ -188,6 +194,13 @@ def bench_clean_samples(sc, refs, mask):
                f"away from boundaries", f1["away"], n64["away"], unit="", target="<= 1")
         report(f"  {name} 1 spp: RMSE defaults vs filter=none, away from boundaries",
                f1["away"], n1["away"], unit="", target="info")
+        report(f"  {name} 1 spp: RMSE jittered samples vs {HIGH_SPP} spp filter=none, away from "
+               f"boundaries", j1["away"], n64["away"], unit="", target="info")
+        if name == "mirror":
+            for sd in (3, 5):
+                s1 = stats(integrator(name, split_depth=sd), 1)
+                report(f"  {name} split_depth={sd} 1 spp: RMSE vs {HIGH_SPP} spp filter=none, away "
+                       f"from boundaries", s1["away"], n64["away"], unit="", target="info")
         report(f"  {name} image mean, 1 spp defaults vs the reference (|ratio - 1|)",
                1.0 + f1["mean"], 1.0, unit="", target="within 1%")
         report(f"  {name} image mean, {HIGH_SPP} spp defaults vs the reference (|ratio - 1|)",
@@ -201,7 +214,8 @@ def bench_time_to_error(sc, refs, faces):
     ref, ref_var = refs["mirror"]
     names = {"mirror": (sc, integrator("mirror")),
              "mirror filter=none": (sc, integrator("mirror", filter="none")),
-             "path": (sc, integrator("path"))}
+             "path": (sc, integrator("path")),
+             "mirror split_depth=3": (sc, integrator("mirror", split_depth=3))}
     try:       # for information: the emitter's isotropic trilinear lookups (cheaper)
         names["mirror, emitter anisotropy=1"] = (scene(faces, anisotropy=1), integrator("mirror"))
     except Exception:
@@ -236,15 +250,40 @@ def bench_cost(sc, faces):
         except Exception:
             pass
     spp = 2 if QUICK else 16
-    for name in ("envmapping", "mirror"):
-        a, b = integrator(name), integrator(name, filter="none")
-        for label, s in variants:
-            render(s, a, spp, 0), render(s, b, spp, 0)
-            ta = best_of(lambda: render(s, a, spp, 0), 3)
-            tb = best_of(lambda: render(s, b, spp, 0), 3)
-            report(f"{'' if label == 'defaults' else '  '}{name} cost of a sample, footprint vs "
-                   f"filter=none ({spp} spp, {label})", ta, tb,
-                   target="<= 1.3" if label == "defaults" else "info")
+    import drjit as dr
+    threads = dr.thread_count()
+    dr.set_thread_count(1)       # kernel time on one thread: the work, less the load
+    try:
+        for name in ("envmapping", "mirror"):
+            a, b = integrator(name), integrator(name, filter="none")
+            for label, s in variants:
+                kernel_time(s, a, spp), kernel_time(s, b, spp)
+                ta, tb = [], []
+                for _ in range(3 if QUICK else 9):       # interleaved, min of each
+                    ta.append(kernel_time(s, a, spp))
+                    tb.append(kernel_time(s, b, spp))
+                report(f"{'' if label == 'defaults' else '  '}{name} cost of a sample, footprint vs "
+                       f"filter=none ({spp} spp, {label}; kernel time, one thread, min of "
+                       f"{len(ta)})", min(ta), min(tb),
+                       target="<= 1.3" if label == "defaults" else "info")
+    finally:
+        dr.set_thread_count(threads)
+
+
+def kernel_time(sc, integ, spp):
+    """Seconds the kernels of one render ran (Dr.Jit's kernel history): without the
+    tracing and the Python around them, which do not scale with the samples."""
+    import drjit as dr
+    import mitsuba as mi
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    dr.kernel_history()
+    try:
+        img = mi.render(sc, integrator=integ, spp=spp, seed=0)
+        dr.eval(img)
+        dr.sync_thread()
+        return sum(k.get("execution_time", 0.0) for k in dr.kernel_history()) / 1000.0
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
 
 
 MEMORY_CHILD = r"""

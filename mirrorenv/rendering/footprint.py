@@ -133,8 +133,11 @@ def sample_rays(base, integrator, scene, sensor, sampler):
     The cost: geometry edges and surfaces that are not filtered (diffuse textures)
     are sampled on a regular grid, aliased at low spp rather than noisy.
     ``integrator.footprint_spp`` / ``footprint_first``: the render's spp and the
-    pass's first sample (``mirrorenv.render`` in passes); by default the sampler's."""
-    if wants_footprint(integrator.filter, scene.environment()):
+    pass's first sample (``mirrorenv.render`` in passes); by default the sampler's.
+    ``integrator.footprint_strata = False`` (an attribute, for benchmarks): jittered
+    samples with their strata's footprints, as before."""
+    if wants_footprint(integrator.filter, scene.environment()) and \
+            getattr(integrator, "footprint_strata", True):
         spp = getattr(integrator, "footprint_spp", None) or sampler.sample_count()
         sampler = StratumSampler(sampler, spp, getattr(integrator, "footprint_first", 0) or 0)
     return base(scene, sensor, sampler)
