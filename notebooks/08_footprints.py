@@ -23,8 +23,12 @@
 # With `filter="footprint"` (the default of `mirror` and `envmapping`), every camera
 # ray carries its *ray differentials* (Igehy 1999, "Tracing Ray Differentials"): the
 # change of its origin and direction per pixel step, from Mitsuba's
-# `Sensor.sample_ray_differential`, scaled by `1/sqrt(spp)` as pbrt does. At a mirror
-# they transfer as
+# `Sensor.sample_ray_differential`, scaled to the sample's share of the pixel. The
+# `spp` samples of a pixel sit at the centres of a grid of `spp` sub-pixel strata
+# (at 1 spp the pixel centre, as a rasterizer samples), and each one's differentials
+# span its stratum (`1/sqrt(spp)` of a pixel for square `spp`): the filter does the
+# integral over the stratum, so jittering the sample inside it would only add noise
+# (and blur twice). At a mirror they transfer as
 #
 # * `dp' = dp + t dd + (dt) d`, `dt = -((dp + t dd) . n) / (d . n)` (to the hit),
 # * `dr = dd - 2 [(d . n) dn + (dd . n + d . dn) n]` (reflection), with
@@ -156,10 +160,10 @@ print(f"levels on the ball: median {np.median(levels[on_ball]):.1f}, "
 # ## Error against samples per pixel
 #
 # Point lookups are plain Monte Carlo: the RMSE falls as `spp^-1/2` (slope -0.5 on
-# log-log axes). Filtered lookups start lower, since a sample already averages its
-# footprint; their footprint shrinks as `1/sqrt(spp)`, so they tend to the unfiltered
-# estimator and the curves meet at high spp, where the reference's own noise
-# (`REF_SPP`) is the floor.
+# log-log axes). Filtered lookups start far lower, since a sample already averages its
+# stratum; what is left is the filter's bias (its kernel is not the stratum's box),
+# which shrinks with the strata as `spp` grows, so the estimate tends to the
+# unfiltered one; at high spp the reference's own noise (`REF_SPP`) is the floor.
 
 # %%
 err = {f: [np.mean([rmse(render(f, s, seed=10 + k)) for k in range(2)]) for s in SPPS]
@@ -179,12 +183,12 @@ print("RMSE, filtered: " + ", ".join(f"{e:.4f}" for e in err["footprint"]))
 
 # %% [markdown]
 # What the figures must show: filtered lookups lower the single-sample error on the
-# ball, and point lookups fall at Monte Carlo's rate. (The bias of the filter is the
-# blur of a footprint about a pixel wide at 1 spp; `bench/bench_footprint.py` measures
-# it against the targets of issue 24 on mirrors and glass.)
+# ball below that of 16 point samples, and point lookups fall at Monte Carlo's rate.
+# (The bias of the filter is a blur of about a pixel at 1 spp; `bench/bench_footprint.py`
+# measures it against the targets of issue 24 on mirrors and glass.)
 
 # %%
-assert err["footprint"][0] < err["none"][0]
+assert err["footprint"][0] < err["none"][SPPS.index(16)]
 assert -0.65 < slopes["none"] < -0.35
 assert levels[on_ball].max() > 2 and np.median(levels[~on_ball]) < 1.0
 print(f"1 spp on the ball: filtered RMSE {err['footprint'][0]:.4f} = "

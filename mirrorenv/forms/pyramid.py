@@ -55,7 +55,13 @@ them, Dr.Jit drops the unused differentials from the kernel), ~0.2 the first tap
 further taps. Tried and lost: the padded store rearranged in 2 x 2 quads (16 floats,
 one 64-byte packet gather per bilinear fetch): 2x faster on coherent lanes of a
 128 cube, but in renders (256 cube) 1.70 / 1.50 against 1.55 / 1.40 with the padded
-store, at 4x its memory.
+store, at 4x its memory. Since issue 24's session 5, lanes whose footprint is certainly
+magnified (the form's cheap bound :meth:`~mirrorenv.forms.base.Form.footprint_bound_sq`,
+the cube's so far) skip the footprint in a symbolic branch
+(:meth:`Pyramid.store_lookup_magnified`, the same bits): envmapping 1.47 -> 1.33,
+mirror 1.41 -> 1.37 in the same run (the bench's row: 1.21 / 1.37); the differentials
+alone are ~1.03 / ~1.13 of it, anisotropy 2 instead of 4 would save ~0.07 at 1.19x
+instead of 1.12x envmapping's 1-spp RMSE of 64 point samples.
 
 GL rules (:func:`gl_lod`) are here too, for the truth tests against a real OpenGL:
 ``textureGrad``'s ``rho = max(|J_x|, |J_y|)`` (the spec's exact form, eq. 8.7-8.9).

@@ -58,25 +58,29 @@ position and normal, the direction from the camera to it, the BSDF's weights the
 local shading of smooth lobes stays per fragment. Degenerate (zero-area) triangles and
 missing vertex normals fall back to the face or shading normal, never to NaN.
 
-Footprints (``filter="footprint"``). The camera ray's differentials
-(``Sensor.sample_ray_differential``, scaled by ``max(1/8, 1/sqrt(spp))`` as pbrt) are
-carried through the delta lobe at the hit with Igehy's (1999) transfer, reflection and
-refraction formulas (:mod:`mirrorenv.rendering.footprint`; the normal's derivative is
-analytic on spheres, from the interpolated vertex normals on meshes, zero on flat
-faces), and the emitter's ``eval_footprint`` filters the lookup over them. With
-``lookup="vertex"`` each vertex's lookup gets the footprint of the camera ray's
-differentials carried to that vertex (its position, normal and normal derivative).
-Emitters without ``eval_footprint`` (stock ``envmap``) are point-sampled either way.
-The bias: each sample averages the environment over its footprint, so the image is
-the pixel filter convolved with a second, direction-space filter (a blur of about
-``1/sqrt(spp)`` pixel that shrinks as spp grows, pbrt's rule); the mean of a region is
-kept, its detail below a pixel is smoothed. Silhouettes and total internal reflection
-boundaries are not filtered (the footprint is that of one side). Comparisons with stock
-``path`` use ``filter="none"``. Measured (``bench/bench_footprint.py``, mirror and glass
-balls over a mirror floor in a 256^2-face cube map, 128x96): a 1-spp sample's RMSE away
-from silhouettes is 0.65x that of point lookups, the image mean within 0.2%; a sample
-costs 2.9x a point one with the emitter's default anisotropic lookup, 0.94-1.0x with
-``mipmap=false`` (the differentials alone).
+Footprints (``filter="footprint"``). The ``spp`` camera samples of a pixel sit at the
+centres of a grid of ``spp`` sub-pixel strata (at 1 spp the pixel centre, as a
+rasterizer samples; :func:`mirrorenv.rendering.footprint.sample_rays`), and each
+one's differentials (``Sensor.sample_ray_differential``) are scaled to its stratum
+(``1/sqrt(spp)`` of a pixel for square spp). They are carried through the delta lobe
+at the hit with Igehy's (1999) transfer, reflection and refraction formulas
+(:mod:`mirrorenv.rendering.footprint`; the normal's derivative is analytic on spheres,
+from the interpolated vertex normals on meshes, zero on flat faces), and the emitter's
+``eval_footprint`` filters the lookup over them. With ``lookup="vertex"`` each
+vertex's lookup gets the footprint of the camera ray's differentials carried to that
+vertex (its position, normal and normal derivative). Emitters without
+``eval_footprint`` (stock ``envmap``) are point-sampled from jittered samples either
+way. The bias: a pixel is the emitter's filter (trilinear taps, not a box) over each
+stratum, read at the strata's centres: the mean of a region is kept, detail below a
+stratum is smoothed, and the strata shrink as spp grows, so the estimate tends to the
+unfiltered one. Geometry edges (silhouettes, total internal reflection boundaries)
+and the local shading of smooth lobes are sampled on the strata's grid, not jittered:
+aliased rather than noisy at low spp. Comparisons with stock ``path`` use
+``filter="none"``. Measured (``bench/bench_footprint.py``, mirror and glass balls over
+a mirror floor in a 256^2-face cube map, 128x96): a 1-spp image's RMSE away from
+silhouettes is 1.09x that of 64 point samples (jittered samples with the same
+footprints: 5.5x), its mean within 0.3%; a sample costs 1.2x a point one (kernel
+time, one thread).
 
 A scene without an environment emitter is an error (there is nothing to look up).
 Differentiable like ``mirror`` (``mi.ad.common.ADIntegrator``; there is no loop).

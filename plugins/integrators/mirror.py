@@ -163,26 +163,28 @@ arbitrary ray batches with it; :meth:`MirrorIntegrator.escape_chains` lists the
 escaped leaves of the delta chains (for the fitting's cached transport).
 
 Footprints (``filter="footprint"``; Igehy 1999, "Tracing Ray Differentials"). Camera
-rays carry their differentials (``Sensor.sample_ray_differential``, scaled by
-``max(1/8, 1/sqrt(spp))`` as pbrt), transferred through every delta vertex of every
-chain and of every branch of the ray tree (:mod:`mirrorenv.rendering.footprint`; they
-ride in :class:`TreeRay`; the normal's derivative is analytic on spheres, from the
+samples sit at the centres of ``spp`` sub-pixel strata (the pixel centre at 1 spp;
+:func:`mirrorenv.rendering.footprint.sample_rays`) and carry their differentials
+(``Sensor.sample_ray_differential``, scaled to the stratum: ``1/sqrt(spp)`` of a pixel
+for square spp), transferred through every delta vertex of every chain and of every
+branch of the ray tree (:mod:`mirrorenv.rendering.footprint`; they ride in
+:class:`TreeRay`; the normal's derivative is analytic on spheres, from the
 interpolated vertex normals on meshes, zero on flat faces). An escaped ray's direction
 differentials reach the environment emitter's ``eval_footprint``, which filters the
-lookup over them; emitters without it (stock ``envmap``) and rays given without
-differentials (:func:`mirrorenv.rendering.tracing.trace`) are point-sampled, as is
-:meth:`escape_chains`. The bias: each sample averages the environment over a
-direction-space footprint of about ``1/sqrt(spp)`` pixel (pbrt's rule), so the image
-is the pixel filter convolved with that blur, which vanishes as spp grows; means are
-kept, detail below the pixel is smoothed. Silhouettes and total internal reflection
-boundaries are not filtered (a footprint is that of one side of them), and diffuse
-surfaces' direct lighting is not filtered. Footprints are detached (no derivatives
-through the filter width). Comparisons with stock ``path`` use ``filter="none"``.
-Measured (``bench/bench_footprint.py``, mirror and glass balls over a mirror floor in a
-cube-mapped HDRI, 256^2 faces, 128x96, 2-core LLVM): a 1-spp sample's RMSE away from
-silhouettes is 0.72x that of point lookups (5.8x that of 64 point samples), the image
-mean within 0.4%; a filtered sample costs 2.3x a point one with the emitter's default
-anisotropic lookup, 1.07x with ``mipmap=false`` (the differentials alone).
+lookup over them; emitters without it (stock ``envmap``, jittered samples) and rays
+given without differentials (:func:`mirrorenv.rendering.tracing.trace`) are
+point-sampled, as is :meth:`escape_chains`. The bias: a pixel is the emitter's filter
+over each stratum read at the strata's centres, which shrink as spp grows, so the
+estimate tends to the unfiltered one; means are kept, detail below a stratum is
+smoothed. Silhouettes and total internal reflection boundaries are sampled on the
+strata's grid (a footprint is that of one side of them), and diffuse surfaces' direct
+lighting is not filtered. Footprints are detached (no derivatives through the filter
+width). Comparisons with stock ``path`` use ``filter="none"``. Measured
+(``bench/bench_footprint.py``, mirror and glass balls over a mirror floor in a
+cube-mapped HDRI, 256^2 faces, 128x96): a 1-spp image's RMSE away from silhouettes is
+3.4x that of 64 point samples (jittered samples: 5.6x), its mean within 0.7%; what
+remains is the Fresnel coin below ``split_depth`` (``split_depth=5``: 0.95x); a
+filtered sample costs 1.37x a point one (kernel time, one thread).
 
 Variants: radiance and weights are ``mi.Spectrum`` and the child rays carry the
 camera ray's wavelengths, so the same code serves ``*_rgb``, ``*_mono`` and
