@@ -548,3 +548,41 @@ def test13_filtered_camera_samples_sit_at_strata_centres(variant_llvm_ad_rgb, in
     # the second pass (4 samples) of an 8-spp render: strata 4..7 of 4 x 2
     sensor, d = rays(cube, 4, first=4)
     np.testing.assert_allclose(d, expected(sensor, 4, total=8, first=4), atol=2e-6)
+
+
+def test14_filtered_estimate_tends_to_the_unfiltered_one(variant_llvm_ad_rgb):
+    """``envmapping`` on a mirror ball in a random (detailed) cube map: with the strata
+    shrinking as spp grows, the filtered image's RMSE against a 4096-spp point
+    reference falls at every step 1 -> 4 -> 16 -> 64 and at 256 spp reaches the
+    reference's own noise (measured from its two halves; 3x allows for the float32
+    sums and the filter's bias left at 1/16 px strata, ~0.005 vs 0.005 measured),
+    below that of 256 point samples; image means within 0.5% (the filter keeps
+    means; Monte Carlo error of the mean ~0.1% here)."""
+    import mitsuba as mi
+    rng = np.random.default_rng(5)
+    faces = rng.uniform(0, 2, (6, 32, 32, 3)).astype(np.float32)
+    sc = mi.load_dict({
+        "type": "scene", "env": {"type": "cubemap", "data": mi.TensorXf(faces)},
+        "sensor": {"type": "perspective", "fov": 30,
+                   "to_world": mi.ScalarTransform4f().look_at([0, 0, 4], [0, 0, 0], [0, 1, 0]),
+                   "film": {"type": "hdrfilm", "width": 24, "height": 24, "rfilter": {"type": "box"}}},
+        "ball": _sphere(MIRROR, radius=1.0, center=(0.0, 0.0, 0.0))})
+
+    def render(filter_, spp, seed):
+        integ = mi.load_dict({"type": "envmapping", "filter": filter_})
+        return np.array(mi.render(sc, integrator=integ, spp=spp, seed=seed), np.float64)
+
+    halves = [np.mean([render("none", 1024, s + 4 * h) for s in range(2)], axis=0) for h in range(2)]
+    ref = (halves[0] + halves[1]) / 2
+    noise = np.sqrt(np.mean((halves[0] - halves[1]) ** 2)) / 2
+
+    def rmse(x):
+        return np.sqrt(np.mean((x - ref) ** 2))
+    err = []
+    for spp in (1, 4, 16, 64, 256):
+        img = render("footprint", spp, 1)
+        err.append(rmse(img))
+        assert abs(img.mean() / ref.mean() - 1.0) < 5e-3, spp
+    assert all(a > b for a, b in zip(err, err[1:-1])), err
+    assert err[-1] < 3.0 * noise, (err, noise)
+    assert err[-1] < 0.5 * rmse(render("none", 256, 1)), err
