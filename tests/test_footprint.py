@@ -586,3 +586,32 @@ def test14_filtered_estimate_tends_to_the_unfiltered_one(variant_llvm_ad_rgb):
     assert all(a > b for a, b in zip(err, err[1:-1])), err
     assert err[-1] < 3.0 * noise, (err, noise)
     assert err[-1] < 0.5 * rmse(render("none", 256, 1)), err
+
+
+def test15_passes_continue_the_strata(variant_llvm_ad_rgb):
+    """A render in passes (``renderer._render_passes``, told the pixel count of a large
+    film so that 8 spp go in 3 passes of 3, 3, 2) covers the same 8 strata as one pass:
+    ``envmapping``'s filtered render of mirrors and glass is deterministic given the
+    camera samples (both lobes looked up), so the two images agree to float32 sums
+    (1e-5 relative); the passes as independent 3-spp grids would not (asserted: the
+    first pass alone is far off)."""
+    import mitsuba as mi
+    from mirrorenv.rendering import renderer
+    rng = np.random.default_rng(2)
+    sc = mi.load_dict({
+        "type": "scene",
+        "env": {"type": "cubemap", "data": mi.TensorXf(rng.uniform(0, 2, (6, 16, 16, 3)).astype(np.float32))},
+        "sensor": {"type": "perspective", "fov": 40,
+                   "to_world": mi.ScalarTransform4f().look_at([0, 0, 4], [0, 0, 0], [0, 1, 0]),
+                   "film": {"type": "hdrfilm", "width": 16, "height": 12, "rfilter": {"type": "box"}}},
+        "mirror": _sphere(MIRROR, radius=0.6, center=(-0.7, 0.0, 0.0)),
+        "glass": _sphere(GLASS, radius=0.6, center=(0.7, 0.0, 0.0))})
+    integ = mi.load_dict({"type": "envmapping"})
+    pixels = 3 << 17                   # 8 spp x 393216 px / 2^20 -> 3 passes
+    assert renderer._passes(8, pixels, False) == 3
+    passes = np.array(renderer._render_passes(sc, integ, 0, 8, 5, None, pixels, False))
+    assert integ.footprint_spp is None and integ.footprint_first == 0
+    one = np.array(mi.render(sc, integrator=integ, spp=8, seed=5))
+    np.testing.assert_allclose(passes, one, rtol=1e-5, atol=1e-6)
+    first = np.array(mi.render(sc, integrator=integ, spp=3, seed=5))
+    assert np.abs(first - one).max() > 1e-2
