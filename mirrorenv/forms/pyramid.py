@@ -17,7 +17,7 @@ Jacobian turns them into the texel-space footprint ``J = [d(x,y)/dpx, d(x,y)/dpy
 ellipse the pixel covers. The level rule (not GL's ``max(|J_x|, |J_y|)``, which is at
 least ``s1`` and blurs a stretched footprint along its short axis)::
 
-    lambda = log2(max(s2, s1 / N)) + LOD_BIAS        N = anisotropy
+    lambda = log2(max(s2 / M, s1 / N)) + LOD_BIAS    N = anisotropy, M = taps across
 
 with ``N`` trilinear taps spread along the major axis over its length ``s1``, at
 ``d + t_k D``, ``t_k = (k + 1/2)/N - 1/2``, ``D`` the direction change along the
@@ -28,6 +28,11 @@ widths: the pixel's box filter over ``s`` texels has standard deviation
 pyramid, then the bilinear tent of half-width ``2^lambda``) has about ``2^lambda / 2``;
 equal at ``lambda = log2(s) - 0.79``. The measured optimum on a minified mirror ball is
 the same (``bench/bench_footprint_filter.py``), see :data:`LOD_BIAS`.
+
+Since issue 24's session 5 the taps are a grid (:func:`footprint_count`): up to
+:data:`MINOR_TAPS` ``= 2`` across a minified minor axis, each tap at the grid's
+spacing, which halves the error on the minified ball (:data:`MINOR_TAPS`); the rest
+of this paragraph is the one-row rule before it, with ``M = 1``.
 
 Tap count (:func:`footprint_count`): ``N = min(ceil(s1 / s2), anisotropy)`` per lane, as
 GL_EXT_texture_filter_anisotropic's, and 1 where the major axis itself is magnified
@@ -80,14 +85,26 @@ import numpy as np
 #: 0.110 / 0.123 at bias 0 / -0.5 / -0.79 / -1 (4 taps; ``bench_footprint_filter``).
 LOD_BIAS = -0.79
 
-#: Default cap on the anisotropic taps (:func:`footprint`'s ``N``), measured by
-#: ``bench/bench_footprint_filter.py`` with always ``N`` taps: relative RMSE on the
-#: minified ball (cube 6 x 128^2) point 0.434, OpenGL's isotropic rule 0.399,
-#: 1 / 2 / 4 / 8 / 16 taps 0.173 / 0.114 / 0.110 / 0.112 / 0.113 (sphere map 256^2:
-#: point 0.369, GL 0.318, 0.160 / 0.115 / 0.118 / 0.121 / 0.122). Four taps is within
-#: 3 % of the best on both, and costs half of eight. As a cap (:func:`footprint_count`,
-#: the default) 4 and 8 give the same (cube 0.114, sphere 0.115).
-ANISOTROPY = 4
+#: Default cap on the taps along the footprint's major axis (:func:`footprint_count`).
+#: Measured by ``bench/bench_footprint_filter.py`` with always ``N`` taps and one tap
+#: across: relative RMSE on the minified ball (cube 6 x 128^2) point 0.434, OpenGL's
+#: isotropic rule 0.399, 1 / 2 / 4 / 8 / 16 taps 0.173 / 0.114 / 0.110 / 0.112 / 0.113
+#: (sphere map 256^2: point 0.369, GL 0.318, 0.160 / 0.115 / 0.118 / 0.121 / 0.122).
+#: With :data:`MINOR_TAPS` (a tap grid) 2 since issue 24's session 5: on
+#: ``bench_footprint``'s scene the 1-spp RMSE of envmapping away from boundaries
+#: against 64 point samples' is 0.95x at a cap of 2, 0.82x at 3, 0.79x at 4, and a
+#: filtered sample costs 1.37x / 1.49x / 1.52x a point one (one thread, loaded machine;
+#: before the grid: 1.09x at 1.36x), so 2 buys the quality target at the old cost.
+ANISOTROPY = 2
+
+#: Taps across the minor axis of a minified footprint (:func:`footprint_count`): 2, a
+#: 2 x 2 grid for an isotropic footprint, each tap at half its width (the pair's
+#: spread ``s/4`` and the tap's kernel give the box's variance, ``s^2/12``, with less of
+#: the trilinear kernel's tail), against 1 before (one tap at the minor axis' width).
+#: Measured: the minified ball of ``bench_footprint_filter`` (``--quick``, cap 4)
+#: 0.133 -> 0.069; ``bench_footprint``'s 1-spp RMSE of envmapping against 64 point
+#: samples' 1.09x -> 0.79x (cap 4), 0.95x (cap 2, the default).
+MINOR_TAPS = 2
 
 
 class Pyramid:
@@ -213,30 +230,41 @@ class Pyramid:
         import drjit as dr
         import mitsuba as mi
         res_t, _ = self._level_tables()
-        lam, major, count = footprint_count(self.forms[0], d_local, dd_x, dd_y, anisotropy,
-                                            lod_bias)
+        lam, major, count, minor, across = footprint_count(self.forms[0], d_local, dd_x, dd_y,
+                                                           anisotropy, lod_bias)
         zero = dr.all((dd_x == 0) & (dd_y == 0))
         lam = dr.select(zero, 0.0, dr.clip(lam, 0.0, float(self.levels - 1)))
         count = dr.select(zero, 1, count)
+        across = dr.select(zero, 1, across)
         l0f = dr.floor(lam)
         f = lam - l0f
         l0 = mi.UInt32(l0f)
         l1 = dr.minimum(l0 + 1, self.levels - 1)
         res0, base0 = dr.gather(mi.Int32, res_t, l0), dr.gather(mi.UInt32, self._store_table, l0)
         res1, base1 = dr.gather(mi.Int32, res_t, l1), dr.gather(mi.UInt32, self._store_table, l1)
-        nf = mi.Float(count)
-        inv = 1.0 / nf
+        nf, mf = mi.Float(count), mi.Float(across)
+        inv = 1.0 / (nf * mf)
         w0, w1 = (1.0 - f) * inv, f * inv
+        total = count * across
         form = self.forms[0]
+        m = MINOR_TAPS
+
+        def direction(k, on=True):
+            # tap k of the count x across grid (row-major, across the minor axis fastest)
+            grid = across > 1
+            a = dr.select(grid, k // m, k)
+            b = dr.select(grid, k % m, 0)
+            t = dr.select(on, (mi.Float(a) + 0.5) / nf - 0.5, 0.0)
+            u = dr.select(on, (mi.Float(b) + 0.5) / mf - 0.5, 0.0)
+            return dr.select((t == 0) & (u == 0), d_local,
+                             dr.normalize(d_local + t * major + u * minor))
 
         def second(out, c, w1, res1, base1):
             v = form.level_store_fetch(store, c, res1, base1)
             return (out + w1 * mi.Color3f(v.x, v.y, v.z),)
 
         def body(k, out):
-            t = (mi.Float(k) + 0.5) / nf - 0.5
-            d = dr.select(t == 0, d_local, dr.normalize(d_local + t * major))
-            c = form.store_coords(d)
+            c = form.store_coords(direction(k))
             v = form.level_store_fetch(store, c, res0, base0)
             out += w0 * mi.Color3f(v.x, v.y, v.z)
             # The coarser level only where it has weight (exact: its weight is 0
@@ -251,18 +279,16 @@ class Pyramid:
             # unrolled, those beyond a lane's count of weight 0 at the centre (the same
             # values; Dr.Jit 1.5's reverse mode fails on the loop with its branch)
             out = mi.Color3f(0.0)
-            for k in range(int(anisotropy)):
-                on = active & (k < count)
-                t = dr.select(on, (k + 0.5) / nf - 0.5, 0.0)
-                d = dr.select(t == 0, d_local, dr.normalize(d_local + t * major))
-                c = form.store_coords(d)
+            for k in range(int(anisotropy) * m):
+                on = active & (mi.UInt32(k) < total)
+                c = form.store_coords(direction(mi.UInt32(k), on))
                 v = form.level_store_fetch(store, c, res0, base0)
                 out += dr.select(on, w0, 0.0) * mi.Color3f(v.x, v.y, v.z)
                 v = form.level_store_fetch(store, c, res1, base1)
                 out += dr.select(on, w1, 0.0) * mi.Color3f(v.x, v.y, v.z)
             return out
         _, out = dr.while_loop((mi.UInt32(0), mi.Color3f(0.0)),
-                               lambda k, out: active & (k < count), body,
+                               lambda k, out: active & (k < total), body,
                                labels=("k", "out"), label="footprint taps")
         return out
 
@@ -300,32 +326,37 @@ class Pyramid:
 
     def footprint_taps(self, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
                        lod_bias: float = LOD_BIAS, adaptive: bool = True):
-        """All taps of the filtered lookup (:func:`footprint_count`): ``count`` (per
-        lane, at most ``anisotropy``) trilinear lookups, each weighted ``1/count``;
-        unrolled to ``anisotropy``, the taps beyond ``count`` of weight 0 (at the
-        centre, masked off). ``adaptive=False``: always ``anisotropy`` taps (the
-        fixed-count rule measured before, kept for the benchmark's comparison).
+        """All taps of the filtered lookup (:func:`footprint_count`): a grid of
+        ``count x minor_count`` (per lane, at most ``anisotropy x`` :data:`MINOR_TAPS`)
+        trilinear lookups, each weighted ``1/(count minor_count)``; unrolled, the taps
+        beyond the lane's grid of weight 0 (at the centre, masked off).
+        ``adaptive=False``: always ``anisotropy`` taps along the major axis, one across
+        (the fixed-count rule measured before, kept for the benchmark's comparison).
         Directions and differentials in the form's local frame."""
         import drjit as dr
         import mitsuba as mi
         n = int(anisotropy)
-        if adaptive:
-            lam, major, count = footprint_count(self.forms[0], d_local, dd_x, dd_y, n, lod_bias)
-            nf = mi.Float(count)
-        else:
+        if not adaptive:
             lam, major = footprint(self.forms[0], d_local, dd_x, dd_y, n, lod_bias)
-            nf = None
-        taps = []
-        for k in range(n):
-            if nf is None:
+            taps = []
+            for k in range(n):
                 t, wk = (k + 0.5) / n - 0.5, mi.Float(1.0 / n)
                 d = d_local if n == 1 else dr.normalize(d_local + t * major)
-            else:
-                on = mi.Float(k) < nf
-                t = dr.select(on, (k + 0.5) / nf - 0.5, 0.0)
-                wk = dr.select(on, 1.0 / nf, 0.0)
-                d = dr.select(t == 0, d_local, dr.normalize(d_local + t * major))
-            taps += [(i, w * wk) for i, w in self.trilinear_taps(d, lam)]
+                taps += [(i, w * wk) for i, w in self.trilinear_taps(d, lam)]
+            return taps
+        lam, major, count, minor, across = footprint_count(self.forms[0], d_local, dd_x, dd_y,
+                                                           n, lod_bias)
+        nf, mf = mi.Float(count), mi.Float(across)
+        taps = []
+        for a in range(n):
+            for b in range(MINOR_TAPS):
+                on = (mi.Float(a) < nf) & (mi.Float(b) < mf)
+                t = dr.select(on, (a + 0.5) / nf - 0.5, 0.0)
+                u = dr.select(on, (b + 0.5) / mf - 0.5, 0.0)
+                wk = dr.select(on, 1.0 / (nf * mf), 0.0)
+                d = dr.select((t == 0) & (u == 0), d_local,
+                              dr.normalize(d_local + t * major + u * minor))
+                taps += [(i, w * wk) for i, w in self.trilinear_taps(d, lam)]
         return taps
 
 
@@ -367,26 +398,38 @@ def footprint(form, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY, lod_bias:
 
 
 def footprint_count(form, d_local, dd_x, dd_y, anisotropy: int = ANISOTROPY,
-                    lod_bias: float = LOD_BIAS):
-    """:func:`footprint` and the number of taps it needs: ``(lam, major, count)``,
-    ``count`` (``mi.UInt32``) ``= min(ceil(s1 / s2), anisotropy)``, as
-    GL_EXT_texture_filter_anisotropic's ``N``: an isotropic footprint costs one
-    trilinear tap. ``lam`` is :func:`footprint`'s: with ``N`` taps over ``s1`` the
-    taps are at most ``s2`` apart, the width of each tap."""
+                    lod_bias: float = LOD_BIAS, minor_taps: int = MINOR_TAPS):
+    """The emitters' tap grid over the footprint: ``(lam, major, count, minor,
+    minor_count)``. ``count`` (``mi.UInt32``) taps along the major axis (direction
+    change ``major`` over its length ``s1``) times ``minor_count`` across it
+    (``minor``, over ``s2``), spaced about the width ``w = max(s2 / minor_taps,
+    s1 / anisotropy)`` of each, at ``lam = log2(w) + lod_bias``: ``count = min(ceil(s1 /
+    w), anisotropy)`` as GL_EXT_texture_filter_anisotropic's ``N``, ``minor_count =
+    min(ceil(s2 / w), minor_taps)`` where the minor axis is minified (``s2`` above
+    ``2^-lod_bias`` texels), else 1. An isotropic minified footprint gets 2 x 2 taps at
+    half its width (module docstring: the box's variance, with less of the trilinear
+    kernel's tail), an eccentric one its anisotropic row; a magnified one one tap."""
     import drjit as dr
     import mitsuba as mi
     jx, jy = form.texel_jacobian(d_local, dd_x, dd_y)
     s1, s2, vx, vy = singular_axes(jx, jy)
-    n = int(anisotropy)
-    width = dr.maximum(s2, s1 * (1.0 / n))
+    n, m = int(anisotropy), int(minor_taps)
+    limit = 2.0 ** -lod_bias
+    # taps across the minor axis where it is minified, as many as the grid's spacing
+    # (each tap's width) needs; then that width from the taps chosen
+    grid = dr.maximum(s2 * (1.0 / m), s1 * (1.0 / n))
+    across = dr.select(s2 <= limit, 1.0,
+                       dr.ceil(s2 / dr.maximum(grid, 1e-30)))
+    across = dr.clip(across, 1.0, float(m))
+    width = dr.maximum(s2 / across, s1 * (1.0 / n))
     lam = dr.log2(dr.maximum(width, 1e-30)) + lod_bias
-    ratio = dr.select(width > 0, s1 / dr.maximum(width, 1e-30), 1.0)
     # One tap where even the major axis is magnified: level 0's bilinear tent is as
     # wide as a box of 2^-lod_bias texels (module docstring), spread taps would only
     # widen it
-    ratio = dr.select(s1 <= 2.0 ** -lod_bias, 1.0, ratio)
+    ratio = dr.select(s1 <= limit, 1.0, s1 / dr.maximum(width, 1e-30))
     count = mi.UInt32(dr.clip(dr.ceil(ratio), 1.0, float(n)))
-    return lam, dd_x * vx + dd_y * vy, count
+    minor_count = mi.UInt32(across)
+    return lam, dd_x * vx + dd_y * vy, count, dd_x * (-vy) + dd_y * vx, minor_count
 
 
 def gl_lod(form, d_local, dd_x, dd_y):
@@ -408,4 +451,5 @@ def max_levels(resolution: int) -> int:
 
 
 __all__ = ["Pyramid", "footprint", "footprint_count", "singular_axes", "gl_lod", "LOD_BIAS", "ANISOTROPY",
+           "MINOR_TAPS",
            "max_levels"]

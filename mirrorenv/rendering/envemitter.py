@@ -396,8 +396,9 @@ def _make_base() -> type:
             ``d_world`` (world frame, unit), filtered over the footprint spanned by the
             direction differentials ``dd_dx``, ``dd_dy`` (world frame, the change of
             the unit direction per pixel step, already scaled for spp):
-            :mod:`mirrorenv.forms.pyramid`'s ``anisotropy`` trilinear taps along the
-            footprint's major axis at the level of ``max(minor, major / anisotropy)``.
+            :mod:`mirrorenv.forms.pyramid`'s grid of trilinear taps (at most
+            ``anisotropy`` along the footprint's major axis, 2 across a minified minor
+            axis) at the level of its spacing (:func:`~mirrorenv.forms.pyramid.footprint_count`).
             Lanes with both differentials zero (and every lane with ``mipmap=false``)
             get exactly the point lookup of ``eval``. ``wavelengths``: spectral
             variants only (the ray's). Differentiable in ``data`` (through the

@@ -26,9 +26,10 @@ Angular-map (light probe) environment emitter (:monosp:`angularmap`)
  * - anisotropy
    - |int|
    - At most this many trilinear taps of ``eval_footprint`` along a footprint's major
-     axis, at the level of ``max(minor, major / anisotropy)``; a footprint takes
-     ``min(ceil(major / minor), anisotropy)`` (GL's rule: an isotropic or magnified
-     one costs one tap) (default 4, 1 to 64; :mod:`mirrorenv.forms.pyramid`).
+     axis (as many as its eccentricity needs, GL's rule), times up to 2 across a
+     minified minor axis, each at the level of the grid's spacing
+     ``max(minor / 2, major / anisotropy)``; a magnified footprint costs one tap
+     (default 2, 1 to 64; :mod:`mirrorenv.forms.pyramid`).
  * - scale, to_world
    - |float|, |transform|
    - The environment-emitter base's, as for ``cubemap``: a positive radiance factor

@@ -22,7 +22,7 @@ Lat-long environment emitter with filtered lookups (:monosp:`latlongmap`)
  * - anisotropy
    - |int|
    - At most this many trilinear taps along a footprint's major axis, as many as its
-     eccentricity needs (default 4, 1 to 64; :mod:`mirrorenv.forms.pyramid`).
+     eccentricity needs, times up to 2 across a minified minor axis (default 2, 1 to 64; :mod:`mirrorenv.forms.pyramid`).
  * - scale, to_world
    - |float|, |transform|
    - The environment-emitter base's, as for ``cubemap``.
