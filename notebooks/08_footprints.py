@@ -120,9 +120,10 @@ plt.tight_layout()
 # ## The mip level each pixel reads
 #
 # The emitter's level of detail for each escaped ray, from its footprint (the
-# mirrorenv emitters' rule, `mirrorenv.forms.pyramid.footprint`: `log2` of the
-# footprint's minor axis in texels, or of the major axis over the number of
-# anisotropic taps if larger). A probe emitter returns that level instead of the
+# mirrorenv emitters' rule, `mirrorenv.forms.pyramid.footprint_count`: the taps are a
+# grid, up to `anisotropy` along the footprint's major axis and 2 across a minified
+# minor axis, each read at the level of the grid's spacing in texels, `log2` of
+# `max(minor / 2, major / anisotropy)`). A probe emitter returns that level instead of the
 # radiance: on the ball it grows towards the rim, where the sphere's curvature spreads
 # a pixel's rays widest; the background is read near level 0.
 
@@ -136,8 +137,8 @@ class LevelProbe(envemitter.environment_emitter()):
     FORM = "cube"
 
     def eval_footprint(self, d_world, dd_dx, dd_dy, active=True, wavelengths=None):
-        lam, _ = pyramid.footprint(self.form, self._local(d_world), self._local(dd_dx),
-                                   self._local(dd_dy))
+        lam = pyramid.footprint_count(self.form, self._local(d_world), self._local(dd_dx),
+                                      self._local(dd_dy))[0]
         return dr.select(active, mi.Spectrum(dr.maximum(lam, 0.0)), 0.0)
 
 

@@ -129,7 +129,8 @@ def sample_rays(base, integrator, scene, sensor, sampler):
     it only adds noise (the footprint's position varies) and blurs twice (the jitter's
     box convolved with the footprint's filter). A rasterizer samples pixel centres for
     the same reason. Measured (``bench/bench_footprint.py``'s scene, 1 spp, RMSE away
-    from boundaries): envmapping 0.256 jittered -> 0.051 centred (64 spp point: 0.047);
+    from boundaries, before the emitters' tap grid): envmapping 0.256 jittered -> 0.051
+    centred (64 spp point: 0.047);
     with a gaussian film (Mitsuba's default) 0.155 -> 0.045 (64 spp point: 0.025). The
     footprint the size of the stratum is the best scale for both films (0.85x and 1.15x
     of it: 0.054 and 0.048 with the gaussian; 0.75x and 1.25x: 0.082 and 0.076 with

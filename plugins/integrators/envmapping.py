@@ -78,9 +78,10 @@ and the local shading of smooth lobes are sampled on the strata's grid, not jitt
 aliased rather than noisy at low spp. Comparisons with stock ``path`` use
 ``filter="none"``. Measured (``bench/bench_footprint.py``, mirror and glass balls over
 a mirror floor in a 256^2-face cube map, 128x96): a 1-spp image's RMSE away from
-silhouettes is 1.09x that of 64 point samples (jittered samples with the same
-footprints: 5.5x), its mean within 0.3%; a sample costs 1.2x a point one (kernel
-time, one thread).
+silhouettes is 0.95x that of 64 point samples (jittered samples with the same
+footprints: 5.5x), its mean within 0.3%; a sample costs 1.2-1.3x a point one (kernel
+time, one thread). Silhouettes and TIR boundaries (14% of the pixels) then hold ~90%
+of the 1-spp squared error.
 
 A scene without an environment emitter is an error (there is nothing to look up).
 Differentiable like ``mirror`` (``mi.ad.common.ADIntegrator``; there is no loop).

@@ -182,9 +182,9 @@ lighting is not filtered. Footprints are detached (no derivatives through the fi
 width). Comparisons with stock ``path`` use ``filter="none"``. Measured
 (``bench/bench_footprint.py``, mirror and glass balls over a mirror floor in a
 cube-mapped HDRI, 256^2 faces, 128x96): a 1-spp image's RMSE away from silhouettes is
-3.4x that of 64 point samples (jittered samples: 5.6x), its mean within 0.7%; what
-remains is the Fresnel coin below ``split_depth`` (``split_depth=5``: 0.95x); a
-filtered sample costs 1.37x a point one (kernel time, one thread).
+3.4x that of 64 point samples (jittered samples: 5.5x), its mean within 0.7%; what
+remains is the Fresnel coin below ``split_depth`` (``split_depth=5``: 0.92x); a
+filtered sample costs 1.33-1.37x a point one (kernel time, one thread).
 
 Variants: radiance and weights are ``mi.Spectrum`` and the child rays carry the
 camera ray's wavelengths, so the same code serves ``*_rgb``, ``*_mono`` and
