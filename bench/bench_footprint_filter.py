@@ -15,10 +15,11 @@ Rows: ``point`` (one lookup at the pixel centre, what a 1-spp render without
 footprints sees; ``jitter`` one at a random point in the pixel), ``gl`` (trilinear at
 OpenGL's ``log2 max(|J_x|, |J_y|)``), ``fp N b`` (footprint rule, always N taps, bias
 b: the study that chose :data:`~mirrorenv.forms.pyramid.ANISOTROPY` and the bias),
-``cap N b`` (the emitters' rule since issue 24: at most N taps, as many as the
-footprint's eccentricity needs, :func:`~mirrorenv.forms.pyramid.footprint_count`).
-Measured (cube 128, 96 px): fp 4 -0.79 0.110, cap 4 -0.79 0.114; sphere 256: 0.118 and
-0.115. The ``cost x`` of the ``fp``/``cap`` rows is that of the unrolled taps into the
+``cap N b`` (the emitters' rule since issue 24: at most N taps along the major axis,
+as many as the footprint's eccentricity needs, times up to 2 across a minified minor
+axis, :func:`~mirrorenv.forms.pyramid.footprint_count`). Measured (cube 128, 96 px):
+fp 4 -0.79 0.110, cap 4 -0.79 0.114; sphere 256: 0.118 and 0.115 (one tap across);
+with the grid (``--quick``, cube): cap 2 / 4 0.1335 / 0.1332 -> 0.103 / 0.069. The ``cost x`` of the ``fp``/``cap`` rows is that of the unrolled taps into the
 pyramid (the derivative path); ``eval_footprint`` is the emitters' fast path.
 Cost: time of 2^20 lookups of each row relative to ``point`` (the emitter's ``eval``),
 same run, compiled first (on a loaded 2-core machine the ratios vary by ~30 %);
