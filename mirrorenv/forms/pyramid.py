@@ -65,8 +65,7 @@ magnified (the form's cheap bound :meth:`~mirrorenv.forms.base.Form.footprint_bo
 the cube's so far) skip the footprint in a symbolic branch
 (:meth:`Pyramid.store_lookup_magnified`, the same bits): envmapping 1.47 -> 1.33,
 mirror 1.41 -> 1.37 in the same run (the bench's row: 1.21 / 1.37); the differentials
-alone are ~1.03 / ~1.13 of it, anisotropy 2 instead of 4 would save ~0.07 at 1.19x
-instead of 1.12x envmapping's 1-spp RMSE of 64 point samples.
+alone are ~1.03 / ~1.13 of it (before the tap grid; with it, :data:`ANISOTROPY`).
 
 GL rules (:func:`gl_lod`) are here too, for the truth tests against a real OpenGL:
 ``textureGrad``'s ``rho = max(|J_x|, |J_y|)`` (the spec's exact form, eq. 8.7-8.9).
@@ -224,8 +223,8 @@ class Pyramid:
         differentials zero read level 0 with one tap of weight 1: exactly the form's
         :meth:`~mirrorenv.forms.base.Form.store_lookup` on level 0's store.
 
-        The taps run in a symbolic loop of per-lane length ``count`` (a packet of
-        lanes costs its longest), each mapped once (:meth:`~mirrorenv.forms.base.Form.store_coords`)
+        The taps run in a symbolic loop of per-lane length ``count x minor_count``
+        (a packet of lanes costs its longest), each mapped once (:meth:`~mirrorenv.forms.base.Form.store_coords`)
         for both of its levels."""
         import drjit as dr
         import mitsuba as mi
