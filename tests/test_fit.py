@@ -468,7 +468,9 @@ def test12_transport_cache_matches_the_integrator(variant_llvm_ad_rgb, bsdf):
     scene["view0"]["film"]["rfilter"] = {"type": "gaussian"}     # splatting as the film does
     lay = fitting.forms.get("cube", 4)
     sc = fitting.build_fit_scene(mirrorenv.load_scene(scene), lay.emitter_dict(_truth("cube", 4)))
-    integ = mi.load_dict({"type": "mirror"})
+    # (filter="none": the cache's point lookups; filtered camera samples sit at fixed
+    # strata centres, so two seeds of a mirror ball would not differ by noise)
+    integ = mi.load_dict({"type": "mirror", "filter": "none"})
     a1, a2 = (np.array(mi.render(sc, integrator=integ, spp=64, seed=s)) for s in (1, 2))
     c = np.array(fitting.ChainCache(sc, sc.sensors()[0], integ, lay, 64, 3).render(sc.environment()))
     noise = np.abs(a1 - a2).mean()
