@@ -4,8 +4,8 @@ refractions to the environment lookup (Igehy 1999, "Tracing Ray Differentials").
 A ray ``x + t d`` carries, per image axis ``u`` in ``{x, y}``, the change of its origin
 ``dp_du`` and of its unit direction ``dd_du`` per *one-pixel* step (pbrt's convention),
 scaled to the sample's sub-pixel stratum (:func:`stratum_size`, ``1 / sqrt(spp)``
-for square ``spp``; camera samples sit at the strata's centres, :func:`sample_rays`). Together they are a
-:data:`Footprint`, the tuple ``(dp_dx, dp_dy, dd_dx, dd_dy)`` of ``mi.Vector3f`` in the
+for square ``spp``; camera samples sit at the strata's centres, :func:`sample_rays`).
+Together they are a :data:`Footprint`, the tuple ``(dp_dx, dp_dy, dd_dx, dd_dy)`` of ``mi.Vector3f`` in the
 world frame, one lane per ray. Where a ray escapes, ``(dd_dx, dd_dy)`` span the cone of
 directions the pixel sample stands for; :func:`environment_radiance` hands them to the
 emitter's ``eval_footprint`` (contract 1 of the team guide), which turns them into a
@@ -130,17 +130,20 @@ def sample_rays(base, integrator, scene, sensor, sampler):
     box convolved with the footprint's filter). A rasterizer samples pixel centres for
     the same reason. Measured (``bench/bench_footprint.py``'s scene, 1 spp, RMSE away
     from boundaries, before the emitters' tap grid): envmapping 0.256 jittered -> 0.051
-    centred (64 spp point: 0.047);
-    with a gaussian film (Mitsuba's default) 0.155 -> 0.045 (64 spp point: 0.025). The
-    footprint the size of the stratum is the best scale for both films (0.85x and 1.15x
-    of it: 0.054 and 0.048 with the gaussian; 0.75x and 1.25x: 0.082 and 0.076 with
-    the box).
+    centred (64 spp point: 0.047); with a gaussian film (Mitsuba's default) 0.155 ->
+    0.045 (64 spp point: 0.025). The footprint the size of the stratum is the best
+    scale for both films (0.85x and 1.15x of it: 0.054 and 0.048 with the gaussian;
+    0.75x and 1.25x: 0.082 and 0.076 with the box).
+
     The cost: geometry edges and surfaces that are not filtered (diffuse textures)
-    are sampled on a regular grid, aliased at low spp rather than noisy.
+    are sampled on a regular grid, aliased at low spp rather than noisy; and renders
+    of 1 spp averaged over seeds (a progressive viewer) repeat the pixel centres, so
+    their mean is not an N-spp render (set ``footprint_strata = False`` there, or
+    ``footprint_spp`` / ``footprint_first`` to the total and the pass).
     ``integrator.footprint_spp`` / ``footprint_first``: the render's spp and the
     pass's first sample (``mirrorenv.render`` in passes); by default the sampler's.
-    ``integrator.footprint_strata = False`` (an attribute, for benchmarks): jittered
-    samples with their strata's footprints, as before."""
+    ``integrator.footprint_strata = False`` (an attribute): jittered samples with
+    their strata's footprints (the sampling before the strata, for benchmarks)."""
     if wants_footprint(integrator.filter, scene.environment()) and \
             getattr(integrator, "footprint_strata", True):
         spp = getattr(integrator, "footprint_spp", None) or sampler.sample_count()
