@@ -454,3 +454,41 @@ def test16_frozen_previews_are_the_unfrozen_render(core, renderer, environment, 
         assert np.array_equal(frame.image, np.array(traced)[..., :3]), k
     assert core._previews[renderer].n_recordings == 1
     _settle(core)
+
+
+def test17_refining_passes_cover_the_strata_of_the_footprint_filter(core):
+    """With the footprint filter a 1-spp render samples each pixel at its centre; the
+    refining passes must not repeat it: pass k renders stratum ``stratum_order[k]`` of
+    the max_spp grid, so that the still frame after max_spp passes is the mean over
+    every stratum. Checked on envmapping's filtered mirror: the 4 passes differ from
+    each other where the teapot's mirror is minified, and their mean equals rendering
+    each stratum through the integrator's ``footprint_spp``/``footprint_first``."""
+    from mirrorenv.viewer.core import stratum_order
+    order = stratum_order(4)
+    assert sorted(order) == [0, 1, 2, 3]
+    core.update(renderer="envmapping-fragment", environment="courtyard", form="cube",
+                filter=None, max_spp=4, compare=None)
+    frames = []
+    f = core.step()
+    while f is not None:
+        if f.kind == "refine":
+            frames.append(f)
+        f = core.step()
+    assert [fr.spp for fr in frames] == [1, 2, 3, 4]
+    integ = core._integrators["envmapping-fragment"]
+    assert (integ.footprint_spp, integ.footprint_first) == (None, 0)   # put back
+    passes = []
+    for k in range(4):
+        integ.footprint_spp, integ.footprint_first = 4, int(order[k])
+        passes.append(mirrorenv.render(core._scene, spp=1, seed=k, integrator=integ,
+                                       numpy=True, progress=False)[..., :3])
+    integ.footprint_spp, integ.footprint_first = None, 0
+    assert np.allclose(frames[-1].image, np.mean(passes, axis=0), rtol=1e-5, atol=1e-6)
+    # Not the pixel centre each time: on the pixels that no random number decides (the
+    # teapot's mirror; two seeds at the same sample position agree there), the passes
+    # differ, because their positions do.
+    same = [mirrorenv.render(core._scene, spp=1, seed=k, integrator=integ, numpy=True,
+                             progress=False)[..., :3] for k in (0, 1)]
+    fixed = np.all(same[0] == same[1], axis=-1)
+    assert fixed.sum() > 0.05 * fixed.size
+    assert np.any(passes[0][fixed] != passes[1][fixed])

@@ -23,8 +23,13 @@ Frames. :meth:`ViewerCore.step` renders what the state asks for next:
 - then, while nothing changes, *refining* passes: ``mirror`` and ``envmapping`` (whose
   local shading of diffuse surfaces is Monte Carlo too) add one deterministic pass of
   1 spp per step (seed = pass index, :func:`mirrorenv.rendering.renderer.render`) and
-  show their mean, up to ``max_spp``; ``raster`` has nothing to refine. The first
-  refined frame is exactly ``mirrorenv render --spp 1 --seed 0`` of the export.
+  show their mean, up to ``max_spp``; ``raster`` has nothing to refine. Where the
+  footprint filter acts (a mirrorenv emitter, ``filter`` not ``"none"``), pass ``k``
+  renders one sub-pixel stratum of the ``max_spp`` grid (:func:`stratum_order`), so
+  that the refinement converges as an ``max_spp``-spp render does (a 1-spp render
+  would sample every pass at the pixel centre). With ``max_spp=1``, or without the
+  filter, the first refined frame is exactly ``mirrorenv render --spp 1 --seed 0`` of
+  the export, and pass ``k`` the same with ``--seed k``.
 
 A caller that renders from a loop and takes the newest state before each step drops
 stale camera states instead of queueing them (the latest state wins).
@@ -214,6 +219,15 @@ def _srgb8_tables():
     last = (starts + ((1 << _SRGB8_SHIFT) - 1)).view(np.float32)
     assert np.all(code(last.view(np.uint32)) <= base.astype(np.float64) + 1)
     return base, nxt
+
+
+def stratum_order(spp: int) -> np.ndarray:
+    """The order in which the refining passes visit the ``spp`` sub-pixel strata of the
+    footprint filter (:func:`mirrorenv.rendering.footprint.strata`): a fixed
+    pseudo-random permutation (seed 0), so that the first N passes are N strata drawn
+    without replacement from the whole pixel (row-major order would fill its top rows
+    first) and ``spp`` passes visit every stratum once."""
+    return np.random.default_rng(0).permutation(int(spp))
 
 
 def srgb8(x: np.ndarray) -> np.ndarray:
@@ -667,8 +681,18 @@ class ViewerCore:
         if preview:
             img = self._preview(name)
         else:
-            img = render(self._scene, spp=1, seed=channel.passes, integrator=self._integrators[name],
-                         numpy=True, progress=False)
+            # With the footprint filter a 1-spp render samples the pixel centre, so the
+            # refining passes each take one stratum of the max_spp grid instead
+            # (footprint.sample_rays), in stratum_order: the mean of all passes is the
+            # max_spp render's strata, and of the first N a sample of N of them.
+            integ = self._integrators[name]
+            limit = self.settings["max_spp"]
+            integ.footprint_spp, integ.footprint_first = limit, int(stratum_order(limit)[channel.passes])
+            try:
+                img = render(self._scene, spp=1, seed=channel.passes, integrator=integ,
+                             numpy=True, progress=False)
+            finally:       # the previews' recordings were made with the defaults
+                integ.footprint_spp, integ.footprint_first = None, 0
         return np.ascontiguousarray(img[..., :3], dtype=np.float32)
 
     def _preview(self, name: str) -> np.ndarray:
