@@ -58,10 +58,12 @@ def _references(scene_dict, parameterization, truth, spp=64, integrator="path"):
 
 def _fit(scene, refs, **kw):
     """A fit in the regime these tests were written for: full resolution throughout and
-    a constant learning rate, the relative squared error, no prior (the defaults:
-    coarse-to-fine, a decaying rate, logl1 and a prior, are tuned for 300 iterations by
-    bench/bench_fit.py)."""
+    a constant learning rate, the relative squared error, no prior, the last iterate
+    (the defaults: coarse-to-fine, a decaying rate, logl1, a prior and the mean of the
+    last half of the iterates, are tuned for 300 iterations by bench/bench_fit.py; at a
+    constant rate a short fit is still converging, and a mean of its iterates lags)."""
     from mirrorenv import fitting
+    kw.setdefault("average", 0.0)
     kw.setdefault("coarse_to_fine", 1)
     kw.setdefault("loss", "l2rel")
     kw.setdefault("smoothness", 0.0)
@@ -194,8 +196,10 @@ def test04_checkpoint_resume_is_exact(variant_llvm_ad_rgb, tmp_path):
     truth = _truth("latlong", 4)
     refs = _references(scene, "latlong", truth, spp=16)
     for levels in (1, 2):
+        # average 0.7: the iterates from iteration 2 on are averaged, so the checkpoint
+        # holds a partial sum (of one iterate) that the resumed run must continue
         kw = dict(form="latlong", resolution=4, spp=2, integrator="prb",
-                  progress=False, lr=0.1, lr_final=0.02, coarse_to_fine=levels)
+                  progress=False, lr=0.1, lr_final=0.02, coarse_to_fine=levels, average=0.7)
         full = _fit(scene, refs, iterations=6, **kw)
         ck = tmp_path / f"ck{levels}.npz"
         with pytest.raises(KeyboardInterrupt):
@@ -205,6 +209,7 @@ def test04_checkpoint_resume_is_exact(variant_llvm_ad_rgb, tmp_path):
             # Adam's step count restarts at a new level (the switch after iteration 2)
             assert int(f["adam_latent_t"]) == (3 if levels == 1 else 1)
             assert f["param_latent"].size == 4 * 8 * 3 and int(f["level"]) == levels - 1
+            assert int(f["average_count"]) == 1 and f["average_latent"].size == 4 * 8 * 3
         resumed = _fit(scene, refs, iterations=6, checkpoint=ck, resume=True, **kw)
         assert len(resumed.losses) == 6
         assert resumed.losses == full.losses
@@ -776,3 +781,33 @@ def test21_sun_energy_and_relighting(variant_llvm_ad_rgb):
     assert abs(e["image_total"] - 1) < 0.1 and e["top"] > 0.5 * e["total"], e
     assert set(new.relit) >= {"mean_ratio", "rel_rmse", "floor"} and not old.relit == {}
     assert "brightest 0.1%" in new.summary() and "relit diffuse probe" in new.summary()
+
+
+def test22_result_is_the_mean_of_the_last_iterates(variant_llvm_ad_rgb):
+    """Polyak-Ruppert averaging (FitConfig.average): the result's texels are the
+    exponential of the mean of the log texels of the last ``round(average x iterations)``
+    iterates (here 5 of 10; the energy term's scale and the sun component off, so the
+    texels are the map itself), and ``average=0`` gives the last iterate. Recorded by a
+    callback after each step; float32 rounding of the sums only. Fails if the window is
+    off by one, if the pre-step parameters are summed, or if the result ignores it."""
+    scene = _scene([[0, 0, 4]])
+    truth = _truth("latlong", 4)
+    refs = _references(scene, "latlong", truth, spp=16)
+
+    class Record:
+        latents = []
+
+        def after(self, it, state):
+            self.latents.append(np.array(state.params["latent"], np.float64))
+
+    kw = dict(form="latlong", resolution=4, spp=1, integrator="prb", iterations=10, lr=0.1,
+              progress=False, energy_weight=0.0, init_iterations=0, relight_spp=0)
+    for average, window in ((0.5, slice(5, 10)), (0.0, slice(9, 10))):
+        rec = Record()
+        rec.latents = []
+        r = _fit(scene, refs, average=average, callbacks=[rec], **kw)
+        want = np.exp(np.mean(rec.latents[window], 0)).reshape(r.texels.shape)
+        assert np.allclose(r.texels, want, rtol=2e-6), np.abs(r.texels / want - 1).max()
+        if average > 0:       # 1 spp: the iterates differ, so the window matters
+            other = np.exp(np.mean(rec.latents[4:9], 0)).reshape(r.texels.shape)
+            assert not np.allclose(r.texels, other, rtol=1e-4)

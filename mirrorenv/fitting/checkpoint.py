@@ -1,7 +1,8 @@
 """Resumable checkpoints (``.npz``, written atomically): the options, the iteration,
 the coarse-to-fine level, every fitted parameter and Adam's moments and step counts
 (the fitting's own :class:`~mirrorenv.fitting.optimize.Adam`, so nothing depends on a
-Dr.Jit optimizer's private fields), the histories, the footprints and the implied map (the sun component's source)."""
+Dr.Jit optimizer's private fields), the sums of the averaged iterates, the histories, the footprints and the implied
+map (the sun component's source)."""
 
 from __future__ import annotations
 
@@ -19,10 +20,10 @@ from .optimize import FitState, report_validation
 # to the variant set at call time.
 
 #: Checkpoint format version (bumped when the contents change).
-CHECKPOINT_VERSION = 3
+CHECKPOINT_VERSION = 4
 #: Options that define the problem: a checkpoint resumes only the same problem.
 IDENTITY = ("form", "resolution", "fit_ior", "fit_exposure", "white_balance",
-            "coarse_to_fine", "loss", "tonemap", "init_iterations")
+            "coarse_to_fine", "loss", "tonemap", "init_iterations", "average")
 
 
 def _identity(problem) -> str:
@@ -51,6 +52,9 @@ def save_checkpoint(path, problem, state) -> Path:
     }
     for k, v in state.params.items():
         arrays[f"param_{k}"] = np.array(v, np.float32)
+    arrays["average_count"] = np.int64(state.average_count)
+    for k, v in state.average.items():
+        arrays[f"average_{k}"] = np.array(v, np.float32)
     arrays.update(state.adam.state_arrays())
     with atomic_output(path) as tmp:
         with open(tmp, "wb") as f:
@@ -83,6 +87,9 @@ def load_checkpoint(path, problem):
                              f"values, expected {n}")
     st = FitState(params, level=level, iteration=int(ck["iteration"]))
     st.adam.load_arrays(ck)
+    st.average_count = int(ck["average_count"])
+    st.average = {k[len("average_"):]: mi.Float(np.asarray(v, np.float32))
+                  for k, v in ck.items() if k.startswith("average_") and k != "average_count"}
     st.losses, st.totals = list(ck["losses"]), list(ck["total_losses"])
     st.eta_history = list(ck["eta_history"])
     st.validation = json.loads(str(ck["validation"]))

@@ -39,6 +39,11 @@ class FitConfig:
     lr: float = _opt(0.05, "--lr", "initial learning rate on log texels (default 0.05)")
     lr_final: float = _opt(0.005, "--lr-final", "learning rate at the last iteration, "
                            "reached by exponential decay (default 0.005; = --lr: constant)")
+    average: float = _opt(0.5, "--average", "share of the last iterations whose iterates "
+                          "are averaged into the result (log texels, sun scales, gains; "
+                          "within the finest level): Polyak-Ruppert averaging, which removes "
+                          "most of the steps' Monte Carlo noise (default 0.5; 0: the last "
+                          "iterate)")
     ior_lr: float = _opt(0.05, "--ior-lr", "initial step of the IOR's line search on "
                          "log(IOR - 1) (default 0.05; it then adapts)")
     ior_spp: int | None = _opt(None, "--ior-spp", "samples per pixel of the IOR line "
@@ -109,6 +114,8 @@ class FitConfig:
         _int(self.iterations, "iterations", 0)
         _float(self.lr, "lr")
         _float(self.lr_final, "lr_final")
+        if _float(self.average, "average", zero=True) > 1.0:
+            raise MirrorenvError(f"average: must be <= 1, got {shown(self.average)}")
         _float(self.ior_lr, "ior_lr")
         if self.ior_spp is not None:
             _int(self.ior_spp, "ior_spp", 1)

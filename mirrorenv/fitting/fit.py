@@ -66,8 +66,9 @@ def _result(problem, state, foot_views, seconds) -> FitResult:
     import drjit as dr
     cfg = problem.config
     f = problem.form
+    params = state.result_params()          # the averaged iterates (FitConfig.average)
     with dr.suspend_grad():
-        E, S = problem.texel_parts(state.params["latent"], state.level, state.params.get("sun"))
+        E, S = problem.texel_parts(params["latent"], state.level, params.get("sun"))
         E = np.array(E, np.float32).reshape(f.grid + (3,))
         S = None if S is None else np.array(S, np.float32).reshape(f.grid + (3,))
     foot = foot_views.sum(0)
@@ -78,12 +79,12 @@ def _result(problem, state, foot_views, seconds) -> FitResult:
                        / omega.sum()) for v in foot_views]
     K = len(problem.views)
     exposure = list(problem.exposure.astype(float))
-    if "exposure" in state.params:
-        ex = np.exp(np.array(state.params["exposure"], np.float64))
+    if "exposure" in params:
+        ex = np.exp(np.array(params["exposure"], np.float64))
         exposure = [exposure[0]] + [exposure[k] * ex[k - 1] for k in range(1, K)]
     wb = []
-    if "white_balance" in state.params:
-        g = np.exp(np.array(state.params["white_balance"], np.float64)).reshape(-1, 3)
+    if "white_balance" in params:
+        g = np.exp(np.array(params["white_balance"], np.float64)).reshape(-1, 3)
         wb = [[1.0, 1.0, 1.0]] + g.tolist()
     gains = [np.asarray(w if w else [1.0] * 3) * e
              for e, w in zip(exposure, wb or [None] * len(exposure))]

@@ -100,6 +100,17 @@ class FitState:
         self.peak_bytes = None
         self.eta = None
         self.eta_step = None          # the IOR line search's step (problem.eta_search)
+        self.average = {}             # sums of the averaged iterates (problem.accumulate)
+        self.average_count = 0
+
+    def result_params(self) -> dict:
+        """The parameters the result is made of: the mean of the averaged iterates
+        where there are any (the IOR always its last value), else the last iterate."""
+        if not self.average_count:
+            return self.params
+        out = dict(self.params)
+        out.update({k: v / self.average_count for k, v in self.average.items()})
+        return out
 
     def record(self, data, total, seconds):
         self.losses.append(data)
