@@ -179,6 +179,42 @@ def _map_line(fit, r, texels, truth):
             f"clipped psnr {c['psnr']:.2f} dB, median texel error {med:.4f}")
 
 
+def bilinear_optimum(fit, hdri, truth, observed, iterations=100):
+    """The noise-free, prior-free optimum: a cube whose bilinear lookup (the emitter's,
+    which the fit renders through) matches the noise-free ``hdri`` (lat-long, at its
+    pixel centres, solid-angle weights) as well as a non-negative map can:
+    ``iterations`` of Richardson-Lucy per channel from the box-filtered ``truth``
+    (converged by 100 at cube 32; unconstrained least squares rings around the sun,
+    below zero): what a fit with infinitely many samples and no prior approaches.
+    Returns its clipped PSNR and median relative texel error against ``truth`` over
+    ``observed``. They are not 0 where the map has contrast within a texel or two
+    (bilinear weights are not a box average): more samples alone do not remove that
+    part of a fit's error; a smoothness prior moves a fit towards the box average."""
+    import mitsuba as mi
+    import scipy.sparse as sp
+    n = truth.shape[1]
+    cube, ll = fit.forms.get("cube", n), fit.forms.get("latlong", hdri.shape[0])
+    d = ll.directions().reshape(-1, 3).astype(np.float32)
+    om = ll.solid_angles().ravel()
+    taps = cube.lookup_taps(mi.Vector3f(d[:, 0], d[:, 1], d[:, 2]))
+    rows = np.concatenate([np.arange(len(d))] * len(taps))
+    A = sp.csr_matrix((np.concatenate([np.array(w) for _, w in taps]),
+                       (rows, np.concatenate([np.array(i) for i, _ in taps]))),
+                      shape=(len(d), int(np.prod(cube.grid))))
+    At = A.T.tocsr()
+    den = np.maximum(At @ om, 1e-30)
+    src = np.asarray(hdri, np.float64)[..., :3].reshape(-1, 3)
+    T = np.maximum(np.asarray(truth, np.float64).reshape(-1, 3), 1e-12).copy()
+    for c in range(3):
+        for _ in range(iterations):
+            T[:, c] *= (At @ (om * src[:, c] / np.maximum(A @ T[:, c], 1e-30))) / den
+    T = T.reshape(truth.shape)
+    c = fit.clipped_metrics(T, truth, weights=cube.solid_angles(), mask=observed)
+    t = truth.mean(-1)[observed]
+    med = float(np.median(np.abs(T.mean(-1)[observed] - t) / np.maximum(t, 1e-12)))
+    return c["psnr"], med
+
+
 def _print_light(label, ours, base):
     def line(name, key, target, unit=""):
         report(f"{label}: {name}", ours[key], base[key], unit=unit, target=target)
@@ -286,10 +322,18 @@ def main() -> int:
               flush=True)
         print("sun: the fitted map against the truth: " + _map_line(fit, r, r.texels, truth),
               flush=True)
+        if cfg.average > 0:
+            q = fit.fit_environment(scene, refs, cfg, average=0.0, relight_spp=0, progress=False)
+            print("sun: the same fit's last iterate (average=0) against the truth: "
+                  + _map_line(fit, q, q.texels, truth), flush=True)
         b = fit.fit_environment(scene, refs, cfg, init_iterations=0, energy_weight=0.0,
                                 progress=False)
         base = _light_figures("sun", b, truth, fit, relight_spp)
         _print_light("sun", ours, base)
+        fp, fm = bilinear_optimum(fit, read_image(path), truth, r.observed)
+        print(f"sun: the noise-free, prior-free bilinear cube of the HDRI "
+              f"(Richardson-Lucy): clipped psnr {fp:.2f} dB, median texel error {fm:.4f}",
+              flush=True)
 
     if "ior" in todo or "eta" in todo:
         path = hdri_dir / "sunset.exr"
