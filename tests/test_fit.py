@@ -318,6 +318,7 @@ BAD = [
     (["--refs", "{r0}", "{r0}", "--ior-key", "ball.eta", "--fit-ior", "1.5"],
      "ior_key: the scene has no parameter 'ball.eta'"),
     (["--refs", "{r0}", "{r0}", "--iters", "-1"], "iterations: must be an integer >= 0, got -1"),
+    (["--refs", "{r0}", "{r0}", "--average", "2"], "average: must be <= 1, got 2"),
     (["--refs", "{r0}", "{missing}"], "references[1] '{missing}': file not found"),
     (["--refs", "{r0}", "{r0}", "--checkpoint", "{tmp}/ck.txt"], "checkpoint '{tmp}/ck.txt': must be a .npz"),
     (["--refs", "{r0}", "{r0}", "--loss", "l3"], "loss: unknown 'l3' (expected one of l2rel, l1, logl1, smape)"),
