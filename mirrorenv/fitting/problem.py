@@ -482,9 +482,12 @@ class FitProblem:
         end of the schedule, cube 32, sunrise); the mean of the last half of the
         iterates averages over 15 sample sets (median texel error 4.1% -> 3.2%,
         ``bench/bench_fit.py``). Uniform weights, in the parameters' own (log) space."""
-        if it < self.average_start():
+        start = self.average_start()
+        if it < start:
             return
         import drjit as dr
+        if it == start:         # (a run resumed with more iterations: its window moved)
+            state.average, state.average_count = {}, 0
         for k, v in state.params.items():
             if k != "eta":
                 state.average[k] = v if k not in state.average else state.average[k] + v
