@@ -582,7 +582,8 @@ def test16_ior_fit_is_reproducible(variant_llvm_ad_rgb):
     refs = _references(scene, "cube", _truth("cube", 3), spp=32, integrator="mirror")
     scene["ball"]["bsdf"] = dict(glass, eta=1.3)
     n = dr.thread_count()
-    dr.set_thread_count(2)
+    if n != 2:         # each resize of nanothread's pool is a (rare) chance to hang in it
+        dr.set_thread_count(2)
     try:
         # 12 iterations: the IOR's line search (three renders each) and the texels'
         # Adam steps have then summed gradients of every kind dozens of times (a split
@@ -592,7 +593,8 @@ def test16_ior_fit_is_reproducible(variant_llvm_ad_rgb):
                                         spp=4, ior_spp=4, integrator="mirror", fit_ior=1.3,
                                         ior_lr=0.05, progress=False) for _ in range(2)]
     finally:
-        dr.set_thread_count(n)
+        if n != 2:
+            dr.set_thread_count(n)
     a, b = runs
     assert a.eta_history == b.eta_history and a.losses == b.losses
     assert np.array_equal(a.texels, b.texels)
