@@ -301,6 +301,7 @@ def _cases(d: Path) -> list[dict]:
     add("fit", [*fit, "--lr-final", "-1"], "lr_final")
     add("fit", [*fit, "--ior-lr", "inf"], "ior_lr")
     add("fit", [*fit, "--ior-spp", "0"], "ior_spp")
+    add("fit", [*fit, "--average", "1.5"], "average")
     add("fit", [*fit, "--spp", "0"], "spp")
     add("fit", [*fit, "--integrator", "bogus"], "bogus")
     add("fit", [*fit, "--transport", "bogus"], "transport", "bogus")
