@@ -167,7 +167,7 @@ def main(argv=None):
     for n in ((4,) if SMOKE else (1, 4, 8) if args.quick else (1, 2, 4, 8, 16)):
         for b in ((pyramid.LOD_BIAS,) if SMOKE else (0.0, -0.5, pyramid.LOD_BIAS, -1.0)):
             run(f"fp {n:2d} {b:+.2f}", lambda R, DX, DY, n=n, b=b: trilinear(R, DX, DY, n=n, bias=b))
-    for n in (2, 4, 8):
+    for n in ((pyramid.ANISOTROPY,) if SMOKE else (2, 4, 8)):
         run(f"cap {n:2d} {pyramid.LOD_BIAS:+.2f}",
             lambda R, DX, DY, n=n: trilinear(R, DX, DY, n=n, bias=pyramid.LOD_BIAS, adaptive=True))
     run("eval_footprint", lambda R, DX, DY: em.eval_footprint(R, DX, DY))
