@@ -284,7 +284,7 @@ def test14_rgb_one_index_per_channel(cli, tmp_path):
     import mitsuba as mi
     import mirrorenv
     from mirrorenv.rendering.dispersion import channel_response
-    from plugins.bsdfs.glass import MATERIALS
+    from mirrorenv.plugins.bsdfs.glass import MATERIALS
     for variant, C in (("llvm_ad_rgb", 3), ("llvm_ad_mono", 1)):
         mirrorenv.set_variant(variant)
         nm, w = channel_response()
