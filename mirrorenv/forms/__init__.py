@@ -65,13 +65,22 @@ def names() -> tuple[str, ...]:
     return tuple(_REGISTRY)
 
 
+def filtered_emitter(name: str) -> str:
+    """The emitter plugin type that draws form ``name`` with footprint-filtered lookups
+    (``eval_footprint``): the form's own emitter, except for the lat-long form, whose
+    stock ``envmap`` has none: ``latlongmap`` (``envmap``'s lookup with a pyramid)."""
+    return "latlongmap" if name == "latlong" else form_class(name).plugin
+
+
 def emitter_types() -> tuple[str, ...]:
     """The emitter plugin types that draw an environment (what replacing a scene's
     environment must remove): every form's emitter (``envmap``, ``cubemap``,
-    ``spheremap``, ``angularmap``, ``cylindermap``, ...), ``latlongmap`` (the lat-long
-    form's emitter with filtered lookups) and Mitsuba's other infinite emitters
+    ``spheremap``, ``angularmap``, ``cylindermap``, ...), the filtered ones
+    (:func:`filtered_emitter`: ``latlongmap``) and Mitsuba's other infinite emitters
     (``constant``, ``sunsky``)."""
-    return tuple(form_class(name).plugin for name in names()) + ("latlongmap", "constant", "sunsky")
+    plugins = [form_class(name).plugin for name in names()]
+    plugins += [p for p in map(filtered_emitter, names()) if p not in plugins]
+    return tuple(plugins) + ("constant", "sunsky")
 
 
 def form_class(name: str, param: str = "form") -> type:

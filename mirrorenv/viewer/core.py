@@ -73,9 +73,9 @@ RENDERERS = ("mirror", "envmapping-fragment", "envmapping-vertex", "raster-fragm
              "raster-vertex")
 #: Environment forms (:mod:`mirrorenv.forms`), each drawn by its emitter plugin.
 FORMS = forms.names()
-#: Emitter plugin of each form: the form's own, except that the lat-long form is drawn
-#: by ``latlongmap`` (``envmap``'s lookup, with the footprint filter's pyramid).
-FORM_EMITTER = {name: forms.form_class(name).plugin for name in FORMS} | {"latlong": "latlongmap"}
+#: Emitter plugin of each form, the one the footprint filter reaches
+#: (:func:`mirrorenv.forms.filtered_emitter`: ``latlongmap`` for the lat-long form).
+FORM_EMITTER = {name: forms.filtered_emitter(name) for name in FORMS}
 #: Emitter types the viewer's environment replaces (:func:`mirrorenv.forms.emitter_types`).
 ENV_TYPES = forms.emitter_types()
 #: The environment named "scene": the scene's own emitter.
@@ -350,7 +350,7 @@ class ViewerCore:
         """The file of the scene's ``envmap`` (lat-long), resolved, or ``None``."""
         import mitsuba as mi
         for el in self._xml.findall("emitter"):
-            if el.get("type") in ("envmap", "latlongmap"):
+            if el.get("type") in (forms.form_class("latlong").plugin, FORM_EMITTER["latlong"]):
                 for s in el.findall("string"):
                     if s.get("name") == "filename":
                         name = self._substitute(s.get("value", ""))

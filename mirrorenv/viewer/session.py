@@ -73,7 +73,6 @@ class Session:
         self.last_sent = None       # (header, data) of the last frame published
         self.exported: set[str] = set()
         self.frames = 0             # frames published
-        self.dropped = 0            # frames replaced in the mailbox before their encoding
         self._watched = True        # a page or widget shows the frames (refine only then)
         self._mailbox = None        # (header, frame) rendered, waiting for the encoder
         self._mail = threading.Condition()
@@ -161,9 +160,7 @@ class Session:
                           "height": core.height, "exposure": core.settings["exposure"],
                           "tonemap": core.settings["tonemap"]}
                 with self._mail:
-                    if self._mailbox is not None:
-                        self.dropped += 1
-                    self._mailbox = (header, frame)
+                    self._mailbox = (header, frame)     # replaces one not yet encoded
                     self._mail.notify()
         finally:
             self._close_mailbox()
