@@ -106,6 +106,17 @@ ANISOTROPY = 2
 MINOR_TAPS = 2
 
 
+def _grid_tap(d_local, major, minor, a, b, nf, mf, on=True):
+    """The direction of tap ``(a, b)`` (``mi.Float``) of the ``nf x mf`` grid over a
+    footprint (:func:`footprint_count`: ``a`` along ``major``, ``b`` across along
+    ``minor``), at its cell's centre; ``d_local`` itself at the grid's centre and where
+    ``on`` is false. The one formula of the fast lookup and of the unrolled taps."""
+    import drjit as dr
+    t = dr.select(on, (a + 0.5) / nf - 0.5, 0.0)
+    u = dr.select(on, (b + 0.5) / mf - 0.5, 0.0)
+    return dr.select((t == 0) & (u == 0), d_local, dr.normalize(d_local + t * major + u * minor))
+
+
 class Pyramid:
     """The levels of ``form`` (a :class:`mirrorenv.forms.base.Form` instance).
 
@@ -256,10 +267,7 @@ class Pyramid:
             grid = across > 1
             a = dr.select(grid, k // m, k)
             b = dr.select(grid, k % m, 0)
-            t = dr.select(on, (mi.Float(a) + 0.5) / nf - 0.5, 0.0)
-            u = dr.select(on, (mi.Float(b) + 0.5) / mf - 0.5, 0.0)
-            return dr.select((t == 0) & (u == 0), d_local,
-                             dr.normalize(d_local + t * major + u * minor))
+            return _grid_tap(d_local, major, minor, mi.Float(a), mi.Float(b), nf, mf, on)
 
         def second(out, c, w1, res1, base1):
             v = form.level_store_fetch(store, c, res1, base1)
@@ -353,11 +361,8 @@ class Pyramid:
         for a in range(n):
             for b in range(MINOR_TAPS):
                 on = (mi.Float(a) < nf) & (mi.Float(b) < mf)
-                t = dr.select(on, (a + 0.5) / nf - 0.5, 0.0)
-                u = dr.select(on, (b + 0.5) / mf - 0.5, 0.0)
                 wk = dr.select(on, 1.0 / (nf * mf), 0.0)
-                d = dr.select((t == 0) & (u == 0), d_local,
-                              dr.normalize(d_local + t * major + u * minor))
+                d = _grid_tap(d_local, major, minor, mi.Float(a), mi.Float(b), nf, mf, on)
                 taps += [(i, w * wk) for i, w in self.trilinear_taps(d, lam)]
         return taps
 
