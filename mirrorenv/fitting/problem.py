@@ -86,6 +86,13 @@ def _check_checkpoint_path(path) -> "os.PathLike":
     return path
 
 
+def _joined(E, S):
+    """The map ``E`` plus the sun component ``S`` (``mi.TensorXf`` each, ``S`` ``None``
+    without one): :meth:`FitProblem.texels` from :meth:`FitProblem.texel_parts`."""
+    import mitsuba as mi
+    return E if S is None else mi.TensorXf(E.array + S.array, E.shape)
+
+
 class FitProblem:
     """Arguments: ``scene`` (XML path or string, dict, ``mi.Scene``), ``references``
     (K images or paths, one per sensor), ``config`` (:class:`FitConfig`), optional
@@ -238,9 +245,7 @@ class FitProblem:
         latent, bilinearly upsampled to the full grid, plus the sun component
         ``S exp(s)`` (:meth:`set_sun`; ``sun`` the flat log scales ``s``, one RGB triple
         per sun texel and a last, unused one)."""
-        import mitsuba as mi
-        E, S = self.texel_parts(latent, level, sun)
-        return E if S is None else mi.TensorXf(E.array + S.array, self.form.grid + (3,))
+        return _joined(*self.texel_parts(latent, level, sun))
 
     def texel_parts(self, latent, level, sun=None):
         """``(map, sun)``: the two terms of :meth:`texels` as ``mi.TensorXf`` (``sun``
@@ -422,7 +427,7 @@ class FitProblem:
             if k != "eta":                 # (the IOR has its own rule: eta_search)
                 dr.enable_grad(v)
         E, S = self.texel_parts(p["latent"], level, p.get("sun"))
-        texels = E if S is None else mi.TensorXf(E.array + S.array, E.shape)
+        texels = _joined(E, S)
         eta = 1.0 + dr.exp(p["eta"]) if "eta" in p else None       # IOR > 1
         seeds = self.seeds(it, self.views)
         with ordered():
@@ -443,7 +448,7 @@ class FitProblem:
                 _, energy = self.data_terms([mi.TensorXf(dr.detach(a.array - b.array) + b.array,
                                                          a.shape) for a, b in zip(imgs, i_sun)],
                                             p, image=False)
-            data = image + cfg.energy_weight * energy if cfg.energy_weight > 0 else image
+            data = self._weighted(image, energy)
             total = data + cfg.smoothness * self.prior(p["latent"], level) \
                 if cfg.smoothness > 0 else data
             dr.backward(total)
@@ -499,9 +504,12 @@ class FitProblem:
         gains of parameters ``p``: ``--loss`` plus ``energy_weight`` times the
         I-divergence (``idiv``, :mod:`.losses`) on linear values, each over its
         reference-only normalizer (:meth:`data_terms`)."""
-        image, energy = self.data_terms(imgs, p)
-        return image + self.config.energy_weight * energy if self.config.energy_weight > 0 \
-            else image
+        return self._weighted(*self.data_terms(imgs, p))
+
+    def _weighted(self, image, energy):
+        """The data term from :meth:`data_terms`' two: ``image + energy_weight energy``."""
+        w = self.config.energy_weight
+        return image + w * energy if w > 0 else image
 
     def data_terms(self, imgs, p, image=True, energy=True):
         """``(image, energy)``: the ``--loss`` term and the I-divergence term of the data
