@@ -251,3 +251,24 @@ def test11_cube_edge_table(variant_llvm_ad_rgb):
                 got = np.array(M.cube_direction(mi.UInt32(np.full(n, f2)), uv)).T
                 ang = np.arccos(np.clip(np.sum(got * virtual, axis=1), -1, 1))
                 assert f2 != f and np.all(ang < 2.0 / n), (n, f, side, ang)
+
+
+def test12_lane_varying_width_zero_on_masked_lanes(variant_llvm_ad_rgb):
+    """Lat-long and cylinder taps at lane-varying level sizes (``mi.Int32``): lanes a
+    masked gather skipped read a width of 0 (the ray tree's symbolic branches do this),
+    which must not divide by zero (SIGFPE on the LLVM backend, killing the process:
+    every render of a glass in a ``latlongmap`` with mirror's tree crashed), and the
+    live lanes' taps equal those at the integer size."""
+    import mitsuba as mi
+    from mirrorenv.forms import mapping as M
+    v = _v3(_dirs(16, 12))
+    uv = M.latlong_uv(v)
+    width = mi.Int32(np.where(np.arange(16) % 2 == 0, 0, 16).astype(np.int32))
+    height = mi.Int32(np.where(np.arange(16) % 2 == 0, 0, 8).astype(np.int32))
+    for taps_of, uv_k in ((M.latlong_bilinear_taps, uv),
+                          (M.cylinder_bilinear_taps, M.cylinder_uh(v))):
+        lanes = taps_of(uv_k, width, height)
+        fixed = taps_of(uv_k, 16, 8)
+        for (i, w), (i0, w0) in zip(lanes, fixed):
+            np.testing.assert_array_equal(np.array(i)[1::2], np.array(i0)[1::2])
+            np.testing.assert_array_equal(np.array(w)[1::2], np.array(w0)[1::2])

@@ -192,7 +192,10 @@ def latlong_bilinear_taps(uv, width: int, height: int):
     y0 = dr.clip(mi.Int32(y0f), 0, hm2)
     fy = dr.select(y0f > y0, 1.0, dr.select(y0f < y0, 0.0, fy))
     y1 = dr.minimum(y0 + 1, height - 1)
-    xs = [(x0 % width + width) % width, ((x0 + 1) % width + width) % width]
+    # (a lane-varying width is 0 on the lanes a masked gather skipped: a remainder by 0
+    # is SIGFPE on the LLVM backend, so those lanes divide by 1; live lanes unchanged)
+    wr = width if isinstance(width, int) else dr.maximum(width, 1)
+    xs = [(x0 % wr + wr) % wr, ((x0 + 1) % wr + wr) % wr]
     ys = [y0, y1]
     taps = []
     for a, wy in ((0, 1.0 - fy), (1, fy)):
@@ -672,7 +675,10 @@ def cylinder_bilinear_taps(uh, width, height):
     x0f, y0f = dr.floor(x), dr.floor(y)
     fx, fy = x - x0f, y - y0f
     x0, y0 = mi.Int32(x0f), mi.Int32(y0f)
-    xs = [(x0 % width + width) % width, ((x0 + 1) % width + width) % width]
+    # (a lane-varying width is 0 on the lanes a masked gather skipped: a remainder by 0
+    # is SIGFPE on the LLVM backend, so those lanes divide by 1; live lanes unchanged)
+    wr = width if isinstance(width, int) else dr.maximum(width, 1)
+    xs = [(x0 % wr + wr) % wr, ((x0 + 1) % wr + wr) % wr]
     ys = [dr.clip(y0, 0, height - 1), dr.clip(y0 + 1, 0, height - 1)]
     taps = []
     for a, wy in ((0, 1.0 - fy), (1, fy)):
