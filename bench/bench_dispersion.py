@@ -130,17 +130,24 @@ def _reference(label, scene):
     return ref, err, time.perf_counter() - t0
 
 
-def _time_per_spp(scenes, spp=4, repeat=3):
-    """CPU seconds per sample per pixel of each scene's render, best of interleaved repeats."""
-    times = [[] for _ in scenes]
+def _time_per_spp(scenes, spp=(4, 16), repeat=3):
+    """CPU seconds per sample per pixel of each scene's render: the slope between
+    renders at ``spp[0]`` and ``spp[1]`` (best of interleaved repeats each), i.e.
+    without the per-render cost (tracing the kernel in Python, ~40 ms today's and
+    ~140 ms ours), which a 64 x 64 crop weighs ten times as much as the scene's own
+    200 x 200 frame does (timing 4 spp with it counted today's samples 2.7x, ours'
+    1.6x too dear, and so favoured ours by sqrt(1.7))."""
+    lo, hi = [[] for _ in scenes], [[] for _ in scenes]
     for s in scenes:                                     # warm-up: compile the kernels
-        _render(s, spp, 0)
+        _render(s, spp[0], 0)
+        _render(s, spp[1], 0)
     for r in range(repeat):
-        for t, s in zip(times, scenes):
-            t0 = time.process_time()
-            _render(s, spp, 100 + r)
-            t.append(time.process_time() - t0)
-    return [min(t) / spp for t in times]
+        for a, b, s in zip(lo, hi, scenes):
+            for t, n in ((a, spp[0]), (b, spp[1])):
+                t0 = time.process_time()
+                _render(s, n, 100 + r)
+                t.append(time.process_time() - t0)
+    return [max(min(b) - min(a), 1e-9) / (spp[1] - spp[0]) for a, b in zip(lo, hi)]
 
 
 def main():

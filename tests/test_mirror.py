@@ -813,9 +813,12 @@ def test29_spectral_tree_converges_to_stock_path(variants_rgb_spectral):
     # Same estimand: stock path (a lane redrawn at every dispersive crossing, no tree)
     # and mirror with the lane state and the spectral tree, on a dense flint ball (SF11,
     # 5x BK7's dispersion) in a real HDRI. Block z-test as in test04 (|z| < 5 per 4x4
-    # block, K = 8 seeds each; path's fireflies make its SE large, mirror's small).
+    # block; path's fireflies make its SE large, mirror's small). Path over K = 24 seeds,
+    # mirror over 8: the spread of 8 renders of a heavy-tailed estimator can miss its
+    # fireflies and understate its SE (path's seeds 0-7 gave |z| = 6.5 in one block
+    # against mirror with stratified pixels, seeds 1000-1007 3.1, K = 24: 2.5).
     scene = _scene({"g": _sphere((0, 0.5, 0), 0.9, {"type": "glass", "eta": "sf11"})}, res=16)
-    a = _renders(scene, _integrator("path", max_depth=17), k=8, spp=32)
+    a = _renders(scene, _integrator("path", max_depth=17), k=24, spp=32)
     b = _renders(scene, _integrator("mirror", max_depth=16, split_depth=2), k=8, spp=8, seed0=100)
     z = _block_z(a, b)
     assert z.max() < 5.0, f"max block z = {z.max():.2f}"
@@ -902,3 +905,37 @@ def test32_rgb_dispersion_agrees_with_spectral(tmp_path):
     # the spectral tree's escapes took out.)
     assert np.ptp(rgb, axis=2).max() > 0.02, np.ptp(rgb, axis=2).max()
     assert np.ptp(out["llvm_ad_rgb", "off"], axis=2).max() < 1e-4
+
+
+def test33_pixel_strata_sampler(variant_llvm_ad_spectral):
+    # mirrorenv.rendering.dispersion.PixelStrataSampler (mirror's camera samples where a
+    # dispersive glass is in the scene): sample j of a pixel's spp lies in sub-pixel
+    # stratum j and is uniform there; its wavelength sample is frac(r + j phi), r the
+    # pixel's own uniform, so each is uniform on [0, 1) (unbiased) while a pixel's are
+    # spread out (circular gaps of a golden-ratio lattice: at most 3 values, the largest
+    # < 2.7 / spp; i.i.d. uniforms of 12 samples have a gap above that with probability
+    # ~0.9 per pixel). Chi-square (15 dof) of the pooled values in 16 bins below 40
+    # (P ~ 5e-4 for a uniform law; seeds fixed: deterministic).
+    import mitsuba as mi
+    from mirrorenv.rendering.dispersion import PixelStrataSampler
+    from mirrorenv.rendering.footprint import strata
+    spp, pixels = 12, 2000
+    base = mi.load_dict({"type": "independent", "sample_count": spp})
+    base.seed(4, pixels * spp)
+    s = PixelStrataSampler(base, spp)
+    pos, wl = s.next_2d(), s.next_1d()
+    later = s.next_1d()                              # later dimensions: the base's own
+    pos = np.array(pos).reshape(2, pixels, spp)
+    wl = np.array(wl).reshape(pixels, spp)
+    nx, ny = strata(spp)
+    j = np.arange(spp)
+    cell = np.stack([(pos[0] * nx).astype(int), (pos[1] * ny).astype(int)])
+    assert np.all(cell[0] == j % nx) and np.all(cell[1] == j // nx)
+    frac = np.stack([pos[0] * nx - j % nx, pos[1] * ny - j // nx]).ravel()
+    for values in (frac, wl.ravel(), np.array(later)):
+        counts = np.histogram(values, bins=16, range=(0, 1))[0]
+        expected = len(values) / 16
+        assert ((counts - expected) ** 2 / expected).sum() < 40
+    gaps = np.diff(np.sort(wl, axis=1), axis=1, append=(np.sort(wl, axis=1)[:, :1] + 1))
+    assert np.all(gaps.max(axis=1) < 2.7 / spp)
+    assert np.all(wl >= 0) and np.all(wl < 1)

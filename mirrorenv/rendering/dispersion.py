@@ -28,6 +28,8 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from .footprint import strata
+
 #: ``BSDFContext.type_mask`` bit: "sample1 carries the path's lane state" (above every
 #: ``mi.BSDFFlags`` bit, the highest of which is 2^16).
 LANE_STATE = 1 << 28
@@ -213,3 +215,78 @@ def lane_children(si, bsdf, active, lane, bsdfs):
     lobes, on = lane_refractions(si, bsdf, active, bsdfs, mi.TransportMode.Radiance, lane)
     return [(si.spawn_ray(si.to_world(bs.wo)), w, ok, dr.full(mi.UInt32, k, dr.width(ok)))
             for k, (bs, w, ok) in enumerate(lobes)], on
+
+
+#: The golden ratio's fractional part: the rank-1 lattice of :class:`PixelStrataSampler`'s
+#: wavelength samples (a Kronecker sequence, low discrepancy at every ``spp``).
+_GOLDEN = 0.6180339887498949
+
+
+class PixelStrataSampler:
+    """A sampler (``mi.Sampler``, every call forwarded) that stratifies, over the ``spp``
+    samples of each pixel, the two camera dimensions whose noise a dispersive render
+    is left with once the spectral tree follows every lane: the film position (the
+    *first* ``next_2d``: jittered in sub-pixel stratum ``j`` of
+    :func:`mirrorenv.rendering.footprint.strata` ``(spp)``, sample ``j = first + i %
+    sample_count()`` of the pixel, as in
+    :class:`~mirrorenv.rendering.footprint.StratumSampler`) and, in spectral variants,
+    the wavelength sample (the ``wavelength``-th ``next_1d``, after the shutter time
+    where there is one: ``frac(r + j phi)``, ``phi`` the golden ratio's fractional
+    part, ``r`` the uniform of the pixel's first sample, shared by its samples). Both
+    are unbiased: each sample's position is uniform in its stratum and its wavelength
+    sample uniform in [0, 1) (a random rotation of a lattice; Cranley and Patterson
+    1976), and independent of each other. Mitsuba's wavefronts are pixel-major (lane
+    ``i`` is sample ``i % sample_count()`` of pixel ``i // sample_count()``). The
+    uniforms are still drawn, so every later dimension reads the same stream.
+
+    Why: below the hero lanes' own noise, what is left in a dispersive pixel is its
+    integral over the footprint and over wavelength (``bench/bench_dispersion.py``:
+    on ``scenes/diamond.xml``'s BK7 ball the per-sample variance falls from 0.067 to
+    0.045 with the wavelengths stratified, and to about 0.02 with the positions too,
+    what Mitsuba's ``multijitter`` sampler gives)."""
+
+    def __init__(self, sampler, spp: int, first: int = 0, wavelength: int | None = 0):
+        self._sampler, self._spp, self._first = sampler, int(spp), int(first)
+        self._wavelength, self._n2d, self._n1d = wavelength, 0, 0
+
+    def __getattr__(self, name):
+        return getattr(self._sampler, name)
+
+    def _index(self, width):
+        """Per lane: ``(j, i0)``, the sample's index in the pixel's ``spp`` and the
+        lane of the pixel's first sample in this wavefront."""
+        i = dr.arange(mi.UInt32, width)
+        k = i % self._sampler.sample_count()
+        return (k + self._first) % self._spp, i - k
+
+    def next_2d(self, *args, **kwargs):
+        u = self._sampler.next_2d(*args, **kwargs)
+        self._n2d += 1
+        if self._n2d != 1:
+            return u
+        nx, ny = strata(self._spp)
+        j, _ = self._index(dr.width(u))
+        return mi.Point2f((mi.Float(j % nx) + u.x) / nx, (mi.Float(j // nx) + u.y) / ny)
+
+    def next_1d(self, *args, **kwargs):
+        u = self._sampler.next_1d(*args, **kwargs)
+        self._n1d += 1
+        if self._wavelength is None or self._n1d != self._wavelength + 1:
+            return u
+        j, i0 = self._index(dr.width(u))
+        x = dr.gather(mi.Float, u, i0) + mi.Float(j) * _GOLDEN
+        return dr.minimum(x - dr.floor(x), dr.one_minus_epsilon(mi.Float))
+
+
+def pixel_strata(integrator, scene, sensor, sampler):
+    """``sampler`` wrapped in a :class:`PixelStrataSampler` where ``scene`` has a
+    dispersive glass and ``integrator`` keeps the lane state (its attribute
+    ``lane_state``), else ``sampler`` itself (every other scene keeps its bits). The
+    pass of a render in passes: ``integrator.footprint_spp`` / ``footprint_first``
+    (as for the footprint strata)."""
+    if not getattr(integrator, "lane_state", False) or not dispersive_bsdfs(scene):
+        return sampler
+    spp = getattr(integrator, "footprint_spp", None) or sampler.sample_count()
+    first = getattr(integrator, "footprint_first", 0) or 0
+    wavelength = (1 if sensor.shutter_open_time() > 0 else 0) if mi.is_spectral else None
+    return PixelStrataSampler(sampler, spp, first, wavelength)

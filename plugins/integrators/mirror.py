@@ -436,7 +436,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                 f"hide_emitters={self.hide_emitters}, filter={self.filter}]")
 
     def sample_rays(self, scene, sensor, sampler):
-        # filter="footprint": camera samples at sub-pixel strata centres
+        # filter="footprint": camera samples at sub-pixel strata centres; a dispersive
+        # glass: positions and wavelengths stratified over the pixel (jittered)
+        sampler = dispersion.pixel_strata(self, scene, sensor, sampler)
         return footprint.sample_rays(super().sample_rays, self, scene, sensor, sampler)
 
     def sample(self, mode, scene, sampler, ray, δL=None, state_in=None, active=True, **kwargs):
