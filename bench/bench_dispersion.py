@@ -15,23 +15,36 @@ it; at the resolution users render, a pixel sees a facet or two.
 "Today" is the same integrator with ``lane_state = False`` (the code path of before
 issue 19: no lane state in the loop, the glass redraws one of the 4 hero lanes at every
 dispersive refraction with weight 4, so a path through k crossings survives with
-probability 4^(1-k) with weight 4^k; its bits are those of before); "ours" keeps the
-lane of the first crossing, splits the lanes in the tree's levels (default
-``split_depth = 2``, levels counted in forks) and takes the escapes below them out of
-the Fresnel coin (``plugins/integrators/mirror.py``, Dispersion). Both are unbiased
-estimates of one image.
+probability 4^(1-k) with weight 4^k; its bits are those of before, camera samples
+i.i.d. as the scene's ``independent`` sampler draws them); "ours" is ``mirror`` at its
+defaults: it keeps the lane of the first crossing, splits the lanes in the tree's
+levels (default ``split_depth = 2``, levels counted in forks), takes the escapes below
+them out of the Fresnel coin (``plugins/integrators/mirror.py``, Dispersion) and
+stratifies each pixel's film positions and wavelength samples over its spp
+(:class:`mirrorenv.rendering.dispersion.PixelStrataSampler`). Both are unbiased
+estimates of one image, the reference's. Footprints do not apply here (stock
+``envmap`` has no ``eval_footprint``: both integrators point-sample it, as a user of
+these scenes gets); with ``latlongmap`` and ``filter="footprint"`` the tree's filtered
+lookups cost 2.5-2.7x its point ones on the ball for 37% less variance per sample, a
+loss at equal time.
 
-Measured (2-core LLVM, shared machine; RMSE ratio ours / today at equal CPU time,
-median over renders in brackets): before the fork levels and the escapes, brilliant
-0.39 (0.47), BK7 ball 0.60 (0.59), prism 0.19 (0.19); after, brilliant 0.24-0.26
-(0.26-0.30), ball 0.55-0.63 (0.55-0.60), prism 0.14-0.16 (0.14-0.16). The ball's
-error is the pixel's own integral of the inverted studio (jitter: 0.097 of ours'
-0.094 per-sample variance with the pixel jitter alone), which today shares, at
-3.6x today's time per sample.
+Measured (2-core LLVM, shared, load 4-6; RMSE ratio ours / today at equal CPU time,
+median over renders in brackets; two runs): brilliant 0.277-0.279 (0.314-0.316) at
+8.7-10.8x today's time per sample, BK7 ball 0.505 (0.492) at 5.2-5.3x, prism
+0.075-0.103 at 7.2-8.4x; with i.i.d. pixel samples (``pixel_strata = False``, the
+tree of before this change) 0.285, 0.683 and 0.215. (Timed as before, 4 spp with the
+per-render tracing cost counted, the tree without the strata had read 0.24-0.26,
+0.55-0.63 and 0.14-0.16.) What limits the ball and the
+brilliant is the time per sample: 15.8 and 42 loop iterations per camera ray against
+today's 5.8 and 7.3 (four lanes each followed through the glass, where today's chains
+die), and a per-sample variance 85-99% of which sits in the 1% of pixels that see the
+studio's small lamps (through the coin's continuations, the pixel's position and the
+wavelengths, in comparable parts on the brilliant).
 
-Method: CPU time per sample of each (warm kernels, best of interleaved repeats; CPU
-time, not wall time: the machine is shared); the budget is the time today's takes for
-``SPP_OLD`` samples per pixel, and ours gets the samples per pixel that fit in it.
+Method: CPU time per sample of each (:func:`_time_per_spp`: the slope between two
+sample counts, warm kernels, best of interleaved repeats; CPU time, not wall time: the
+machine is shared); the budget is the time today's takes for ``SPP_OLD`` samples per
+pixel, and ours gets the samples per pixel that fit in it.
 RMSE against a ``REF_SPP`` reference rendered once with ours and cached in the
 temporary folder (``mirrorenv-bench-dispersion/``; its own error, from the spread of
 its four quarters, is printed). Today's error is heavy-tailed (a weight of 4^k on a
@@ -178,14 +191,18 @@ def main():
               f"{np.sqrt(mse['ours'].min()):.3g} .. {np.sqrt(mse['ours'].max()):.3g} "
               f"(median {med['ours']:.3g}); median ratio {med['ours'] / med['today']:.3f}", flush=True)
         report(f"{label} RMSE at equal time", rmse["ours"], rmse["today"], unit="", target="<= 0.25")
-        # For information: the lane state alone (single chains, split_depth = 0), same budget.
+        # For information, same budget: ours with i.i.d. pixel samples (no
+        # PixelStrataSampler), and the lane state alone (single chains, split_depth = 0).
+        iid = _crop(_load(name, True), offset)
+        iid.integrator().pixel_strata = False
         alone = _crop(_load(name, True), offset)
         alone.integrator().split_depth = 0
-        t_alone = _time_per_spp([alone])[0]
-        spp_alone = max(1, int(round(budget / t_alone)))
-        m = np.array([np.mean((_render(alone, spp_alone, seed) - ref) ** 2) for seed in range(SEEDS)])
-        report(f"{label} RMSE at equal time, lane state alone (split_depth=0, {spp_alone} spp)",
-               float(np.sqrt(m.mean())), rmse["today"], unit="")
+        for what, scene in (("i.i.d. pixel samples", iid), ("lane state alone (split_depth=0)", alone)):
+            t_k = _time_per_spp([old, scene])
+            spp_k = max(1, int(round(SPP_OLD * t_k[0] / t_k[1])))
+            m = np.array([np.mean((_render(scene, spp_k, seed) - ref) ** 2) for seed in range(SEEDS)])
+            report(f"{label} RMSE at equal time, {what}, {spp_k} spp ({t_k[1] / t_k[0]:.2f}x today's time per spp)",
+                   float(np.sqrt(m.mean())), rmse["today"], unit="")
 
 
 if __name__ == "__main__":

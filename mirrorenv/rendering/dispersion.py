@@ -283,8 +283,10 @@ def pixel_strata(integrator, scene, sensor, sampler):
     dispersive glass and ``integrator`` keeps the lane state (its attribute
     ``lane_state``), else ``sampler`` itself (every other scene keeps its bits). The
     pass of a render in passes: ``integrator.footprint_spp`` / ``footprint_first``
-    (as for the footprint strata)."""
-    if not getattr(integrator, "lane_state", False) or not dispersive_bsdfs(scene):
+    (as for the footprint strata). ``integrator.pixel_strata = False`` (an attribute,
+    for benchmarks): i.i.d. samples, as the scene's sampler draws them."""
+    if not getattr(integrator, "lane_state", False) or not getattr(integrator, "pixel_strata", True) \
+            or not dispersive_bsdfs(scene):
         return sampler
     spp = getattr(integrator, "footprint_spp", None) or sampler.sample_count()
     first = getattr(integrator, "footprint_first", 0) or 0

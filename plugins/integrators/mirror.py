@@ -223,11 +223,17 @@ children while its path carries all lanes, 2 once it carries one, so at most
 ``(N + 1)^s`` chains per camera ray (spectral, ``s = 2``: 25; RGB: 16), each of at
 most ``max_depth + 1`` rays, at most two shadow tests per vertex below the levels, and
 the stack has ``N + 1`` slots per level (the reflected child is followed, the others
-wait). Measured (``bench/bench_dispersion.py``, spectral, 64 x 64 crops of the scenes
-at 200 x 200, CPU time, against the redraw at every crossing at equal time): RMSE
-0.26x on ``scenes/diamond.xml``'s brilliant (0.39x without forks and escapes), 0.55x
-on its BK7 ball (0.60x), 0.16x on an SF11 prism (0.19x); the time per sample is
-3.5-7x the redraw's (whose chains die). ``lane_state = False`` (an attribute, for
+wait). Camera samples in a scene with a dispersive glass: each pixel's film positions
+are jittered in its ``spp`` strata and its wavelength samples are a randomly rotated
+lattice over them (:class:`mirrorenv.rendering.dispersion.PixelStrataSampler`;
+unbiased), since below the lanes' own noise a dispersive pixel is left with its
+integral over the pixel and the wavelengths. Measured (``bench/bench_dispersion.py``,
+spectral, 64 x 64 crops of the scenes at 200 x 200, marginal CPU time per sample,
+against the redraw at every crossing at equal time): RMSE 0.28x on
+``scenes/diamond.xml``'s brilliant (0.29x with i.i.d. pixel samples), 0.50x on its BK7
+ball (0.68x), 0.08-0.10x on an SF11 prism (0.22x); the time per sample is 5-11x the
+redraw's (whose chains die: 42 loop iterations per camera ray in the brilliant against
+7, 16 in the ball against 6). ``lane_state = False`` (an attribute, for
 benchmarks) restores the redraw at every crossing.
 
 .. tabs::
