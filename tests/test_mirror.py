@@ -939,3 +939,21 @@ def test33_pixel_strata_sampler(variant_llvm_ad_spectral):
     gaps = np.diff(np.sort(wl, axis=1), axis=1, append=(np.sort(wl, axis=1)[:, :1] + 1))
     assert np.all(gaps.max(axis=1) < 2.7 / spp)
     assert np.all(wl >= 0) and np.all(wl < 1)
+
+
+def test34_dispersive_scene_pixels_are_stratified(variant_llvm_ad_spectral):
+    # mirror takes its camera samples through PixelStrataSampler where a dispersive
+    # glass is in the scene (the hook in sample_rays): a BK7 ball in the courtyard
+    # HDRI at 16 spp has a per-pixel variance over seeds of ~0.23x that of i.i.d.
+    # samples (pixel_strata = False; measured 0.021 against 0.095): below 0.5 (the
+    # variance is a mean over 768 pixel channels of 8 seeds each, its relative error
+    # ~10%); and the two are the same image (block z < 5, as in test29: unbiased).
+    scene = _scene({"g": _sphere((0, 0.5, 0), 0.9, {"type": "glass", "eta": "bk7"})}, res=16)
+    integ = _integrator("mirror", max_depth=8, split_depth=2)
+    out = {}
+    for on in (True, False):
+        integ.pixel_strata = on
+        out[on] = _renders(scene, integ, k=8, spp=16, seed0=20)
+    var = {on: out[on].var(axis=0, ddof=1).mean() for on in out}
+    assert var[True] < 0.5 * var[False], var
+    assert _block_z(out[True], out[False]).max() < 5.0
