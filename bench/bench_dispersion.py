@@ -29,10 +29,10 @@ lookups cost 2.5-2.7x its point ones on the ball for 37% less variance per sampl
 loss at equal time.
 
 Measured (2-core LLVM, shared, load 4-6; RMSE ratio ours / today at equal CPU time,
-median over renders in brackets; two runs): brilliant 0.277-0.279 (0.314-0.316) at
-8.7-10.8x today's time per sample, BK7 ball 0.505 (0.492) at 5.2-5.3x, prism
+median over renders in brackets; three runs): brilliant 0.277-0.279 (0.314-0.316) at
+8.7-10.8x today's time per sample, BK7 ball 0.505 (0.492) at 5.2-5.6x, prism
 0.075-0.103 at 7.2-8.4x; with i.i.d. pixel samples (``pixel_strata = False``, the
-tree of before this change) 0.285, 0.683 and 0.215. (Timed as before, 4 spp with the
+tree of before this change) 0.285, 0.68-0.77 and 0.22-0.23. (Timed as before, 4 spp with the
 per-render tracing cost counted, the tree without the strata had read 0.24-0.26,
 0.55-0.63 and 0.14-0.16.) What limits the ball and the
 brilliant is the time per sample: 15.8 and 42 loop iterations per camera ray against

@@ -231,7 +231,7 @@ integral over the pixel and the wavelengths. Measured (``bench/bench_dispersion.
 spectral, 64 x 64 crops of the scenes at 200 x 200, marginal CPU time per sample,
 against the redraw at every crossing at equal time): RMSE 0.28x on
 ``scenes/diamond.xml``'s brilliant (0.29x with i.i.d. pixel samples), 0.50x on its BK7
-ball (0.68x), 0.08-0.10x on an SF11 prism (0.22x); the time per sample is 5-11x the
+ball (0.68-0.77x), 0.08-0.10x on an SF11 prism (0.22-0.23x); the time per sample is 5-11x the
 redraw's (whose chains die: 42 loop iterations per camera ray in the brilliant against
 7, 16 in the ball against 6). ``lane_state = False`` (an attribute, for
 benchmarks) restores the redraw at every crossing.
