@@ -15,11 +15,11 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
      (Default: 16)
  * - split_depth
    - |int|
-   - Whitted's ray tree: at the first ``split_depth`` delta vertices of a path, a
-     BSDF with two delta lobes (a smooth dielectric) spawns *both* children, the
-     reflected ray with weight ``F`` and the refracted one with ``1 - F`` (one child
-     under total internal reflection); deeper vertices choose one lobe at random as
-     with 0. 0 is a single chain per camera ray with the Fresnel coin, as stock
+   - Whitted's ray tree: at the first ``split_depth`` *forks* of a path (delta
+     vertices with two children; a mirror or a total internal reflection is not
+     one), a BSDF with two delta lobes (a smooth dielectric) spawns *both*
+     children, the reflected ray with weight ``F`` and the refracted one with
+     ``1 - F``; later forks choose one lobe at random as with 0. 0 is a single chain per camera ray with the Fresnel coin, as stock
      ``path``. At most ``2^split_depth`` chains per camera ray. An integer in [0, 12].
      (Default: 2; ``bench/bench_tree.py --cpu``: ~1.1-1.15x stock ``path``'s time at
      equal spp on a mirror and a glass ball, ~1.3-1.4x ``split_depth=0``'s time per
@@ -56,8 +56,10 @@ weight (*splitting* of the smooth/delta decision, no noise from it).
 Whitted's ray tree (``split_depth``). Between the two delta lobes of a smooth
 dielectric (reflection and refraction), Whitted (1980) follows both and adds them with
 the Fresnel weights: ``L = F L(r) + (1 - F) L(t)``, no noise. ``split_depth = s``
-does so at the first ``s`` delta vertices of every path (tree levels ``0 .. s-1``);
-from depth ``s`` on, each of the tree's chains continues alone, choosing one child at
+does so at the first ``s`` forks of every path (tree levels ``0 .. s-1``; a fork is
+a delta vertex with two children, so a mirror floor or a total internal reflection
+before a glass spends no level); from fork ``s`` on, each of the tree's chains
+continues alone, choosing one child at
 random from the same two one-lobe samples: the reflected one with probability
 ``p = |w_r| / (|w_r| + eta^2 |w_t|)`` (channel sums of the two weights, ``eta`` the
 refraction's relative index, which undoes the radiance scale ``1 / eta^2``: a
@@ -69,13 +71,19 @@ traces no tree. Both estimate the same expectation (unbiased), and the loop is
 bounded by ``max_depth``. With ``split_depth >= max_depth`` a scene of mirrors and
 glass in an environment is deterministic apart from the pixel jitter.
 
-* Ray budget per camera ray: at most ``2^s`` chains; at most ``2^s - 1`` rays in the
-  tree's levels ``0 .. s-1`` (level ``j`` has at most ``2^j``) and
-  ``2^s (max_depth - s + 1)`` in the chains.
+* Ray budget per camera ray: at most ``2^s`` chains of at most ``max_depth + 1``
+  rays each.
+* Why forks, not depth (since issue 24's session 6; before, only the spectral tree
+  counted forks): on ``bench/bench_footprint.py``'s mirror and glass balls over a
+  mirror floor, the floor's reflection spent a level, and a glass seen in it split
+  once; counting forks took ``mirror``'s 1-spp RMSE (footprints, away from
+  boundaries) from 3.4x to 1.5x that of 64 point samples, and its time to equal error
+  from 0.24x to 0.09-0.10x stock ``path``'s, for ~1.15x the time per sample there.
 * One kernel (Dr.Jit): each camera ray's tree is traced depth first in one symbolic
   loop (:meth:`MirrorIntegrator._tree`). At a split the lane follows the reflected
   child and pushes the transmitted one (a :class:`TreeRay`: ray, throughput, depth)
-  onto a stack of ``split_depth`` slots in its loop state; a branch that ends pops
+  onto a stack of ``split_depth`` slots in its loop state (slot = the fork's level);
+  a branch that ends pops
   the deepest waiting child. Each branch adds ``beta L`` (``beta`` the product of its
   delta weights), one ray per iteration, so a lane's work is exactly its tree's rays.
   Nothing is stored per level and no float is ever added across lanes: a lane's
@@ -206,11 +214,11 @@ transmitted child keeps the branch's lane, or, where the branch carries all, dra
 lane ``j`` with probability ``(1 - F_j) / sum_k (1 - F_k)`` (weight ``sum_k (1 - F_k)``
 on lane ``j``), so the coin refracts lane ``j`` with probability ``(1 - F_j) / N``,
 weight ``N``, as the glass's own sampling does, and the lane kept is the branch's.
-Two changes to the tree come with the lane state (they apply only where a dispersive
-glass is in the scene, so the plain tree keeps its bits): its levels count *forks*
-(vertices that spawned more than one child), not depth, because inside a gem most
-vertices are total internal reflections with one child, which spent the levels
-without splitting; and below the levels the coin no longer decides the *escapes*:
+A change to the tree comes with the lane state (only where a dispersive glass is in
+the scene: in plain scenes it cost 1.3x the time for 4% less RMSE, on
+``bench_footprint``'s balls): below the levels the coin no longer decides the
+*escapes* (the levels count forks in every tree; inside a gem most vertices are total
+internal reflections with one child):
 where both children exist, each one's ray is shadow-tested first, a child that leaves
 the scene adds its environment radiance with its weight (no ``1 / p``), and the coin's
 choice is followed only if it hits (weight ``w / p``). Unbiased (the escapes are
@@ -514,18 +522,18 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
     # ------------------------------------------------------------ the ray tree
     def _tree(self, scene, sampler, ray, active, split, cfg, loop_mode, primal, fp=None):
         """Whitted's ray tree of each camera ray, depth first, in one symbolic loop: at
-        a delta vertex of depth ``< split`` with two children the lane follows the
-        reflected one and pushes the transmitted one (a :class:`TreeRay`) onto its
-        stack, slot = the vertex's depth (the slot is free: everything traced before
-        that child is pops is deeper in the reflected subtree); from depth ``split``
-        on a branch picks one of the same two one-lobe samples at random (probability
+        a fork (a delta vertex with two children) at level ``< split`` (the forks
+        above it on its path) the lane follows the reflected child and pushes the
+        transmitted one (a :class:`TreeRay`) onto its stack, slot = the fork's level
+        (the slot is free: everything traced before that child is popped is deeper in
+        the reflected subtree); from level ``split`` on a branch picks one of the same two one-lobe samples at random (probability
         ``F`` for a dielectric, weight ``w / p``: the Fresnel coin of :meth:`_chain`). A
         branch that ends (escaped, no delta lobe, ``max_depth``, zero throughput) pops
         the deepest waiting child; the lane is done when its stack is empty. Each
         branch adds ``beta L`` with ``beta`` the product of the delta weights along
         it, so the sum over a lane's branches is Whitted's ``F L(r) + (1 - F) L(t)``
         recursion. Every iteration traces one ray; the loop is bounded by the rays of
-        one tree: ``2^s - 1 + 2^s (max_depth - s + 1)``.
+        one tree: ``2^s (max_depth + 1)``.
 
         One kernel per render, whatever the width: no compaction, no child stored in
         memory, no per-level kernels, nothing that depends on the lane count, and a
@@ -541,13 +549,15 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         # on the stack: ``kinds - 1`` slots per level, bit ``j (kinds - 1) + i - 1`` of
         # ``pending`` for kind i >= 1 at depth j.
         kinds = 2 + (n_lanes if disp else 0)
-        # The spectral tree's levels count forks (vertices that spawned more than one
-        # child), not depth: inside a gem most vertices are total internal reflections
-        # (one child), which spent the levels without splitting anything (measured on
-        # diamond.xml's brilliant: the coin's variance 3x lower at split_depth 2).
-        # Only with the lane state, as are the escapes below (the plain tree's bits
-        # stay those of before).
-        by_forks = bool(disp)
+        # The tree's levels count forks (vertices that spawned more than one child),
+        # not depth: a mirror (a floor) before a glass, or a total internal reflection
+        # in a gem, has one child and spent a level without splitting anything
+        # (measured: diamond.xml's brilliant, the coin's variance 3x lower at
+        # split_depth 2; bench_footprint's balls over a mirror floor, 1-spp RMSE 3.4x ->
+        # 1.5x that of 64 point samples, time to equal error vs path 0.24 -> 0.09).
+        # The escapes below only with the lane state: in plain scenes they took the
+        # RMSE 4% lower for 1.3x the time.
+        escape_tests = bool(disp)
         per_level = kinds - 1
         Pending = mi.UInt32 if split * per_level <= 32 else dr.uint64_array_t(mi.UInt32)
 
@@ -614,7 +624,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             # and the weights in a closed glass stay 1). Weight w / p: unbiased for any
             # p (detached: a sampling decision). Two BSDF calls per iteration, not three.
             cont = hit & (depth < max_depth)
-            splits = (cur.level if by_forks else depth) < split
+            splits = cur.level < split
             on = dispersion.is_one_of(bsdf, disp) if disp else None
             (ray_r, w_r, ok_r, eta_r), (ray_t, w_t, ok_t, eta_t) = _delta_children(
                 si, bsdf, sampler, cont, with_eta=True, lane=(cur.lane, on) if disp else None)
@@ -623,7 +633,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             m_r = dr.select(ok_r, dr.sum(dr.detach(_unpolarized(w_r)), axis=0), 0.0)
             m_t = dr.select(ok_t, dr.sum(dr.detach(_unpolarized(w_t)), axis=0)
                             * dr.square(dr.detach(eta_t)), 0.0)
-            if by_forks:
+            if escape_tests:
                 # Escapes taken out of the coin (the spectral tree): below the levels,
                 # where both children exist, each one's ray is tested first; one that
                 # leaves the scene adds its environment radiance with its weight (no
@@ -656,7 +666,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             take_r = ok_r & (splits | (u < p_r))
             take_t = ok_t & (splits | ~take_r)
             p = dr.select(take_r, p_r, 1.0 - p_r)
-            if by_forks:
+            if escape_tests:
                 take_r, take_t = take_r & ~escapes[0], take_t & ~escapes[1]
             scale = dr.select(splits | (p <= 0.0), 1.0, dr.rcp(p))    # (finite: AD)
             lane_t = cur.lane
@@ -705,7 +715,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                 waiting = _branch(cur, si, ray_k, w_k, fp_k, lane_k, level)
                 for j in range(split):
                     slot = j * per_level + i - 1
-                    here = push & ((cur.level if by_forks else depth) == j)
+                    here = push & (cur.level == j)
                     stack[slot] = dr.select(here, waiting, stack[slot])
                     pending = dr.select(here, pending | Pending(1 << slot), pending)
 
@@ -721,9 +731,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             return sampler, cur, tuple(stack), pending, L, alive, valid, bounces
 
         b = kinds - 1 if disp else 2             # children per split, at most
-        n_rays = (b ** split - 1) // max(b - 1, 1) + b ** split * (max_depth - split + 1)
-        if by_forks:
-            n_rays = b ** split * (max_depth + 1)
+        n_rays = b ** split * (max_depth + 1)       # (levels count forks: any depth)
         sampler, cur, stack, pending, L, alive, valid, bounces = dr.while_loop(
             state, cond, body,
             labels=("sampler", "cur", "stack", "pending", "L", "alive", "valid", "bounces"),
