@@ -385,10 +385,12 @@ def test10_integrators_carry_footprints(variant_llvm_ad_rgb, integrator, props, 
 #: The integrators just before footprints joined them: h19's (the ray tree with dispersion),
 #: merged into main together with the footprints.
 BASE_COMMIT = "84d05dcb5b26179b0dcff4f12efff002df416528"
-#: The ray tree's point path as last changed (issue 25: the coin below split_depth picks
-#: one of the two one-lobe samples, a different sample stream from h19's third BSDF
-#: call, the same expectation; test_mirror checks it against stock path).
-TREE_BASE_COMMIT = "ee6759a0b4d8caf8f1fb63846b613b2e3ade6be5"
+#: The ray tree's point path as last changed (issue 24, session 6: the levels count
+#: forks in every tree, not depth, so a mirror before a glass spends no level; before,
+#: issue 25's ee6759a: the coin below split_depth picks one of the two one-lobe
+#: samples). Each a different sample stream, the same expectation: test_mirror checks
+#: the tree against stock path (test04, test19) and Whitted's recursion (test21).
+TREE_BASE_COMMIT = "c8be406984262632d4720437e60aed8424a776c8"
 
 
 def _base_integrator(name, commit=BASE_COMMIT):
