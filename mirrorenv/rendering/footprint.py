@@ -323,7 +323,10 @@ def through_vertex(surfaces, si, d, fp, wo_world, eta, active, lobe=None):
         out = []
         for dp_du, dd_du in ((fp[0], fp[2]), (fp[1], fp[3])):
             dp_hit = transfer(dp_du, dd_du, d, si.t, si.n)
-            dn_du = side * normal_derivative(surfaces, si, dp_hit, active)
+            # (masked by the hit, not by ``active``: the children of one vertex then
+            # share the transfer and the normal's derivative, Dr.Jit's value
+            # numbering traces them once, only the lobe's formula per child)
+            dn_du = side * normal_derivative(surfaces, si, dp_hit, si.is_valid())
             if lobe == "r":
                 dd_new = reflect_differential(d, dd_du, n_f, dn_du)
             elif lobe == "t":
