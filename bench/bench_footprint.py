@@ -28,7 +28,8 @@ face, converted in memory), box pixel filter. Mirrors and glass only, so ``mirro
 Rows marked ``info``: ``jittered`` is the defaults with the camera samples jittered in
 their strata (``footprint_strata = False``, before issue 24's strata centres);
 ``split_depth`` rows show what the remaining error of ``mirror`` is (the Fresnel coin
-below the ray tree's split levels).
+at the forks below the ray tree's split levels: a glass seen through or in another
+has three or four forks).
 
     .venv/bin/python bench/bench_footprint.py [--quick]
 """
@@ -197,7 +198,7 @@ def bench_clean_samples(sc, refs, mask):
         report(f"  {name} 1 spp: RMSE jittered samples vs {HIGH_SPP} spp filter=none, away from "
                f"boundaries", j1["away"], n64["away"], unit="", target="info")
         if name == "mirror":
-            for sd in (3, 5):
+            for sd in (3, 4):
                 s1 = stats(integrator(name, split_depth=sd), 1)
                 report(f"  {name} split_depth={sd} 1 spp: RMSE vs {HIGH_SPP} spp filter=none, away "
                        f"from boundaries", s1["away"], n64["away"], unit="", target="info")
@@ -215,7 +216,8 @@ def bench_time_to_error(sc, refs, faces):
     names = {"mirror": (sc, integrator("mirror")),
              "mirror filter=none": (sc, integrator("mirror", filter="none")),
              "path": (sc, integrator("path")),
-             "mirror split_depth=3": (sc, integrator("mirror", split_depth=3))}
+             "mirror split_depth=3": (sc, integrator("mirror", split_depth=3)),
+             "mirror split_depth=4": (sc, integrator("mirror", split_depth=4))}
     try:       # for information: the emitter's isotropic trilinear lookups (cheaper)
         names["mirror, emitter anisotropy=1"] = (scene(faces, anisotropy=1), integrator("mirror"))
     except Exception:
