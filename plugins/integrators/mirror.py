@@ -132,8 +132,9 @@ than the Fresnel coin (which needs ~800 samples; the tree's single sample is exa
 lighting of diffuse surfaces remain: on ``scenes/refraction.xml`` the default is
 ~1.4-1.6x faster to equal error than stock ``path`` and ~1.2-1.35x than
 ``split_depth=0``; on mirror and glass balls over a mirror floor, where the jitter
-dominates (even ``split_depth=6`` lowers the error variance only 1.7x), it is not
-faster (0.5-0.9x).
+dominates, as fast as ``path`` with point lookups (0.9-1.0x its time to equal error,
+``bench_footprint``; 0.5-0.9x while the levels counted depth) and 10x faster with
+footprints (below).
 
 Counted light paths, in Heckbert's notation with ``S`` any delta lobe (also the delta
 lobe of a mixed BSDF): ``E S* L`` (emitters seen directly or through mirrors and
@@ -190,9 +191,14 @@ lighting is not filtered. Footprints are detached (no derivatives through the fi
 width). Comparisons with stock ``path`` use ``filter="none"``. Measured
 (``bench/bench_footprint.py``, mirror and glass balls over a mirror floor in a
 cube-mapped HDRI, 256^2 faces, 128x96): a 1-spp image's RMSE away from silhouettes is
-3.4x that of 64 point samples (jittered samples: 5.5x), its mean within 0.7%; what
-remains is the Fresnel coin below ``split_depth`` (``split_depth=5``: 0.92x); a
-filtered sample costs 1.33-1.37x a point one (kernel time, one thread).
+1.5-1.7x that of 64 point samples (jittered samples: 5.0x), its mean within 0.7%, and
+the time to equal error 0.09-0.10x stock ``path``'s. What remains, in two about equal
+parts, each concentrated in ~1% of the pixels: the Fresnel coin at a path's third and
+fourth forks (a glass seen through or in another; ``split_depth=4``: 1.0x), and the
+filter's bias (minified reflections in the mirror ball, the glass's rim: eccentric
+footprints past the emitter's anisotropy cap, first-order footprints through several
+curved surfaces). A filtered sample costs 1.33x a point one (kernel time, one thread;
+the emitter's tap grid ~0.12 of it, the trilinear second level ~0.03).
 
 Variants: radiance and weights are ``mi.Spectrum`` and the child rays carry the
 camera ray's wavelengths, so the same code serves ``*_rgb``, ``*_mono`` and
