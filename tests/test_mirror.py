@@ -902,3 +902,27 @@ def test32_rgb_dispersion_agrees_with_spectral(tmp_path):
     # the spectral tree's escapes took out.)
     assert np.ptp(rgb, axis=2).max() > 0.02, np.ptp(rgb, axis=2).max()
     assert np.ptp(out["llvm_ad_rgb", "off"], axis=2).max() < 1e-4
+
+
+def test33_split_levels_count_forks(variant_llvm_ad_rgb):
+    # The tree's levels are forks (vertices with two children), not depth: rays that
+    # meet a mirror floor first (one child) and then a glass pane (two children, both
+    # escaping) fork once, so split_depth = 1 splits that fork, and nothing random is
+    # left: two seeds give the same radiance (1e-6 relative, the same operations). When
+    # the levels counted depth the floor spent the one level and the pane was a coin
+    # (the control, split_depth = 0, varies with the seed).
+    import mitsuba as mi
+    from mirrorenv.rendering.tracing import trace
+    pane = {"type": "rectangle", "bsdf": GLASS,                  # the plane z = 0, |x|, |y| < 2
+            "to_world": mi.ScalarTransform4f().scale(2.0)}
+    scene = _scene({"floor": _plane(0.0, 3.0, MIRROR), "pane": pane}, res=8)
+    x = np.linspace(-0.5, 0.5, 16)
+    o = np.stack([x, np.full_like(x, 1.0), np.full_like(x, 3.0)], axis=1)
+    d = np.stack([np.zeros_like(x), np.full_like(x, -1.0), np.full_like(x, -1.5)], axis=1)
+    # (floor at z = 1.5, then the pane at y = 1: two bounces, the pane's children escape)
+    L0, b0 = trace(scene, o, d, max_depth=4, split_depth=1, seed=0)
+    L1, _ = trace(scene, o, d, max_depth=4, split_depth=1, seed=1)
+    assert np.all(b0 == 2)
+    assert np.abs(L0 - L1).max() <= 1e-6 * np.abs(L0).max()
+    C = [trace(scene, o, d, max_depth=4, split_depth=0, seed=s)[0] for s in range(4)]
+    assert max(np.abs(c - C[0]).max() for c in C[1:]) > 1e-2 * np.abs(C[0]).max()
