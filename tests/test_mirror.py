@@ -926,3 +926,43 @@ def test33_split_levels_count_forks(variant_llvm_ad_rgb):
     assert np.abs(L0 - L1).max() <= 1e-6 * np.abs(L0).max()
     C = [trace(scene, o, d, max_depth=4, split_depth=0, seed=s)[0] for s in range(4)]
     assert max(np.abs(c - C[0]).max() for c in C[1:]) > 1e-2 * np.abs(C[0]).max()
+
+
+def test34_main_branch_splits_below_the_levels(variant_llvm_ad_rgb):
+    # Below split_depth the main branch (throughput >= MAIN_SPLIT_MIN) splits its forks
+    # on: the lighter child is followed as a chain with the coin, the heavier waits and
+    # splits again. Rays through a glass pane A (fork 1) meet a tilted pane B (fork 2)
+    # whose two children escape: with split_depth = 1, fork 1 is the tree's level and
+    # fork 2 the main branch's split, so nothing random is left. Two seeds agree, and
+    # equal the tree that splits both forks in its levels (split_depth = 2: the same
+    # weights, 1e-5 relative); without the main branch (the coin at fork 2) the seeds
+    # differ.
+    import drjit as dr
+    import mitsuba as mi
+    T = mi.ScalarTransform4f
+    a = {"type": "rectangle", "bsdf": GLASS, "to_world": T().scale(2.0)}          # z = 0
+    b = {"type": "rectangle", "bsdf": GLASS,                                       # normal (0, 1, 1)
+         "to_world": T().translate([0, 0, -2.0]) @ T().rotate([1, 0, 0], -45) @ T().scale(2.0)}
+    scene = _scene({"a": a, "b": b}, res=8)
+    x = np.linspace(-0.5, 0.5, 16)
+    n = len(x)
+    ray = mi.Ray3f(mi.Point3f(mi.Float(x), mi.Float(np.full(n, 0.5)), mi.Float(np.full(n, 3.0))),
+                   dr.normalize(mi.Vector3f(0.0, -0.2, -1.0)))
+
+    def radiance(seed, split_depth, main=True):
+        integ = _integrator("mirror", max_depth=6, split_depth=split_depth)
+        integ.main_splits = main
+        sampler = mi.load_dict({"type": "independent"})
+        sampler.seed(seed, n)
+        with dr.suspend_grad():
+            L, _, bounces = integ.trace(scene, sampler, mi.Ray3f(ray), primal=True)
+        return np.array(L).T, np.array(bounces)
+
+    L0, bounces = radiance(0, 1)
+    L1, _ = radiance(1, 1)
+    assert np.all(bounces == 2)                     # A, then B, then the environment
+    assert np.abs(L0 - L1).max() <= 1e-6 * np.abs(L0).max()
+    tree, _ = radiance(0, 2)
+    assert np.allclose(L0, tree, rtol=1e-5, atol=1e-6), np.abs(L0 - tree).max()
+    C = [radiance(s, 1, main=False)[0] for s in range(4)]
+    assert max(np.abs(c - C[0]).max() for c in C[1:]) > 1e-2 * np.abs(C[0]).max()

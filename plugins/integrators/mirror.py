@@ -19,7 +19,9 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
      vertices with two children; a mirror or a total internal reflection is not
      one), a BSDF with two delta lobes (a smooth dielectric) spawns *both*
      children, the reflected ray with weight ``F`` and the refracted one with
-     ``1 - F``; later forks choose one lobe at random as with 0. 0 is a single chain per camera ray with the Fresnel coin, as stock
+     ``1 - F``; below them a branch of throughput at least ``MAIN_SPLIT_MIN``
+     splits on along its heavier child, the lighter ones and the rest choose one
+     lobe at random as with 0 (see below). 0 is a single chain per camera ray with the Fresnel coin, as stock
      ``path``. At most ``2^split_depth`` chains per camera ray. An integer in [0, 12].
      (Default: 2; ``bench/bench_tree.py --cpu``: ~1.1-1.15x stock ``path``'s time at
      equal spp on a mirror and a glass ball, ~1.3-1.4x ``split_depth=0``'s time per
@@ -64,21 +66,35 @@ random from the same two one-lobe samples: the reflected one with probability
 ``p = |w_r| / (|w_r| + eta^2 |w_t|)`` (channel sums of the two weights, ``eta`` the
 refraction's relative index, which undoes the radiance scale ``1 / eta^2``: a
 dielectric's ``p`` is its Fresnel ``F``; weight ``w / p``), so a glass vertex costs two
-BSDF calls whether it splits or not. ``split_depth = 0``
+BSDF calls whether it splits or not. Below the levels, the *main branch* splits on (plain scenes, not with a
+dispersive glass): a branch at level ``s`` whose throughput (channel mean) is at least
+``MAIN_SPLIT_MIN`` (0.03) takes both children at each fork, follows the lighter one
+(by ``p``) as a chain with the coin, and keeps the heavier one waiting in one more
+stack slot; that one, still the main branch, does the same at its next fork. So each
+leaf of the tree is a main path with one coin chain per fork off it: the chains grow
+linearly with the forks, not as ``2^forks``, and the coin is left to the light
+branches, where it weighs ``F`` or less (a glass seen through or in another has three
+or four forks on its main path: the coin's noise there was most of ``mirror``'s 1-spp
+error with footprints). ``main_splits = False`` (an attribute, for benchmarks)
+restores the coin at every fork below the levels. ``split_depth = 0``
 is today's single chain with the BSDF's own Fresnel coin (probability ``F``, weight
 ``F / F``), which also serves scenes without a two-lobe BSDF: a mirrors-only scene
 traces no tree. Both estimate the same expectation (unbiased), and the loop is
 bounded by ``max_depth``. With ``split_depth >= max_depth`` a scene of mirrors and
 glass in an environment is deterministic apart from the pixel jitter.
 
-* Ray budget per camera ray: at most ``2^s`` chains of at most ``max_depth + 1``
-  rays each.
+* Ray budget per camera ray: at most ``2^s`` main paths of at most ``max_depth + 1``
+  rays, each with at most one coin chain (``max_depth + 1`` rays) per fork.
 * Why forks, not depth (since issue 24's session 6; before, only the spectral tree
   counted forks): on ``bench/bench_footprint.py``'s mirror and glass balls over a
   mirror floor, the floor's reflection spent a level, and a glass seen in it split
   once; counting forks took ``mirror``'s 1-spp RMSE (footprints, away from
   boundaries) from 3.4x to 1.5x that of 64 point samples, and its time to equal error
-  from 0.24x to 0.09-0.10x stock ``path``'s, for ~1.15x the time per sample there.
+  from 0.24x to 0.09-0.10x stock ``path``'s, for ~1.15x the time per sample there;
+  the main branch below the levels took the RMSE to 1.04x (the coin's variance 27x
+  lower; time to equal error 0.08-0.09x), for ~1.2-1.4x the time per sample there and
+  on ``bench_tree``'s mirror and glass balls (1.44x ``path``'s time at equal spp,
+  1.15-1.27x without; :data:`MAIN_SPLIT_MIN`).
 * One kernel (Dr.Jit): each camera ray's tree is traced depth first in one symbolic
   loop (:meth:`MirrorIntegrator._tree`). At a split the lane follows the reflected
   child and pushes the transmitted one (a :class:`TreeRay`: ray, throughput, depth)
@@ -275,6 +291,13 @@ DEFAULT_MAX_DEPTH = 16
 DEFAULT_SPLIT_DEPTH = 2
 #: Upper bound of ``split_depth``: up to 2^12 = 4096 chains per camera ray.
 MAX_SPLIT_DEPTH = 12
+#: Below the tree's levels a branch with at least this throughput (channel mean) splits
+#: its forks on, following the lighter child as a chain with the coin (see the
+#: docstring). Measured on ``bench/bench_footprint.py``'s balls (1-spp RMSE vs 64 point
+#: samples, time per sample vs stock ``path``): without the main branch 1.68x, 2.2x;
+#: threshold 0.1: 1.15x, 2.4x; 0.03: 1.04x, 2.7x; 0: 1.01x, 3.4x. ``bench_tree``'s mirror
+#: and glass balls, time vs ``path`` at equal spp: 1.15-1.27 without, 1.44 at 0.03.
+MAIN_SPLIT_MIN = 0.03
 
 
 #: Largest ``max_depth`` accepted. ``dr.while_loop`` takes at most 2^32 - 1 iterations,
@@ -444,6 +467,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         #: Dispersion's path state (mirrorenv.rendering.dispersion); False: every
         #: dispersive crossing redraws its lane (before issue 19; for benchmarks).
         self.lane_state = True
+        #: Below the levels the main branch splits on (:data:`MAIN_SPLIT_MIN`); False:
+        #: the coin at every fork below the levels (before issue 24's session 6).
+        self.main_splits = True
 
     def to_string(self):
         return (f"MirrorIntegrator[max_depth={self.max_depth}, split_depth={self.split_depth}, "
@@ -532,14 +558,18 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         above it on its path) the lane follows the reflected child and pushes the
         transmitted one (a :class:`TreeRay`) onto its stack, slot = the fork's level
         (the slot is free: everything traced before that child is popped is deeper in
-        the reflected subtree); from level ``split`` on a branch picks one of the same two one-lobe samples at random (probability
+        the reflected subtree); at level ``split`` the main branch (throughput at
+        least :data:`MAIN_SPLIT_MIN`) splits each fork, follows the lighter child
+        (level ``split + 1``) and keeps the heavier one in slot ``split`` (one more,
+        popped first: it is the deepest); otherwise a branch picks one of the same two one-lobe samples at random (probability
         ``F`` for a dielectric, weight ``w / p``: the Fresnel coin of :meth:`_chain`). A
         branch that ends (escaped, no delta lobe, ``max_depth``, zero throughput) pops
         the deepest waiting child; the lane is done when its stack is empty. Each
         branch adds ``beta L`` with ``beta`` the product of the delta weights along
         it, so the sum over a lane's branches is Whitted's ``F L(r) + (1 - F) L(t)``
         recursion. Every iteration traces one ray; the loop is bounded by the rays of
-        one tree: ``2^s (max_depth + 1)``.
+        one tree: ``2^s (max_depth + 1)``, times ``max_depth + 1`` with the main
+        branches' coin chains.
 
         One kernel per render, whatever the width: no compaction, no child stored in
         memory, no per-level kernels, nothing that depends on the lane count, and a
@@ -565,7 +595,12 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         # RMSE 4% lower for 1.3x the time.
         escape_tests = bool(disp)
         per_level = kinds - 1
-        Pending = mi.UInt32 if split * per_level <= 32 else dr.uint64_array_t(mi.UInt32)
+        # Below the levels (plain tree): the main branch splits on (see body); its
+        # heavier child waits in one slot more.
+        main = not disp and self.main_splits
+        n_channels = 3 if mi.is_polarized else dr.size_v(mi.Spectrum)
+        n_slots = split * per_level + (1 if main else 0)
+        Pending = mi.UInt32 if n_slots <= 32 else dr.uint64_array_t(mi.UInt32)
 
         # ------------------------------ Loop state ------------------------------
         # cur: the branch being traced; stack[j]: the transmitted child waiting from
@@ -578,7 +613,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         stack = tuple(TreeRay(dr.zeros(mi.Ray3f, n), dr.zeros(mi.Spectrum, n), dr.zeros(mi.UInt32, n),
                               dr.zeros(mi.UInt32, n), dr.zeros(mi.UInt32, n),
                               tuple(dr.zeros(mi.Vector3f, n) for _ in range(4)) if fp is not None else ())
-                      for _ in range(split * per_level))
+                      for _ in range(n_slots))
         state = (sampler, cur, stack, Pending(0), mi.Spectrum(0.0), alive0, mi.UInt32(0),
                  mi.UInt32(0))
 
@@ -668,6 +703,11 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                         L = L + dr.select(esc_k, beta * w_k * _env_radiance(
                             env, ray_k.d, si.wavelengths, dd_k), 0.0)
             p_r = dr.select(ok_r & ok_t, m_r / (m_r + m_t), dr.select(ok_r, 1.0, 0.0))
+            if main:
+                # (throughput: channel sums, as p_r's; detached, a sampling decision)
+                main_split = cont & (cur.level == split) & ok_r & ok_t & \
+                    (dr.sum(dr.detach(_unpolarized(beta)), axis=0) >= MAIN_SPLIT_MIN * n_channels)
+                splits |= main_split
             u = sampler.next_1d(cont & ~splits)
             take_r = ok_r & (splits | (u < p_r))
             take_t = ok_t & (splits | ~take_r)
@@ -696,6 +736,13 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                 fp_t = children[1][4]
                 children[1] = children[1][:2] + (take_t & ~on_split,) + children[1][3:]
                 children += [c + (fp_t,) for c in per_lane]
+            if main:
+                # The main branch below the levels (level == split) splits every fork:
+                # the lighter child is followed, as a chain with the coin (level
+                # split + 1), the heavier one waits in the extra slot and splits on.
+                swap = main_split & (p_r > 0.5)
+                c0, c1 = children[0], children[1]
+                children[0], children[1] = dr.select(swap, c1, c0), dr.select(swap, c0, c1)
             # Followed now: the first child that exists (below the splits, the coin's:
             # the only one), with the coin's 1 / p.
             followed = mi.Bool(False)
@@ -711,6 +758,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             for i in range(1, kinds):
                 forked |= children[i][2] & ~first[i]
             level = dr.select(forked, cur.level + 1, cur.level)
+            level_wait = dr.select(main_split, cur.level, level) if main else level
             nxt = _branch(cur, si, ray_f, w_f * scale, fp_f, lane_f, level)
             go = followed & dr.any(nxt.beta != 0.0)
             # Pushed: every other child, to its slot (level j, kind i).
@@ -718,16 +766,21 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             for i in range(1, kinds):
                 ray_k, w_k, ok_k, lane_k, fp_k = children[i]
                 push = ok_k & ~first[i]
-                waiting = _branch(cur, si, ray_k, w_k, fp_k, lane_k, level)
+                waiting = _branch(cur, si, ray_k, w_k, fp_k, lane_k, level_wait)
                 for j in range(split):
                     slot = j * per_level + i - 1
                     here = push & (cur.level == j)
                     stack[slot] = dr.select(here, waiting, stack[slot])
                     pending = dr.select(here, pending | Pending(1 << slot), pending)
+                if main:
+                    slot = split * per_level
+                    here = push & main_split
+                    stack[slot] = dr.select(here, waiting, stack[slot])
+                    pending = dr.select(here, pending | Pending(1 << slot), pending)
 
             # ------- Branch ended: pop the deepest waiting child, if any -------
             popped = mi.Bool(False)
-            for slot in reversed(range(split * per_level)):
+            for slot in reversed(range(n_slots)):
                 take = active & ~go & ~popped & ((pending & Pending(1 << slot)) != 0)
                 nxt = dr.select(take, stack[slot], nxt)
                 pending = dr.select(take, pending & ~Pending(1 << slot), pending)
@@ -738,6 +791,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
 
         b = kinds - 1 if disp else 2             # children per split, at most
         n_rays = b ** split * (max_depth + 1)       # (levels count forks: any depth)
+        if main:
+            n_rays *= max_depth + 1                  # (a chain per fork of a main branch)
         sampler, cur, stack, pending, L, alive, valid, bounces = dr.while_loop(
             state, cond, body,
             labels=("sampler", "cur", "stack", "pending", "L", "alive", "valid", "bounces"),
