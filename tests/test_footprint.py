@@ -386,11 +386,12 @@ def test10_integrators_carry_footprints(variant_llvm_ad_rgb, integrator, props, 
 #: merged into main together with the footprints.
 BASE_COMMIT = "84d05dcb5b26179b0dcff4f12efff002df416528"
 #: The ray tree's point path as last changed (issue 24, session 6: the levels count
-#: forks in every tree, not depth, so a mirror before a glass spends no level; before,
+#: forks in every tree, not depth, and below them the main branch splits on; before,
 #: issue 25's ee6759a: the coin below split_depth picks one of the two one-lobe
 #: samples). Each a different sample stream, the same expectation: test_mirror checks
-#: the tree against stock path (test04, test19) and Whitted's recursion (test21).
-TREE_BASE_COMMIT = "c8be406984262632d4720437e60aed8424a776c8"
+#: the tree against stock path (test04, test19), Whitted's recursion (test21) and a
+#: tree that splits every fork (test34).
+TREE_BASE_COMMIT = "c5b1f1e0bb8f6b6ba2825f34b80c95e37d302b0f"
 
 
 def _base_integrator(name, commit=BASE_COMMIT):
