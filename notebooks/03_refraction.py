@@ -357,8 +357,9 @@ print(cmp.summary(gl_stats, "ray traced", "env. mapped"))
 # probability `F` (as stock `path` does): unbiased, but every glass pixel is a coin
 # flip over four or more interfaces. Whitted's ray tree follows *both* and adds them
 # with the weights `F` and `1 - F`: the property `split_depth` does so at the first
-# `split_depth` interfaces of a path that have both children (default 2, at most
-# `2^split_depth` chains per camera ray; later ones continue with the coin). Same spp, same scene: `split_depth=0`
+# `split_depth` interfaces of a path that have both children (default 2; below them
+# the heavier child of each later interface splits on, the lighter one continues with
+# the coin). Same spp, same scene: `split_depth=0`
 # against the default, each against a reference (the default at 8x the spp; both
 # estimate the same image, `tests/test_mirror.py` checks it), with the time per image.
 # The glass's RMSE is decided by a few fireflies, the studio's lamps seen through it,

@@ -23,9 +23,9 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
      splits on along its heavier child, the lighter ones and the rest choose one
      lobe at random as with 0 (see below). 0 is a single chain per camera ray with the Fresnel coin, as stock
      ``path``. At most ``2^split_depth`` chains per camera ray. An integer in [0, 12].
-     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.1-1.15x stock ``path``'s time at
-     equal spp on a mirror and a glass ball, ~1.3-1.4x ``split_depth=0``'s time per
-     traced ray)
+     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.4x stock ``path``'s time at
+     equal spp on a mirror and a glass ball, 1.15-1.27x without the main branch
+     below the levels, issue 24's session 6)
  * - hide_emitters
    - |bool|
    - Hide directly visible emitters (area lights and the environment seen by camera
@@ -148,9 +148,9 @@ than the Fresnel coin (which needs ~800 samples; the tree's single sample is exa
 lighting of diffuse surfaces remain: on ``scenes/refraction.xml`` the default is
 ~1.4-1.6x faster to equal error than stock ``path`` and ~1.2-1.35x than
 ``split_depth=0``; on mirror and glass balls over a mirror floor, where the jitter
-dominates, as fast as ``path`` with point lookups (0.9-1.0x its time to equal error,
-``bench_footprint``; 0.5-0.9x while the levels counted depth) and 10x faster with
-footprints (below).
+dominates, about as fast as ``path`` with point lookups (0.9-1.2x its time to equal
+error, ``bench_footprint``; 0.5-0.9x while the levels counted depth) and 11-17x faster
+with footprints (below).
 
 Counted light paths, in Heckbert's notation with ``S`` any delta lobe (also the delta
 lobe of a mixed BSDF): ``E S* L`` (emitters seen directly or through mirrors and
@@ -207,13 +207,14 @@ lighting is not filtered. Footprints are detached (no derivatives through the fi
 width). Comparisons with stock ``path`` use ``filter="none"``. Measured
 (``bench/bench_footprint.py``, mirror and glass balls over a mirror floor in a
 cube-mapped HDRI, 256^2 faces, 128x96): a 1-spp image's RMSE away from silhouettes is
-1.5-1.7x that of 64 point samples (jittered samples: 5.0x), its mean within 0.7%, and
-the time to equal error 0.09-0.10x stock ``path``'s. What remains, in two about equal
-parts, each concentrated in ~1% of the pixels: the Fresnel coin at a path's third and
-fourth forks (a glass seen through or in another; ``split_depth=4``: 1.0x), and the
-filter's bias (minified reflections in the mirror ball, the glass's rim: eccentric
-footprints past the emitter's anisotropy cap, first-order footprints through several
-curved surfaces). A filtered sample costs 1.33x a point one (kernel time, one thread;
+1.04-1.05x that of 64 point samples (jittered samples: 4.9x), its mean within 0.7%,
+and the time to equal error 0.06-0.09x stock ``path``'s. What remains is the
+filter's bias, in ~1% of the pixels (minified reflections in the mirror ball, the
+glass's rim: eccentric footprints past the emitter's anisotropy cap, first-order
+footprints through several curved surfaces; with no coin left, ``split_depth=6``, the
+ratio is 1.00x at the emitter's cap of 2 and 0.85x at 4); silhouettes and TIR
+boundaries, 14% of the pixels, hold ~90% of the whole image's 1-spp squared error. A
+filtered sample costs 1.3-1.45x a point one (kernel time, one thread, loaded machine;
 the emitter's tap grid ~0.12 of it, the trilinear second level ~0.03).
 
 Variants: radiance and weights are ``mi.Spectrum`` and the child rays carry the
