@@ -914,7 +914,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         delta vertices of a chain spawn both children (two leaves from one glass
         interface), deeper ones choose one lobe at random (weight F / F); at most
         ``max_depth`` delta bounces. So that ``sum over entries of beta E(d)`` per lane
-        is the ``mirror`` estimate of an environment-only scene. Raises
+        is an estimate of what ``mirror`` renders in an environment-only scene, with the
+        same expectation (the render's tree counts its levels in forks and splits its
+        main branch below them: the same leaves with ``split_depth >= max_depth``). Raises
         :class:`MirrorenvError` if a chain meets a BSDF with a smooth lobe."""
         max_depth, split = self.max_depth, min(self.split_depth, self.max_depth)
         ray, active = mi.Ray3f(ray), mi.Bool(active)
