@@ -957,3 +957,67 @@ def test34_dispersive_scene_pixels_are_stratified(variant_llvm_ad_spectral):
     var = {on: out[on].var(axis=0, ddof=1).mean() for on in out}
     assert var[True] < 0.5 * var[False], var
     assert _block_z(out[True], out[False]).max() < 5.0
+
+
+def test35_split_levels_count_forks(variant_llvm_ad_rgb):
+    # The tree's levels are forks (vertices with two children), not depth: rays that
+    # meet a mirror floor first (one child) and then a glass pane (two children, both
+    # escaping) fork once, so split_depth = 1 splits that fork, and nothing random is
+    # left: two seeds give the same radiance (1e-6 relative, the same operations). When
+    # the levels counted depth the floor spent the one level and the pane was a coin
+    # (the control, split_depth = 0, varies with the seed).
+    import mitsuba as mi
+    from mirrorenv.rendering.tracing import trace
+    pane = {"type": "rectangle", "bsdf": GLASS,                  # the plane z = 0, |x|, |y| < 2
+            "to_world": mi.ScalarTransform4f().scale(2.0)}
+    scene = _scene({"floor": _plane(0.0, 3.0, MIRROR), "pane": pane}, res=8)
+    x = np.linspace(-0.5, 0.5, 16)
+    o = np.stack([x, np.full_like(x, 1.0), np.full_like(x, 3.0)], axis=1)
+    d = np.stack([np.zeros_like(x), np.full_like(x, -1.0), np.full_like(x, -1.5)], axis=1)
+    # (floor at z = 1.5, then the pane at y = 1: two bounces, the pane's children escape)
+    L0, b0 = trace(scene, o, d, max_depth=4, split_depth=1, seed=0)
+    L1, _ = trace(scene, o, d, max_depth=4, split_depth=1, seed=1)
+    assert np.all(b0 == 2)
+    assert np.abs(L0 - L1).max() <= 1e-6 * np.abs(L0).max()
+    C = [trace(scene, o, d, max_depth=4, split_depth=0, seed=s)[0] for s in range(4)]
+    assert max(np.abs(c - C[0]).max() for c in C[1:]) > 1e-2 * np.abs(C[0]).max()
+
+
+def test36_main_branch_splits_below_the_levels(variant_llvm_ad_rgb):
+    # Below split_depth the main branch (throughput >= MAIN_SPLIT_MIN) splits its forks
+    # on: the lighter child is followed as a chain with the coin, the heavier waits and
+    # splits again. Rays through a glass pane A (fork 1) meet a tilted pane B (fork 2)
+    # whose two children escape: with split_depth = 1, fork 1 is the tree's level and
+    # fork 2 the main branch's split, so nothing random is left. Two seeds agree, and
+    # equal the tree that splits both forks in its levels (split_depth = 2: the same
+    # weights, 1e-5 relative); without the main branch (the coin at fork 2) the seeds
+    # differ.
+    import drjit as dr
+    import mitsuba as mi
+    T = mi.ScalarTransform4f
+    a = {"type": "rectangle", "bsdf": GLASS, "to_world": T().scale(2.0)}          # z = 0
+    b = {"type": "rectangle", "bsdf": GLASS,                                       # normal (0, 1, 1)
+         "to_world": T().translate([0, 0, -2.0]) @ T().rotate([1, 0, 0], -45) @ T().scale(2.0)}
+    scene = _scene({"a": a, "b": b}, res=8)
+    x = np.linspace(-0.5, 0.5, 16)
+    n = len(x)
+    ray = mi.Ray3f(mi.Point3f(mi.Float(x), mi.Float(np.full(n, 0.5)), mi.Float(np.full(n, 3.0))),
+                   dr.normalize(mi.Vector3f(0.0, -0.2, -1.0)))
+
+    def radiance(seed, split_depth, main=True):
+        integ = _integrator("mirror", max_depth=6, split_depth=split_depth)
+        integ.main_splits = main
+        sampler = mi.load_dict({"type": "independent"})
+        sampler.seed(seed, n)
+        with dr.suspend_grad():
+            L, _, bounces = integ.trace(scene, sampler, mi.Ray3f(ray), primal=True)
+        return np.array(L).T, np.array(bounces)
+
+    L0, bounces = radiance(0, 1)
+    L1, _ = radiance(1, 1)
+    assert np.all(bounces == 2)                     # A, then B, then the environment
+    assert np.abs(L0 - L1).max() <= 1e-6 * np.abs(L0).max()
+    tree, _ = radiance(0, 2)
+    assert np.allclose(L0, tree, rtol=1e-5, atol=1e-6), np.abs(L0 - tree).max()
+    C = [radiance(s, 1, main=False)[0] for s in range(4)]
+    assert max(np.abs(c - C[0]).max() for c in C[1:]) > 1e-2 * np.abs(C[0]).max()

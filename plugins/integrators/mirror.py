@@ -15,15 +15,17 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
      (Default: 16)
  * - split_depth
    - |int|
-   - Whitted's ray tree: at the first ``split_depth`` delta vertices of a path, a
-     BSDF with two delta lobes (a smooth dielectric) spawns *both* children, the
-     reflected ray with weight ``F`` and the refracted one with ``1 - F`` (one child
-     under total internal reflection); deeper vertices choose one lobe at random as
-     with 0. 0 is a single chain per camera ray with the Fresnel coin, as stock
+   - Whitted's ray tree: at the first ``split_depth`` *forks* of a path (delta
+     vertices with two children; a mirror or a total internal reflection is not
+     one), a BSDF with two delta lobes (a smooth dielectric) spawns *both*
+     children, the reflected ray with weight ``F`` and the refracted one with
+     ``1 - F``; below them a branch of throughput at least ``MAIN_SPLIT_MIN``
+     splits on along its heavier child, the lighter ones and the rest choose one
+     lobe at random as with 0 (see below). 0 is a single chain per camera ray with the Fresnel coin, as stock
      ``path``. At most ``2^split_depth`` chains per camera ray. An integer in [0, 12].
-     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.1-1.15x stock ``path``'s time at
-     equal spp on a mirror and a glass ball, ~1.3-1.4x ``split_depth=0``'s time per
-     traced ray)
+     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.4x stock ``path``'s time at
+     equal spp on a mirror and a glass ball, 1.15-1.27x without the main branch
+     below the levels, issue 24's session 6)
  * - hide_emitters
    - |bool|
    - Hide directly visible emitters (area lights and the environment seen by camera
@@ -56,26 +58,48 @@ weight (*splitting* of the smooth/delta decision, no noise from it).
 Whitted's ray tree (``split_depth``). Between the two delta lobes of a smooth
 dielectric (reflection and refraction), Whitted (1980) follows both and adds them with
 the Fresnel weights: ``L = F L(r) + (1 - F) L(t)``, no noise. ``split_depth = s``
-does so at the first ``s`` delta vertices of every path (tree levels ``0 .. s-1``);
-from depth ``s`` on, each of the tree's chains continues alone, choosing one child at
+does so at the first ``s`` forks of every path (tree levels ``0 .. s-1``; a fork is
+a delta vertex with two children, so a mirror floor or a total internal reflection
+before a glass spends no level); from fork ``s`` on, each of the tree's chains
+continues alone, choosing one child at
 random from the same two one-lobe samples: the reflected one with probability
 ``p = |w_r| / (|w_r| + eta^2 |w_t|)`` (channel sums of the two weights, ``eta`` the
 refraction's relative index, which undoes the radiance scale ``1 / eta^2``: a
 dielectric's ``p`` is its Fresnel ``F``; weight ``w / p``), so a glass vertex costs two
-BSDF calls whether it splits or not. ``split_depth = 0``
+BSDF calls whether it splits or not. Below the levels, the *main branch* splits on (plain scenes, not with a
+dispersive glass): a branch at level ``s`` whose throughput (channel mean) is at least
+``MAIN_SPLIT_MIN`` (0.03) takes both children at each fork, follows the lighter one
+(by ``p``) as a chain with the coin, and keeps the heavier one waiting in one more
+stack slot; that one, still the main branch, does the same at its next fork. So each
+leaf of the tree is a main path with one coin chain per fork off it: the chains grow
+linearly with the forks, not as ``2^forks``, and the coin is left to the light
+branches, where it weighs ``F`` or less (a glass seen through or in another has three
+or four forks on its main path: the coin's noise there was most of ``mirror``'s 1-spp
+error with footprints). ``main_splits = False`` (an attribute, for benchmarks)
+restores the coin at every fork below the levels. ``split_depth = 0``
 is today's single chain with the BSDF's own Fresnel coin (probability ``F``, weight
 ``F / F``), which also serves scenes without a two-lobe BSDF: a mirrors-only scene
 traces no tree. Both estimate the same expectation (unbiased), and the loop is
 bounded by ``max_depth``. With ``split_depth >= max_depth`` a scene of mirrors and
 glass in an environment is deterministic apart from the pixel jitter.
 
-* Ray budget per camera ray: at most ``2^s`` chains; at most ``2^s - 1`` rays in the
-  tree's levels ``0 .. s-1`` (level ``j`` has at most ``2^j``) and
-  ``2^s (max_depth - s + 1)`` in the chains.
+* Ray budget per camera ray: at most ``2^s`` main paths of at most ``max_depth + 1``
+  rays, each with at most one coin chain (``max_depth + 1`` rays) per fork.
+* Why forks, not depth (since issue 24's session 6; before, only the spectral tree
+  counted forks): on ``bench/bench_footprint.py``'s mirror and glass balls over a
+  mirror floor, the floor's reflection spent a level, and a glass seen in it split
+  once; counting forks took ``mirror``'s 1-spp RMSE (footprints, away from
+  boundaries) from 3.4x to 1.5x that of 64 point samples, and its time to equal error
+  from 0.24x to 0.09-0.10x stock ``path``'s, for ~1.15x the time per sample there;
+  the main branch below the levels took the RMSE to 1.04x (the coin's variance 27x
+  lower; time to equal error 0.08-0.09x), for ~1.2-1.4x the time per sample there and
+  on ``bench_tree``'s mirror and glass balls (1.44x ``path``'s time at equal spp,
+  1.15-1.27x without; :data:`MAIN_SPLIT_MIN`).
 * One kernel (Dr.Jit): each camera ray's tree is traced depth first in one symbolic
   loop (:meth:`MirrorIntegrator._tree`). At a split the lane follows the reflected
   child and pushes the transmitted one (a :class:`TreeRay`: ray, throughput, depth)
-  onto a stack of ``split_depth`` slots in its loop state; a branch that ends pops
+  onto a stack of ``split_depth`` slots in its loop state (slot = the fork's level);
+  a branch that ends pops
   the deepest waiting child. Each branch adds ``beta L`` (``beta`` the product of its
   delta weights), one ray per iteration, so a lane's work is exactly its tree's rays.
   Nothing is stored per level and no float is ever added across lanes: a lane's
@@ -124,8 +148,9 @@ than the Fresnel coin (which needs ~800 samples; the tree's single sample is exa
 lighting of diffuse surfaces remain: on ``scenes/refraction.xml`` the default is
 ~1.4-1.6x faster to equal error than stock ``path`` and ~1.2-1.35x than
 ``split_depth=0``; on mirror and glass balls over a mirror floor, where the jitter
-dominates (even ``split_depth=6`` lowers the error variance only 1.7x), it is not
-faster (0.5-0.9x).
+dominates, about as fast as ``path`` with point lookups (0.9-1.2x its time to equal
+error, ``bench_footprint``; 0.5-0.9x while the levels counted depth) and 11-17x faster
+with footprints (below).
 
 Counted light paths, in Heckbert's notation with ``S`` any delta lobe (also the delta
 lobe of a mixed BSDF): ``E S* L`` (emitters seen directly or through mirrors and
@@ -182,9 +207,15 @@ lighting is not filtered. Footprints are detached (no derivatives through the fi
 width). Comparisons with stock ``path`` use ``filter="none"``. Measured
 (``bench/bench_footprint.py``, mirror and glass balls over a mirror floor in a
 cube-mapped HDRI, 256^2 faces, 128x96): a 1-spp image's RMSE away from silhouettes is
-3.4x that of 64 point samples (jittered samples: 5.5x), its mean within 0.7%; what
-remains is the Fresnel coin below ``split_depth`` (``split_depth=5``: 0.92x); a
-filtered sample costs 1.33-1.37x a point one (kernel time, one thread).
+1.04-1.05x that of 64 point samples (jittered samples: 4.9x), its mean within 0.7%,
+and the time to equal error 0.06-0.09x stock ``path``'s. What remains is the
+filter's bias, in ~1% of the pixels (minified reflections in the mirror ball, the
+glass's rim: eccentric footprints past the emitter's anisotropy cap, first-order
+footprints through several curved surfaces; with no coin left, ``split_depth=6``, the
+ratio is 1.00x at the emitter's cap of 2 and 0.85x at 4); silhouettes and TIR
+boundaries, 14% of the pixels, hold ~90% of the whole image's 1-spp squared error. A
+filtered sample costs 1.3-1.45x a point one (kernel time, one thread, loaded machine;
+the emitter's tap grid ~0.12 of it, the trilinear second level ~0.03).
 
 Variants: radiance and weights are ``mi.Spectrum`` and the child rays carry the
 camera ray's wavelengths, so the same code serves ``*_rgb``, ``*_mono`` and
@@ -206,11 +237,11 @@ transmitted child keeps the branch's lane, or, where the branch carries all, dra
 lane ``j`` with probability ``(1 - F_j) / sum_k (1 - F_k)`` (weight ``sum_k (1 - F_k)``
 on lane ``j``), so the coin refracts lane ``j`` with probability ``(1 - F_j) / N``,
 weight ``N``, as the glass's own sampling does, and the lane kept is the branch's.
-Two changes to the tree come with the lane state (they apply only where a dispersive
-glass is in the scene, so the plain tree keeps its bits): its levels count *forks*
-(vertices that spawned more than one child), not depth, because inside a gem most
-vertices are total internal reflections with one child, which spent the levels
-without splitting; and below the levels the coin no longer decides the *escapes*:
+A change to the tree comes with the lane state (only where a dispersive glass is in
+the scene: in plain scenes it cost 1.3x the time for 4% less RMSE, on
+``bench_footprint``'s balls): below the levels the coin no longer decides the
+*escapes* (the levels count forks in every tree; inside a gem most vertices are total
+internal reflections with one child):
 where both children exist, each one's ray is shadow-tested first, a child that leaves
 the scene adds its environment radiance with its weight (no ``1 / p``), and the coin's
 choice is followed only if it hits (weight ``w / p``). Unbiased (the escapes are
@@ -267,6 +298,13 @@ DEFAULT_MAX_DEPTH = 16
 DEFAULT_SPLIT_DEPTH = 2
 #: Upper bound of ``split_depth``: up to 2^12 = 4096 chains per camera ray.
 MAX_SPLIT_DEPTH = 12
+#: Below the tree's levels a branch with at least this throughput (channel mean) splits
+#: its forks on, following the lighter child as a chain with the coin (see the
+#: docstring). Measured on ``bench/bench_footprint.py``'s balls (1-spp RMSE vs 64 point
+#: samples, time per sample vs stock ``path``): without the main branch 1.68x, 2.2x;
+#: threshold 0.1: 1.15x, 2.4x; 0.03: 1.04x, 2.7x; 0: 1.01x, 3.4x. ``bench_tree``'s mirror
+#: and glass balls, time vs ``path`` at equal spp: 1.15-1.27 without, 1.44 at 0.03.
+MAIN_SPLIT_MIN = 0.03
 
 
 #: Largest ``max_depth`` accepted. ``dr.while_loop`` takes at most 2^32 - 1 iterations,
@@ -436,6 +474,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         #: Dispersion's path state (mirrorenv.rendering.dispersion); False: every
         #: dispersive crossing redraws its lane (before issue 19; for benchmarks).
         self.lane_state = True
+        #: Below the levels the main branch splits on (:data:`MAIN_SPLIT_MIN`); False:
+        #: the coin at every fork below the levels (before issue 24's session 6).
+        self.main_splits = True
 
     def to_string(self):
         return (f"MirrorIntegrator[max_depth={self.max_depth}, split_depth={self.split_depth}, "
@@ -522,18 +563,22 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
     # ------------------------------------------------------------ the ray tree
     def _tree(self, scene, sampler, ray, active, split, cfg, loop_mode, primal, fp=None):
         """Whitted's ray tree of each camera ray, depth first, in one symbolic loop: at
-        a delta vertex of depth ``< split`` with two children the lane follows the
-        reflected one and pushes the transmitted one (a :class:`TreeRay`) onto its
-        stack, slot = the vertex's depth (the slot is free: everything traced before
-        that child is pops is deeper in the reflected subtree); from depth ``split``
-        on a branch picks one of the same two one-lobe samples at random (probability
+        a fork (a delta vertex with two children) at level ``< split`` (the forks
+        above it on its path) the lane follows the reflected child and pushes the
+        transmitted one (a :class:`TreeRay`) onto its stack, slot = the fork's level
+        (the slot is free: everything traced before that child is popped is deeper in
+        the reflected subtree); at level ``split`` the main branch (throughput at
+        least :data:`MAIN_SPLIT_MIN`) splits each fork, follows the lighter child
+        (level ``split + 1``) and keeps the heavier one in slot ``split`` (one more,
+        popped first: it is the deepest); otherwise a branch picks one of the same two one-lobe samples at random (probability
         ``F`` for a dielectric, weight ``w / p``: the Fresnel coin of :meth:`_chain`). A
         branch that ends (escaped, no delta lobe, ``max_depth``, zero throughput) pops
         the deepest waiting child; the lane is done when its stack is empty. Each
         branch adds ``beta L`` with ``beta`` the product of the delta weights along
         it, so the sum over a lane's branches is Whitted's ``F L(r) + (1 - F) L(t)``
         recursion. Every iteration traces one ray; the loop is bounded by the rays of
-        one tree: ``2^s - 1 + 2^s (max_depth - s + 1)``.
+        one tree: ``2^s (max_depth + 1)``, times ``max_depth + 1`` with the main
+        branches' coin chains.
 
         One kernel per render, whatever the width: no compaction, no child stored in
         memory, no per-level kernels, nothing that depends on the lane count, and a
@@ -549,15 +594,22 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         # on the stack: ``kinds - 1`` slots per level, bit ``j (kinds - 1) + i - 1`` of
         # ``pending`` for kind i >= 1 at depth j.
         kinds = 2 + (n_lanes if disp else 0)
-        # The spectral tree's levels count forks (vertices that spawned more than one
-        # child), not depth: inside a gem most vertices are total internal reflections
-        # (one child), which spent the levels without splitting anything (measured on
-        # diamond.xml's brilliant: the coin's variance 3x lower at split_depth 2).
-        # Only with the lane state, as are the escapes below (the plain tree's bits
-        # stay those of before).
-        by_forks = bool(disp)
+        # The tree's levels count forks (vertices that spawned more than one child),
+        # not depth: a mirror (a floor) before a glass, or a total internal reflection
+        # in a gem, has one child and spent a level without splitting anything
+        # (measured: diamond.xml's brilliant, the coin's variance 3x lower at
+        # split_depth 2; bench_footprint's balls over a mirror floor, 1-spp RMSE 3.4x ->
+        # 1.5x that of 64 point samples, time to equal error vs path 0.24 -> 0.09).
+        # The escapes below only with the lane state: in plain scenes they took the
+        # RMSE 4% lower for 1.3x the time.
+        escape_tests = bool(disp)
         per_level = kinds - 1
-        Pending = mi.UInt32 if split * per_level <= 32 else dr.uint64_array_t(mi.UInt32)
+        # Below the levels (plain tree): the main branch splits on (see body); its
+        # heavier child waits in one slot more.
+        main = not disp and self.main_splits
+        n_channels = 3 if mi.is_polarized else dr.size_v(mi.Spectrum)
+        n_slots = split * per_level + (1 if main else 0)
+        Pending = mi.UInt32 if n_slots <= 32 else dr.uint64_array_t(mi.UInt32)
 
         # ------------------------------ Loop state ------------------------------
         # cur: the branch being traced; stack[j]: the transmitted child waiting from
@@ -570,7 +622,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         stack = tuple(TreeRay(dr.zeros(mi.Ray3f, n), dr.zeros(mi.Spectrum, n), dr.zeros(mi.UInt32, n),
                               dr.zeros(mi.UInt32, n), dr.zeros(mi.UInt32, n),
                               tuple(dr.zeros(mi.Vector3f, n) for _ in range(4)) if fp is not None else ())
-                      for _ in range(split * per_level))
+                      for _ in range(n_slots))
         state = (sampler, cur, stack, Pending(0), mi.Spectrum(0.0), alive0, mi.UInt32(0),
                  mi.UInt32(0))
 
@@ -622,7 +674,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             # and the weights in a closed glass stay 1). Weight w / p: unbiased for any
             # p (detached: a sampling decision). Two BSDF calls per iteration, not three.
             cont = hit & (depth < max_depth)
-            splits = (cur.level if by_forks else depth) < split
+            splits = cur.level < split
             on = dispersion.is_one_of(bsdf, disp) if disp else None
             (ray_r, w_r, ok_r, eta_r), (ray_t, w_t, ok_t, eta_t) = _delta_children(
                 si, bsdf, sampler, cont, with_eta=True, lane=(cur.lane, on) if disp else None)
@@ -631,7 +683,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             m_r = dr.select(ok_r, dr.sum(dr.detach(_unpolarized(w_r)), axis=0), 0.0)
             m_t = dr.select(ok_t, dr.sum(dr.detach(_unpolarized(w_t)), axis=0)
                             * dr.square(dr.detach(eta_t)), 0.0)
-            if by_forks:
+            if escape_tests:
                 # Escapes taken out of the coin (the spectral tree): below the levels,
                 # where both children exist, each one's ray is tested first; one that
                 # leaves the scene adds its environment radiance with its weight (no
@@ -660,11 +712,16 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                         L = L + dr.select(esc_k, beta * w_k * _env_radiance(
                             env, ray_k.d, si.wavelengths, dd_k), 0.0)
             p_r = dr.select(ok_r & ok_t, m_r / (m_r + m_t), dr.select(ok_r, 1.0, 0.0))
+            if main:
+                # (throughput: channel sums, as p_r's; detached, a sampling decision)
+                main_split = cont & (cur.level == split) & ok_r & ok_t & \
+                    (dr.sum(dr.detach(_unpolarized(beta)), axis=0) >= MAIN_SPLIT_MIN * n_channels)
+                splits |= main_split
             u = sampler.next_1d(cont & ~splits)
             take_r = ok_r & (splits | (u < p_r))
             take_t = ok_t & (splits | ~take_r)
             p = dr.select(take_r, p_r, 1.0 - p_r)
-            if by_forks:
+            if escape_tests:
                 take_r, take_t = take_r & ~escapes[0], take_t & ~escapes[1]
             scale = dr.select(splits | (p <= 0.0), 1.0, dr.rcp(p))    # (finite: AD)
             lane_t = cur.lane
@@ -688,6 +745,13 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                 fp_t = children[1][4]
                 children[1] = children[1][:2] + (take_t & ~on_split,) + children[1][3:]
                 children += [c + (fp_t,) for c in per_lane]
+            if main:
+                # The main branch below the levels (level == split) splits every fork:
+                # the lighter child is followed, as a chain with the coin (level
+                # split + 1), the heavier one waits in the extra slot and splits on.
+                swap = main_split & (p_r > 0.5)
+                c0, c1 = children[0], children[1]
+                children[0], children[1] = dr.select(swap, c1, c0), dr.select(swap, c0, c1)
             # Followed now: the first child that exists (below the splits, the coin's:
             # the only one), with the coin's 1 / p.
             followed = mi.Bool(False)
@@ -703,6 +767,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             for i in range(1, kinds):
                 forked |= children[i][2] & ~first[i]
             level = dr.select(forked, cur.level + 1, cur.level)
+            level_wait = dr.select(main_split, cur.level, level) if main else level
             nxt = _branch(cur, si, ray_f, w_f * scale, fp_f, lane_f, level)
             go = followed & dr.any(nxt.beta != 0.0)
             # Pushed: every other child, to its slot (level j, kind i).
@@ -710,16 +775,21 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             for i in range(1, kinds):
                 ray_k, w_k, ok_k, lane_k, fp_k = children[i]
                 push = ok_k & ~first[i]
-                waiting = _branch(cur, si, ray_k, w_k, fp_k, lane_k, level)
+                waiting = _branch(cur, si, ray_k, w_k, fp_k, lane_k, level_wait)
                 for j in range(split):
                     slot = j * per_level + i - 1
-                    here = push & ((cur.level if by_forks else depth) == j)
+                    here = push & (cur.level == j)
+                    stack[slot] = dr.select(here, waiting, stack[slot])
+                    pending = dr.select(here, pending | Pending(1 << slot), pending)
+                if main:
+                    slot = split * per_level
+                    here = push & main_split
                     stack[slot] = dr.select(here, waiting, stack[slot])
                     pending = dr.select(here, pending | Pending(1 << slot), pending)
 
             # ------- Branch ended: pop the deepest waiting child, if any -------
             popped = mi.Bool(False)
-            for slot in reversed(range(split * per_level)):
+            for slot in reversed(range(n_slots)):
                 take = active & ~go & ~popped & ((pending & Pending(1 << slot)) != 0)
                 nxt = dr.select(take, stack[slot], nxt)
                 pending = dr.select(take, pending & ~Pending(1 << slot), pending)
@@ -729,9 +799,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             return sampler, cur, tuple(stack), pending, L, alive, valid, bounces
 
         b = kinds - 1 if disp else 2             # children per split, at most
-        n_rays = (b ** split - 1) // max(b - 1, 1) + b ** split * (max_depth - split + 1)
-        if by_forks:
-            n_rays = b ** split * (max_depth + 1)
+        n_rays = b ** split * (max_depth + 1)       # (levels count forks: any depth)
+        if main:
+            n_rays *= max_depth + 1                  # (a chain per fork of a main branch)
         sampler, cur, stack, pending, L, alive, valid, bounces = dr.while_loop(
             state, cond, body,
             labels=("sampler", "cur", "stack", "pending", "L", "alive", "valid", "bounces"),
@@ -852,7 +922,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         delta vertices of a chain spawn both children (two leaves from one glass
         interface), deeper ones choose one lobe at random (weight F / F); at most
         ``max_depth`` delta bounces. So that ``sum over entries of beta E(d)`` per lane
-        is the ``mirror`` estimate of an environment-only scene. Raises
+        is an estimate of what ``mirror`` renders in an environment-only scene, with the
+        same expectation (the render's tree counts its levels in forks and splits its
+        main branch below them: the same leaves with ``split_depth >= max_depth``). Raises
         :class:`MirrorenvError` if a chain meets a BSDF with a smooth lobe."""
         max_depth, split = self.max_depth, min(self.split_depth, self.max_depth)
         ray, active = mi.Ray3f(ray), mi.Bool(active)
