@@ -148,7 +148,19 @@ def _env_radiance(env, d_world, wavelengths, active, dd=()):
     return env.eval(si, active)
 
 
-def _delta_lobes(bsdf, si, sample1, active, scene_flags=None, dispersive=()):
+def _one_lobe_samples(bsdf, ctxs, si, sample1, active):
+    """``[bsdf.sample(ctx, si, sample1, (0.5, 0.5), active) for ctx in ctxs]`` as *one*
+    virtual call (``dr.dispatch``): the lobes of an instance are traced together, so
+    what they share (a dielectric's Fresnel term, the call's inputs and outputs) is
+    computed and passed once (``bench/bench_envmapping.py``: 50 operations fewer, 1-2%
+    less kernel time on two spheres and the teapot). Same values as the separate calls;
+    primal renders only (forward-mode AD through it failed in ``mirror``'s loop)."""
+    def both(inst, si, sample1, active):
+        return [inst.sample(ctx, si, sample1, mi.Point2f(0.5), active) for ctx in ctxs]
+    return dr.dispatch(bsdf, both, si, sample1, active)
+
+
+def _delta_lobes(bsdf, si, sample1, active, scene_flags=None, dispersive=(), one_call=False):
     """The delta lobes at ``si`` as ``[(weight, d_world, ok, eta), ...]`` (reflection first,
     then transmission/null): the Fresnel-times-reflectance weight of the reflected
     direction, and ``(1 - F) T`` of the transmitted one (importance mode: no radiance
@@ -158,16 +170,17 @@ def _delta_lobes(bsdf, si, sample1, active, scene_flags=None, dispersive=()):
     estimate is unbiased); one-lobe contexts of dielectric/conductor/plastic ignore it.
     At a ``dispersive`` BSDF (a list, :func:`mirrorenv.rendering.dispersion.dispersive_bsdfs`)
     the transmitted lobe is one per lane (wavelength or channel), each refracted by
-    its own index: the chromatic-dispersion shader."""
+    its own index: the chromatic-dispersion shader. ``one_call``: the lobes' samples in one
+    virtual call (:func:`_one_lobe_samples`; primal renders)."""
     out = []
     lobes = ((mi.TransportMode.Radiance, mi.BSDFFlags.DeltaReflection),
              (mi.TransportMode.Importance, mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null))
-    for transport, lobe in lobes:
-        if scene_flags is not None and not scene_flags & int(lobe):
-            continue
-        ctx = mi.BSDFContext(transport, +lobe)
-        # One lobe enabled: dielectric/conductor/plastic sample it deterministically.
-        bs, weight = bsdf.sample(ctx, si, sample1, mi.Point2f(0.5), active)
+    lobes = [(t, lobe) for t, lobe in lobes if scene_flags is None or scene_flags & int(lobe)]
+    # One lobe enabled: dielectric/conductor/plastic sample it deterministically.
+    ctxs = [mi.BSDFContext(t, +lobe) for t, lobe in lobes]
+    samples = _one_lobe_samples(bsdf, ctxs, si, sample1, active) if one_call and not dispersive \
+        else [bsdf.sample(ctx, si, sample1, mi.Point2f(0.5), active) for ctx in ctxs]
+    for (transport, lobe), (bs, weight) in zip(lobes, samples):
         ok = active & (bs.pdf > 0.0) & ((bs.sampled_type & mi.UInt32(+lobe)) != 0)
         if dispersive and transport == mi.TransportMode.Importance:
             # Fernando & Kilgard (2003, ch. 7): one refracted lookup per lane.
@@ -261,6 +274,9 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
         #: Samples per pixel the camera footprints are scaled for and the pass's first
         #: sample; None, 0: the sampler's (set by mirrorenv.render in passes).
         self.footprint_spp, self.footprint_first = None, 0
+        #: Primal renders sample both delta lobes in one virtual call (False: two;
+        #: for benchmarks, bench/bench_tree.py, bench/bench_envmapping.py).
+        self.one_call = True
 
     def to_string(self):
         return (f"EnvMappingIntegrator[lookup={self.lookup}, shadows={self.shadows}, "
@@ -334,7 +350,9 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
             # One environment lookup serves the background and the reflected ray (a
             # lane needs one of them), a second the transmitted ray if any BSDF has it.
             # (A BSDF without delta lobes returns invalid samples in these contexts.)
-            lobes = _delta_lobes(bsdf, si, sample1, valid, scene_flags, disp) if has_delta else []
+            lobes = _delta_lobes(bsdf, si, sample1, valid, scene_flags, disp,
+                                 one_call=primal and self.one_call) \
+                if has_delta else []
             delta = mi.Bool(False)
             for lobe in lobes:
                 delta |= lobe[2]

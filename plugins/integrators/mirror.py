@@ -335,7 +335,19 @@ def _branch(parent, si, ray, weight, fp=(), lane=None, level=None):
                    parent.level if level is None else mi.UInt32(level), fp)
 
 
-def _delta_children(si, bsdf, sampler, hit, with_eta=False, lane=None):
+def _one_lobe_samples(bsdf, ctxs, si, us, active):
+    """``[bsdf.sample(ctx, si, u1, u2, active) for ctx, (u1, u2) in zip(ctxs, us)]`` as
+    *one* virtual call (``dr.dispatch``): an instance's lobes are traced together, so
+    what they share (a dielectric's Fresnel term, the call's inputs and outputs) is
+    computed and passed once. Same values as the separate calls; primal renders only
+    (Dr.Jit 1.5 refused forward-mode AD through it in the evaluated loop:
+    "jit_var_schedule(): not permitted")."""
+    def lobes(inst, si, us, active):
+        return [inst.sample(ctx, si, u1, u2, active) for ctx, (u1, u2) in zip(ctxs, us)]
+    return dr.dispatch(bsdf, lobes, si, us, active)
+
+
+def _delta_children(si, bsdf, sampler, hit, with_eta=False, lane=None, one_call=False):
     """Both delta children at ``si`` (Whitted's split): ``[(ray, weight, ok), ...]`` for
     the reflected and the transmitted lobe, weight relative to the parent (Fresnel and
     the lobe's scale; ``mi.Spectrum``). A conductor has only the first, a null BSDF only
@@ -346,14 +358,22 @@ def _delta_children(si, bsdf, sampler, hit, with_eta=False, lane=None):
     branch carries (``mi.UInt32``) told to the dispersive glasses (``on``, ``mi.Bool``)
     through :func:`mirrorenv.rendering.dispersion.encode_lane`: the reflected child then
     weighs that lane alone, and the transmitted one keeps it, or draws one lane if the
-    branch carries all."""
-    out = []
+    branch carries all. ``one_call``: both samples in one virtual call
+    (:func:`_one_lobe_samples`; primal renders)."""
+    ctxs, us = [], []
     for ctx in (_reflection_context(), _transmission_context()):
         u1 = sampler.next_1d(hit)
         if lane is not None:
             ctx = dispersion.lane_context(ctx.mode, ctx.type_mask)
             u1 = dr.select(lane[1], dispersion.encode_lane(lane[0], u1, dispersion.lane_count()), u1)
-        bs, w = bsdf.sample(ctx, si, u1, sampler.next_2d(hit), hit)
+        ctxs.append(ctx)
+        us.append((u1, sampler.next_2d(hit)))
+    if one_call:
+        samples = _one_lobe_samples(bsdf, ctxs, si, us, hit)
+    else:
+        samples = [bsdf.sample(ctx, si, u1, u2, hit) for ctx, (u1, u2) in zip(ctxs, us)]
+    out = []
+    for bs, w in samples:
         ok = hit & (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta) \
             & dr.any(w != 0.0)
         out.append((si.spawn_ray(si.to_world(bs.wo)), w, ok) + ((bs.eta,) if with_eta else ()))
@@ -425,6 +445,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         #: Samples per pixel the camera footprints are scaled for and the pass's first
         #: sample; None, 0: the sampler's (set by mirrorenv.render in passes).
         self.footprint_spp, self.footprint_first = None, 0
+        #: Primal renders sample both delta lobes in one virtual call (False: two;
+        #: for benchmarks, bench/bench_tree.py, bench/bench_envmapping.py).
+        self.one_call = True
         # Samplers of the wavefronts below the camera rays (one lane per chain).
         self._chain_sampler = mi.load_dict({"type": "independent"})
         #: Dispersion's path state (mirrorenv.rendering.dispersion); False: every
@@ -617,7 +640,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             splits = (cur.level if by_forks else depth) < split
             on = dispersion.is_one_of(bsdf, disp) if disp else None
             (ray_r, w_r, ok_r, eta_r), (ray_t, w_t, ok_t, eta_t) = _delta_children(
-                si, bsdf, sampler, cont, with_eta=True, lane=(cur.lane, on) if disp else None)
+                si, bsdf, sampler, cont, with_eta=True, lane=(cur.lane, on) if disp else None,
+                one_call=primal and self.one_call)
             # (Channel sums: dr.mean would bake the lane count into the kernel as a
             # literal, i.e. compile a new kernel at every render size.)
             m_r = dr.select(ok_r, dr.sum(dr.detach(_unpolarized(w_r)), axis=0), 0.0)
