@@ -18,8 +18,8 @@ offset (a few per cent at most), so the times are for the same picture.
 
 Cycles runs in its own interpreter, because ``bpy`` 4.5 needs Python 3.11 and
 NumPy < 2: ``bash setup.sh cycles`` makes ``.venv-cycles`` with ``bpy==4.5.18``
-(~1.5 GB); ``MIRRORENV_BPY_PYTHON`` names another interpreter. Without one the
-benchmark says so and stops (exit 0).
+(~1.5 GB; a ``git worktree`` uses its main checkout's); ``MIRRORENV_BPY_PYTHON`` names
+another interpreter. Without one the benchmark says so and stops (exit 0).
 
     .venv/bin/python bench/bench_cycles.py [--quick]
 """
@@ -125,9 +125,25 @@ print("RESULT " + json.dumps({"seconds": full, "one": one, "version": bpy.app.ve
 
 
 def bpy_python() -> str | None:
-    """The interpreter that has ``bpy``: ``MIRRORENV_BPY_PYTHON`` or ``.venv-cycles``."""
-    p = os.environ.get("MIRRORENV_BPY_PYTHON") or str(REPO / ".venv-cycles" / "bin" / "python")
-    return p if Path(p).is_file() else None
+    """The interpreter that has ``bpy``: ``MIRRORENV_BPY_PYTHON``, else ``.venv-cycles`` of
+    this checkout, else that of the main checkout when this one is a ``git worktree``
+    (``.venv-cycles`` is ignored by git, so a worktree has none of its own)."""
+    if os.environ.get("MIRRORENV_BPY_PYTHON"):
+        p = Path(os.environ["MIRRORENV_BPY_PYTHON"])
+        return str(p) if p.is_file() else None
+    roots = [REPO]
+    try:
+        common = subprocess.run(["git", "rev-parse", "--path-format=absolute", "--git-common-dir"],
+                                cwd=REPO, capture_output=True, text=True, timeout=10).stdout.strip()
+        if common:
+            roots.append(Path(common).parent)
+    except (OSError, subprocess.SubprocessError):
+        pass
+    for root in roots:
+        p = root / ".venv-cycles" / "bin" / "python"
+        if p.is_file():
+            return str(p)
+    return None
 
 
 def cycles(python: str, exr: Path, repeat: int) -> dict:

@@ -7,7 +7,12 @@ interleaved repeats (ours, raw, ours, ...), warm kernels. The environment is one
 HDRI as stock ``envmap`` (lat-long) and converted by mirrorenv to ``cubemap`` (N = H/2)
 and ``spheremap`` (N = H). Target (issue 11 item 5): ratio <= 2. Also, for
 information, the floor of any environment-map shader: raw casting plus one
-environment lookup per ray.
+environment lookup per ray, and the lobes' samples in one virtual call against two.
+
+Measured (issue 25, ``--cpu``, 2 shared cores, load 3-5): see the module docstring of
+``envmapping``; the lookups are gathers bound by memory (random directions over a
+1024x512 map: 27 ms per 2^20 lookups, of which 1.8 ms is the direction-to-texel
+arithmetic), so the shader's cost above raw casting is its lookups first.
 
     .venv/bin/python bench/bench_envmapping.py [--quick] [--cpu]
 """
@@ -93,10 +98,20 @@ def main():
             dr.eval(L, valid)
             dr.sync_thread()
 
-        raw(), one_lookup(), ours()
-        t_ours, t_raw, t_one = best_of_interleaved([ours, raw, one_lookup], 15)
+        def ours_two_calls():
+            # The lobes' two one-lobe samples as two virtual calls (before issue 25's
+            # one dr.dispatch for both; same bits).
+            integ.one_call = False
+            try:
+                ours()
+            finally:
+                integ.one_call = True
+
+        raw(), one_lookup(), ours(), ours_two_calls()
+        t_ours, t_raw, t_one, t_two = best_of_interleaved([ours, raw, one_lookup, ours_two_calls], 15)
         report(f"envmapping vs raw primary rays, two spheres ({name})", t_ours, t_raw, target="<= 2")
         report(f"  raw rays + one lookup per ray ({name})", t_one, t_raw, target="info")
+        report(f"  both lobes in one virtual call vs two ({name})", t_ours, t_two, target="info")
 
 
 if __name__ == "__main__":

@@ -216,11 +216,60 @@ def bench_balls():
     report("tree rays/s vs raw ray_intersect of the same rays", n_tree / t_ours, n_tree / t_raw,
            unit="rays/s", target=">= 0.7")
 
+    # Where the time goes: the same rays without an environment emitter (the delta
+    # chains do not depend on it: same rays, no lookups), and both one-lobe samples as
+    # one virtual call or two.
+    breakdown(scene, ray, integs, n_chain, n_tree, w, h)
+
     # Dr.Jit's view: kernels of one warm render, per level.
     hist = kernels_of(fns[2])
     summarize_kernels(f"mirror split_depth=2 render, {w}x{h}x{spp}", hist)
     hist = kernels_of(fns[1])
     summarize_kernels(f"mirror split_depth=0 render, {w}x{h}x{spp}", hist)
+
+
+def escapes(scene, batches):
+    """Environment lookups of a set of batches: the rays that leave the scene."""
+    import drjit as dr
+    return sum(dr.count(~scene.ray_intersect(x).is_valid())[0] for x in batches)
+
+
+def breakdown(scene, ray, integs, n_chain, n_tree, w, h):
+    """The tree's and the chain's time split into their loop (the scene without its
+    environment: the same rays, no lookups) and their environment lookups (counted:
+    escaped rays), and the tree with its one-lobe samples as two virtual calls."""
+    import drjit as dr
+    import mitsuba as mi
+    bare = mi.load_dict({k: v for k, v in scene_dict(w, h).items() if k != "env"})
+    tree, chain = integs["mirror split_depth=2"], integs["mirror split_depth=0"]
+
+    def traced(sc, integ, two_calls=False):
+        def fn():
+            s = mi.load_dict({"type": "independent"})
+            s.seed(0, dr.width(ray.o))
+            integ.one_call = not two_calls
+            try:
+                L, _, b = integ.trace(sc, s, ray, primal=True)
+                dr.eval(L, b)
+                dr.sync_thread()
+            finally:
+                integ.one_call = True
+        return fn
+    fns = [traced(scene, tree), traced(bare, tree), traced(scene, chain), traced(bare, chain),
+           traced(scene, tree, two_calls=True)]
+    for f in fns:
+        f()
+    t_tree, t_tree0, t_chain, t_chain0, t_two = best_of_interleaved(fns)
+    e_tree = escapes(scene, tree_batches(scene, ray, 2, 16))
+    e_chain = escapes(scene, tree_batches(scene, ray, 0, 16))
+    print(f"lookups (escaped rays): tree {e_tree / 1e6:.3f} M, chain {e_chain / 1e6:.3f} M; "
+          f"lookups' share of the time: tree {1 - t_tree0 / t_tree:.2f}, chain {1 - t_chain0 / t_chain:.2f}")
+    report("  loop alone (no lookups), time per traced ray, tree vs chain", t_tree0 / n_tree,
+           t_chain0 / n_chain, unit="s/ray", target="info")
+    report("  lookups, time per lookup, tree (in the loop) vs chain (after it)",
+           (t_tree - t_tree0) / e_tree, (t_chain - t_chain0) / e_chain, unit="s", target="info")
+    report("  tree, one-lobe samples in one virtual call vs two (same bits)", t_tree, t_two,
+           target="info")
 
 
 SIZES_CHILD = r"""
