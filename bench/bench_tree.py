@@ -237,29 +237,32 @@ def escapes(scene, batches):
 def breakdown(scene, ray, integs, n_chain, n_tree, w, h):
     """The tree's and the chain's time split into their loop (the scene without its
     environment: the same rays, no lookups) and their environment lookups (counted:
-    escaped rays), and the tree with its one-lobe samples as two virtual calls."""
+    escaped rays), and the tree with its one-lobe samples as two virtual calls and with
+    the delta lobes' code masked for packets without a hit (``one_call``, ``skip_misses``
+    False: the loop of before)."""
     import drjit as dr
     import mitsuba as mi
     bare = mi.load_dict({k: v for k, v in scene_dict(w, h).items() if k != "env"})
     tree, chain = integs["mirror split_depth=2"], integs["mirror split_depth=0"]
 
-    def traced(sc, integ, two_calls=False):
+    def traced(sc, integ, two_calls=False, masked=False):
         def fn():
             s = mi.load_dict({"type": "independent"})
             s.seed(0, dr.width(ray.o))
-            integ.one_call = not two_calls
+            integ.one_call, integ.skip_misses = not two_calls, not masked
             try:
                 L, _, b = integ.trace(sc, s, ray, primal=True)
                 dr.eval(L, b)
                 dr.sync_thread()
             finally:
-                integ.one_call = True
+                integ.one_call = integ.skip_misses = True
         return fn
     fns = [traced(scene, tree), traced(bare, tree), traced(scene, chain), traced(bare, chain),
-           traced(scene, tree, two_calls=True)]
+           traced(scene, tree, two_calls=True), traced(scene, tree, masked=True),
+           traced(scene, tree, two_calls=True, masked=True)]
     for f in fns:
         f()
-    t_tree, t_tree0, t_chain, t_chain0, t_two = best_of_interleaved(fns)
+    t_tree, t_tree0, t_chain, t_chain0, t_two, t_masked, t_before = best_of_interleaved(fns)
     e_tree = escapes(scene, tree_batches(scene, ray, 2, 16))
     e_chain = escapes(scene, tree_batches(scene, ray, 0, 16))
     print(f"lookups (escaped rays): tree {e_tree / 1e6:.3f} M, chain {e_chain / 1e6:.3f} M; "
@@ -270,6 +273,9 @@ def breakdown(scene, ray, integs, n_chain, n_tree, w, h):
            (t_tree - t_tree0) / e_tree, (t_chain - t_chain0) / e_chain, unit="s", target="info")
     report("  tree, one-lobe samples in one virtual call vs two (same bits)", t_tree, t_two,
            target="info")
+    report("  tree, packets without a hit skip the delta lobes vs masked (same bits)", t_tree,
+           t_masked, target="info")
+    report("  tree, both (issue 25, session 6) vs neither (before)", t_tree, t_before, target="info")
 
 
 SIZES_CHILD = r"""

@@ -448,6 +448,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         #: Primal renders sample both delta lobes in one virtual call (False: two;
         #: for benchmarks, bench/bench_tree.py, bench/bench_envmapping.py).
         self.one_call = True
+        #: Primal renders skip the delta lobes' code for SIMD packets without a hit
+        #: (False: masked, as before; for benchmarks, bench/bench_tree.py).
+        self.skip_misses = True
         # Samplers of the wavefronts below the camera rays (one lane per chain).
         self._chain_sampler = mi.load_dict({"type": "independent"})
         #: Dispersion's path state (mirrorenv.rendering.dispersion); False: every
@@ -636,102 +639,117 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             # transmitted weight, so that a dielectric's p_r is the Fresnel coin's F
             # and the weights in a closed glass stay 1). Weight w / p: unbiased for any
             # p (detached: a sampling decision). Two BSDF calls per iteration, not three.
-            cont = hit & (depth < max_depth)
-            splits = (cur.level if by_forks else depth) < split
-            on = dispersion.is_one_of(bsdf, disp) if disp else None
-            (ray_r, w_r, ok_r, eta_r), (ray_t, w_t, ok_t, eta_t) = _delta_children(
-                si, bsdf, sampler, cont, with_eta=True, lane=(cur.lane, on) if disp else None,
-                one_call=primal and self.one_call)
-            # (Channel sums: dr.mean would bake the lane count into the kernel as a
-            # literal, i.e. compile a new kernel at every render size.)
-            m_r = dr.select(ok_r, dr.sum(dr.detach(_unpolarized(w_r)), axis=0), 0.0)
-            m_t = dr.select(ok_t, dr.sum(dr.detach(_unpolarized(w_t)), axis=0)
-                            * dr.square(dr.detach(eta_t)), 0.0)
-            if by_forks:
-                # Escapes taken out of the coin (the spectral tree): below the levels,
-                # where both children exist, each one's ray is tested first; one that
-                # leaves the scene adds its environment radiance with its weight (no
-                # 1 / p), and the coin's choice is followed only if it hits (weight
-                # w / p, as before). Unbiased: the escaping children's terms are exact,
-                # the coin's expectation is the sum of the others' w L. In a gem a lamp
-                # seen through an exit facet is then no longer a Fresnel coin flip
-                # between the exit and the internal reflection (what was left of the
-                # noise, bench/bench_dispersion.py), and the chains end as often as
-                # before (following every hitting child instead ran each chain to
-                # max_depth inside the gem: 2x the time). One shadow test per child.
-                both = cont & ~splits & ok_r & ok_t
-                escapes = []
-                for ray_k, w_k, eta_k, lobe in ((ray_r, w_r, eta_r, "r"), (ray_t, w_t, eta_t, "t")):
-                    esc_k = both & ~scene.ray_test(ray_k, both)
-                    escapes.append(esc_k)
-                    if env is None:
-                        continue
-                    dd_k = () if fp is None else footprint.through_vertex(
-                        cfg["surfaces"], si, cur.ray.d, cur.footprint, ray_k.d, eta_k, esc_k, lobe)[2:]
-                    if primal:
-                        L = dr.if_stmt((L, beta * w_k, ray_k.d, si.wavelengths, dd_k), esc_k,
-                                       lambda L, b, d, wav, dd: (L + b * _env_radiance(env, d, wav, dd),),
-                                       lambda L, b, d, wav, dd: (L,), mode="symbolic")[0]
-                    else:
-                        L = L + dr.select(esc_k, beta * w_k * _env_radiance(
-                            env, ray_k.d, si.wavelengths, dd_k), 0.0)
-            p_r = dr.select(ok_r & ok_t, m_r / (m_r + m_t), dr.select(ok_r, 1.0, 0.0))
-            u = sampler.next_1d(cont & ~splits)
-            take_r = ok_r & (splits | (u < p_r))
-            take_t = ok_t & (splits | ~take_r)
-            p = dr.select(take_r, p_r, 1.0 - p_r)
-            if by_forks:
-                take_r, take_t = take_r & ~escapes[0], take_t & ~escapes[1]
-            scale = dr.select(splits | (p <= 0.0), 1.0, dr.rcp(p))    # (finite: AD)
-            lane_t = cur.lane
-            if disp:
-                # Path state: the lane a dispersive refraction kept (the transmission-only
-                # sample draws it as the coin did: lane j with probability
-                # (1 - F_j) / sum_k (1 - F_k)) is the branch's from then on.
-                lane_t = dr.select(on & (cur.lane == n_lanes), dispersion.lane_of(w_t), cur.lane)
-            children = []
-            for ray_k, w_k, ok_k, eta_k, lane_k, lobe in ((ray_r, w_r, take_r, eta_r, cur.lane, "r"),
-                                                          (ray_t, w_t, take_t, eta_t, lane_t, "t")):
-                # Each child's footprint, through its lobe at this vertex.
-                fp_k = () if fp is None else footprint.through_vertex(
-                    cfg["surfaces"], si, cur.ray.d, cur.footprint, ray_k.d, eta_k, ok_k, lobe)
-                children.append((ray_k, w_k, ok_k, lane_k, fp_k))
-            if disp:
-                # Spectral tree: at a split at a dispersive glass, one refracted child per
-                # lane instead of the one transmitted child (each with the footprint of
-                # that child: the lanes' indices differ by a few percent).
-                per_lane, on_split = dispersion.lane_children(si, bsdf, cont & splits, cur.lane, disp)
-                fp_t = children[1][4]
-                children[1] = children[1][:2] + (take_t & ~on_split,) + children[1][3:]
-                children += [c + (fp_t,) for c in per_lane]
-            # Followed now: the first child that exists (below the splits, the coin's:
-            # the only one), with the coin's 1 / p.
-            followed = mi.Bool(False)
-            first = []
-            for _, _, ok_k, _, _ in children:
-                first.append(ok_k & ~followed)
-                followed |= ok_k
-            sel = children[-1]
-            for i in reversed(range(len(children) - 1)):
-                sel = dr.select(first[i], children[i], sel)
-            ray_f, w_f, _, lane_f, fp_f = sel
-            forked = mi.Bool(False)
-            for i in range(1, kinds):
-                forked |= children[i][2] & ~first[i]
-            level = dr.select(forked, cur.level + 1, cur.level)
-            nxt = _branch(cur, si, ray_f, w_f * scale, fp_f, lane_f, level)
-            go = followed & dr.any(nxt.beta != 0.0)
-            # Pushed: every other child, to its slot (level j, kind i).
-            stack = list(stack)
-            for i in range(1, kinds):
-                ray_k, w_k, ok_k, lane_k, fp_k = children[i]
-                push = ok_k & ~first[i]
-                waiting = _branch(cur, si, ray_k, w_k, fp_k, lane_k, level)
-                for j in range(split):
-                    slot = j * per_level + i - 1
-                    here = push & ((cur.level if by_forks else depth) == j)
-                    stack[slot] = dr.select(here, waiting, stack[slot])
-                    pending = dr.select(here, pending | Pending(1 << slot), pending)
+            def delta_lobes(sampler, stack, pending, L):
+                cont = hit & (depth < max_depth)
+                splits = (cur.level if by_forks else depth) < split
+                on = dispersion.is_one_of(bsdf, disp) if disp else None
+                (ray_r, w_r, ok_r, eta_r), (ray_t, w_t, ok_t, eta_t) = _delta_children(
+                    si, bsdf, sampler, cont, with_eta=True, lane=(cur.lane, on) if disp else None,
+                    one_call=primal and self.one_call)
+                # (Channel sums: dr.mean would bake the lane count into the kernel as a
+                # literal, i.e. compile a new kernel at every render size.)
+                m_r = dr.select(ok_r, dr.sum(dr.detach(_unpolarized(w_r)), axis=0), 0.0)
+                m_t = dr.select(ok_t, dr.sum(dr.detach(_unpolarized(w_t)), axis=0)
+                                * dr.square(dr.detach(eta_t)), 0.0)
+                if by_forks:
+                    # Escapes taken out of the coin (the spectral tree): below the levels,
+                    # where both children exist, each one's ray is tested first; one that
+                    # leaves the scene adds its environment radiance with its weight (no
+                    # 1 / p), and the coin's choice is followed only if it hits (weight
+                    # w / p, as before). Unbiased: the escaping children's terms are exact,
+                    # the coin's expectation is the sum of the others' w L. In a gem a lamp
+                    # seen through an exit facet is then no longer a Fresnel coin flip
+                    # between the exit and the internal reflection (what was left of the
+                    # noise, bench/bench_dispersion.py), and the chains end as often as
+                    # before (following every hitting child instead ran each chain to
+                    # max_depth inside the gem: 2x the time). One shadow test per child.
+                    both = cont & ~splits & ok_r & ok_t
+                    escapes = []
+                    for ray_k, w_k, eta_k, lobe in ((ray_r, w_r, eta_r, "r"), (ray_t, w_t, eta_t, "t")):
+                        esc_k = both & ~scene.ray_test(ray_k, both)
+                        escapes.append(esc_k)
+                        if env is None:
+                            continue
+                        dd_k = () if fp is None else footprint.through_vertex(
+                            cfg["surfaces"], si, cur.ray.d, cur.footprint, ray_k.d, eta_k, esc_k, lobe)[2:]
+                        if primal:
+                            L = dr.if_stmt((L, beta * w_k, ray_k.d, si.wavelengths, dd_k), esc_k,
+                                           lambda L, b, d, wav, dd: (L + b * _env_radiance(env, d, wav, dd),),
+                                           lambda L, b, d, wav, dd: (L,), mode="symbolic")[0]
+                        else:
+                            L = L + dr.select(esc_k, beta * w_k * _env_radiance(
+                                env, ray_k.d, si.wavelengths, dd_k), 0.0)
+                p_r = dr.select(ok_r & ok_t, m_r / (m_r + m_t), dr.select(ok_r, 1.0, 0.0))
+                u = sampler.next_1d(cont & ~splits)
+                take_r = ok_r & (splits | (u < p_r))
+                take_t = ok_t & (splits | ~take_r)
+                p = dr.select(take_r, p_r, 1.0 - p_r)
+                if by_forks:
+                    take_r, take_t = take_r & ~escapes[0], take_t & ~escapes[1]
+                scale = dr.select(splits | (p <= 0.0), 1.0, dr.rcp(p))    # (finite: AD)
+                lane_t = cur.lane
+                if disp:
+                    # Path state: the lane a dispersive refraction kept (the transmission-only
+                    # sample draws it as the coin did: lane j with probability
+                    # (1 - F_j) / sum_k (1 - F_k)) is the branch's from then on.
+                    lane_t = dr.select(on & (cur.lane == n_lanes), dispersion.lane_of(w_t), cur.lane)
+                children = []
+                for ray_k, w_k, ok_k, eta_k, lane_k, lobe in ((ray_r, w_r, take_r, eta_r, cur.lane, "r"),
+                                                              (ray_t, w_t, take_t, eta_t, lane_t, "t")):
+                    # Each child's footprint, through its lobe at this vertex.
+                    fp_k = () if fp is None else footprint.through_vertex(
+                        cfg["surfaces"], si, cur.ray.d, cur.footprint, ray_k.d, eta_k, ok_k, lobe)
+                    children.append((ray_k, w_k, ok_k, lane_k, fp_k))
+                if disp:
+                    # Spectral tree: at a split at a dispersive glass, one refracted child per
+                    # lane instead of the one transmitted child (each with the footprint of
+                    # that child: the lanes' indices differ by a few percent).
+                    per_lane, on_split = dispersion.lane_children(si, bsdf, cont & splits, cur.lane, disp)
+                    fp_t = children[1][4]
+                    children[1] = children[1][:2] + (take_t & ~on_split,) + children[1][3:]
+                    children += [c + (fp_t,) for c in per_lane]
+                # Followed now: the first child that exists (below the splits, the coin's:
+                # the only one), with the coin's 1 / p.
+                followed = mi.Bool(False)
+                first = []
+                for _, _, ok_k, _, _ in children:
+                    first.append(ok_k & ~followed)
+                    followed |= ok_k
+                sel = children[-1]
+                for i in reversed(range(len(children) - 1)):
+                    sel = dr.select(first[i], children[i], sel)
+                ray_f, w_f, _, lane_f, fp_f = sel
+                forked = mi.Bool(False)
+                for i in range(1, kinds):
+                    forked |= children[i][2] & ~first[i]
+                level = dr.select(forked, cur.level + 1, cur.level)
+                nxt = _branch(cur, si, ray_f, w_f * scale, fp_f, lane_f, level)
+                go = followed & dr.any(nxt.beta != 0.0)
+                # Pushed: every other child, to its slot (level j, kind i).
+                stack = list(stack)
+                for i in range(1, kinds):
+                    ray_k, w_k, ok_k, lane_k, fp_k = children[i]
+                    push = ok_k & ~first[i]
+                    waiting = _branch(cur, si, ray_k, w_k, fp_k, lane_k, level)
+                    for j in range(split):
+                        slot = j * per_level + i - 1
+                        here = push & ((cur.level if by_forks else depth) == j)
+                        stack[slot] = dr.select(here, waiting, stack[slot])
+                        pending = dr.select(here, pending | Pending(1 << slot), pending)
+
+                return sampler, nxt, go, tuple(stack), pending, L
+
+            if primal and self.skip_misses:
+                # A symbolic branch: SIMD packets without a hit (the background) skip
+                # the children, the coin and the pushes (masked code costs in full;
+                # bench/bench_tree.py: 4% of the tree's time on two balls, same bits).
+                # Primal only, like the environment's branch (Bool state, reverse AD).
+                sampler, nxt, go, stack, pending, L = dr.if_stmt(
+                    (sampler, tuple(stack), pending, L), hit, delta_lobes,
+                    lambda sampler, stack, pending, L: (sampler, cur, mi.Bool(False), stack, pending, L),
+                    mode="symbolic")
+            else:
+                sampler, nxt, go, stack, pending, L = delta_lobes(sampler, stack, pending, L)
 
             # ------- Branch ended: pop the deepest waiting child, if any -------
             popped = mi.Bool(False)
