@@ -7,7 +7,8 @@ interleaved repeats (ours, raw, ours, ...), warm kernels. The environment is one
 HDRI as stock ``envmap`` (lat-long) and converted by mirrorenv to ``cubemap`` (N = H/2)
 and ``spheremap`` (N = H). Target (issue 11 item 5): ratio <= 2. Also, for
 information, the floor of any environment-map shader: raw casting plus one
-environment lookup per ray, and the lobes' samples in one virtual call against two.
+environment lookup per ray, and the lobes' samples in one virtual call against two,
+the lobes skipped by SIMD packets without a hit against masked, and both against neither.
 
 Measured (issue 25, ``--cpu``, 2 shared cores, load 3-5): see the module docstring of
 ``envmapping``; the lookups are gathers bound by memory (random directions over a
@@ -107,11 +108,32 @@ def main():
             finally:
                 integ.one_call = True
 
-        raw(), one_lookup(), ours(), ours_two_calls()
-        t_ours, t_raw, t_one, t_two = best_of_interleaved([ours, raw, one_lookup, ours_two_calls], 15)
+        def ours_masked():
+            # The lobes masked for SIMD packets without a hit (before issue 25's branch).
+            integ.skip_misses = False
+            try:
+                ours()
+            finally:
+                integ.skip_misses = True
+
+        def ours_before():
+            integ.one_call = integ.skip_misses = False
+            try:
+                ours()
+            finally:
+                integ.one_call = integ.skip_misses = True
+
+        fns = [ours, raw, one_lookup, ours_two_calls, ours_masked, ours_before]
+        for f in fns:
+            f()
+        t_ours, t_raw, t_one, t_two, t_masked, t_before = best_of_interleaved(fns, 15)
         report(f"envmapping vs raw primary rays, two spheres ({name})", t_ours, t_raw, target="<= 2")
         report(f"  raw rays + one lookup per ray ({name})", t_one, t_raw, target="info")
         report(f"  both lobes in one virtual call vs two ({name})", t_ours, t_two, target="info")
+        report(f"  packets without a hit skip the lobes vs masked ({name})", t_ours, t_masked,
+               target="info")
+        report(f"  both (issue 25, session 6) vs neither (before) ({name})", t_ours, t_before,
+               target="info")
 
 
 if __name__ == "__main__":

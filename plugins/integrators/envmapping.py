@@ -192,6 +192,24 @@ def _delta_lobes(bsdf, si, sample1, active, scene_flags=None, dispersive=(), one
     return out
 
 
+def _hit_lobes(bsdf, si, sample1, valid, scene_flags, one_call):
+    """:func:`_delta_lobes` (no dispersion) in a symbolic branch on ``valid``: SIMD
+    packets without a hit (the background) skip the BSDF samples and the directions
+    (masked code costs in full; ``bench/bench_envmapping.py``: 0.93x the time on two
+    spheres, same bits). Primal renders."""
+    kinds = [lobe for lobe in (mi.BSDFFlags.DeltaReflection,
+                               mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null)
+             if scene_flags & int(lobe)]
+
+    def lobes(si, sample1, valid):
+        return _delta_lobes(bsdf, si, sample1, valid, scene_flags, one_call=one_call)
+
+    def none(si, sample1, valid):
+        return [(mi.Spectrum(0.0), mi.Vector3f(0.0), mi.Bool(False), mi.Float(1.0))
+                for _ in kinds]
+    return list(dr.if_stmt((si, sample1, valid), valid, lobes, none, mode="symbolic"))
+
+
 def _delta_environment(env, bsdf, si, sample1, active, scene_flags=None, fp=None, dispersive=()):
     """``sum over delta lobes of weight * E(direction)`` at ``si`` (``mi.Spectrum``);
     ``fp = (surfaces, d, footprint)``: filter each lookup over the footprint of rays
@@ -277,6 +295,9 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
         #: Primal renders sample both delta lobes in one virtual call (False: two;
         #: for benchmarks, bench/bench_tree.py, bench/bench_envmapping.py).
         self.one_call = True
+        #: Primal renders skip the delta lobes for SIMD packets without a hit (False:
+        #: masked, as before; for benchmarks, bench/bench_envmapping.py).
+        self.skip_misses = True
 
     def to_string(self):
         return (f"EnvMappingIntegrator[lookup={self.lookup}, shadows={self.shadows}, "
@@ -350,9 +371,12 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
             # One environment lookup serves the background and the reflected ray (a
             # lane needs one of them), a second the transmitted ray if any BSDF has it.
             # (A BSDF without delta lobes returns invalid samples in these contexts.)
-            lobes = _delta_lobes(bsdf, si, sample1, valid, scene_flags, disp,
-                                 one_call=primal and self.one_call) \
-                if has_delta else []
+            lobes = []
+            if has_delta and primal and self.skip_misses and not disp:
+                lobes = _hit_lobes(bsdf, si, sample1, valid, scene_flags, self.one_call)
+            elif has_delta:
+                lobes = _delta_lobes(bsdf, si, sample1, valid, scene_flags, disp,
+                                     one_call=primal and self.one_call)
             delta = mi.Bool(False)
             for lobe in lobes:
                 delta |= lobe[2]
