@@ -21,6 +21,17 @@ coin into the two one-lobe samples): the tree's loop 1393 -> 1203 operations; mi
 path 1.205, 1.205 -> 1.098, 1.149; time per traced ray vs the chain 1.39, 1.51 -> 1.29,
 1.38; tree rays/s vs raw 0.375, 0.341 -> 0.370, 0.336 (open: target 0.7).
 
+Where the time goes (``balls``): the tree and the chain in the same scene without its
+environment (the delta chains do not depend on it: the same rays, no lookups), so the
+loop alone per traced ray and the lookups (escaped rays, counted) per lookup; and the
+tree with its session-6 changes (``one_call``, ``skip_misses``) each off and both off.
+Measured (``--cpu balls``, 2 shared cores at load 5-6, two runs, 18:06): mirror vs path
+1.17 (17:33, before) -> 1.06, 1.09; time per traced ray vs the chain 1.46 -> 1.20,
+1.25; tree rays/s vs raw 0.36 -> 0.43, 0.45; both changes vs neither 0.887, 0.891;
+lookups 0.32-0.38 of the tree's time, 1.3-1.6x the chain's per lookup (the glass's
+second children: incoherent directions). ``sizes`` (18:07): largest step 1.03 -> 1.01,
+first call 1.16 -> 1.26 (both within their targets, noise at that load).
+
 Also writes a time-per-sample vs lanes plot (2^16 to 2^24, log-log, labelled) to the
 path it prints (``$TMPDIR/bench_tree_lanes.png`` by default, ``--plot PATH``).
 

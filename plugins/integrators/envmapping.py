@@ -99,6 +99,15 @@ and a glass ball, ``bench/bench_envmapping.py --cpu``, 256x256 x 16 spp, CPU tim
 shared 2-core machine) one bilinear lookup per ray costs 1.4-1.5x the bare casting
 (stock ``envmap`` and mirrorenv's emitters alike); the shader, with its two BSDF
 samples and up to two lookups, 2.0-2.3x (was 2.0-3.2x with both lookups masked).
+Issue 25 (session 6), primal renders, same bits: the lobes' two one-lobe samples are
+one virtual call (``dr.dispatch``, 50 operations fewer), and the delta lobes are a
+symbolic branch on the hit (:func:`_hit_lobes`), which SIMD packets of background
+rays skip (83% of the lanes on the two spheres; measured once, CPU time of one
+thread: 0.93x the shader's time). What limits the 2x target: the first lookup
+alone costs 0.5x the casting of two analytic spheres (its gathers, bound by memory),
+the intersection's shading frame and the BSDF samples 0.25-0.35x, and the refracted
+lookups of the glass, incoherent directions, miss the cache (``bench/bench_envmapping.py``
+prints each change against the shader of before).
 
 .. tabs::
 

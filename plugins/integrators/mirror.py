@@ -21,8 +21,8 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
      under total internal reflection); deeper vertices choose one lobe at random as
      with 0. 0 is a single chain per camera ray with the Fresnel coin, as stock
      ``path``. At most ``2^split_depth`` chains per camera ray. An integer in [0, 12].
-     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.1-1.15x stock ``path``'s time at
-     equal spp on a mirror and a glass ball, ~1.3-1.4x ``split_depth=0``'s time per
+     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.05-1.1x stock ``path``'s time at
+     equal spp on a mirror and a glass ball, ~1.2-1.25x ``split_depth=0``'s time per
      traced ray)
  * - hide_emitters
    - |bool|
@@ -111,9 +111,36 @@ glass in an environment is deterministic apart from the pixel jitter.
   a symbolic branch) costs 1.0-1.1x the bare loop (322 operations), two one-lobe BSDF
   calls 0.36x, the stack's selects 0.03-0.05x. Tried and not kept: the escaped
   branches' lookups deferred to a loop after the tree (slots in the loop state: 1.7x
-  ``path``'s time instead of 1.3x), one ``dr.dispatch`` for both one-lobe samples (64
-  operations fewer, no measurable gain; 3-7% slower in ``envmapping``), one shared 1D
-  sample for both (11 operations fewer: unused samples are dead code already).
+  ``path``'s time instead of 1.3x), one shared 1D sample for both (11 operations
+  fewer: unused samples are dead code already).
+* Where the time goes (issue 25, session 6; ``bench/bench_tree.py --cpu balls``, its
+  breakdown: the same rays in the scene without its environment, which the delta
+  chains do not depend on, so the loop alone; 64 spp, 2 shared cores at load 5-6):
+  the environment lookups are 0.32-0.38 of the tree's time and 0.32 of the chain's;
+  the tree does 1.24x the chain's lookups (1.52 M vs 1.23 M), at 1.3-1.6x the cost
+  each, because its extra ones are the glass's second children, incoherent directions
+  whose texel gathers miss the cache (once, outside the bench: 2^20 random directions
+  over the 1024x512 map, 27 ms of gathers against 1.8 ms of direction-to-texel
+  arithmetic). Tried once and not kept, no measurable gain (0.96-1.01x): the lanes'
+  last escaped branches read after the loop, where every lane is active (so the
+  in-loop branch is not what costs), and the pops in a symbolic branch. The loop
+  alone costs 1.2-1.27x the chain's per traced ray; SIMD divergence is not the cause
+  (counted once with a temporary counter: a packet of 8 lanes runs as many iterations
+  as its longest tree, and 0.95 of the lane-iterations run are traced rays, tree and
+  chain alike: pixel-major samples share their paths). What remains is the second
+  one-lobe sample, the coin and the stack's selects, per ray.
+  Two changes, primal renders only, same bits: both one-lobe samples are one virtual
+  call (``dr.dispatch``: an instance's lobes traced together, a dielectric's Fresnel
+  term and the call's inputs once; 48 operations fewer, 0.95-0.97x the time), and the
+  delta lobes' code (children, coin, pushes) is a symbolic branch on the hit, which
+  SIMD packets of background rays skip (0.92-0.95x). Together 0.87-0.89x the tree's
+  time before them, 1.06-1.09x stock ``path`` (was 1.17), 1.20-1.25x the chain per
+  traced ray (was 1.46 in the same bench that day), 0.43-0.45x raw ``ray_intersect``'s
+  rays/s (was 0.36; the target 0.7 is not met: the lookups alone, at 0.32 of the
+  time, and one vertex's BSDF sample cost more than raw casting of spheres does).
+  ``one_call`` and ``skip_misses`` (attributes; False: the loop of before) are there
+  for the benchmark. Forward-mode AD through ``dr.dispatch`` failed in the evaluated
+  loop (``jit_var_schedule(): not permitted``), hence primal only.
 * Memory: the loop state only (the stack: ``split_depth`` x ~12 floats per lane), no
   level is stored.
 
