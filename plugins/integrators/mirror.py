@@ -769,7 +769,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             if primal and self.skip_misses:
                 # A symbolic branch: SIMD packets without a hit (the background) skip
                 # the children, the coin and the pushes (masked code costs in full;
-                # bench/bench_tree.py: 4% of the tree's time on two balls, same bits).
+                # bench/bench_tree.py: 0.92-0.95x the tree's time on two balls, same bits).
                 # Primal only, like the environment's branch (Bool state, reverse AD).
                 sampler, nxt, go, stack, pending, L = dr.if_stmt(
                     (sampler, tuple(stack), pending, L), hit, delta_lobes,
