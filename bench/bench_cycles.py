@@ -11,7 +11,7 @@ bounces. Mitsuba: analytic spheres, ``conductor`` (``material="none"``) and mirr
 15-26% off), a sharp Glossy BSDF and a Glass BSDF, the same image as Environment
 Texture, no denoising, no adaptive sampling, no clamping, all bounces 16, two threads.
 
-Times are wall seconds of a warm render (the second of two; Cycles' includes its scene
+Times are wall seconds (``--cpu``: CPU seconds) of a warm render (the second of two; Cycles' includes its scene
 sync and BVH build, as a user's render does), best of three. Both images' means are
 printed: the scenes agree to the spheres' tessellation and Cycles' half-texel row
 offset (a few per cent at most), so the times are for the same picture.
@@ -21,7 +21,14 @@ NumPy < 2: ``bash setup.sh cycles`` makes ``.venv-cycles`` with ``bpy==4.5.18``
 (~1.5 GB; a ``git worktree`` uses its main checkout's); ``MIRRORENV_BPY_PYTHON`` names
 another interpreter. Without one the benchmark says so and stops (exit 0).
 
-    .venv/bin/python bench/bench_cycles.py [--quick]
+``--cpu``: CPU seconds of each process (all its threads) instead of wall seconds: on a
+shared machine Cycles' wall time suffers more from the others' load than mirrorenv's
+(samples only, wall: 0.26x quiet, 0.08-0.16x at load 5-8); CPU time does not depend on
+the load, but counts Cycles' worker threads whether they compute or wait (18:16, load
+5: samples only 0.137x CPU, 0.122x wall; totals 0.046x, 0.038x). The quiet wall figure
+is the one a user sees.
+
+    .venv/bin/python bench/bench_cycles.py [--quick] [--cpu]
 """
 
 from __future__ import annotations
@@ -33,7 +40,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from common import best_of, REPO, report, SMOKE
+from common import CPU, clock, REPO, report, SMOKE
 
 QUICK = "--quick" in sys.argv or SMOKE
 W, H = (80, 60) if QUICK else (160, 120)
@@ -112,16 +119,27 @@ sc.camera = ob
 def timed(spp):
     cy.samples = spp
     times = []
+    clock = time.process_time if a["cpu"] else time.perf_counter
     for _ in range(a["repeat"] + 1):      # the first call loads kernels: not counted
-        t0 = time.perf_counter()
+        t0 = clock()
         bpy.ops.render.render()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return min(times[1:])
 one = timed(1)                             # the fixed cost: sync, BVH, background map
 full = timed(a["spp"])
 bpy.data.images["Render Result"].save_render(a["exr"])
 print("RESULT " + json.dumps({"seconds": full, "one": one, "version": bpy.app.version_string}))
 """
+
+
+def best_of_clock(fn, repeat):
+    """Smallest :data:`common.clock` time (wall, or CPU with ``--cpu``) of ``repeat`` calls."""
+    times = []
+    for _ in range(repeat):
+        t0 = clock()
+        fn()
+        times.append(clock() - t0)
+    return min(times)
 
 
 def bpy_python() -> str | None:
@@ -149,7 +167,8 @@ def bpy_python() -> str | None:
 def cycles(python: str, exr: Path, repeat: int) -> dict:
     args = {"spp": SPP, "bounces": MAX_BOUNCES, "w": W, "h": H, "threads": os.cpu_count() or 1,
             "hdri": str(HDRI), "mirror": MIRROR_BALL, "glass": GLASS_BALL, "fov": FOV,
-            "origin": ORIGIN, "target": TARGET, "exr": str(exr), "repeat": repeat}
+            "origin": ORIGIN, "target": TARGET, "exr": str(exr), "repeat": repeat,
+            "cpu": CPU}
     r = subprocess.run([python, "-c", CYCLES_CHILD, json.dumps(args)], capture_output=True,
                        text=True, timeout=900)
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
@@ -194,8 +213,8 @@ def main():
     scene = mirrorenv.load_scene(mitsuba_scene())
     img_m = mirrorenv.render(scene, progress=False, numpy=True)[..., :3]    # warm-up
     mirrorenv.render(scene, spp=1, progress=False)
-    t_m = best_of(lambda: mirrorenv.render(scene, progress=False, numpy=True), repeat)
-    t_m1 = best_of(lambda: mirrorenv.render(scene, spp=1, progress=False, numpy=True), repeat)
+    t_m = best_of_clock(lambda: mirrorenv.render(scene, progress=False, numpy=True), repeat)
+    t_m1 = best_of_clock(lambda: mirrorenv.render(scene, spp=1, progress=False, numpy=True), repeat)
     print(f"Blender {c['version']} Cycles CPU; image means: mirror {img_m.mean():.4f}, "
           f"Cycles {img_c.mean():.4f} (ratio {img_m.mean() / img_c.mean():.3f})")
     print(f"fixed cost (a 1-spp render): mirror {t_m1:.3f} s, Cycles {c['one']:.3f} s")
