@@ -100,10 +100,12 @@ shared 2-core machine) one bilinear lookup per ray costs 1.4-1.5x the bare casti
 (stock ``envmap`` and mirrorenv's emitters alike); the shader, with its two BSDF
 samples and up to two lookups, 2.0-2.3x (was 2.0-3.2x with both lookups masked).
 Issue 25 (session 6), primal renders, same bits: the lobes' two one-lobe samples are
-one virtual call (``dr.dispatch``, 50 operations fewer), and the delta lobes are a
-symbolic branch on the hit (:func:`_hit_lobes`), which SIMD packets of background
-rays skip (83% of the lanes on the two spheres; measured once, CPU time of one
-thread: 0.93x the shader's time). What limits the 2x target: the first lookup
+one virtual call (``dr.dispatch``, 50 operations fewer; 0.95-1.03x the time: within
+noise), and the delta lobes are a symbolic branch on the hit (:func:`_hit_lobes`),
+which SIMD packets of background rays skip (83% of the lanes on the two spheres;
+0.94-0.96x). Together 0.79-0.96x the shader's time before them; two spheres 1.92x
+raw casting with ``envmap`` and ``cubemap``, 2.13x with ``spheremap`` (18:18, load
+5.6). What limits the 2x target: the first lookup
 alone costs 0.5x the casting of two analytic spheres (its gathers, bound by memory),
 the intersection's shading frame and the BSDF samples 0.25-0.35x, and the refracted
 lookups of the glass, incoherent directions, miss the cache (``bench/bench_envmapping.py``
@@ -162,7 +164,7 @@ def _one_lobe_samples(bsdf, ctxs, si, sample1, active):
     virtual call (``dr.dispatch``): the lobes of an instance are traced together, so
     what they share (a dielectric's Fresnel term, the call's inputs and outputs) is
     computed and passed once (``bench/bench_envmapping.py``: 50 operations fewer, 1-2%
-    less kernel time on two spheres and the teapot). Same values as the separate calls;
+    less kernel time at one thread, within noise at two). Same values as the separate calls;
     primal renders only (forward-mode AD through it failed in ``mirror``'s loop)."""
     def both(inst, si, sample1, active):
         return [inst.sample(ctx, si, sample1, mi.Point2f(0.5), active) for ctx in ctxs]
@@ -204,7 +206,7 @@ def _delta_lobes(bsdf, si, sample1, active, scene_flags=None, dispersive=(), one
 def _hit_lobes(bsdf, si, sample1, valid, scene_flags, one_call):
     """:func:`_delta_lobes` (no dispersion) in a symbolic branch on ``valid``: SIMD
     packets without a hit (the background) skip the BSDF samples and the directions
-    (masked code costs in full; ``bench/bench_envmapping.py``: 0.93x the time on two
+    (masked code costs in full; ``bench/bench_envmapping.py``: 0.94-0.96x the time on two
     spheres, same bits). Primal renders."""
     kinds = [lobe for lobe in (mi.BSDFFlags.DeltaReflection,
                                mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null)

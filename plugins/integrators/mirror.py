@@ -21,8 +21,8 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
      under total internal reflection); deeper vertices choose one lobe at random as
      with 0. 0 is a single chain per camera ray with the Fresnel coin, as stock
      ``path``. At most ``2^split_depth`` chains per camera ray. An integer in [0, 12].
-     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.05-1.1x stock ``path``'s time at
-     equal spp on a mirror and a glass ball, ~1.2-1.25x ``split_depth=0``'s time per
+     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.0-1.1x stock ``path``'s time at
+     equal spp on a mirror and a glass ball, ~1.2-1.4x ``split_depth=0``'s time per
      traced ray)
  * - hide_emitters
    - |bool|
@@ -131,13 +131,14 @@ glass in an environment is deterministic apart from the pixel jitter.
   one-lobe sample, the coin and the stack's selects, per ray.
   Two changes, primal renders only, same bits: both one-lobe samples are one virtual
   call (``dr.dispatch``: an instance's lobes traced together, a dielectric's Fresnel
-  term and the call's inputs once; 48 operations fewer, 0.95-0.97x the time), and the
-  delta lobes' code (children, coin, pushes) is a symbolic branch on the hit, which
-  SIMD packets of background rays skip (0.92-0.95x). Together 0.87-0.89x the tree's
-  time before them, 1.06-1.09x stock ``path`` (was 1.17), 1.20-1.25x the chain per
-  traced ray (was 1.46 in the same bench that day), 0.43-0.45x raw ``ray_intersect``'s
-  rays/s (was 0.36; the target 0.7 is not met: the lookups alone, at 0.32 of the
-  time, and one vertex's BSDF sample cost more than raw casting of spheres does).
+  term and the call's inputs once; 48 operations fewer, 0.97-0.98x the time at one
+  thread, 0.95-1.01x in the 2-thread bench: small), and the delta lobes' code
+  (children, coin, pushes) is a symbolic branch on the hit, which SIMD packets of
+  background rays skip (0.92-0.96x). Together 0.88-0.93x the tree's time before them
+  (four runs), 1.02-1.09x stock ``path`` (was 1.17), 1.20-1.39x the chain per traced
+  ray (was 1.46 in the same bench that day), 0.41-0.45x raw ``ray_intersect``'s rays/s
+  (was 0.36; the target 0.7 is not met: the lookups alone, at 0.3-0.38 of the time,
+  and one vertex's BSDF samples cost more than raw casting of spheres does).
   ``one_call`` and ``skip_misses`` (attributes; False: the loop of before) are there
   for the benchmark. Forward-mode AD through ``dr.dispatch`` failed in the evaluated
   loop (``jit_var_schedule(): not permitted``), hence primal only.
@@ -769,7 +770,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             if primal and self.skip_misses:
                 # A symbolic branch: SIMD packets without a hit (the background) skip
                 # the children, the coin and the pushes (masked code costs in full;
-                # bench/bench_tree.py: 0.92-0.95x the tree's time on two balls, same bits).
+                # bench/bench_tree.py: 0.92-0.96x the tree's time on two balls, same bits).
                 # Primal only, like the environment's branch (Bool state, reverse AD).
                 sampler, nxt, go, stack, pending, L = dr.if_stmt(
                     (sampler, tuple(stack), pending, L), hit, delta_lobes,
