@@ -25,11 +25,13 @@ Where the time goes (``balls``): the tree and the chain in the same scene withou
 environment (the delta chains do not depend on it: the same rays, no lookups), so the
 loop alone per traced ray and the lookups (escaped rays, counted) per lookup; and the
 tree with its session-6 changes (``one_call``, ``skip_misses``) each off and both off.
-Measured (``--cpu balls``, 2 shared cores at load 5-6, two runs, 18:06): mirror vs path
-1.17 (17:33, before) -> 1.06, 1.09; time per traced ray vs the chain 1.46 -> 1.20,
-1.25; tree rays/s vs raw 0.36 -> 0.43, 0.45; both changes vs neither 0.887, 0.891;
-lookups 0.32-0.38 of the tree's time, 1.3-1.6x the chain's per lookup (the glass's
-second children: incoherent directions). ``sizes`` (18:07): largest step 1.03 -> 1.01,
+Measured (``--cpu balls``, 2 shared cores at load 4-6, five runs 18:06-18:20 against
+one at 17:33 before the changes, load 0.3): mirror vs path 1.17 -> 1.02-1.09; time per
+traced ray vs the chain 1.46 -> 1.20-1.39; tree rays/s vs raw 0.36 -> 0.41-0.45; both
+changes vs neither, same run, 0.88-0.93; lookups 0.3-0.38 of the tree's time, 1.3-1.6x
+the chain's per lookup (the glass's second children: incoherent directions). At that
+load a best of 7 is sometimes hit throughout (one run's breakdown had the tree 1.2x
+its own other figures): read the ranges. ``sizes`` (18:07): largest step 1.03 -> 1.01,
 first call 1.16 -> 1.26 (both within their targets, noise at that load).
 
 Also writes a time-per-sample vs lanes plot (2^16 to 2^24, log-log, labelled) to the
@@ -273,7 +275,7 @@ def breakdown(scene, ray, integs, n_chain, n_tree, w, h):
            traced(scene, tree, two_calls=True, masked=True)]
     for f in fns:
         f()
-    t_tree, t_tree0, t_chain, t_chain0, t_two, t_masked, t_before = best_of_interleaved(fns)
+    t_tree, t_tree0, t_chain, t_chain0, t_two, t_masked, t_before = best_of_interleaved(fns, 11)
     e_tree = escapes(scene, tree_batches(scene, ray, 2, 16))
     e_chain = escapes(scene, tree_batches(scene, ray, 0, 16))
     print(f"lookups (escaped rays): tree {e_tree / 1e6:.3f} M, chain {e_chain / 1e6:.3f} M; "
