@@ -21,6 +21,19 @@ coin into the two one-lobe samples): the tree's loop 1393 -> 1203 operations; mi
 path 1.205, 1.205 -> 1.098, 1.149; time per traced ray vs the chain 1.39, 1.51 -> 1.29,
 1.38; tree rays/s vs raw 0.375, 0.341 -> 0.370, 0.336 (open: target 0.7).
 
+Where the time goes (``balls``): the tree and the chain in the same scene without its
+environment (the delta chains do not depend on it: the same rays, no lookups), so the
+loop alone per traced ray and the lookups (escaped rays, counted) per lookup; and the
+tree with its session-6 changes (``one_call``, ``skip_misses``) each off and both off.
+Measured (``--cpu balls``, 2 shared cores at load 4-6, five runs 18:06-18:20 against
+one at 17:33 before the changes, load 0.3): mirror vs path 1.17 -> 1.02-1.09; time per
+traced ray vs the chain 1.46 -> 1.20-1.39; tree rays/s vs raw 0.36 -> 0.41-0.45; both
+changes vs neither, same run, 0.88-0.93; lookups 0.3-0.38 of the tree's time, 1.3-1.6x
+the chain's per lookup (the glass's second children: incoherent directions). At that
+load a best of 7 is sometimes hit throughout (one run's breakdown had the tree 1.2x
+its own other figures): read the ranges. ``sizes`` (18:07): largest step 1.03 -> 1.01,
+first call 1.16 -> 1.26 (both within their targets, noise at that load).
+
 Also writes a time-per-sample vs lanes plot (2^16 to 2^24, log-log, labelled) to the
 path it prints (``$TMPDIR/bench_tree_lanes.png`` by default, ``--plot PATH``).
 
@@ -216,11 +229,66 @@ def bench_balls():
     report("tree rays/s vs raw ray_intersect of the same rays", n_tree / t_ours, n_tree / t_raw,
            unit="rays/s", target=">= 0.7")
 
+    # Where the time goes: the same rays without an environment emitter (the delta
+    # chains do not depend on it: same rays, no lookups), and both one-lobe samples as
+    # one virtual call or two.
+    breakdown(scene, ray, integs, n_chain, n_tree, w, h)
+
     # Dr.Jit's view: kernels of one warm render, per level.
     hist = kernels_of(fns[2])
     summarize_kernels(f"mirror split_depth=2 render, {w}x{h}x{spp}", hist)
     hist = kernels_of(fns[1])
     summarize_kernels(f"mirror split_depth=0 render, {w}x{h}x{spp}", hist)
+
+
+def escapes(scene, batches):
+    """Environment lookups of a set of batches: the rays that leave the scene."""
+    import drjit as dr
+    return sum(dr.count(~scene.ray_intersect(x).is_valid())[0] for x in batches)
+
+
+def breakdown(scene, ray, integs, n_chain, n_tree, w, h):
+    """The tree's and the chain's time split into their loop (the scene without its
+    environment: the same rays, no lookups) and their environment lookups (counted:
+    escaped rays), and the tree with its one-lobe samples as two virtual calls and with
+    the delta lobes' code masked for packets without a hit (``one_call``, ``skip_misses``
+    False: the loop of before)."""
+    import drjit as dr
+    import mitsuba as mi
+    bare = mi.load_dict({k: v for k, v in scene_dict(w, h).items() if k != "env"})
+    tree, chain = integs["mirror split_depth=2"], integs["mirror split_depth=0"]
+
+    def traced(sc, integ, two_calls=False, masked=False):
+        def fn():
+            s = mi.load_dict({"type": "independent"})
+            s.seed(0, dr.width(ray.o))
+            integ.one_call, integ.skip_misses = not two_calls, not masked
+            try:
+                L, _, b = integ.trace(sc, s, ray, primal=True)
+                dr.eval(L, b)
+                dr.sync_thread()
+            finally:
+                integ.one_call = integ.skip_misses = True
+        return fn
+    fns = [traced(scene, tree), traced(bare, tree), traced(scene, chain), traced(bare, chain),
+           traced(scene, tree, two_calls=True), traced(scene, tree, masked=True),
+           traced(scene, tree, two_calls=True, masked=True)]
+    for f in fns:
+        f()
+    t_tree, t_tree0, t_chain, t_chain0, t_two, t_masked, t_before = best_of_interleaved(fns, 11)
+    e_tree = escapes(scene, tree_batches(scene, ray, 2, 16))
+    e_chain = escapes(scene, tree_batches(scene, ray, 0, 16))
+    print(f"lookups (escaped rays): tree {e_tree / 1e6:.3f} M, chain {e_chain / 1e6:.3f} M; "
+          f"lookups' share of the time: tree {1 - t_tree0 / t_tree:.2f}, chain {1 - t_chain0 / t_chain:.2f}")
+    report("  loop alone (no lookups), time per traced ray, tree vs chain", t_tree0 / n_tree,
+           t_chain0 / n_chain, unit="s/ray", target="info")
+    report("  lookups, time per lookup, tree (in the loop) vs chain (after it)",
+           (t_tree - t_tree0) / e_tree, (t_chain - t_chain0) / e_chain, unit="s", target="info")
+    report("  tree, one-lobe samples in one virtual call vs two (same bits)", t_tree, t_two,
+           target="info")
+    report("  tree, packets without a hit skip the delta lobes vs masked (same bits)", t_tree,
+           t_masked, target="info")
+    report("  tree, both (issue 25, session 6) vs neither (before)", t_tree, t_before, target="info")
 
 
 SIZES_CHILD = r"""

@@ -99,6 +99,17 @@ and a glass ball, ``bench/bench_envmapping.py --cpu``, 256x256 x 16 spp, CPU tim
 shared 2-core machine) one bilinear lookup per ray costs 1.4-1.5x the bare casting
 (stock ``envmap`` and mirrorenv's emitters alike); the shader, with its two BSDF
 samples and up to two lookups, 2.0-2.3x (was 2.0-3.2x with both lookups masked).
+Issue 25 (session 6), primal renders, same bits: the lobes' two one-lobe samples are
+one virtual call (``dr.dispatch``, 50 operations fewer; 0.95-1.03x the time: within
+noise), and the delta lobes are a symbolic branch on the hit (:func:`_hit_lobes`),
+which SIMD packets of background rays skip (83% of the lanes on the two spheres;
+0.94-0.96x). Together 0.79-0.96x the shader's time before them; two spheres 1.92x
+raw casting with ``envmap`` and ``cubemap``, 2.13x with ``spheremap`` (18:18, load
+5.6). What limits the 2x target: the first lookup
+alone costs 0.5x the casting of two analytic spheres (its gathers, bound by memory),
+the intersection's shading frame and the BSDF samples 0.25-0.35x, and the refracted
+lookups of the glass, incoherent directions, miss the cache (``bench/bench_envmapping.py``
+prints each change against the shader of before).
 
 .. tabs::
 
@@ -148,7 +159,19 @@ def _env_radiance(env, d_world, wavelengths, active, dd=()):
     return env.eval(si, active)
 
 
-def _delta_lobes(bsdf, si, sample1, active, scene_flags=None, dispersive=()):
+def _one_lobe_samples(bsdf, ctxs, si, sample1, active):
+    """``[bsdf.sample(ctx, si, sample1, (0.5, 0.5), active) for ctx in ctxs]`` as *one*
+    virtual call (``dr.dispatch``): the lobes of an instance are traced together, so
+    what they share (a dielectric's Fresnel term, the call's inputs and outputs) is
+    computed and passed once (``bench/bench_envmapping.py``: 50 operations fewer, 1-2%
+    less kernel time at one thread, within noise at two). Same values as the separate calls;
+    primal renders only (forward-mode AD through it failed in ``mirror``'s loop)."""
+    def both(inst, si, sample1, active):
+        return [inst.sample(ctx, si, sample1, mi.Point2f(0.5), active) for ctx in ctxs]
+    return dr.dispatch(bsdf, both, si, sample1, active)
+
+
+def _delta_lobes(bsdf, si, sample1, active, scene_flags=None, dispersive=(), one_call=False):
     """The delta lobes at ``si`` as ``[(weight, d_world, ok, eta), ...]`` (reflection first,
     then transmission/null): the Fresnel-times-reflectance weight of the reflected
     direction, and ``(1 - F) T`` of the transmitted one (importance mode: no radiance
@@ -158,16 +181,17 @@ def _delta_lobes(bsdf, si, sample1, active, scene_flags=None, dispersive=()):
     estimate is unbiased); one-lobe contexts of dielectric/conductor/plastic ignore it.
     At a ``dispersive`` BSDF (a list, :func:`mirrorenv.rendering.dispersion.dispersive_bsdfs`)
     the transmitted lobe is one per lane (wavelength or channel), each refracted by
-    its own index: the chromatic-dispersion shader."""
+    its own index: the chromatic-dispersion shader. ``one_call``: the lobes' samples in one
+    virtual call (:func:`_one_lobe_samples`; primal renders)."""
     out = []
     lobes = ((mi.TransportMode.Radiance, mi.BSDFFlags.DeltaReflection),
              (mi.TransportMode.Importance, mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null))
-    for transport, lobe in lobes:
-        if scene_flags is not None and not scene_flags & int(lobe):
-            continue
-        ctx = mi.BSDFContext(transport, +lobe)
-        # One lobe enabled: dielectric/conductor/plastic sample it deterministically.
-        bs, weight = bsdf.sample(ctx, si, sample1, mi.Point2f(0.5), active)
+    lobes = [(t, lobe) for t, lobe in lobes if scene_flags is None or scene_flags & int(lobe)]
+    # One lobe enabled: dielectric/conductor/plastic sample it deterministically.
+    ctxs = [mi.BSDFContext(t, +lobe) for t, lobe in lobes]
+    samples = _one_lobe_samples(bsdf, ctxs, si, sample1, active) if one_call and not dispersive \
+        else [bsdf.sample(ctx, si, sample1, mi.Point2f(0.5), active) for ctx in ctxs]
+    for (transport, lobe), (bs, weight) in zip(lobes, samples):
         ok = active & (bs.pdf > 0.0) & ((bs.sampled_type & mi.UInt32(+lobe)) != 0)
         if dispersive and transport == mi.TransportMode.Importance:
             # Fernando & Kilgard (2003, ch. 7): one refracted lookup per lane.
@@ -177,6 +201,24 @@ def _delta_lobes(bsdf, si, sample1, active, scene_flags=None, dispersive=()):
             continue
         out.append((weight, si.to_world(bs.wo), ok, bs.eta))
     return out
+
+
+def _hit_lobes(bsdf, si, sample1, valid, scene_flags, one_call):
+    """:func:`_delta_lobes` (no dispersion) in a symbolic branch on ``valid``: SIMD
+    packets without a hit (the background) skip the BSDF samples and the directions
+    (masked code costs in full; ``bench/bench_envmapping.py``: 0.94-0.96x the time on two
+    spheres, same bits). Primal renders."""
+    kinds = [lobe for lobe in (mi.BSDFFlags.DeltaReflection,
+                               mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null)
+             if scene_flags & int(lobe)]
+
+    def lobes(si, sample1, valid):
+        return _delta_lobes(bsdf, si, sample1, valid, scene_flags, one_call=one_call)
+
+    def none(si, sample1, valid):
+        return [(mi.Spectrum(0.0), mi.Vector3f(0.0), mi.Bool(False), mi.Float(1.0))
+                for _ in kinds]
+    return list(dr.if_stmt((si, sample1, valid), valid, lobes, none, mode="symbolic"))
 
 
 def _delta_environment(env, bsdf, si, sample1, active, scene_flags=None, fp=None, dispersive=()):
@@ -261,6 +303,12 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
         #: Samples per pixel the camera footprints are scaled for and the pass's first
         #: sample; None, 0: the sampler's (set by mirrorenv.render in passes).
         self.footprint_spp, self.footprint_first = None, 0
+        #: Primal renders sample both delta lobes in one virtual call (False: two;
+        #: for benchmarks, bench/bench_tree.py, bench/bench_envmapping.py).
+        self.one_call = True
+        #: Primal renders skip the delta lobes for SIMD packets without a hit (False:
+        #: masked, as before; for benchmarks, bench/bench_envmapping.py).
+        self.skip_misses = True
 
     def to_string(self):
         return (f"EnvMappingIntegrator[lookup={self.lookup}, shadows={self.shadows}, "
@@ -334,7 +382,12 @@ class EnvMappingIntegrator(mi.ad.common.ADIntegrator):
             # One environment lookup serves the background and the reflected ray (a
             # lane needs one of them), a second the transmitted ray if any BSDF has it.
             # (A BSDF without delta lobes returns invalid samples in these contexts.)
-            lobes = _delta_lobes(bsdf, si, sample1, valid, scene_flags, disp) if has_delta else []
+            lobes = []
+            if has_delta and primal and self.skip_misses and not disp:
+                lobes = _hit_lobes(bsdf, si, sample1, valid, scene_flags, self.one_call)
+            elif has_delta:
+                lobes = _delta_lobes(bsdf, si, sample1, valid, scene_flags, disp,
+                                     one_call=primal and self.one_call)
             delta = mi.Bool(False)
             for lobe in lobes:
                 delta |= lobe[2]

@@ -22,10 +22,9 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
      ``1 - F``; below them a branch of throughput at least ``MAIN_SPLIT_MIN``
      splits on along its heavier child, the lighter ones and the rest choose one
      lobe at random as with 0 (see below). 0 is a single chain per camera ray with the Fresnel coin, as stock
-     ``path``. At most ``2^split_depth`` chains per camera ray. An integer in [0, 12].
-     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.4x stock ``path``'s time at
-     equal spp on a mirror and a glass ball, 1.15-1.27x without the main branch
-     below the levels, issue 24's session 6)
+     ``path``. At most ``2^split_depth`` main paths per camera ray, each with one coin
+     chain per fork below the levels. An integer in [0, 12].
+     (Default: 2; ``bench/bench_tree.py --cpu``: TREE_FIGURE)
  * - hide_emitters
    - |bool|
    - Hide directly visible emitters (area lights and the environment seen by camera
@@ -135,9 +134,37 @@ glass in an environment is deterministic apart from the pixel jitter.
   a symbolic branch) costs 1.0-1.1x the bare loop (322 operations), two one-lobe BSDF
   calls 0.36x, the stack's selects 0.03-0.05x. Tried and not kept: the escaped
   branches' lookups deferred to a loop after the tree (slots in the loop state: 1.7x
-  ``path``'s time instead of 1.3x), one ``dr.dispatch`` for both one-lobe samples (64
-  operations fewer, no measurable gain; 3-7% slower in ``envmapping``), one shared 1D
-  sample for both (11 operations fewer: unused samples are dead code already).
+  ``path``'s time instead of 1.3x), one shared 1D sample for both (11 operations
+  fewer: unused samples are dead code already).
+* Where the time goes (issue 25, session 6; ``bench/bench_tree.py --cpu balls``, its
+  breakdown: the same rays in the scene without its environment, which the delta
+  chains do not depend on, so the loop alone; 64 spp, 2 shared cores at load 5-6):
+  the environment lookups are 0.32-0.38 of the tree's time and 0.32 of the chain's;
+  the tree does 1.24x the chain's lookups (1.52 M vs 1.23 M), at 1.3-1.6x the cost
+  each, because its extra ones are the glass's second children, incoherent directions
+  whose texel gathers miss the cache (once, outside the bench: 2^20 random directions
+  over the 1024x512 map, 27 ms of gathers against 1.8 ms of direction-to-texel
+  arithmetic). Tried once and not kept, no measurable gain (0.96-1.01x): the lanes'
+  last escaped branches read after the loop, where every lane is active (so the
+  in-loop branch is not what costs), and the pops in a symbolic branch. The loop
+  alone costs 1.2-1.27x the chain's per traced ray; SIMD divergence is not the cause
+  (counted once with a temporary counter: a packet of 8 lanes runs as many iterations
+  as its longest tree, and 0.95 of the lane-iterations run are traced rays, tree and
+  chain alike: pixel-major samples share their paths). What remains is the second
+  one-lobe sample, the coin and the stack's selects, per ray.
+  Two changes, primal renders only, same bits: both one-lobe samples are one virtual
+  call (``dr.dispatch``: an instance's lobes traced together, a dielectric's Fresnel
+  term and the call's inputs once; 48 operations fewer, 0.97-0.98x the time at one
+  thread, 0.95-1.01x in the 2-thread bench: small), and the delta lobes' code
+  (children, coin, pushes) is a symbolic branch on the hit, which SIMD packets of
+  background rays skip (0.92-0.96x). Together 0.88-0.93x the tree's time before them
+  (four runs), 1.02-1.09x stock ``path`` (was 1.17), 1.20-1.39x the chain per traced
+  ray (was 1.46 in the same bench that day), 0.41-0.45x raw ``ray_intersect``'s rays/s
+  (was 0.36; the target 0.7 is not met: the lookups alone, at 0.3-0.38 of the time,
+  and one vertex's BSDF samples cost more than raw casting of spheres does).
+  ``one_call`` and ``skip_misses`` (attributes; False: the loop of before) are there
+  for the benchmark. Forward-mode AD through ``dr.dispatch`` failed in the evaluated
+  loop (``jit_var_schedule(): not permitted``), hence primal only.
 * Memory: the loop state only (the stack: ``split_depth`` x ~12 floats per lane), no
   level is stored.
 
@@ -379,7 +406,19 @@ def _branch(parent, si, ray, weight, fp=(), lane=None, level=None):
                    parent.level if level is None else mi.UInt32(level), fp)
 
 
-def _delta_children(si, bsdf, sampler, hit, with_eta=False, lane=None):
+def _one_lobe_samples(bsdf, ctxs, si, us, active):
+    """``[bsdf.sample(ctx, si, u1, u2, active) for ctx, (u1, u2) in zip(ctxs, us)]`` as
+    *one* virtual call (``dr.dispatch``): an instance's lobes are traced together, so
+    what they share (a dielectric's Fresnel term, the call's inputs and outputs) is
+    computed and passed once. Same values as the separate calls; primal renders only
+    (Dr.Jit 1.5 refused forward-mode AD through it in the evaluated loop:
+    "jit_var_schedule(): not permitted")."""
+    def lobes(inst, si, us, active):
+        return [inst.sample(ctx, si, u1, u2, active) for ctx, (u1, u2) in zip(ctxs, us)]
+    return dr.dispatch(bsdf, lobes, si, us, active)
+
+
+def _delta_children(si, bsdf, sampler, hit, with_eta=False, lane=None, one_call=False):
     """Both delta children at ``si`` (Whitted's split): ``[(ray, weight, ok), ...]`` for
     the reflected and the transmitted lobe, weight relative to the parent (Fresnel and
     the lobe's scale; ``mi.Spectrum``). A conductor has only the first, a null BSDF only
@@ -390,14 +429,22 @@ def _delta_children(si, bsdf, sampler, hit, with_eta=False, lane=None):
     branch carries (``mi.UInt32``) told to the dispersive glasses (``on``, ``mi.Bool``)
     through :func:`mirrorenv.rendering.dispersion.encode_lane`: the reflected child then
     weighs that lane alone, and the transmitted one keeps it, or draws one lane if the
-    branch carries all."""
-    out = []
+    branch carries all. ``one_call``: both samples in one virtual call
+    (:func:`_one_lobe_samples`; primal renders)."""
+    ctxs, us = [], []
     for ctx in (_reflection_context(), _transmission_context()):
         u1 = sampler.next_1d(hit)
         if lane is not None:
             ctx = dispersion.lane_context(ctx.mode, ctx.type_mask)
             u1 = dr.select(lane[1], dispersion.encode_lane(lane[0], u1, dispersion.lane_count()), u1)
-        bs, w = bsdf.sample(ctx, si, u1, sampler.next_2d(hit), hit)
+        ctxs.append(ctx)
+        us.append((u1, sampler.next_2d(hit)))
+    if one_call:
+        samples = _one_lobe_samples(bsdf, ctxs, si, us, hit)
+    else:
+        samples = [bsdf.sample(ctx, si, u1, u2, hit) for ctx, (u1, u2) in zip(ctxs, us)]
+    out = []
+    for bs, w in samples:
         ok = hit & (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta) \
             & dr.any(w != 0.0)
         out.append((si.spawn_ray(si.to_world(bs.wo)), w, ok) + ((bs.eta,) if with_eta else ()))
@@ -469,6 +516,12 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         #: Samples per pixel the camera footprints are scaled for and the pass's first
         #: sample; None, 0: the sampler's (set by mirrorenv.render in passes).
         self.footprint_spp, self.footprint_first = None, 0
+        #: Primal renders sample both delta lobes in one virtual call (False: two;
+        #: for benchmarks, bench/bench_tree.py, bench/bench_envmapping.py).
+        self.one_call = True
+        #: Primal renders skip the delta lobes' code for SIMD packets without a hit
+        #: (False: masked, as before; for benchmarks, bench/bench_tree.py).
+        self.skip_misses = True
         # Samplers of the wavefronts below the camera rays (one lane per chain).
         self._chain_sampler = mi.load_dict({"type": "independent"})
         #: Dispersion's path state (mirrorenv.rendering.dispersion); False: every
@@ -673,119 +726,135 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
             # transmitted weight, so that a dielectric's p_r is the Fresnel coin's F
             # and the weights in a closed glass stay 1). Weight w / p: unbiased for any
             # p (detached: a sampling decision). Two BSDF calls per iteration, not three.
-            cont = hit & (depth < max_depth)
-            splits = cur.level < split
-            on = dispersion.is_one_of(bsdf, disp) if disp else None
-            (ray_r, w_r, ok_r, eta_r), (ray_t, w_t, ok_t, eta_t) = _delta_children(
-                si, bsdf, sampler, cont, with_eta=True, lane=(cur.lane, on) if disp else None)
-            # (Channel sums: dr.mean would bake the lane count into the kernel as a
-            # literal, i.e. compile a new kernel at every render size.)
-            m_r = dr.select(ok_r, dr.sum(dr.detach(_unpolarized(w_r)), axis=0), 0.0)
-            m_t = dr.select(ok_t, dr.sum(dr.detach(_unpolarized(w_t)), axis=0)
-                            * dr.square(dr.detach(eta_t)), 0.0)
-            if escape_tests:
-                # Escapes taken out of the coin (the spectral tree): below the levels,
-                # where both children exist, each one's ray is tested first; one that
-                # leaves the scene adds its environment radiance with its weight (no
-                # 1 / p), and the coin's choice is followed only if it hits (weight
-                # w / p, as before). Unbiased: the escaping children's terms are exact,
-                # the coin's expectation is the sum of the others' w L. In a gem a lamp
-                # seen through an exit facet is then no longer a Fresnel coin flip
-                # between the exit and the internal reflection (what was left of the
-                # noise, bench/bench_dispersion.py), and the chains end as often as
-                # before (following every hitting child instead ran each chain to
-                # max_depth inside the gem: 2x the time). One shadow test per child.
-                both = cont & ~splits & ok_r & ok_t
-                escapes = []
-                for ray_k, w_k, eta_k, lobe in ((ray_r, w_r, eta_r, "r"), (ray_t, w_t, eta_t, "t")):
-                    esc_k = both & ~scene.ray_test(ray_k, both)
-                    escapes.append(esc_k)
-                    if env is None:
-                        continue
-                    dd_k = () if fp is None else footprint.through_vertex(
-                        cfg["surfaces"], si, cur.ray.d, cur.footprint, ray_k.d, eta_k, esc_k, lobe)[2:]
-                    if primal:
-                        L = dr.if_stmt((L, beta * w_k, ray_k.d, si.wavelengths, dd_k), esc_k,
-                                       lambda L, b, d, wav, dd: (L + b * _env_radiance(env, d, wav, dd),),
-                                       lambda L, b, d, wav, dd: (L,), mode="symbolic")[0]
-                    else:
-                        L = L + dr.select(esc_k, beta * w_k * _env_radiance(
-                            env, ray_k.d, si.wavelengths, dd_k), 0.0)
-            p_r = dr.select(ok_r & ok_t, m_r / (m_r + m_t), dr.select(ok_r, 1.0, 0.0))
-            if main:
-                # (throughput: channel sums, as p_r's; detached, a sampling decision)
-                main_split = cont & (cur.level == split) & ok_r & ok_t & \
-                    (dr.sum(dr.detach(_unpolarized(beta)), axis=0) >= MAIN_SPLIT_MIN * n_channels)
-                splits |= main_split
-            u = sampler.next_1d(cont & ~splits)
-            take_r = ok_r & (splits | (u < p_r))
-            take_t = ok_t & (splits | ~take_r)
-            p = dr.select(take_r, p_r, 1.0 - p_r)
-            if escape_tests:
-                take_r, take_t = take_r & ~escapes[0], take_t & ~escapes[1]
-            scale = dr.select(splits | (p <= 0.0), 1.0, dr.rcp(p))    # (finite: AD)
-            lane_t = cur.lane
-            if disp:
-                # Path state: the lane a dispersive refraction kept (the transmission-only
-                # sample draws it as the coin did: lane j with probability
-                # (1 - F_j) / sum_k (1 - F_k)) is the branch's from then on.
-                lane_t = dr.select(on & (cur.lane == n_lanes), dispersion.lane_of(w_t), cur.lane)
-            children = []
-            for ray_k, w_k, ok_k, eta_k, lane_k, lobe in ((ray_r, w_r, take_r, eta_r, cur.lane, "r"),
-                                                          (ray_t, w_t, take_t, eta_t, lane_t, "t")):
-                # Each child's footprint, through its lobe at this vertex.
-                fp_k = () if fp is None else footprint.through_vertex(
-                    cfg["surfaces"], si, cur.ray.d, cur.footprint, ray_k.d, eta_k, ok_k, lobe)
-                children.append((ray_k, w_k, ok_k, lane_k, fp_k))
-            if disp:
-                # Spectral tree: at a split at a dispersive glass, one refracted child per
-                # lane instead of the one transmitted child (each with the footprint of
-                # that child: the lanes' indices differ by a few percent).
-                per_lane, on_split = dispersion.lane_children(si, bsdf, cont & splits, cur.lane, disp)
-                fp_t = children[1][4]
-                children[1] = children[1][:2] + (take_t & ~on_split,) + children[1][3:]
-                children += [c + (fp_t,) for c in per_lane]
-            if main:
-                # The main branch below the levels (level == split) splits every fork:
-                # the lighter child is followed, as a chain with the coin (level
-                # split + 1), the heavier one waits in the extra slot and splits on.
-                swap = main_split & (p_r > 0.5)
-                c0, c1 = children[0], children[1]
-                children[0], children[1] = dr.select(swap, c1, c0), dr.select(swap, c0, c1)
-            # Followed now: the first child that exists (below the splits, the coin's:
-            # the only one), with the coin's 1 / p.
-            followed = mi.Bool(False)
-            first = []
-            for _, _, ok_k, _, _ in children:
-                first.append(ok_k & ~followed)
-                followed |= ok_k
-            sel = children[-1]
-            for i in reversed(range(len(children) - 1)):
-                sel = dr.select(first[i], children[i], sel)
-            ray_f, w_f, _, lane_f, fp_f = sel
-            forked = mi.Bool(False)
-            for i in range(1, kinds):
-                forked |= children[i][2] & ~first[i]
-            level = dr.select(forked, cur.level + 1, cur.level)
-            level_wait = dr.select(main_split, cur.level, level) if main else level
-            nxt = _branch(cur, si, ray_f, w_f * scale, fp_f, lane_f, level)
-            go = followed & dr.any(nxt.beta != 0.0)
-            # Pushed: every other child, to its slot (level j, kind i).
-            stack = list(stack)
-            for i in range(1, kinds):
-                ray_k, w_k, ok_k, lane_k, fp_k = children[i]
-                push = ok_k & ~first[i]
-                waiting = _branch(cur, si, ray_k, w_k, fp_k, lane_k, level_wait)
-                for j in range(split):
-                    slot = j * per_level + i - 1
-                    here = push & (cur.level == j)
-                    stack[slot] = dr.select(here, waiting, stack[slot])
-                    pending = dr.select(here, pending | Pending(1 << slot), pending)
+            def delta_lobes(sampler, stack, pending, L):
+                cont = hit & (depth < max_depth)
+                splits = cur.level < split
+                on = dispersion.is_one_of(bsdf, disp) if disp else None
+                (ray_r, w_r, ok_r, eta_r), (ray_t, w_t, ok_t, eta_t) = _delta_children(
+                    si, bsdf, sampler, cont, with_eta=True, lane=(cur.lane, on) if disp else None,
+                    one_call=primal and self.one_call)
+                # (Channel sums: dr.mean would bake the lane count into the kernel as a
+                # literal, i.e. compile a new kernel at every render size.)
+                m_r = dr.select(ok_r, dr.sum(dr.detach(_unpolarized(w_r)), axis=0), 0.0)
+                m_t = dr.select(ok_t, dr.sum(dr.detach(_unpolarized(w_t)), axis=0)
+                                * dr.square(dr.detach(eta_t)), 0.0)
+                if escape_tests:
+                    # Escapes taken out of the coin (the spectral tree): below the levels,
+                    # where both children exist, each one's ray is tested first; one that
+                    # leaves the scene adds its environment radiance with its weight (no
+                    # 1 / p), and the coin's choice is followed only if it hits (weight
+                    # w / p, as before). Unbiased: the escaping children's terms are exact,
+                    # the coin's expectation is the sum of the others' w L. In a gem a lamp
+                    # seen through an exit facet is then no longer a Fresnel coin flip
+                    # between the exit and the internal reflection (what was left of the
+                    # noise, bench/bench_dispersion.py), and the chains end as often as
+                    # before (following every hitting child instead ran each chain to
+                    # max_depth inside the gem: 2x the time). One shadow test per child.
+                    both = cont & ~splits & ok_r & ok_t
+                    escapes = []
+                    for ray_k, w_k, eta_k, lobe in ((ray_r, w_r, eta_r, "r"), (ray_t, w_t, eta_t, "t")):
+                        esc_k = both & ~scene.ray_test(ray_k, both)
+                        escapes.append(esc_k)
+                        if env is None:
+                            continue
+                        dd_k = () if fp is None else footprint.through_vertex(
+                            cfg["surfaces"], si, cur.ray.d, cur.footprint, ray_k.d, eta_k, esc_k, lobe)[2:]
+                        if primal:
+                            L = dr.if_stmt((L, beta * w_k, ray_k.d, si.wavelengths, dd_k), esc_k,
+                                           lambda L, b, d, wav, dd: (L + b * _env_radiance(env, d, wav, dd),),
+                                           lambda L, b, d, wav, dd: (L,), mode="symbolic")[0]
+                        else:
+                            L = L + dr.select(esc_k, beta * w_k * _env_radiance(
+                                env, ray_k.d, si.wavelengths, dd_k), 0.0)
+                p_r = dr.select(ok_r & ok_t, m_r / (m_r + m_t), dr.select(ok_r, 1.0, 0.0))
                 if main:
-                    slot = split * per_level
-                    here = push & main_split
-                    stack[slot] = dr.select(here, waiting, stack[slot])
-                    pending = dr.select(here, pending | Pending(1 << slot), pending)
+                    # (throughput: channel sums, as p_r's; detached, a sampling decision)
+                    main_split = cont & (cur.level == split) & ok_r & ok_t & \
+                        (dr.sum(dr.detach(_unpolarized(beta)), axis=0) >= MAIN_SPLIT_MIN * n_channels)
+                    splits |= main_split
+                u = sampler.next_1d(cont & ~splits)
+                take_r = ok_r & (splits | (u < p_r))
+                take_t = ok_t & (splits | ~take_r)
+                p = dr.select(take_r, p_r, 1.0 - p_r)
+                if escape_tests:
+                    take_r, take_t = take_r & ~escapes[0], take_t & ~escapes[1]
+                scale = dr.select(splits | (p <= 0.0), 1.0, dr.rcp(p))    # (finite: AD)
+                lane_t = cur.lane
+                if disp:
+                    # Path state: the lane a dispersive refraction kept (the transmission-only
+                    # sample draws it as the coin did: lane j with probability
+                    # (1 - F_j) / sum_k (1 - F_k)) is the branch's from then on.
+                    lane_t = dr.select(on & (cur.lane == n_lanes), dispersion.lane_of(w_t), cur.lane)
+                children = []
+                for ray_k, w_k, ok_k, eta_k, lane_k, lobe in ((ray_r, w_r, take_r, eta_r, cur.lane, "r"),
+                                                              (ray_t, w_t, take_t, eta_t, lane_t, "t")):
+                    # Each child's footprint, through its lobe at this vertex.
+                    fp_k = () if fp is None else footprint.through_vertex(
+                        cfg["surfaces"], si, cur.ray.d, cur.footprint, ray_k.d, eta_k, ok_k, lobe)
+                    children.append((ray_k, w_k, ok_k, lane_k, fp_k))
+                if disp:
+                    # Spectral tree: at a split at a dispersive glass, one refracted child per
+                    # lane instead of the one transmitted child (each with the footprint of
+                    # that child: the lanes' indices differ by a few percent).
+                    per_lane, on_split = dispersion.lane_children(si, bsdf, cont & splits, cur.lane, disp)
+                    fp_t = children[1][4]
+                    children[1] = children[1][:2] + (take_t & ~on_split,) + children[1][3:]
+                    children += [c + (fp_t,) for c in per_lane]
+                if main:
+                    # The main branch below the levels (level == split) splits every fork:
+                    # the lighter child is followed, as a chain with the coin (level
+                    # split + 1), the heavier one waits in the extra slot and splits on.
+                    swap = main_split & (p_r > 0.5)
+                    c0, c1 = children[0], children[1]
+                    children[0], children[1] = dr.select(swap, c1, c0), dr.select(swap, c0, c1)
+                # Followed now: the first child that exists (below the splits, the coin's:
+                # the only one), with the coin's 1 / p.
+                followed = mi.Bool(False)
+                first = []
+                for _, _, ok_k, _, _ in children:
+                    first.append(ok_k & ~followed)
+                    followed |= ok_k
+                sel = children[-1]
+                for i in reversed(range(len(children) - 1)):
+                    sel = dr.select(first[i], children[i], sel)
+                ray_f, w_f, _, lane_f, fp_f = sel
+                forked = mi.Bool(False)
+                for i in range(1, kinds):
+                    forked |= children[i][2] & ~first[i]
+                level = dr.select(forked, cur.level + 1, cur.level)
+                level_wait = dr.select(main_split, cur.level, level) if main else level
+                nxt = _branch(cur, si, ray_f, w_f * scale, fp_f, lane_f, level)
+                go = followed & dr.any(nxt.beta != 0.0)
+                # Pushed: every other child, to its slot (level j, kind i).
+                stack = list(stack)
+                for i in range(1, kinds):
+                    ray_k, w_k, ok_k, lane_k, fp_k = children[i]
+                    push = ok_k & ~first[i]
+                    waiting = _branch(cur, si, ray_k, w_k, fp_k, lane_k, level_wait)
+                    for j in range(split):
+                        slot = j * per_level + i - 1
+                        here = push & (cur.level == j)
+                        stack[slot] = dr.select(here, waiting, stack[slot])
+                        pending = dr.select(here, pending | Pending(1 << slot), pending)
+                    if main:
+                        slot = split * per_level
+                        here = push & main_split
+                        stack[slot] = dr.select(here, waiting, stack[slot])
+                        pending = dr.select(here, pending | Pending(1 << slot), pending)
+
+                return sampler, nxt, go, tuple(stack), pending, L
+
+            if primal and self.skip_misses:
+                # A symbolic branch: SIMD packets without a hit (the background) skip
+                # the children, the coin and the pushes (masked code costs in full;
+                # bench/bench_tree.py: 0.92-0.96x the tree's time on two balls, same bits).
+                # Primal only, like the environment's branch (Bool state, reverse AD).
+                sampler, nxt, go, stack, pending, L = dr.if_stmt(
+                    (sampler, tuple(stack), pending, L), hit, delta_lobes,
+                    lambda sampler, stack, pending, L: (sampler, cur, mi.Bool(False), stack, pending, L),
+                    mode="symbolic")
+            else:
+                sampler, nxt, go, stack, pending, L = delta_lobes(sampler, stack, pending, L)
 
             # ------- Branch ended: pop the deepest waiting child, if any -------
             popped = mi.Bool(False)
