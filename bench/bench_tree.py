@@ -34,6 +34,13 @@ load a best of 7 is sometimes hit throughout (one run's breakdown had the tree 1
 its own other figures): read the ranges. ``sizes`` (18:07): largest step 1.03 -> 1.01,
 first call 1.16 -> 1.26 (both within their targets, noise at that load).
 
+After the merge with issue 24's tree (levels count forks, the main branch splits below
+them; ``--cpu balls``, load 0.7-1.2, 18:38): mirror vs path 1.27-1.30 (1.08 with
+``main_splits = False``, same run: the main branch traces 5% more rays for 1.2x the
+time, its extra stack slot); the tree's rays counted by the tree itself
+(``count_rays``) 2.26 M against the chain's 1.67 M; time per traced ray vs the chain
+1.41-1.50; tree rays/s vs raw 0.31-0.34.
+
 Also writes a time-per-sample vs lanes plot (2^16 to 2^24, log-log, labelled) to the
 path it prints (``$TMPDIR/bench_tree_lanes.png`` by default, ``--plot PATH``).
 
@@ -206,11 +213,26 @@ def bench_balls():
     sampler.seed(0, dr.width(ray.o))
     _, _, b = integs["mirror split_depth=0"].trace(scene, sampler, ray, primal=True)
     n_chain = int(dr.sum(b + 1).array[0])
+    # The tree's own count (``count_rays``: one ray per live lane and loop iteration;
+    # its levels count forks and its main branch splits below them, which
+    # ``tree_batches``' depth-counted levels do not follow). ``batches`` stands in for
+    # its rays in the raw casting below: the same kinds of rays (camera rays, both
+    # children at the glass, coin chains), within a few percent of the count.
     batches = tree_batches(scene, ray, 2, 16)
-    n_tree = sum(dr.width(x.o) for x in batches)
+    tree = integs["mirror split_depth=2"]
+    tree.count_rays = True
+    try:
+        s = mi.load_dict({"type": "independent"})
+        s.seed(0, dr.width(ray.o))
+        tree.trace(scene, s, ray, primal=True)
+        n_tree = tree.rays_traced
+    finally:
+        tree.count_rays = False
+    n_batches = sum(dr.width(x.o) for x in batches)
     t0, t2 = times["mirror split_depth=0"], times["mirror split_depth=2"]
     print(f"rays traced: chain {n_chain / 1e6:.2f} M, tree {n_tree / 1e6:.2f} M "
-          f"({n_tree / n_chain:.2f}x); levels: {[dr.width(x.o) for x in batches]}")
+          f"({n_tree / n_chain:.2f}x); raw casting's batches {n_batches / 1e6:.2f} M, "
+          f"levels: {[dr.width(x.o) for x in batches]}")
     report("time per traced ray, split_depth=2 vs split_depth=0", t2 / n_tree, t0 / n_chain,
            unit="s/ray", target="<= 1.4")
 
@@ -226,7 +248,7 @@ def bench_balls():
     raw = raw_cast_fn(scene, batches)
     ours(), raw()
     t_ours, t_raw = best_of_interleaved([ours, raw])
-    report("tree rays/s vs raw ray_intersect of the same rays", n_tree / t_ours, n_tree / t_raw,
+    report("tree rays/s vs raw ray_intersect of the same rays", n_tree / t_ours, n_batches / t_raw,
            unit="rays/s", target=">= 0.7")
 
     # Where the time goes: the same rays without an environment emitter (the delta

@@ -24,7 +24,9 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
      lobe at random as with 0 (see below). 0 is a single chain per camera ray with the Fresnel coin, as stock
      ``path``. At most ``2^split_depth`` main paths per camera ray, each with one coin
      chain per fork below the levels. An integer in [0, 12].
-     (Default: 2; ``bench/bench_tree.py --cpu``: TREE_FIGURE)
+     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.3x stock ``path``'s time at equal
+     spp on a mirror and a glass ball, 1.08x without the main branch below the levels;
+     ~1.4-1.5x ``split_depth=0``'s time per traced ray)
  * - hide_emitters
    - |bool|
    - Hide directly visible emitters (area lights and the environment seen by camera
@@ -522,6 +524,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         #: Primal renders skip the delta lobes' code for SIMD packets without a hit
         #: (False: masked, as before; for benchmarks, bench/bench_tree.py).
         self.skip_misses = True
+        #: Count the rays the tree traces (one per loop iteration of a live lane) into
+        #: ``rays_traced`` (an int) after each trace; for benchmarks (bench_tree.py).
+        self.count_rays, self.rays_traced = False, None
         # Samplers of the wavefronts below the camera rays (one lane per chain).
         self._chain_sampler = mi.load_dict({"type": "independent"})
         #: Dispersion's path state (mirrorenv.rendering.dispersion); False: every
@@ -678,12 +683,17 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                       for _ in range(n_slots))
         state = (sampler, cur, stack, Pending(0), mi.Spectrum(0.0), alive0, mi.UInt32(0),
                  mi.UInt32(0))
+        labels = ("sampler", "cur", "stack", "pending", "L", "alive", "valid", "bounces")
+        if self.count_rays:
+            # (``rays``: this lane's traced rays; only when counting: same bits without)
+            state, labels = state + (mi.UInt32(0),), labels + ("rays",)
 
-        def cond(sampler, cur, stack, pending, L, alive, valid, bounces):
+        def cond(sampler, cur, stack, pending, L, alive, valid, bounces, *rays):
             return alive == 1
 
-        def body(sampler, cur, stack, pending, L, alive, valid, bounces):
+        def body(sampler, cur, stack, pending, L, alive, valid, bounces, *rays):
             active = alive == 1
+            rays = tuple(r + dr.select(active, one, zero) for r in rays)
             depth, beta = cur.depth, cur.beta
             si = scene.ray_intersect(cur.ray, mi.RayFlags.All, depth == 0, active)
             escaped = active & ~si.is_valid()
@@ -865,16 +875,17 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                 popped |= take
             cur = dr.select(go | popped, nxt, cur)
             alive = dr.select(active & (go | popped), one, zero)
-            return sampler, cur, tuple(stack), pending, L, alive, valid, bounces
+            return (sampler, cur, tuple(stack), pending, L, alive, valid, bounces) + rays
 
         b = kinds - 1 if disp else 2             # children per split, at most
         n_rays = b ** split * (max_depth + 1)       # (levels count forks: any depth)
         if main:
             n_rays *= max_depth + 1                  # (a chain per fork of a main branch)
-        sampler, cur, stack, pending, L, alive, valid, bounces = dr.while_loop(
-            state, cond, body,
-            labels=("sampler", "cur", "stack", "pending", "L", "alive", "valid", "bounces"),
+        sampler, cur, stack, pending, L, alive, valid, bounces, *rays = dr.while_loop(
+            state, cond, body, labels=labels,
             label="mirror_tree", mode=loop_mode, max_iterations=n_rays)
+        if rays:
+            self.rays_traced = int(dr.sum(mi.UInt64(rays[0])).array[0])
         return L, valid == 1, bounces
 
     # ----------------------------------------------------------- single chains
