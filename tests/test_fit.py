@@ -485,6 +485,15 @@ def test12_transport_cache_matches_the_integrator(variant_llvm_ad_rgb, bsdf):
     # the same image: equal in expectation; 1.3x allows their own sampling spread.
     assert np.abs(c - a1).mean() < 1.3 * noise, (np.abs(c - a1).mean(), noise)
     assert abs(c.mean() / a1.mean() - 1) < 0.01
+    if bsdf == "conductor":
+        # The cache of the default (filtering) `mirror` jitters its camera samples too:
+        # two of its sample sets differ by the noise of two jittered renders (ratio ~1;
+        # 0.7 allows the spread). At the strata centres of filter="footprint" they were
+        # the same bits (ratio 0): the fit averaged one fixed, aliased sample set.
+        filt = mi.load_dict({"type": "mirror"})
+        c1, c2 = (np.array(fitting.ChainCache(sc, sc.sensors()[0], filt, lay, 64, s).render(
+            sc.environment())) for s in (4, 5))
+        assert np.abs(c1 - c2).mean() > 0.7 * noise, (np.abs(c1 - c2).mean(), noise)
 
 
 def test13_transport_choice(variant_llvm_ad_rgb):

@@ -91,7 +91,14 @@ class ChainCache:
         self.film = sensor.film()
         with dr.suspend_grad():
             sampler, self.spp = gen.prepare(sensor, seed, spp, [])
-            ray, weight, self.pos = gen.sample_rays(scene, sensor, sampler)
+            # Jittered camera samples (ADIntegrator's own, not the integrator's): the
+            # leaves are point lookups, whose mean over jittered samples is the
+            # pixel's box. A filtering integrator's strata centres (``mirror``'s
+            # filter="footprint") would read the same spp points of every pixel in
+            # every sample set: no noise left to average, a fixed aliasing bias
+            # (sunrise, cube 32: median texel error 3.6%, energy 1.05).
+            ray, weight, self.pos = mi.ad.common.ADIntegrator.sample_rays(
+                gen, scene, sensor, sampler)
             index, d, beta = integrator.escape_chains(scene, sampler, mi.Ray3f(ray))
             self.wavelengths = ray.wavelengths
             self.leaf_pos = dr.gather(type(self.pos), self.pos, index)
