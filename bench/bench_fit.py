@@ -212,7 +212,20 @@ def bilinear_optimum(fit, hdri, truth, observed, iterations=100):
     c = fit.clipped_metrics(T, truth, weights=cube.solid_angles(), mask=observed)
     t = truth.mean(-1)[observed]
     med = float(np.median(np.abs(T.mean(-1)[observed] - t) / np.maximum(t, 1e-12)))
-    return c["psnr"], med
+    return c["psnr"], med, T.astype(np.float32)
+
+
+def in_box_basis(convert, texels):
+    """The cube ``texels``' own radiance (the emitter's bilinear lookup) box-filtered
+    into the same cube (``convert`` cube -> cube, 8 x 8 sub-points per texel): the
+    texels ``convert`` would have made of the environment the fit renders, i.e. the
+    fit in the basis of the box-filtered truth. Where the map has contrast within a
+    texel or two a bilinear map's texels are not its box averages (1-D: the mean of
+    the linear interpolant over a texel is ``(t[i-1] + 6 t[i] + t[i+1]) / 8``), so a
+    fit that renders the references right differs from the box truth by that much.
+    An extra figure only: the targets are scored on the fit's own texels."""
+    return convert.convert(np.asarray(texels, np.float32), "cube", "cube",
+                           np.shape(texels)[1], samples=8, progress=False)
 
 
 def _print_light(label, ours, base):
@@ -330,10 +343,15 @@ def main() -> int:
                                 progress=False)
         base = _light_figures("sun", b, truth, fit, relight_spp)
         _print_light("sun", ours, base)
-        fp, fm = bilinear_optimum(fit, read_image(path), truth, r.observed)
+        fp, fm, opt = bilinear_optimum(fit, read_image(path), truth, r.observed)
         print(f"sun: the noise-free, prior-free bilinear cube of the HDRI "
               f"(Richardson-Lucy): clipped psnr {fp:.2f} dB, median texel error {fm:.4f}",
               flush=True)
+        print("sun: extra figures, not the targets': the maps in the truth's basis (their "
+              "bilinear radiance box-filtered into the cube, as convert does): the fit: "
+              + _map_line(fit, r, in_box_basis(convert, r.texels), truth)
+              + "; the Richardson-Lucy cube: "
+              + _map_line(fit, r, in_box_basis(convert, opt), truth), flush=True)
 
     if "ior" in todo or "eta" in todo:
         path = hdri_dir / "sunset.exr"

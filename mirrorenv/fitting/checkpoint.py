@@ -20,7 +20,7 @@ from .optimize import FitState, report_validation
 # to the variant set at call time.
 
 #: Checkpoint format version (bumped when the contents change).
-CHECKPOINT_VERSION = 4
+CHECKPOINT_VERSION = 5
 #: Options that define the problem: a checkpoint resumes only the same problem.
 IDENTITY = ("form", "resolution", "fit_ior", "fit_exposure", "white_balance",
             "coarse_to_fine", "loss", "tonemap", "init_iterations", "average")

@@ -33,6 +33,9 @@ LEVEL_SHARE = 0.35
 #: A texel of the implied map brighter than this times the median belongs to the sun
 #: component (:meth:`FitProblem.set_sun`).
 SUN_CONTRAST = 100.0
+#: A connected part of those texels whose ring (the adjacent texels outside it) has a
+#: median below this times the median is not sun (:meth:`FitProblem.set_sun`).
+SUN_RING = 0.1
 #: Smallest step of the IOR line search on log(IOR - 1) (about 2e-5 in the IOR at 1.5).
 ETA_STEP_MIN = 4e-5
 #: Sample sets (``mask_spp`` each) of :meth:`FitProblem.energy_scale`'s renders,
@@ -84,6 +87,38 @@ def _check_checkpoint_path(path) -> "os.PathLike":
     if path.is_dir():
         raise MirrorenvError(f"checkpoint '{path}': is a folder")
     return path
+
+
+def blob_labels(mask, pairs) -> np.ndarray:
+    """Connected parts of ``mask`` (``grid``, bool) through the adjacent pairs
+    ``pairs`` (``(E, 2)`` flat indices, :meth:`Form.neighbours`): per texel the
+    smallest flat index of its part, -1 outside ``mask``. Flat ``int64``."""
+    m = np.asarray(mask, bool).ravel()
+    lab = np.where(m, np.arange(m.size), -1).astype(np.int64)
+    pairs = np.asarray(pairs, np.int64)
+    pairs = pairs[m[pairs[:, 0]] & m[pairs[:, 1]]]
+    while len(pairs):
+        low = np.minimum(lab[pairs[:, 0]], lab[pairs[:, 1]])
+        old = lab.copy()
+        np.minimum.at(lab, pairs[:, 0], low)
+        np.minimum.at(lab, pairs[:, 1], low)
+        if np.array_equal(old, lab):
+            break
+    return lab
+
+
+def ring_medians(values, labels, pairs) -> dict:
+    """Per part of :func:`blob_labels`, the median of ``values`` (``grid``) over its
+    ring: the texels adjacent to the part and outside it. ``{label: median}``."""
+    v = np.asarray(values, np.float64).ravel()
+    pairs = np.asarray(pairs, np.int64)
+    out = {}
+    for p2 in (pairs, pairs[:, ::-1]):
+        a, b = p2[:, 0], p2[:, 1]
+        sel = (labels[a] >= 0) & (labels[b] != labels[a])
+        for lab, u in zip(labels[a][sel], b[sel]):
+            out.setdefault(int(lab), set()).add(int(u))
+    return {k: float(np.median(v[list(u)])) for k, u in out.items()}
 
 
 def _joined(E, S):
@@ -267,9 +302,19 @@ class FitProblem:
         ``grid + (3,)``): its texels brighter than :data:`SUN_CONTRAST` times the median
         of the observed ones (a log-texel step moves by about the learning rate, and
         from the mean over 300 decaying steps a texel climbs at most ~e^6 = 400x: such
-        texels would stay far too dim). ``S`` holds their implied values (0 elsewhere);
-        the fit scales each by ``exp(s_t)`` (``s`` starts at 0) beside the log map,
-        which keeps its constant start, levels and prior."""
+        texels would stay far too dim), but for the connected parts of them whose ring
+        (the texels adjacent to a part, outside it) has a median below
+        :data:`SUN_RING` times that median. Why: where a flat mirror magnifies detail
+        finer than a texel (a bright spot of a few source pixels), EM explains its
+        pixels with one texel and takes the light of the neighbours; such a texel in
+        the component (no prior, its own scale) stays bright while the log map's
+        neighbours compensate (sunrise, cube 32: a texel at 600x the median, truth
+        9x, neighbours implied at 0.02x; it ended at 6.5x the truth and carried a
+        fifth of the clipped squared error; in the log map it ends at the truth's
+        1.39). A sun's ring is its halo or sky (8-16x the median in the bench's
+        problems, 45-80x in courtyard's sky). ``S`` holds their implied values (0
+        elsewhere); the fit scales each by ``exp(s_t)`` (``s`` starts at 0) beside the
+        log map, which keeps its constant start, levels and prior."""
         import mitsuba as mi
         implied = np.asarray(implied, np.float32).reshape(self.form.grid + (3,))
         self.implied = np.ascontiguousarray(implied)
@@ -280,6 +325,13 @@ class FitProblem:
         med = float(np.median(lum[seen])) if seen.any() else 0.0
         sun = seen & (lum > SUN_CONTRAST * med) if self.config.init_iterations > 0 \
             else np.zeros(lum.shape, bool)
+        if sun.any():
+            # (a part whose ring EM emptied is detail finer than a texel, not a sun)
+            pairs = self.form.neighbours()
+            lab = blob_labels(sun, pairs)
+            drop = [k for k, r in ring_medians(lum, lab, pairs).items()
+                    if r < SUN_RING * med]
+            sun &= ~np.isin(lab, drop).reshape(sun.shape)
         self.sun_mask = sun
         self.sun_count = int(sun.sum())
         S = np.where(sun[..., None], implied, 0.0).astype(np.float32)
