@@ -830,24 +830,30 @@ def test22_result_is_the_mean_of_the_last_iterates(variant_llvm_ad_rgb):
 def test23_sun_component_leaves_out_emptied_rings(variant_llvm_ad_rgb):
     """FitProblem.set_sun: texels over SUN_CONTRAST x the median join the sun component
     part by part (parts connected across cube faces), except a part whose ring
-    (adjacent texels outside it) has a median below SUN_RING x the median: EM's answer
-    to detail finer than a texel seen magnified (one bright texel, its neighbours
-    emptied), which the log map fits under its prior. A sun in sky, a one-texel sun
-    in sky and a sun straddling a face edge stay in; the emptied one goes."""
+    (adjacent texels outside it) has a median below SUN_RING x the median and whose
+    peak the log map can reach (below SUN_REACH x the median): EM's answer to detail
+    finer than a texel seen magnified (one bright texel, its neighbours emptied),
+    which the log map fits under its prior. Suns in sky (two texels, one texel, one
+    straddling a face edge) and a sun beyond reach with an emptied ring stay in."""
     from mirrorenv import fitting
-    from mirrorenv.fitting.problem import SUN_CONTRAST, SUN_RING
+    from mirrorenv.fitting.problem import SUN_REACH, SUN_RING
     prob = fitting.FitProblem(_scene([[0, 0, 4]]), [np.ones((RES, RES, 3), np.float32)],
                               fitting.FitConfig(form="cube", resolution=8))
     imp = np.ones((6, 8, 8, 3), np.float32)          # median 1
-    peak, low = 10 * SUN_CONTRAST, 0.2 * SUN_RING
-    imp[4, 3:5, 3] = peak                            # a two-texel sun in sky
-    imp[2, 4, 4] = peak                              # a one-texel sun in sky
-    imp[0, 4, 4] = peak                              # EM's spike: its four neighbours emptied
-    for y, x in ((3, 4), (5, 4), (4, 3), (4, 5)):
-        imp[0, y, x] = low
-    imp[1, 0, 0] = imp[1, 0, 1] = peak               # a part whose ring is mostly emptied ...
-    imp[1, 1, 0] = imp[1, 1, 1] = imp[1, 0, 2] = low  # ... but across the face edge: sky
+    sun, spike, low = 2 * SUN_REACH, 0.6 * SUN_REACH, 0.2 * SUN_RING
+
+    def empty_ring(f, y, x):
+        for dy, dx in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+            imp[f, y + dy, x + dx] = low
+    imp[4, 3:5, 3] = sun                             # a two-texel sun in sky
+    imp[2, 4, 4] = spike                             # a one-texel sun in sky
+    imp[0, 4, 4] = spike                             # EM's spike: its ring emptied
+    empty_ring(0, 4, 4)
+    imp[3, 4, 4] = sun                               # a compact sun beyond reach, ring emptied
+    empty_ring(3, 4, 4)
+    imp[1, 0, 0] = imp[1, 0, 1] = spike              # a part whose ring is half emptied ...
+    imp[1, 1, 0] = imp[1, 1, 1] = imp[1, 0, 2] = low  # ... its other half across face edges
     prob.set_sun(imp)
     got = {tuple(int(v) for v in i) for i in np.argwhere(prob.sun_mask)}
-    assert got == {(4, 3, 3), (4, 4, 3), (2, 4, 4), (1, 0, 0), (1, 0, 1)}, got
-    assert prob.sun_count == 5 and prob.sun[0, 4, 4].max() == 0
+    assert got == {(4, 3, 3), (4, 4, 3), (2, 4, 4), (3, 4, 4), (1, 0, 0), (1, 0, 1)}, got
+    assert prob.sun_count == 6 and prob.sun[0, 4, 4].max() == 0

@@ -36,6 +36,9 @@ SUN_CONTRAST = 100.0
 #: A connected part of those texels whose ring (the adjacent texels outside it) has a
 #: median below this times the median is not sun (:meth:`FitProblem.set_sun`).
 SUN_RING = 0.1
+#: ... unless its peak is over this times the median: beyond the log map's reach
+#: (~e^6 = 400 times its start, the references' mean, a few times the median).
+SUN_REACH = 1000.0
 #: Smallest step of the IOR line search on log(IOR - 1) (about 2e-5 in the IOR at 1.5).
 ETA_STEP_MIN = 4e-5
 #: Sample sets (``mask_spp`` each) of :meth:`FitProblem.energy_scale`'s renders,
@@ -304,7 +307,8 @@ class FitProblem:
         from the mean over 300 decaying steps a texel climbs at most ~e^6 = 400x: such
         texels would stay far too dim), but for the connected parts of them whose ring
         (the texels adjacent to a part, outside it) has a median below
-        :data:`SUN_RING` times that median. Why: where a flat mirror magnifies detail
+        :data:`SUN_RING` times that median and whose peak is within the log map's
+        reach (below :data:`SUN_REACH` times it). Why: where a flat mirror magnifies detail
         finer than a texel (a bright spot of a few source pixels), EM explains its
         pixels with one texel and takes the light of the neighbours; such a texel in
         the component (no prior, its own scale) stays bright while the log map's
@@ -312,7 +316,10 @@ class FitProblem:
         9x, neighbours implied at 0.02x; it ended at 6.5x the truth and carried a
         fifth of the clipped squared error; in the log map it ends at the truth's
         1.39). A sun's ring is its halo or sky (8-16x the median in the bench's
-        problems, 45-80x in courtyard's sky). ``S`` holds their implied values (0
+        problems, 45-80x in courtyard's sky), but for a sun smaller than a texel
+        (test_fit test21: one texel of 2e4 at cube 8), whose bilinear lookup spreads it
+        over pixels that the references hold at the sky's level, so that EM empties
+        its ring too: beyond the log map's reach it stays. ``S`` holds their implied values (0
         elsewhere); the fit scales each by ``exp(s_t)`` (``s`` starts at 0) beside the
         log map, which keeps its constant start, levels and prior."""
         import mitsuba as mi
@@ -326,11 +333,13 @@ class FitProblem:
         sun = seen & (lum > SUN_CONTRAST * med) if self.config.init_iterations > 0 \
             else np.zeros(lum.shape, bool)
         if sun.any():
-            # (a part whose ring EM emptied is detail finer than a texel, not a sun)
+            # (a part whose ring EM emptied, within the log map's reach, is detail
+            # finer than a texel, not a sun)
             pairs = self.form.neighbours()
             lab = blob_labels(sun, pairs)
+            flat = lum.ravel()
             drop = [k for k, r in ring_medians(lum, lab, pairs).items()
-                    if r < SUN_RING * med]
+                    if r < SUN_RING * med and flat[lab == k].max() < SUN_REACH * med]
             sun &= ~np.isin(lab, drop).reshape(sun.shape)
         self.sun_mask = sun
         self.sun_count = int(sun.sum())
