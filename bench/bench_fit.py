@@ -24,7 +24,9 @@ the issue's size (cube 64, 4 views of 256x256), ``--quick`` a smoke test.
   0.01 of 1.5 in at most 150 iterations.
 * ``eta``: the spread over 16 seeds of the estimate of the IOR derivative that each
   step rule uses, at IOR 1.4 with the true map, on the ``ior`` problem: today's AD
-  gradient of the data term (one ``mi.render`` backward pass, 4 spp) and the line
+  gradient of the data term (one ``mi.render`` backward pass, 4 spp, point-sampled as
+  when the issue measured it; also with ``mirror``'s later default footprint filter,
+  whose strata centres remove most of the camera's noise) and the line
   search's common-random-number secant of the image term (:meth:`FitProblem.eta_search`),
   with the two other combinations for attribution. Target: a quarter of today's.
 * ``timing``: time per iteration, ours (``cubemap`` + ``mirror``, cached transport)
@@ -252,12 +254,21 @@ def eta_spread(mi, fit, scene, refs, truth, n, seeds=16, eta=1.4, h=0.01):
     import drjit as dr
     from mirrorenv.fitting import FitConfig, FitProblem
     prob = FitProblem(scene, refs, FitConfig(resolution=n, fit_ior=eta))
+    # today's (the issue's) conditions: point-sampled lookups at jittered camera
+    # samples; mirror's default filter="footprint" (issue 24, later) centres them
+    point = FitProblem(scene, refs, FitConfig(resolution=n, fit_ior=eta, integrator=mi.load_dict(
+        {"type": "mirror", "filter": "none"})))
     texels = mi.TensorXf(np.asarray(truth, np.float32))
     w = prob.config.energy_weight
     ior = prob._make_transport(prob.transport_name, prob.config.ior_samples)
-    out = {k: [] for k in ("ad", "crn", "ad_image", "crn_image")}
+    out = {k: [] for k in ("ad_point", "ad", "crn", "ad_image", "crn_image")}
     for s in range(seeds):
         sd = prob.seeds(10 * s + 7, prob.views)
+        e = mi.Float(eta)
+        dr.enable_grad(e)
+        t = point.data_terms(point.transport.images(texels, e, point.views, sd), {})
+        dr.backward(t[0] + w * t[1])
+        out["ad_point"].append(float(dr.grad(e)[0]))
         for key, pick in (("ad", lambda t: t[0] + w * t[1]), ("ad_image", lambda t: t[0])):
             e = mi.Float(eta)
             dr.enable_grad(e)
@@ -377,7 +388,11 @@ def main() -> int:
               f"{r.seconds_per_iteration * 1e3:.0f} ms/iteration", flush=True)
     if "eta" in todo:
         sp = eta_spread(mi, fit, scene_i, refs_i, truth_i, ior["n"], seeds=4 if args.quick else 16)
-        for key, what in (("ad", "AD gradient of the data term (today's step input)"),
+        for key, what in (("ad_point", "AD gradient of the data term, point-sampled "
+                                       "(mirror filter='none': today's step input, as the "
+                                       "issue measured it)"),
+                          ("ad", "AD gradient of the data term (mirror's default "
+                                 "filter='footprint')"),
                           ("crn", "CRN secant of the data term (h = 0.01)"),
                           ("ad_image", "AD gradient of the image term"),
                           ("crn_image", "CRN secant of the image term at ior_spp (the "
@@ -386,8 +401,10 @@ def main() -> int:
             print(f"eta: d(loss)/d(IOR) at 1.4 over {len(v)} seeds, {what}: mean {v.mean():.4g}, "
                   f"std {v.std(ddof=1):.3g}, relative std {rs:.3f}", flush=True)
         report("eta: relative std of the IOR derivative estimate over seeds (line search's "
-               "image-term CRN secant vs today's AD gradient)", sp["crn_image"][0], sp["ad"][0],
-               unit="", target="<= 0.25")
+               "image-term CRN secant vs today's AD gradient, point-sampled)",
+               sp["crn_image"][0], sp["ad_point"][0], unit="", target="<= 0.25")
+        report("eta:   the same against the AD gradient with mirror's default filter "
+               "(footprints, issue 24)", sp["crn_image"][0], sp["ad"][0], unit="")
 
     r_teapot = refs_teapot = scene_teapot = None
     if "teapot" in todo:

@@ -185,8 +185,8 @@ for (obj, K), r in results.items():
     ax.semilogy(c, m, marker=".", label=f"{obj}, K={K}", ls="-" if obj == "sphere" else "--")
 ax.set_xlabel("iteration"); ax.set_ylabel("relative squared error (period mean)")
 ax.legend(fontsize=7)
-ax.set_title("per sample period: the cached transport re-traces its rays with new\n"
-             "samples every 10 iterations (resample_every=10), where the raw loss jumps", fontsize=8)
+ax.set_title("per sample period: the cached transport re-traces its rays with new samples\n"
+             "every 10 iterations (resample_every=10; every 2 in the averaging window)", fontsize=8)
 
 # %% [markdown]
 # ## Cube versus sphere versus lat-long

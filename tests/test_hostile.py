@@ -306,6 +306,7 @@ def _cases(d: Path) -> list[dict]:
     add("fit", [*fit, "--integrator", "bogus"], "bogus")
     add("fit", [*fit, "--transport", "bogus"], "transport", "bogus")
     add("fit", [*fit, "--resample-every", "0"], "resample_every")
+    add("fit", [*fit, "--average-resample-every", "0"], "average_resample_every")
     add("fit", [*fit, "--loss", "bogus"], "loss", "bogus")
     add("fit", [*fit, "--tonemap", "bogus"], "tonemap", "bogus")
     add("fit", [*fit, "--smoothness", "-1"], "smoothness")

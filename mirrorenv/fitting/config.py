@@ -66,6 +66,10 @@ class FitConfig:
                           "auto (default): cached where the integrator offers escape_chains")
     resample_every: int = _opt(10, "--resample-every", "new Monte Carlo samples every N "
                                "iterations (default 10)")
+    average_resample_every: int = _opt(2, "--average-resample-every", "new Monte Carlo "
+                                       "samples every N iterations within the averaging "
+                                       "window (--average), whose mean then averages more "
+                                       "independent sample sets (default 2)")
     loss: str = _opt("logl1", "--loss", "image loss: l2rel, l1, logl1 or smape "
                      "(default logl1)")
     energy_weight: float = _opt(1.0, "--energy-weight", "weight of an energy term added to "
@@ -136,6 +140,7 @@ class FitConfig:
         _int(self.spp, "spp", 1)
         _choice(self.transport, "transport", TRANSPORTS)
         _int(self.resample_every, "resample_every", 1)
+        _int(self.average_resample_every, "average_resample_every", 1)
         _choice(self.loss, "loss", LOSSES)
         _float(self.energy_weight, "energy_weight", zero=True)
         _choice(self.tonemap, "tonemap", TONEMAPS)

@@ -479,9 +479,10 @@ class FitProblem:
                 state.params["latent"] = self.upsample_latent(state.params["latent"], l)
             state.adam.reset("latent")             # fresh moments at a new level
             state.level = level
+        period = self.sample_period(it)
         if self.transport_name == "cached" and (
-                it % cfg.resample_every == 0 or not self.transport.caches):
-            t0 = it - it % cfg.resample_every
+                it % period == 0 or not self.transport.caches):
+            t0 = it - it % period
             self._resample(self.transport, self.views, self.seeds(t0, self.views))
         p = {k: mi.Float(v) for k, v in state.params.items()}
         for k, v in p.items():
@@ -531,6 +532,21 @@ class FitProblem:
             state.eta = 1.0 + math.exp(float(state.params["eta"][0]))
         self.accumulate(it, state)
         return l_data, l_total
+
+    def sample_period(self, it: int) -> int:
+        """Iterations between new sample sets at iteration ``it``: ``resample_every``,
+        ``average_resample_every`` from :meth:`average_start` on. Why: the result is
+        the mean of the window's iterates, and iterates that share a sample set share
+        its error (Adam fits each set for the iterations it lasts), so the mean
+        averages the window's sample sets, not its iterates. At 4 spp, cube 32,
+        sunrise (``bench/bench_fit.py``): median texel error 3.22% with 15 sets in
+        the window, 3.02% / 2.95% / 2.96% with 50 / 75 / 150; twice the spp per set
+        gives no gain, half of it with twice the sets 3.38%. A new set (the chains'
+        walk) costs about ten iterations of the cached transport."""
+        cfg = self.config
+        if it >= self.average_start():
+            return cfg.average_resample_every
+        return cfg.resample_every
 
     def average_start(self) -> int:
         """First iteration whose iterate enters the result's average
