@@ -563,7 +563,9 @@ class FitProblem:
         sample sets (log texels: a spread of 0.02 between 10-iteration blocks at the
         end of the schedule, cube 32, sunrise); the mean of the last half of the
         iterates averages over 15 sample sets (median texel error 4.1% -> 3.2%,
-        ``bench/bench_fit.py``). Uniform weights, in the parameters' own (log) space."""
+        ``bench/bench_fit.py``), over 75 with new samples every
+        ``average_resample_every`` iterations in the window (:meth:`sample_period`:
+        2.95%). Uniform weights, in the parameters' own (log) space."""
         start = self.average_start()
         if it < start:
             return
