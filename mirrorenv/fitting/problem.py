@@ -43,7 +43,11 @@ SUN_REACH = 1000.0
 ETA_STEP_MIN = 4e-5
 #: Sample sets (``mask_spp`` each) of :meth:`FitProblem.energy_scale`'s renders,
 #: averaged before the per-pixel ratios (whose mean a noisy denominator would bias up).
-ENERGY_SCALE_SEEDS = 4
+#: The sun's light is in a few pixels: at 4 sets the map's energy over the fit's
+#: seeds 0-2 (sunrise, cube 32) was 0.978 / 1.037 / 1.055 of the truth's (its
+#: brightest 0.1% 0.973 / 1.066 / 1.097), at 16 sets 0.999 / 1.013 / 1.015 (1.011 /
+#: 1.024 / 1.027). Both maps of a set share its chains (one walk).
+ENERGY_SCALE_SEEDS = 16
 #: EM iterations of :meth:`FitProblem.energy_scale` (a scalar per channel: converged to
 #: float precision within a few tens).
 ENERGY_SCALE_EM = 50
@@ -725,19 +729,19 @@ class FitProblem:
         The images: :meth:`view_images` averaged over :data:`ENERGY_SCALE_SEEDS` sample
         sets (seeds of their own, not those of the result's check). ``(3,)``; the maps
         ``grid + (3,)``."""
-        def views(t):
-            out = None
-            for j in range(ENERGY_SCALE_SEEDS):
-                imgs = self.view_images(t, eta, gains, seed=10**6 + 4 + j)
-                flat = np.concatenate([i.reshape(-1, 3) for i in imgs])
-                out = flat if out is None else out + flat
-            return out / ENERGY_SCALE_SEEDS
+        maps = [texels] if sun is None else [texels, sun]
+        sums = [0.0] * len(maps)
+        for j in range(ENERGY_SCALE_SEEDS):
+            # (both maps through the same chains: one walk per sample set)
+            for i, imgs in enumerate(self.view_images(maps, eta, gains, seed=10**6 + 4 + j)):
+                sums[i] = sums[i] + np.concatenate([x.reshape(-1, 3) for x in imgs])
+        views = [x / ENERGY_SCALE_SEEDS for x in sums]
         R = np.concatenate([r[..., :3].reshape(-1, 3) for r in self.references]).astype(np.float64)
         w = np.concatenate([x.ravel() for x in self.weights]).astype(np.float64)[:, None]
         if sun is None:
-            den = (w * views(texels)).sum(0)
+            den = (w * views[0]).sum(0)
             return np.where(den > 0, (w * R).sum(0) / np.maximum(den, 1e-30), 1.0)
-        I_map, I_sun = views(texels), views(sun)
+        I_map, I_sun = views
         c = np.ones(3)
         ws = (w * I_sun).sum(0)
         for _ in range(ENERGY_SCALE_EM):
@@ -749,7 +753,8 @@ class FitProblem:
     def view_images(self, texels, eta=None, gains=None, seed=10**6 + 3) -> list:
         """The reference views rendered with ``texels`` (``grid + (3,)``) and IOR ``eta``
         through the fit's transport at ``mask_spp`` (fixed ``seed``), times the per-view
-        RGB ``gains`` (default the given exposures). Returns K ``(H, W, 3)`` arrays."""
+        RGB ``gains`` (default the given exposures). Returns K ``(H, W, 3)`` arrays; for a
+        list of maps, one such list per map (the same samples for all)."""
         import drjit as dr
         import mitsuba as mi
         tr = self._make_transport(self.transport_name, self.config.mask_samples)
@@ -757,13 +762,18 @@ class FitProblem:
         if self.transport_name == "cached":
             tr = self._resample(tr, self.views, seeds)
         gains = [np.full(3, e) for e in self.exposure] if gains is None else gains
-        out = []
+        many = isinstance(texels, (list, tuple))
+        outs = []
         with dr.suspend_grad(), ordered():
-            t = mi.TensorXf(np.asarray(texels, np.float32))
-            for k, s in zip(self.views, seeds):
-                img = tr.images(t, None if eta is None else dr.opaque(mi.Float, eta), [k], [s])[0]
-                out.append(np.array(img, np.float64)[..., :3] * np.asarray(gains[k]))
-        return out
+            for m in (texels if many else [texels]):
+                t = mi.TensorXf(np.asarray(m, np.float32))
+                out = []
+                for k, s in zip(self.views, seeds):
+                    img = tr.images(t, None if eta is None else dr.opaque(mi.Float, eta),
+                                    [k], [s])[0]
+                    out.append(np.array(img, np.float64)[..., :3] * np.asarray(gains[k]))
+                outs.append(out)
+        return outs if many else outs[0]
 
     def validate(self, state) -> dict | None:
         """Re-render error of the held-out views with the current map (same samples
