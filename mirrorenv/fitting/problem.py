@@ -546,7 +546,7 @@ class FitProblem:
         sunrise (``bench/bench_fit.py``): median texel error 3.22% with 15 sets in
         the window, 3.02% / 2.95% / 2.96% with 50 / 75 / 150; twice the spp per set
         gives no gain, half of it with twice the sets 3.38%. A new set (the chains'
-        walk) costs about ten iterations of the cached transport."""
+        walk) costs about four iterations of the cached transport."""
         cfg = self.config
         if it >= self.average_start():
             return cfg.average_resample_every
