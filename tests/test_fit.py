@@ -485,6 +485,15 @@ def test12_transport_cache_matches_the_integrator(variant_llvm_ad_rgb, bsdf):
     # the same image: equal in expectation; 1.3x allows their own sampling spread.
     assert np.abs(c - a1).mean() < 1.3 * noise, (np.abs(c - a1).mean(), noise)
     assert abs(c.mean() / a1.mean() - 1) < 0.01
+    if bsdf == "conductor":
+        # The cache of the default (filtering) `mirror` jitters its camera samples too:
+        # two of its sample sets differ by the noise of two jittered renders (ratio ~1;
+        # 0.7 allows the spread). At the strata centres of filter="footprint" they were
+        # the same bits (ratio 0): the fit averaged one fixed, aliased sample set.
+        filt = mi.load_dict({"type": "mirror"})
+        c1, c2 = (np.array(fitting.ChainCache(sc, sc.sensors()[0], filt, lay, 64, s).render(
+            sc.environment())) for s in (4, 5))
+        assert np.abs(c1 - c2).mean() > 0.7 * noise, (np.abs(c1 - c2).mean(), noise)
 
 
 def test13_transport_choice(variant_llvm_ad_rgb):
@@ -816,3 +825,35 @@ def test22_result_is_the_mean_of_the_last_iterates(variant_llvm_ad_rgb):
         if average > 0:       # 1 spp: the iterates differ, so the window matters
             other = np.exp(np.mean(rec.latents[4:9], 0)).reshape(r.texels.shape)
             assert not np.allclose(r.texels, other, rtol=1e-4)
+
+
+def test23_sun_component_leaves_out_emptied_rings(variant_llvm_ad_rgb):
+    """FitProblem.set_sun: texels over SUN_CONTRAST x the median join the sun component
+    part by part (parts connected across cube faces), except a part whose ring
+    (adjacent texels outside it) has a median below SUN_RING x the median and whose
+    peak the log map can reach (below SUN_REACH x the median): EM's answer to detail
+    finer than a texel seen magnified (one bright texel, its neighbours emptied),
+    which the log map fits under its prior. Suns in sky (two texels, one texel, one
+    straddling a face edge) and a sun beyond reach with an emptied ring stay in."""
+    from mirrorenv import fitting
+    from mirrorenv.fitting.problem import SUN_REACH, SUN_RING
+    prob = fitting.FitProblem(_scene([[0, 0, 4]]), [np.ones((RES, RES, 3), np.float32)],
+                              fitting.FitConfig(form="cube", resolution=8))
+    imp = np.ones((6, 8, 8, 3), np.float32)          # median 1
+    sun, spike, low = 2 * SUN_REACH, 0.6 * SUN_REACH, 0.2 * SUN_RING
+
+    def empty_ring(f, y, x):
+        for dy, dx in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+            imp[f, y + dy, x + dx] = low
+    imp[4, 3:5, 3] = sun                             # a two-texel sun in sky
+    imp[2, 4, 4] = spike                             # a one-texel sun in sky
+    imp[0, 4, 4] = spike                             # EM's spike: its ring emptied
+    empty_ring(0, 4, 4)
+    imp[3, 4, 4] = sun                               # a compact sun beyond reach, ring emptied
+    empty_ring(3, 4, 4)
+    imp[1, 0, 0] = imp[1, 0, 1] = spike              # a part whose ring is half emptied ...
+    imp[1, 1, 0] = imp[1, 1, 1] = imp[1, 0, 2] = low  # ... its other half across face edges
+    prob.set_sun(imp)
+    got = {tuple(int(v) for v in i) for i in np.argwhere(prob.sun_mask)}
+    assert got == {(4, 3, 3), (4, 4, 3), (2, 4, 4), (3, 4, 4), (1, 0, 0), (1, 0, 1)}, got
+    assert prob.sun_count == 6 and prob.sun[0, 4, 4].max() == 0

@@ -33,11 +33,21 @@ LEVEL_SHARE = 0.35
 #: A texel of the implied map brighter than this times the median belongs to the sun
 #: component (:meth:`FitProblem.set_sun`).
 SUN_CONTRAST = 100.0
+#: A connected part of those texels whose ring (the adjacent texels outside it) has a
+#: median below this times the median is not sun (:meth:`FitProblem.set_sun`).
+SUN_RING = 0.1
+#: ... unless its peak is over this times the median: beyond the log map's reach
+#: (~e^6 = 400 times its start, the references' mean, a few times the median).
+SUN_REACH = 1000.0
 #: Smallest step of the IOR line search on log(IOR - 1) (about 2e-5 in the IOR at 1.5).
 ETA_STEP_MIN = 4e-5
 #: Sample sets (``mask_spp`` each) of :meth:`FitProblem.energy_scale`'s renders,
 #: averaged before the per-pixel ratios (whose mean a noisy denominator would bias up).
-ENERGY_SCALE_SEEDS = 4
+#: The sun's light is in a few pixels: at 4 sets the map's energy over the fit's
+#: seeds 0-2 (sunrise, cube 32) was 0.978 / 1.037 / 1.055 of the truth's (its
+#: brightest 0.1% 0.973 / 1.066 / 1.097), at 16 sets 0.999 / 1.013 / 1.015 (1.011 /
+#: 1.024 / 1.027). Both maps of a set share its chains (one walk).
+ENERGY_SCALE_SEEDS = 16
 #: EM iterations of :meth:`FitProblem.energy_scale` (a scalar per channel: converged to
 #: float precision within a few tens).
 ENERGY_SCALE_EM = 50
@@ -84,6 +94,38 @@ def _check_checkpoint_path(path) -> "os.PathLike":
     if path.is_dir():
         raise MirrorenvError(f"checkpoint '{path}': is a folder")
     return path
+
+
+def blob_labels(mask, pairs) -> np.ndarray:
+    """Connected parts of ``mask`` (``grid``, bool) through the adjacent pairs
+    ``pairs`` (``(E, 2)`` flat indices, :meth:`Form.neighbours`): per texel the
+    smallest flat index of its part, -1 outside ``mask``. Flat ``int64``."""
+    m = np.asarray(mask, bool).ravel()
+    lab = np.where(m, np.arange(m.size), -1).astype(np.int64)
+    pairs = np.asarray(pairs, np.int64)
+    pairs = pairs[m[pairs[:, 0]] & m[pairs[:, 1]]]
+    while len(pairs):
+        low = np.minimum(lab[pairs[:, 0]], lab[pairs[:, 1]])
+        old = lab.copy()
+        np.minimum.at(lab, pairs[:, 0], low)
+        np.minimum.at(lab, pairs[:, 1], low)
+        if np.array_equal(old, lab):
+            break
+    return lab
+
+
+def ring_medians(values, labels, pairs) -> dict:
+    """Per part of :func:`blob_labels`, the median of ``values`` (``grid``) over its
+    ring: the texels adjacent to the part and outside it. ``{label: median}``."""
+    v = np.asarray(values, np.float64).ravel()
+    pairs = np.asarray(pairs, np.int64)
+    out = {}
+    for p2 in (pairs, pairs[:, ::-1]):
+        a, b = p2[:, 0], p2[:, 1]
+        sel = (labels[a] >= 0) & (labels[b] != labels[a])
+        for lab, u in zip(labels[a][sel], b[sel]):
+            out.setdefault(int(lab), set()).add(int(u))
+    return {k: float(np.median(v[list(u)])) for k, u in out.items()}
 
 
 def _joined(E, S):
@@ -267,9 +309,23 @@ class FitProblem:
         ``grid + (3,)``): its texels brighter than :data:`SUN_CONTRAST` times the median
         of the observed ones (a log-texel step moves by about the learning rate, and
         from the mean over 300 decaying steps a texel climbs at most ~e^6 = 400x: such
-        texels would stay far too dim). ``S`` holds their implied values (0 elsewhere);
-        the fit scales each by ``exp(s_t)`` (``s`` starts at 0) beside the log map,
-        which keeps its constant start, levels and prior."""
+        texels would stay far too dim), but for the connected parts of them whose ring
+        (the texels adjacent to a part, outside it) has a median below
+        :data:`SUN_RING` times that median and whose peak is within the log map's
+        reach (below :data:`SUN_REACH` times it). Why: where a flat mirror magnifies detail
+        finer than a texel (a bright spot of a few source pixels), EM explains its
+        pixels with one texel and takes the light of the neighbours; such a texel in
+        the component (no prior, its own scale) stays bright while the log map's
+        neighbours compensate (sunrise, cube 32: a texel at 600x the median, truth
+        9x, neighbours implied at 0.02x; it ended at 6.5x the truth and carried a
+        fifth of the clipped squared error; in the log map it ends at the truth's
+        1.39). A sun's ring is its halo or sky (8-16x the median in the bench's
+        problems, 45-80x in courtyard's sky), but for a sun smaller than a texel
+        (test_fit test21: one texel of 2e4 at cube 8), whose bilinear lookup spreads it
+        over pixels that the references hold at the sky's level, so that EM empties
+        its ring too: beyond the log map's reach it stays. ``S`` holds their implied values (0
+        elsewhere); the fit scales each by ``exp(s_t)`` (``s`` starts at 0) beside the
+        log map, which keeps its constant start, levels and prior."""
         import mitsuba as mi
         implied = np.asarray(implied, np.float32).reshape(self.form.grid + (3,))
         self.implied = np.ascontiguousarray(implied)
@@ -280,6 +336,15 @@ class FitProblem:
         med = float(np.median(lum[seen])) if seen.any() else 0.0
         sun = seen & (lum > SUN_CONTRAST * med) if self.config.init_iterations > 0 \
             else np.zeros(lum.shape, bool)
+        if sun.any():
+            # (a part whose ring EM emptied, within the log map's reach, is detail
+            # finer than a texel, not a sun)
+            pairs = self.form.neighbours()
+            lab = blob_labels(sun, pairs)
+            flat = lum.ravel()
+            drop = [k for k, r in ring_medians(lum, lab, pairs).items()
+                    if r < SUN_RING * med and flat[lab == k].max() < SUN_REACH * med]
+            sun &= ~np.isin(lab, drop).reshape(sun.shape)
         self.sun_mask = sun
         self.sun_count = int(sun.sum())
         S = np.where(sun[..., None], implied, 0.0).astype(np.float32)
@@ -418,9 +483,10 @@ class FitProblem:
                 state.params["latent"] = self.upsample_latent(state.params["latent"], l)
             state.adam.reset("latent")             # fresh moments at a new level
             state.level = level
+        period = self.sample_period(it)
         if self.transport_name == "cached" and (
-                it % cfg.resample_every == 0 or not self.transport.caches):
-            t0 = it - it % cfg.resample_every
+                it % period == 0 or not self.transport.caches):
+            t0 = it - it % period
             self._resample(self.transport, self.views, self.seeds(t0, self.views))
         p = {k: mi.Float(v) for k, v in state.params.items()}
         for k, v in p.items():
@@ -471,6 +537,21 @@ class FitProblem:
         self.accumulate(it, state)
         return l_data, l_total
 
+    def sample_period(self, it: int) -> int:
+        """Iterations between new sample sets at iteration ``it``: ``resample_every``,
+        ``average_resample_every`` from :meth:`average_start` on. Why: the result is
+        the mean of the window's iterates, and iterates that share a sample set share
+        its error (Adam fits each set for the iterations it lasts), so the mean
+        averages the window's sample sets, not its iterates. At 4 spp, cube 32,
+        sunrise (``bench/bench_fit.py``): median texel error 3.22% with 15 sets in
+        the window, 3.02% / 2.95% / 2.96% with 50 / 75 / 150; twice the spp per set
+        gives no gain, half of it with twice the sets 3.38%. A new set (the chains'
+        walk) costs about four iterations of the cached transport."""
+        cfg = self.config
+        if it >= self.average_start():
+            return cfg.average_resample_every
+        return cfg.resample_every
+
     def average_start(self) -> int:
         """First iteration whose iterate enters the result's average
         (``config.average`` of the iterations at the end, within the finest level)."""
@@ -486,7 +567,9 @@ class FitProblem:
         sample sets (log texels: a spread of 0.02 between 10-iteration blocks at the
         end of the schedule, cube 32, sunrise); the mean of the last half of the
         iterates averages over 15 sample sets (median texel error 4.1% -> 3.2%,
-        ``bench/bench_fit.py``). Uniform weights, in the parameters' own (log) space."""
+        ``bench/bench_fit.py``), over 75 with new samples every
+        ``average_resample_every`` iterations in the window (:meth:`sample_period`:
+        2.95%). Uniform weights, in the parameters' own (log) space."""
         start = self.average_start()
         if it < start:
             return
@@ -646,19 +729,19 @@ class FitProblem:
         The images: :meth:`view_images` averaged over :data:`ENERGY_SCALE_SEEDS` sample
         sets (seeds of their own, not those of the result's check). ``(3,)``; the maps
         ``grid + (3,)``."""
-        def views(t):
-            out = None
-            for j in range(ENERGY_SCALE_SEEDS):
-                imgs = self.view_images(t, eta, gains, seed=10**6 + 4 + j)
-                flat = np.concatenate([i.reshape(-1, 3) for i in imgs])
-                out = flat if out is None else out + flat
-            return out / ENERGY_SCALE_SEEDS
+        maps = [texels] if sun is None else [texels, sun]
+        sums = [0.0] * len(maps)
+        for j in range(ENERGY_SCALE_SEEDS):
+            # (both maps through the same chains: one walk per sample set)
+            for i, imgs in enumerate(self.view_images(maps, eta, gains, seed=10**6 + 4 + j)):
+                sums[i] = sums[i] + np.concatenate([x.reshape(-1, 3) for x in imgs])
+        views = [x / ENERGY_SCALE_SEEDS for x in sums]
         R = np.concatenate([r[..., :3].reshape(-1, 3) for r in self.references]).astype(np.float64)
         w = np.concatenate([x.ravel() for x in self.weights]).astype(np.float64)[:, None]
         if sun is None:
-            den = (w * views(texels)).sum(0)
+            den = (w * views[0]).sum(0)
             return np.where(den > 0, (w * R).sum(0) / np.maximum(den, 1e-30), 1.0)
-        I_map, I_sun = views(texels), views(sun)
+        I_map, I_sun = views
         c = np.ones(3)
         ws = (w * I_sun).sum(0)
         for _ in range(ENERGY_SCALE_EM):
@@ -670,7 +753,8 @@ class FitProblem:
     def view_images(self, texels, eta=None, gains=None, seed=10**6 + 3) -> list:
         """The reference views rendered with ``texels`` (``grid + (3,)``) and IOR ``eta``
         through the fit's transport at ``mask_spp`` (fixed ``seed``), times the per-view
-        RGB ``gains`` (default the given exposures). Returns K ``(H, W, 3)`` arrays."""
+        RGB ``gains`` (default the given exposures). Returns K ``(H, W, 3)`` arrays; for a
+        list of maps, one such list per map (the same samples for all)."""
         import drjit as dr
         import mitsuba as mi
         tr = self._make_transport(self.transport_name, self.config.mask_samples)
@@ -678,13 +762,18 @@ class FitProblem:
         if self.transport_name == "cached":
             tr = self._resample(tr, self.views, seeds)
         gains = [np.full(3, e) for e in self.exposure] if gains is None else gains
-        out = []
+        many = isinstance(texels, (list, tuple))
+        outs = []
         with dr.suspend_grad(), ordered():
-            t = mi.TensorXf(np.asarray(texels, np.float32))
-            for k, s in zip(self.views, seeds):
-                img = tr.images(t, None if eta is None else dr.opaque(mi.Float, eta), [k], [s])[0]
-                out.append(np.array(img, np.float64)[..., :3] * np.asarray(gains[k]))
-        return out
+            for m in (texels if many else [texels]):
+                t = mi.TensorXf(np.asarray(m, np.float32))
+                out = []
+                for k, s in zip(self.views, seeds):
+                    img = tr.images(t, None if eta is None else dr.opaque(mi.Float, eta),
+                                    [k], [s])[0]
+                    out.append(np.array(img, np.float64)[..., :3] * np.asarray(gains[k]))
+                outs.append(out)
+        return outs if many else outs[0]
 
     def validate(self, state) -> dict | None:
         """Re-render error of the held-out views with the current map (same samples
