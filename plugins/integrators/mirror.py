@@ -408,6 +408,32 @@ def _branch(parent, si, ray, weight, fp=(), lane=None, level=None):
                    parent.level if level is None else mi.UInt32(level), fp)
 
 
+def _stored(b, compact, level=True, lane=True):
+    """What the tree's loop state (``level``) or a stack slot (not ``level``: a slot's
+    level is its own, :meth:`MirrorIntegrator._tree`) keeps of the branch ``b``
+    (``compact``; else ``b`` itself): the ray's origin and direction, not its ``maxt``,
+    ``time`` and ``wavelengths``, which every child has alike (``si.spawn_ray``: the
+    largest float, the camera ray's time and wavelengths), and the lane only where a
+    dispersive glass makes it vary (``lane``). Undone by :func:`_resumed`."""
+    if not compact:
+        return b
+    return TreeRay((b.ray.o, b.ray.d), b.beta, b.depth, b.lane if lane else (),
+                   b.level if level else (), b.footprint)
+
+
+def _resumed(s, ray0, n_lanes, level=None):
+    """The :class:`TreeRay` of a branch kept as :func:`_stored` did (``s``; a
+    :class:`TreeRay` as is), with the camera ray ``ray0``'s time and wavelengths, its
+    ``maxt`` at depth 0 (the camera ray itself) and the largest float below, lane
+    ``n_lanes`` (all) where none is kept, and level ``level`` where none is kept."""
+    if isinstance(s.ray, mi.Ray3f):
+        return s
+    maxt = dr.select(s.depth == 0, ray0.maxt, dr.largest(mi.Float))
+    return TreeRay(mi.Ray3f(s.ray[0], s.ray[1], maxt, ray0.time, ray0.wavelengths), s.beta,
+                   s.depth, mi.UInt32(n_lanes) if isinstance(s.lane, tuple) else s.lane,
+                   mi.UInt32(level) if isinstance(s.level, tuple) else s.level, s.footprint)
+
+
 def _one_lobe_samples(bsdf, ctxs, si, us, active):
     """``[bsdf.sample(ctx, si, u1, u2, active) for ctx, (u1, u2) in zip(ctxs, us)]`` as
     *one* virtual call (``dr.dispatch``): an instance's lobes are traced together, so
@@ -524,6 +550,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         #: Primal renders skip the delta lobes' code for SIMD packets without a hit
         #: (False: masked, as before; for benchmarks, bench/bench_tree.py).
         self.skip_misses = True
+        #: The tree's loop state and stack keep only what varies between branches
+        #: (:func:`_stored`; False: whole :class:`TreeRay` s, as before; for benchmarks).
+        self.compact_stack = True
         #: Count the rays the tree traces (one per loop iteration of a live lane) into
         #: ``rays_traced`` (an int) after each trace; for benchmarks (bench_tree.py).
         self.count_rays, self.rays_traced = False, None
@@ -673,14 +702,25 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         # cur: the branch being traced; stack[j]: the transmitted child waiting from
         # the split at depth j (bit j of ``pending``); ``alive`` 1 while the lane has a
         # branch; ``valid`` 1 where the camera ray hit; ``bounces`` the deepest depth.
+        # With ``compact_stack`` both keep only what varies (:func:`_stored`): a slot's
+        # level is fixed (slot j (kinds - 1) + i - 1: level j + 1; the main branch's
+        # slot: level ``split``), the lane varies only with a dispersive glass (``disp``)
+        # and the ray's other fields are the camera ray's (``ray0``; bench_tree.py:
+        # some 25 selects fewer per iteration at split_depth 2).
+        compact, keep_lane = self.compact_stack, bool(disp)
+        ray0 = mi.Ray3f(ray)
         alive0 = dr.select(mi.Bool(active), one, zero)
-        cur = TreeRay(mi.Ray3f(ray), mi.Spectrum(1.0), mi.UInt32(0), mi.UInt32(n_lanes),
+        cur = TreeRay(ray0, mi.Spectrum(1.0), mi.UInt32(0), mi.UInt32(n_lanes),
                       mi.UInt32(0), fp if fp is not None else ())
         n = max(dr.width(ray), dr.width(active))
-        stack = tuple(TreeRay(dr.zeros(mi.Ray3f, n), dr.zeros(mi.Spectrum, n), dr.zeros(mi.UInt32, n),
-                              dr.zeros(mi.UInt32, n), dr.zeros(mi.UInt32, n),
-                              tuple(dr.zeros(mi.Vector3f, n) for _ in range(4)) if fp is not None else ())
+        stack = tuple(_stored(TreeRay(dr.zeros(mi.Ray3f, n), dr.zeros(mi.Spectrum, n), dr.zeros(mi.UInt32, n),
+                                      dr.zeros(mi.UInt32, n), dr.zeros(mi.UInt32, n),
+                                      tuple(dr.zeros(mi.Vector3f, n) for _ in range(4)) if fp is not None else ()),
+                              compact, level=False, lane=keep_lane)
                       for _ in range(n_slots))
+        slot_level = [slot // per_level + 1 for slot in range(split * per_level)] \
+            + [split] * (n_slots - split * per_level)
+        cur = _stored(cur, compact, lane=keep_lane)
         state = (sampler, cur, stack, Pending(0), mi.Spectrum(0.0), alive0, mi.UInt32(0),
                  mi.UInt32(0))
         labels = ("sampler", "cur", "stack", "pending", "L", "alive", "valid", "bounces")
@@ -691,8 +731,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         def cond(sampler, cur, stack, pending, L, alive, valid, bounces, *rays):
             return alive == 1
 
-        def body(sampler, cur, stack, pending, L, alive, valid, bounces, *rays):
+        def body(sampler, cur_s, stack, pending, L, alive, valid, bounces, *rays):
             active = alive == 1
+            cur = _resumed(cur_s, ray0, n_lanes)
             rays = tuple(r + dr.select(active, one, zero) for r in rays)
             depth, beta = cur.depth, cur.beta
             si = scene.ray_intersect(cur.ray, mi.RayFlags.All, depth == 0, active)
@@ -840,7 +881,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                 for i in range(1, kinds):
                     ray_k, w_k, ok_k, lane_k, fp_k = children[i]
                     push = ok_k & ~first[i]
-                    waiting = _branch(cur, si, ray_k, w_k, fp_k, lane_k, level_wait)
+                    waiting = _stored(_branch(cur, si, ray_k, w_k, fp_k, lane_k, level_wait),
+                                      compact, level=False, lane=keep_lane)
                     for j in range(split):
                         slot = j * per_level + i - 1
                         here = push & (cur.level == j)
@@ -868,14 +910,19 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
 
             # ------- Branch ended: pop the deepest waiting child, if any -------
             popped = mi.Bool(False)
+            nxt = _stored(nxt, compact, lane=keep_lane)
             for slot in reversed(range(n_slots)):
                 take = active & ~go & ~popped & ((pending & Pending(1 << slot)) != 0)
-                nxt = dr.select(take, stack[slot], nxt)
+                waiting = stack[slot]
+                if compact:
+                    waiting = TreeRay(waiting.ray, waiting.beta, waiting.depth, waiting.lane,
+                                      mi.UInt32(slot_level[slot]), waiting.footprint)
+                nxt = dr.select(take, waiting, nxt)
                 pending = dr.select(take, pending & ~Pending(1 << slot), pending)
                 popped |= take
-            cur = dr.select(go | popped, nxt, cur)
+            cur_s = dr.select(go | popped, nxt, cur_s)
             alive = dr.select(active & (go | popped), one, zero)
-            return (sampler, cur, tuple(stack), pending, L, alive, valid, bounces) + rays
+            return (sampler, cur_s, tuple(stack), pending, L, alive, valid, bounces) + rays
 
         b = kinds - 1 if disp else 2             # children per split, at most
         n_rays = b ** split * (max_depth + 1)       # (levels count forks: any depth)
