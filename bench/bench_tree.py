@@ -195,7 +195,10 @@ def bench_balls():
     scene = mi.load_dict(scene_dict(w, h))
     integs = {"path": mi.load_dict({"type": "path", "max_depth": 17}),
               "mirror split_depth=0": mi.load_dict({"type": "mirror", "split_depth": 0}),
-              "mirror split_depth=2": mi.load_dict({"type": "mirror"})}
+              "mirror split_depth=2": mi.load_dict({"type": "mirror"}),
+              "mirror split_depth=2, whole TreeRays": mi.load_dict({"type": "mirror"})}
+    # The stack of before (every TreeRay field in every slot; same bits, same rays).
+    integs["mirror split_depth=2, whole TreeRays"].compact_stack = False
     fns = [render_fn(scene, i, spp) for i in integs.values()]
     for f in fns:
         f()
@@ -206,6 +209,10 @@ def bench_balls():
            times["mirror split_depth=2"], times["path"], target="<= 1.5")
     report("mirror split_depth=0 vs path, same spp", times["mirror split_depth=0"], times["path"],
            target="info")
+    report("  before (whole TreeRays in the stack) vs path, same spp",
+           times["mirror split_depth=2, whole TreeRays"], times["path"], target="info")
+    report("  mirror, compact stack vs whole TreeRays (same bits)", times["mirror split_depth=2"],
+           times["mirror split_depth=2, whole TreeRays"], target="info")
 
     # Rays traced: chain = sum of (bounces + 1); tree = its batches' widths.
     ray = camera_rays(scene, spp)
@@ -235,6 +242,9 @@ def bench_balls():
           f"levels: {[dr.width(x.o) for x in batches]}")
     report("time per traced ray, split_depth=2 vs split_depth=0", t2 / n_tree, t0 / n_chain,
            unit="s/ray", target="<= 1.4")
+    report("  before (whole TreeRays), time per traced ray vs split_depth=0",
+           times["mirror split_depth=2, whole TreeRays"] / n_tree, t0 / n_chain, unit="s/ray",
+           target="info")
 
     # Tree rays/s vs raw ray_intersect of the same batches.
     integ = integs["mirror split_depth=2"]
@@ -261,6 +271,8 @@ def bench_balls():
     summarize_kernels(f"mirror split_depth=2 render, {w}x{h}x{spp}", hist)
     hist = kernels_of(fns[1])
     summarize_kernels(f"mirror split_depth=0 render, {w}x{h}x{spp}", hist)
+    hist = kernels_of(fns[3])
+    summarize_kernels(f"before: mirror split_depth=2, whole TreeRays, {w}x{h}x{spp}", hist)
 
 
 def escapes(scene, batches):

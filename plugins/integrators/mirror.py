@@ -920,7 +920,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                 nxt = dr.select(take, waiting, nxt)
                 pending = dr.select(take, pending & ~Pending(1 << slot), pending)
                 popped |= take
-            cur_s = dr.select(go | popped, nxt, cur_s)
+            # (A lane that neither goes on nor pops is done: the loop keeps its state as
+            # it is from then on, whatever ``cur`` holds, so no select back to the old.)
+            cur_s = dr.select(go | popped, nxt, cur_s) if not compact else nxt
             alive = dr.select(active & (go | popped), one, zero)
             return (sampler, cur_s, tuple(stack), pending, L, alive, valid, bounces) + rays
 
