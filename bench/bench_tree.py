@@ -41,6 +41,14 @@ time, its extra stack slot); the tree's rays counted by the tree itself
 (``count_rays``) 2.26 M against the chain's 1.67 M; time per traced ray vs the chain
 1.41-1.50; tree rays/s vs raw 0.31-0.34.
 
+The compact stack (``compact_stack``: loop state and slots without the ray's maxt, time
+and wavelengths, the lane without dispersion, a slot's level; same bits; the stack of
+before in the same run, ``whole TreeRays``; ``--cpu balls``, load 4-5.5, 18:57-19:08,
+four runs): the loop 1323 -> 1259 operations; time 1.003, 0.973, 0.986 (and 0.94 in a
+one-off script) of before; mirror vs path 1.32-1.37 -> 1.30-1.34; time per traced ray vs
+the chain 1.50-1.58 -> 1.44-1.56; tree rays/s vs raw 0.34-0.40 (targets 1.4 and 0.7 not
+met: the stack's selects are not what costs).
+
 Also writes a time-per-sample vs lanes plot (2^16 to 2^24, log-log, labelled) to the
 path it prints (``$TMPDIR/bench_tree_lanes.png`` by default, ``--plot PATH``).
 

@@ -24,9 +24,9 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
      lobe at random as with 0 (see below). 0 is a single chain per camera ray with the Fresnel coin, as stock
      ``path``. At most ``2^split_depth`` main paths per camera ray, each with one coin
      chain per fork below the levels. An integer in [0, 12].
-     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.3x stock ``path``'s time at equal
-     spp on a mirror and a glass ball, 1.08x without the main branch below the levels;
-     ~1.4-1.5x ``split_depth=0``'s time per traced ray)
+     (Default: 2; ``bench/bench_tree.py --cpu``: 1.30-1.34x stock ``path``'s time at
+     equal spp on a mirror and a glass ball, ~1.1x without the main branch below
+     the levels; 1.44-1.56x ``split_depth=0``'s time per traced ray)
  * - hide_emitters
    - |bool|
    - Hide directly visible emitters (area lights and the environment seen by camera
@@ -167,8 +167,28 @@ glass in an environment is deterministic apart from the pixel jitter.
   ``one_call`` and ``skip_misses`` (attributes; False: the loop of before) are there
   for the benchmark. Forward-mode AD through ``dr.dispatch`` failed in the evaluated
   loop (``jit_var_schedule(): not permitted``), hence primal only.
-* Memory: the loop state only (the stack: ``split_depth`` x ~12 floats per lane), no
-  level is stored.
+  The stack (issue 25, session 6, after issue 24's main branch): the loop state and
+  the slots keep only what varies between branches (:func:`_stored`): a ray's origin
+  and direction (its ``maxt``, ``time`` and ``wavelengths`` are the camera ray's or
+  the largest float: ``si.spawn_ray``), the lane only with a dispersive glass, no
+  level in a slot (a slot's level is fixed), and a lane that ends keeps no select back
+  to its old branch (the loop leaves a done lane's state alone). Same bits (balls,
+  ``refraction.xml``, ``diamond.xml`` spectral, footprints and point lookups). The
+  loop 1323 -> 1259 operations (1208 -> 1160 with ``main_splits = False``), but the
+  time only 0.94-1.00x (four same-run comparisons, load 4-5.5, ``compact_stack =
+  False``: the stack of before): 1.30-1.34x ``path`` (was 1.32-1.37 in the same
+  runs), 1.44-1.56x the chain per traced ray (was 1.50-1.58), 0.34-0.40x raw rays/s;
+  the targets 1.4 and 0.7 are not met. The stack's selects are not what costs. Nor
+  SIMD divergence with the main branch (counted once, per packet of 8 lanes: 0.93 of
+  the lane-iterations run are traced rays, 0.945 without it and for the chain). The
+  main branch's ~100 operations (0.08x) and 5% more rays do not explain its 1.2-1.25x
+  time; what is left is where its rays go: it follows the lighter child, so a
+  packet's lanes trace reflected and refracted rays side by side (incoherent
+  intersections and texel gathers), which no reordering fixes without changing the
+  bits (the order of a lane's ``L`` sum).
+* Memory: the loop state only (the stack: ``split_depth`` slots, one more for the
+  main branch, of 10 values per lane, 22 with footprints, one more with a dispersive
+  glass; 14 and 26 before ``compact_stack``), no level is stored.
 
 Measured benefit (``bench/bench_integrators.py``, 2-core LLVM): on fixed rays through
 a glass ball the tree (``split_depth = max_depth``) reaches 1% error 20-50x sooner
@@ -370,7 +390,8 @@ class TreeRay:
     delta vertex that spawned it, and what the integrator's stack holds for a child
     that waits (:meth:`MirrorIntegrator._tree`). Every field is pushed, popped and
     selected alike (``dr.select`` on the whole dataclass), so a field added here (ray
-    differentials, a per-wavelength mask) rides along once :func:`_branch` sets it.
+    differentials, a per-wavelength mask) rides along once :func:`_branch` sets it
+    (and :func:`_stored` keeps it).
 
     ``ray``: ``mi.Ray3f`` to trace next; ``beta``: ``mi.Spectrum`` throughput from the
     camera (product of the delta weights of the branch); ``depth``: ``mi.UInt32``
