@@ -872,27 +872,33 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                     fp_t = children[1][4]
                     children[1] = children[1][:2] + (take_t & ~on_split,) + children[1][3:]
                     children += [c + (fp_t,) for c in per_lane]
+                oks = [c[2] for c in children]
                 if main:
                     # The main branch below the levels (level == split) splits every fork:
                     # the lighter child is followed, as a chain with the coin (level
                     # split + 1), the heavier one waits in the extra slot and splits on.
+                    # (The children in swapped order: their masks swapped, the followed
+                    # one and the waiting one each one select, not a swap of both.)
                     swap = main_split & (p_r > 0.5)
-                    c0, c1 = children[0], children[1]
-                    children[0], children[1] = dr.select(swap, c1, c0), dr.select(swap, c0, c1)
+                    oks = [dr.select(swap, oks[1], oks[0]), dr.select(swap, oks[0], oks[1])]
                 # Followed now: the first child that exists (below the splits, the coin's:
                 # the only one), with the coin's 1 / p.
                 followed = mi.Bool(False)
                 first = []
-                for _, _, ok_k, _, _ in children:
+                for ok_k in oks:
                     first.append(ok_k & ~followed)
                     followed |= ok_k
-                sel = children[-1]
-                for i in reversed(range(len(children) - 1)):
-                    sel = dr.select(first[i], children[i], sel)
+                if main:
+                    sel = dr.select(first[0] ^ swap, children[0], children[1])
+                    children[1] = dr.select(swap, children[0], children[1])
+                else:
+                    sel = children[-1]
+                    for i in reversed(range(len(children) - 1)):
+                        sel = dr.select(first[i], children[i], sel)
                 ray_f, w_f, _, lane_f, fp_f = sel
                 forked = mi.Bool(False)
                 for i in range(1, kinds):
-                    forked |= children[i][2] & ~first[i]
+                    forked |= oks[i] & ~first[i]
                 level = dr.select(forked, cur.level + 1, cur.level)
                 level_wait = dr.select(main_split, cur.level, level) if main else level
                 nxt = _branch(cur, si, ray_f, w_f * scale, fp_f, lane_f, level)
@@ -900,8 +906,8 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                 # Pushed: every other child, to its slot (level j, kind i).
                 stack = list(stack)
                 for i in range(1, kinds):
-                    ray_k, w_k, ok_k, lane_k, fp_k = children[i]
-                    push = ok_k & ~first[i]
+                    ray_k, w_k, _, lane_k, fp_k = children[i]
+                    push = oks[i] & ~first[i]
                     waiting = _stored(_branch(cur, si, ray_k, w_k, fp_k, lane_k, level_wait),
                                       compact, level=False, lane=keep_lane)
                     for j in range(split):
