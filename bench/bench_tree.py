@@ -47,7 +47,8 @@ before in the same run, ``whole TreeRays``; ``--cpu balls``, load 4-5.5, 18:57-1
 four runs): the loop 1323 -> 1259 operations; time 1.003, 0.973, 0.986 (and 0.94 in a
 one-off script) of before; mirror vs path 1.32-1.37 -> 1.30-1.34; time per traced ray vs
 the chain 1.50-1.58 -> 1.44-1.56; tree rays/s vs raw 0.34-0.40 (targets 1.4 and 0.7 not
-met: the stack's selects are not what costs).
+met: the stack's selects are not what costs; the main branch's 1.2x is 1.066x the
+lane-iterations times 1.08x the operations per iteration, the same without lookups).
 
 Also writes a time-per-sample vs lanes plot (2^16 to 2^24, log-log, labelled) to the
 path it prints (``$TMPDIR/bench_tree_lanes.png`` by default, ``--plot PATH``).

@@ -174,18 +174,19 @@ glass in an environment is deterministic apart from the pixel jitter.
   level in a slot (a slot's level is fixed), and a lane that ends keeps no select back
   to its old branch (the loop leaves a done lane's state alone). Same bits (balls,
   ``refraction.xml``, ``diamond.xml`` spectral, footprints and point lookups). The
-  loop 1323 -> 1259 operations (1208 -> 1160 with ``main_splits = False``), but the
-  time only 0.94-1.00x (four same-run comparisons, load 4-5.5, ``compact_stack =
-  False``: the stack of before): 1.30-1.34x ``path`` (was 1.32-1.37 in the same
-  runs), 1.44-1.56x the chain per traced ray (was 1.50-1.58), 0.34-0.40x raw rays/s;
-  the targets 1.4 and 0.7 are not met. The stack's selects are not what costs. Nor
-  SIMD divergence with the main branch (counted once, per packet of 8 lanes: 0.93 of
-  the lane-iterations run are traced rays, 0.945 without it and for the chain). The
-  main branch's ~100 operations (0.08x) and 5% more rays do not explain its 1.2-1.25x
-  time; what is left is where its rays go: it follows the lighter child, so a
-  packet's lanes trace reflected and refracted rays side by side (incoherent
-  intersections and texel gathers), which no reordering fixes without changing the
-  bits (the order of a lane's ``L`` sum).
+  loop 1323 -> 1259 operations (1208 -> 1160 with ``main_splits = False``; 1251 with
+  the main branch's children no longer swapped wholesale), but the time only
+  0.94-1.00x (four same-run comparisons, load 4-5.5, ``compact_stack = False``: the
+  stack of before): 1.30-1.34x ``path`` (was 1.32-1.37 in the same runs), 1.44-1.56x
+  the chain per traced ray (was 1.50-1.58), 0.34-0.40x raw rays/s; the targets 1.4
+  and 0.7 are not met. The stack's selects are not what costs. The main branch's
+  1.17-1.21x time is the same without the environment (1.18-1.20x: not its lookups)
+  and is its lane-iterations times its operations: per packet of 8 lanes (counted
+  once) it runs 1.066x the iterations (2.43 M vs 2.28 M lane-iterations, 0.93 and
+  0.945 of them traced rays: its 5% more rays and a little divergence), each of 1.08x
+  the operations (its split test, the children's order, the extra slot: ~100), and
+  time follows the operation count (above). A cheaper main branch needs fewer
+  operations per iteration, not a cheaper stack.
 * Memory: the loop state only (the stack: ``split_depth`` slots, one more for the
   main branch, of 10 values per lane, 22 with footprints, one more with a dispersive
   glass; 14 and 26 before ``compact_stack``), no level is stored.
