@@ -443,17 +443,17 @@ def _stored(b, compact, level=True, lane=True):
                    b.level if level else (), b.footprint)
 
 
-def _resumed(s, ray0, n_lanes, level=None):
-    """The :class:`TreeRay` of a branch kept as :func:`_stored` did (``s``; a
-    :class:`TreeRay` as is), with the camera ray ``ray0``'s time and wavelengths, its
-    ``maxt`` at depth 0 (the camera ray itself) and the largest float below, lane
-    ``n_lanes`` (all) where none is kept, and level ``level`` where none is kept."""
+def _resumed(s, ray0, n_lanes):
+    """The :class:`TreeRay` of the branch the tree's loop state keeps as :func:`_stored`
+    did (``s``; a :class:`TreeRay` as is), with the camera ray ``ray0``'s time and
+    wavelengths, its ``maxt`` at depth 0 (the camera ray itself) and the largest float
+    below, and lane ``n_lanes`` (all) where none is kept."""
     if isinstance(s.ray, mi.Ray3f):
         return s
     maxt = dr.select(s.depth == 0, ray0.maxt, dr.largest(mi.Float))
     return TreeRay(mi.Ray3f(s.ray[0], s.ray[1], maxt, ray0.time, ray0.wavelengths), s.beta,
-                   s.depth, mi.UInt32(n_lanes) if isinstance(s.lane, tuple) else s.lane,
-                   mi.UInt32(level) if isinstance(s.level, tuple) else s.level, s.footprint)
+                   s.depth, mi.UInt32(n_lanes) if isinstance(s.lane, tuple) else s.lane, s.level,
+                   s.footprint)
 
 
 def _one_lobe_samples(bsdf, ctxs, si, us, active):
@@ -728,7 +728,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         # level is fixed (slot j (kinds - 1) + i - 1: level j + 1; the main branch's
         # slot: level ``split``), the lane varies only with a dispersive glass (``disp``)
         # and the ray's other fields are the camera ray's (``ray0``; bench_tree.py:
-        # some 25 selects fewer per iteration at split_depth 2).
+        # 1323 -> 1259 operations at split_depth 2, for 0.94-1.00x the time).
         compact, keep_lane = self.compact_stack, bool(disp)
         ray0 = mi.Ray3f(ray)
         alive0 = dr.select(mi.Bool(active), one, zero)
