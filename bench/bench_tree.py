@@ -43,10 +43,11 @@ time, its extra stack slot); the tree's rays counted by the tree itself
 
 The compact stack (``compact_stack``: loop state and slots without the ray's maxt, time
 and wavelengths, the lane without dispersion, a slot's level; same bits; the stack of
-before in the same run, ``whole TreeRays``; ``--cpu balls``, load 4-5.5, 18:57-19:08,
-four runs): the loop 1323 -> 1259 operations; time 1.003, 0.973, 0.986 (and 0.94 in a
-one-off script) of before; mirror vs path 1.32-1.37 -> 1.30-1.34; time per traced ray vs
-the chain 1.50-1.58 -> 1.44-1.56; tree rays/s vs raw 0.34-0.40 (targets 1.4 and 0.7 not
+before in the same run, ``whole TreeRays``; ``--cpu balls``, load 2-5.5, 18:57-19:16,
+five runs): the loop 1323 -> 1259 operations (1251 with the main branch's children not
+swapped wholesale); time 1.003, 0.973, 0.986, 0.962, 0.947 of before; mirror vs path
+1.30-1.37 -> 1.25-1.34; time per traced ray vs the chain 1.50-1.60 -> 1.44-1.56; tree
+rays/s vs raw 0.34-0.43 (targets 1.4 and 0.7 not
 met: the stack's selects are not what costs; the main branch's 1.2x is 1.066x the
 lane-iterations times 1.08x the operations per iteration, the same without lookups).
 

@@ -24,9 +24,9 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
      lobe at random as with 0 (see below). 0 is a single chain per camera ray with the Fresnel coin, as stock
      ``path``. At most ``2^split_depth`` main paths per camera ray, each with one coin
      chain per fork below the levels. An integer in [0, 12].
-     (Default: 2; ``bench/bench_tree.py --cpu``: 1.30-1.34x stock ``path``'s time at
+     (Default: 2; ``bench/bench_tree.py --cpu``: 1.25-1.34x stock ``path``'s time at
      equal spp on a mirror and a glass ball, ~1.1x without the main branch below
-     the levels; 1.44-1.56x ``split_depth=0``'s time per traced ray)
+     the levels; 1.44-1.56x ``split_depth=0``'s time per traced ray (target 1.4))
  * - hide_emitters
    - |bool|
    - Hide directly visible emitters (area lights and the environment seen by camera
@@ -176,9 +176,9 @@ glass in an environment is deterministic apart from the pixel jitter.
   ``refraction.xml``, ``diamond.xml`` spectral, footprints and point lookups). The
   loop 1323 -> 1259 operations (1208 -> 1160 with ``main_splits = False``; 1251 with
   the main branch's children no longer swapped wholesale), but the time only
-  0.94-1.00x (four same-run comparisons, load 4-5.5, ``compact_stack = False``: the
-  stack of before): 1.30-1.34x ``path`` (was 1.32-1.37 in the same runs), 1.44-1.56x
-  the chain per traced ray (was 1.50-1.58), 0.34-0.40x raw rays/s; the targets 1.4
+  0.95-1.00x (five same-run comparisons, load 2-5.5, ``compact_stack = False``: the
+  stack of before): 1.25-1.34x ``path`` (was 1.30-1.37 in the same runs), 1.44-1.56x
+  the chain per traced ray (was 1.50-1.60), 0.34-0.43x raw rays/s; the targets 1.4
   and 0.7 are not met. The stack's selects are not what costs. The main branch's
   1.17-1.21x time is the same without the environment (1.18-1.20x: not its lookups)
   and is its lane-iterations times its operations: per packet of 8 lanes (counted
@@ -728,7 +728,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         # level is fixed (slot j (kinds - 1) + i - 1: level j + 1; the main branch's
         # slot: level ``split``), the lane varies only with a dispersive glass (``disp``)
         # and the ray's other fields are the camera ray's (``ray0``; bench_tree.py:
-        # 1323 -> 1259 operations at split_depth 2, for 0.94-1.00x the time).
+        # 1323 -> 1259 operations at split_depth 2, for 0.95-1.00x the time).
         compact, keep_lane = self.compact_stack, bool(disp)
         ray0 = mi.Ray3f(ray)
         alive0 = dr.select(mi.Bool(active), one, zero)
