@@ -41,6 +41,16 @@ time, its extra stack slot); the tree's rays counted by the tree itself
 (``count_rays``) 2.26 M against the chain's 1.67 M; time per traced ray vs the chain
 1.41-1.50; tree rays/s vs raw 0.31-0.34.
 
+The compact stack (``compact_stack``: loop state and slots without the ray's maxt, time
+and wavelengths, the lane without dispersion, a slot's level; same bits; the stack of
+before in the same run, ``whole TreeRays``; ``--cpu balls``, load 2-5.5, 18:57-19:16,
+five runs): the loop 1323 -> 1259 operations (1251 with the main branch's children not
+swapped wholesale); time 1.003, 0.973, 0.986, 0.962, 0.947 of before; mirror vs path
+1.30-1.37 -> 1.25-1.34; time per traced ray vs the chain 1.50-1.60 -> 1.44-1.56; tree
+rays/s vs raw 0.34-0.43 (targets 1.4 and 0.7 not
+met: the stack's selects are not what costs; the main branch's 1.2x is 1.066x the
+lane-iterations times 1.08x the operations per iteration, the same without lookups).
+
 Also writes a time-per-sample vs lanes plot (2^16 to 2^24, log-log, labelled) to the
 path it prints (``$TMPDIR/bench_tree_lanes.png`` by default, ``--plot PATH``).
 
@@ -195,7 +205,10 @@ def bench_balls():
     scene = mi.load_dict(scene_dict(w, h))
     integs = {"path": mi.load_dict({"type": "path", "max_depth": 17}),
               "mirror split_depth=0": mi.load_dict({"type": "mirror", "split_depth": 0}),
-              "mirror split_depth=2": mi.load_dict({"type": "mirror"})}
+              "mirror split_depth=2": mi.load_dict({"type": "mirror"}),
+              "mirror split_depth=2, whole TreeRays": mi.load_dict({"type": "mirror"})}
+    # The stack of before (every TreeRay field in every slot; same bits, same rays).
+    integs["mirror split_depth=2, whole TreeRays"].compact_stack = False
     fns = [render_fn(scene, i, spp) for i in integs.values()]
     for f in fns:
         f()
@@ -206,6 +219,10 @@ def bench_balls():
            times["mirror split_depth=2"], times["path"], target="<= 1.5")
     report("mirror split_depth=0 vs path, same spp", times["mirror split_depth=0"], times["path"],
            target="info")
+    report("  before (whole TreeRays in the stack) vs path, same spp",
+           times["mirror split_depth=2, whole TreeRays"], times["path"], target="info")
+    report("  mirror, compact stack vs whole TreeRays (same bits)", times["mirror split_depth=2"],
+           times["mirror split_depth=2, whole TreeRays"], target="info")
 
     # Rays traced: chain = sum of (bounces + 1); tree = its batches' widths.
     ray = camera_rays(scene, spp)
@@ -235,6 +252,9 @@ def bench_balls():
           f"levels: {[dr.width(x.o) for x in batches]}")
     report("time per traced ray, split_depth=2 vs split_depth=0", t2 / n_tree, t0 / n_chain,
            unit="s/ray", target="<= 1.4")
+    report("  before (whole TreeRays), time per traced ray vs split_depth=0",
+           times["mirror split_depth=2, whole TreeRays"] / n_tree, t0 / n_chain, unit="s/ray",
+           target="info")
 
     # Tree rays/s vs raw ray_intersect of the same batches.
     integ = integs["mirror split_depth=2"]
@@ -261,6 +281,8 @@ def bench_balls():
     summarize_kernels(f"mirror split_depth=2 render, {w}x{h}x{spp}", hist)
     hist = kernels_of(fns[1])
     summarize_kernels(f"mirror split_depth=0 render, {w}x{h}x{spp}", hist)
+    hist = kernels_of(fns[3])
+    summarize_kernels(f"before: mirror split_depth=2, whole TreeRays, {w}x{h}x{spp}", hist)
 
 
 def escapes(scene, batches):

@@ -24,9 +24,9 @@ Whitted-style mirror and refraction ray tracing (:monosp:`mirror`)
      lobe at random as with 0 (see below). 0 is a single chain per camera ray with the Fresnel coin, as stock
      ``path``. At most ``2^split_depth`` main paths per camera ray, each with one coin
      chain per fork below the levels. An integer in [0, 12].
-     (Default: 2; ``bench/bench_tree.py --cpu``: ~1.3x stock ``path``'s time at equal
-     spp on a mirror and a glass ball, 1.08x without the main branch below the levels;
-     ~1.4-1.5x ``split_depth=0``'s time per traced ray)
+     (Default: 2; ``bench/bench_tree.py --cpu``: 1.25-1.34x stock ``path``'s time at
+     equal spp on a mirror and a glass ball, ~1.1x without the main branch below
+     the levels; 1.44-1.56x ``split_depth=0``'s time per traced ray (target 1.4))
  * - hide_emitters
    - |bool|
    - Hide directly visible emitters (area lights and the environment seen by camera
@@ -167,8 +167,29 @@ glass in an environment is deterministic apart from the pixel jitter.
   ``one_call`` and ``skip_misses`` (attributes; False: the loop of before) are there
   for the benchmark. Forward-mode AD through ``dr.dispatch`` failed in the evaluated
   loop (``jit_var_schedule(): not permitted``), hence primal only.
-* Memory: the loop state only (the stack: ``split_depth`` x ~12 floats per lane), no
-  level is stored.
+  The stack (issue 25, session 6, after issue 24's main branch): the loop state and
+  the slots keep only what varies between branches (:func:`_stored`): a ray's origin
+  and direction (its ``maxt``, ``time`` and ``wavelengths`` are the camera ray's or
+  the largest float: ``si.spawn_ray``), the lane only with a dispersive glass, no
+  level in a slot (a slot's level is fixed), and a lane that ends keeps no select back
+  to its old branch (the loop leaves a done lane's state alone). Same bits (balls,
+  ``refraction.xml``, ``diamond.xml`` spectral, footprints and point lookups). The
+  loop 1323 -> 1259 operations (1208 -> 1160 with ``main_splits = False``; 1251 with
+  the main branch's children no longer swapped wholesale), but the time only
+  0.95-1.00x (five same-run comparisons, load 2-5.5, ``compact_stack = False``: the
+  stack of before): 1.25-1.34x ``path`` (was 1.30-1.37 in the same runs), 1.44-1.56x
+  the chain per traced ray (was 1.50-1.60), 0.34-0.43x raw rays/s; the targets 1.4
+  and 0.7 are not met. The stack's selects are not what costs. The main branch's
+  1.17-1.21x time is the same without the environment (1.18-1.20x: not its lookups)
+  and is its lane-iterations times its operations: per packet of 8 lanes (counted
+  once) it runs 1.066x the iterations (2.43 M vs 2.28 M lane-iterations, 0.93 and
+  0.945 of them traced rays: its 5% more rays and a little divergence), each of 1.08x
+  the operations (its split test, the children's order, the extra slot: ~100), and
+  time follows the operation count (above). A cheaper main branch needs fewer
+  operations per iteration, not a cheaper stack.
+* Memory: the loop state only (the stack: ``split_depth`` slots, one more for the
+  main branch, of 10 values per lane, 22 with footprints, one more with a dispersive
+  glass; 14 and 26 before ``compact_stack``), no level is stored.
 
 Measured benefit (``bench/bench_integrators.py``, 2-core LLVM): on fixed rays through
 a glass ball the tree (``split_depth = max_depth``) reaches 1% error 20-50x sooner
@@ -370,7 +391,8 @@ class TreeRay:
     delta vertex that spawned it, and what the integrator's stack holds for a child
     that waits (:meth:`MirrorIntegrator._tree`). Every field is pushed, popped and
     selected alike (``dr.select`` on the whole dataclass), so a field added here (ray
-    differentials, a per-wavelength mask) rides along once :func:`_branch` sets it.
+    differentials, a per-wavelength mask) rides along once :func:`_branch` sets it
+    (and :func:`_stored` keeps it).
 
     ``ray``: ``mi.Ray3f`` to trace next; ``beta``: ``mi.Spectrum`` throughput from the
     camera (product of the delta weights of the branch); ``depth``: ``mi.UInt32``
@@ -406,6 +428,32 @@ def _branch(parent, si, ray, weight, fp=(), lane=None, level=None):
     return TreeRay(ray, parent.beta * weight, parent.depth + 1,
                    parent.lane if lane is None else mi.UInt32(lane),
                    parent.level if level is None else mi.UInt32(level), fp)
+
+
+def _stored(b, compact, level=True, lane=True):
+    """What the tree's loop state (``level``) or a stack slot (not ``level``: a slot's
+    level is its own, :meth:`MirrorIntegrator._tree`) keeps of the branch ``b``
+    (``compact``; else ``b`` itself): the ray's origin and direction, not its ``maxt``,
+    ``time`` and ``wavelengths``, which every child has alike (``si.spawn_ray``: the
+    largest float, the camera ray's time and wavelengths), and the lane only where a
+    dispersive glass makes it vary (``lane``). Undone by :func:`_resumed`."""
+    if not compact:
+        return b
+    return TreeRay((b.ray.o, b.ray.d), b.beta, b.depth, b.lane if lane else (),
+                   b.level if level else (), b.footprint)
+
+
+def _resumed(s, ray0, n_lanes):
+    """The :class:`TreeRay` of the branch the tree's loop state keeps as :func:`_stored`
+    did (``s``; a :class:`TreeRay` as is), with the camera ray ``ray0``'s time and
+    wavelengths, its ``maxt`` at depth 0 (the camera ray itself) and the largest float
+    below, and lane ``n_lanes`` (all) where none is kept."""
+    if isinstance(s.ray, mi.Ray3f):
+        return s
+    maxt = dr.select(s.depth == 0, ray0.maxt, dr.largest(mi.Float))
+    return TreeRay(mi.Ray3f(s.ray[0], s.ray[1], maxt, ray0.time, ray0.wavelengths), s.beta,
+                   s.depth, mi.UInt32(n_lanes) if isinstance(s.lane, tuple) else s.lane, s.level,
+                   s.footprint)
 
 
 def _one_lobe_samples(bsdf, ctxs, si, us, active):
@@ -524,6 +572,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         #: Primal renders skip the delta lobes' code for SIMD packets without a hit
         #: (False: masked, as before; for benchmarks, bench/bench_tree.py).
         self.skip_misses = True
+        #: The tree's loop state and stack keep only what varies between branches
+        #: (:func:`_stored`; False: whole :class:`TreeRay` s, as before; for benchmarks).
+        self.compact_stack = True
         #: Count the rays the tree traces (one per loop iteration of a live lane) into
         #: ``rays_traced`` (an int) after each trace; for benchmarks (bench_tree.py).
         self.count_rays, self.rays_traced = False, None
@@ -673,14 +724,25 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         # cur: the branch being traced; stack[j]: the transmitted child waiting from
         # the split at depth j (bit j of ``pending``); ``alive`` 1 while the lane has a
         # branch; ``valid`` 1 where the camera ray hit; ``bounces`` the deepest depth.
+        # With ``compact_stack`` both keep only what varies (:func:`_stored`): a slot's
+        # level is fixed (slot j (kinds - 1) + i - 1: level j + 1; the main branch's
+        # slot: level ``split``), the lane varies only with a dispersive glass (``disp``)
+        # and the ray's other fields are the camera ray's (``ray0``; bench_tree.py:
+        # 1323 -> 1259 operations at split_depth 2, for 0.95-1.00x the time).
+        compact, keep_lane = self.compact_stack, bool(disp)
+        ray0 = mi.Ray3f(ray)
         alive0 = dr.select(mi.Bool(active), one, zero)
-        cur = TreeRay(mi.Ray3f(ray), mi.Spectrum(1.0), mi.UInt32(0), mi.UInt32(n_lanes),
+        cur = TreeRay(ray0, mi.Spectrum(1.0), mi.UInt32(0), mi.UInt32(n_lanes),
                       mi.UInt32(0), fp if fp is not None else ())
         n = max(dr.width(ray), dr.width(active))
-        stack = tuple(TreeRay(dr.zeros(mi.Ray3f, n), dr.zeros(mi.Spectrum, n), dr.zeros(mi.UInt32, n),
-                              dr.zeros(mi.UInt32, n), dr.zeros(mi.UInt32, n),
-                              tuple(dr.zeros(mi.Vector3f, n) for _ in range(4)) if fp is not None else ())
+        stack = tuple(_stored(TreeRay(dr.zeros(mi.Ray3f, n), dr.zeros(mi.Spectrum, n), dr.zeros(mi.UInt32, n),
+                                      dr.zeros(mi.UInt32, n), dr.zeros(mi.UInt32, n),
+                                      tuple(dr.zeros(mi.Vector3f, n) for _ in range(4)) if fp is not None else ()),
+                              compact, level=False, lane=keep_lane)
                       for _ in range(n_slots))
+        slot_level = [slot // per_level + 1 for slot in range(split * per_level)] \
+            + [split] * (n_slots - split * per_level)
+        cur = _stored(cur, compact, lane=keep_lane)
         state = (sampler, cur, stack, Pending(0), mi.Spectrum(0.0), alive0, mi.UInt32(0),
                  mi.UInt32(0))
         labels = ("sampler", "cur", "stack", "pending", "L", "alive", "valid", "bounces")
@@ -691,8 +753,9 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         def cond(sampler, cur, stack, pending, L, alive, valid, bounces, *rays):
             return alive == 1
 
-        def body(sampler, cur, stack, pending, L, alive, valid, bounces, *rays):
+        def body(sampler, cur_s, stack, pending, L, alive, valid, bounces, *rays):
             active = alive == 1
+            cur = _resumed(cur_s, ray0, n_lanes)
             rays = tuple(r + dr.select(active, one, zero) for r in rays)
             depth, beta = cur.depth, cur.beta
             si = scene.ray_intersect(cur.ray, mi.RayFlags.All, depth == 0, active)
@@ -810,27 +873,33 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                     fp_t = children[1][4]
                     children[1] = children[1][:2] + (take_t & ~on_split,) + children[1][3:]
                     children += [c + (fp_t,) for c in per_lane]
+                oks = [c[2] for c in children]
                 if main:
                     # The main branch below the levels (level == split) splits every fork:
                     # the lighter child is followed, as a chain with the coin (level
                     # split + 1), the heavier one waits in the extra slot and splits on.
+                    # (The children in swapped order: their masks swapped, the followed
+                    # one and the waiting one each one select, not a swap of both.)
                     swap = main_split & (p_r > 0.5)
-                    c0, c1 = children[0], children[1]
-                    children[0], children[1] = dr.select(swap, c1, c0), dr.select(swap, c0, c1)
+                    oks = [dr.select(swap, oks[1], oks[0]), dr.select(swap, oks[0], oks[1])]
                 # Followed now: the first child that exists (below the splits, the coin's:
                 # the only one), with the coin's 1 / p.
                 followed = mi.Bool(False)
                 first = []
-                for _, _, ok_k, _, _ in children:
+                for ok_k in oks:
                     first.append(ok_k & ~followed)
                     followed |= ok_k
-                sel = children[-1]
-                for i in reversed(range(len(children) - 1)):
-                    sel = dr.select(first[i], children[i], sel)
+                if main:
+                    sel = dr.select(first[0] ^ swap, children[0], children[1])
+                    children[1] = dr.select(swap, children[0], children[1])
+                else:
+                    sel = children[-1]
+                    for i in reversed(range(len(children) - 1)):
+                        sel = dr.select(first[i], children[i], sel)
                 ray_f, w_f, _, lane_f, fp_f = sel
                 forked = mi.Bool(False)
                 for i in range(1, kinds):
-                    forked |= children[i][2] & ~first[i]
+                    forked |= oks[i] & ~first[i]
                 level = dr.select(forked, cur.level + 1, cur.level)
                 level_wait = dr.select(main_split, cur.level, level) if main else level
                 nxt = _branch(cur, si, ray_f, w_f * scale, fp_f, lane_f, level)
@@ -838,9 +907,10 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
                 # Pushed: every other child, to its slot (level j, kind i).
                 stack = list(stack)
                 for i in range(1, kinds):
-                    ray_k, w_k, ok_k, lane_k, fp_k = children[i]
-                    push = ok_k & ~first[i]
-                    waiting = _branch(cur, si, ray_k, w_k, fp_k, lane_k, level_wait)
+                    ray_k, w_k, _, lane_k, fp_k = children[i]
+                    push = oks[i] & ~first[i]
+                    waiting = _stored(_branch(cur, si, ray_k, w_k, fp_k, lane_k, level_wait),
+                                      compact, level=False, lane=keep_lane)
                     for j in range(split):
                         slot = j * per_level + i - 1
                         here = push & (cur.level == j)
@@ -868,14 +938,21 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
 
             # ------- Branch ended: pop the deepest waiting child, if any -------
             popped = mi.Bool(False)
+            nxt = _stored(nxt, compact, lane=keep_lane)
             for slot in reversed(range(n_slots)):
                 take = active & ~go & ~popped & ((pending & Pending(1 << slot)) != 0)
-                nxt = dr.select(take, stack[slot], nxt)
+                waiting = stack[slot]
+                if compact:
+                    waiting = TreeRay(waiting.ray, waiting.beta, waiting.depth, waiting.lane,
+                                      mi.UInt32(slot_level[slot]), waiting.footprint)
+                nxt = dr.select(take, waiting, nxt)
                 pending = dr.select(take, pending & ~Pending(1 << slot), pending)
                 popped |= take
-            cur = dr.select(go | popped, nxt, cur)
+            # (A lane that neither goes on nor pops is done: the loop keeps its state as
+            # it is from then on, whatever ``cur`` holds, so no select back to the old.)
+            cur_s = dr.select(go | popped, nxt, cur_s) if not compact else nxt
             alive = dr.select(active & (go | popped), one, zero)
-            return (sampler, cur, tuple(stack), pending, L, alive, valid, bounces) + rays
+            return (sampler, cur_s, tuple(stack), pending, L, alive, valid, bounces) + rays
 
         b = kinds - 1 if disp else 2             # children per split, at most
         n_rays = b ** split * (max_depth + 1)       # (levels count forks: any depth)
