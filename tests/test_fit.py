@@ -857,3 +857,44 @@ def test23_sun_component_leaves_out_emptied_rings(variant_llvm_ad_rgb):
     got = {tuple(int(v) for v in i) for i in np.argwhere(prob.sun_mask)}
     assert got == {(4, 3, 3), (4, 4, 3), (2, 4, 4), (3, 4, 4), (1, 0, 0), (1, 0, 1)}, got
     assert prob.sun_count == 6 and prob.sun[0, 4, 4].max() == 0
+
+
+def test24_sun_component_is_read_at_its_texel(variant_llvm_ad_rgb):
+    """The cached transport reads the sun component at the texel that contains each
+    direction (a box over the texel, as the truth's texels are box averages): on 4000
+    random directions `nearest_tap` of the cube's bilinear taps is the mapping's own
+    containing texel (`cube_texel_index`) exactly; and a view rendered with the map
+    and a sun is the sum of the two rendered alone (the renders are linear; float
+    rounding only), the sun adding light only where its texel is seen."""
+    import drjit as dr
+    import mitsuba as mi
+    import mirrorenv
+    from mirrorenv import fitting
+    from mirrorenv.forms import mapping
+    from mirrorenv.fitting.transport import nearest_tap
+    n = 4
+    cube = fitting.forms.get("cube", n)
+    d = np.random.default_rng(5).normal(size=(4000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    dv = mi.Vector3f(*(d[:, i].astype(np.float32) for i in range(3)))
+    face, uv = mapping.cube_face_uv(mapping.local_to_cube(dv))
+    want = np.array(mapping.cube_texel_index(face, uv, n)[0])
+    assert np.array_equal(np.array(nearest_tap(cube.lookup_taps(dv))), want)
+
+    scene = _scene([[0, 0, 4]])
+    truth = _truth("cube", n)
+    sc = fitting.build_fit_scene(mirrorenv.load_scene(scene), cube.emitter_dict(truth))
+    c = fitting.ChainCache(sc, sc.sensors()[0], mi.load_dict({"type": "mirror"}), cube, 4, 3)
+    sun = np.zeros_like(truth)
+    t = int(np.bincount(np.array(c.nearest)).argmax())       # a texel the view sees
+    sun.reshape(-1, 3)[t] = 50.0
+    E, S = mi.TensorXf(truth), mi.TensorXf(sun)
+    both = np.array(c.render_texels(E, S))
+    apart = np.array(c.render_texels(E)) + np.array(c.render_texels(None, S))
+    assert np.allclose(both, apart, rtol=1e-5, atol=1e-5)
+    leaf = np.array(c.render_texels(None, S))
+    hit = np.array(c.nearest) == t
+    assert hit.any() and leaf.max() > 0
+    # a one-texel sun read at its texel: every leaf's value is 50 or 0, never between
+    vals = np.array(dr.gather(mi.Color3f, S.array, c.nearest)).T[:, 0]
+    assert set(np.unique(vals)) <= {0.0, 50.0} and np.array_equal(vals > 0, hit)

@@ -498,8 +498,9 @@ class FitProblem:
         seeds = self.seeds(it, self.views)
         with ordered():
             # (rendering included: the film splat adds samples into pixels atomically)
+            # (the sun component as the transport reads it: Transport.sun_lookup)
+            imgs = self.transport.images(E, eta, self.views, seeds, sun=S)
             if S is None or cfg.energy_weight == 0 or self.transport_name != "cached":
-                imgs = self.transport.images(texels, eta, self.views, seeds)
                 image, energy = self.data_terms(imgs, p)
             else:
                 # The energy term fits the sun alone (the renders are linear in the
@@ -508,9 +509,8 @@ class FitProblem:
                 # at cube 32, sunrise, 34.3 on the sun alone). Cached transport only:
                 # mi.render's backward pass renders the scene as it is then, so two
                 # renders of the rendered transport would share the second one's texels.
-                imgs = self.transport.images(texels, eta, self.views, seeds)
                 image, _ = self.data_terms(imgs, p, energy=False)
-                i_sun = self.transport.images(S, eta, self.views, seeds)
+                i_sun = self.transport.images(None, eta, self.views, seeds, sun=S)
                 _, energy = self.data_terms([mi.TensorXf(dr.detach(a.array - b.array) + b.array,
                                                          a.shape) for a, b in zip(imgs, i_sun)],
                                             p, image=False)
@@ -729,7 +729,7 @@ class FitProblem:
         The images: :meth:`view_images` averaged over :data:`ENERGY_SCALE_SEEDS` sample
         sets (seeds of their own, not those of the result's check). ``(3,)``; the maps
         ``grid + (3,)``."""
-        maps = [texels] if sun is None else [texels, sun]
+        maps = [texels] if sun is None else [texels, (None, sun)]
         sums = [0.0] * len(maps)
         for j in range(ENERGY_SCALE_SEEDS):
             # (both maps through the same chains: one walk per sample set)
@@ -751,10 +751,12 @@ class FitProblem:
         return c
 
     def view_images(self, texels, eta=None, gains=None, seed=10**6 + 3) -> list:
-        """The reference views rendered with ``texels`` (``grid + (3,)``) and IOR ``eta``
-        through the fit's transport at ``mask_spp`` (fixed ``seed``), times the per-view
-        RGB ``gains`` (default the given exposures). Returns K ``(H, W, 3)`` arrays; for a
-        list of maps, one such list per map (the same samples for all)."""
+        """The reference views rendered with ``texels`` (``grid + (3,)``; or a pair
+        ``(map, sun)``, either ``None``: the map and a sun component read as the
+        transport reads it, ``Transport.sun_lookup``) and IOR ``eta`` through the fit's
+        transport at ``mask_spp`` (fixed ``seed``), times the per-view RGB ``gains``
+        (default the given exposures). Returns K ``(H, W, 3)`` arrays; for a list of
+        maps, one such list per map (the same samples for all)."""
         import drjit as dr
         import mitsuba as mi
         tr = self._make_transport(self.transport_name, self.config.mask_samples)
@@ -766,11 +768,15 @@ class FitProblem:
         outs = []
         with dr.suspend_grad(), ordered():
             for m in (texels if many else [texels]):
-                t = mi.TensorXf(np.asarray(m, np.float32))
+                t, sun = m if isinstance(m, tuple) else (m, None)
+                t, sun = (None if x is None else mi.TensorXf(np.asarray(x, np.float32))
+                          for x in (t, sun))
+                if t is None and tr.name != "cached":
+                    t = mi.TensorXf(np.zeros(sun.shape, np.float32))
                 out = []
                 for k, s in zip(self.views, seeds):
                     img = tr.images(t, None if eta is None else dr.opaque(mi.Float, eta),
-                                    [k], [s])[0]
+                                    [k], [s], sun=sun)[0]
                     out.append(np.array(img, np.float64)[..., :3] * np.asarray(gains[k]))
                 outs.append(out)
         return outs if many else outs[0]
@@ -789,9 +795,9 @@ class FitProblem:
             if self.transport_name == "cached":
                 self._val_transport.resample(self.val_views, self._val_seeds)
         with dr.suspend_grad():
-            texels = self.texels(state.params["latent"], state.level, state.params.get("sun"))
+            E, S = self.texel_parts(state.params["latent"], state.level, state.params.get("sun"))
             eta = 1.0 + dr.exp(state.params["eta"]) if "eta" in state.params else None
-            imgs = self._val_transport.images(texels, eta, self.val_views, self._val_seeds)
+            imgs = self._val_transport.images(E, eta, self.val_views, self._val_seeds, sun=S)
             est = np.stack([np.array(i)[..., :3] for i in imgs])
         tru = np.stack(self.val_refs)
         w = np.stack(self.val_weights)

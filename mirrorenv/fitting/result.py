@@ -36,7 +36,10 @@ class FitResult:
     brightest 0.1% of the solid angle: the sun) in radiance x sr, ``implied_total`` and
     ``implied_top`` the same for ``implied`` (the references back-projected,
     :meth:`FitProblem.implied_map`; its brightest texels, ``sun_texels`` of them, are the
-    fit's sun component), ``image_total`` and ``image_top`` the views
+    fit's sun component, which the fit read as ``sun_lookup`` says: ``"nearest"``, the
+    texel containing each direction, a box like the one ``convert`` filters into a
+    texel, so ``texels`` holds the sun as ``convert`` makes a map of the environment;
+    ``"bilinear"``, added to the map), ``image_total`` and ``image_top`` the views
     re-rendered with the map over the references (all pixels; their brightest 0.1%);
     ``relit``: a diffuse probe under the fitted map against the probe under ``implied``
     (``mean_ratio``, ``rel_rmse`` and its Monte Carlo ``floor``; empty when off)."""
@@ -68,6 +71,7 @@ class FitResult:
     relit: dict = field(default_factory=dict)
     implied: np.ndarray | None = None
     sun_texels: int = 0
+    sun_lookup: str = ""
 
     @property
     def observed_fraction(self) -> float:
@@ -135,6 +139,8 @@ class FitResult:
              f"({int(self.observed.sum())}/{int(self.valid.sum())} texels, "
              f"{100 * self.confident_fraction:.0f}% of them seen by >= "
              f"{CONFIDENT_PIXELS:g} px)")
+        if self.sun_texels:
+            s += f"; sun component of {self.sun_texels} texels (read {self.sun_lookup})"
         if self.eta is not None:
             s += f"; eta = {self.eta:.4f}"
         if any(e != 1.0 for e in self.exposure):

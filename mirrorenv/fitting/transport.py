@@ -28,16 +28,21 @@ from ..runtime.errors import MirrorenvError
 
 class Transport:
     """Interface: ``resample(views, seeds)`` draws a new sample set for ``views``;
-    ``images(texels, eta, views, seeds)`` returns one differentiable ``mi.TensorXf``
-    image per view from the texel tensor (``grid + (3,)``) and the IOR (or ``None``)."""
+    ``images(texels, eta, views, seeds, sun=None)`` returns one differentiable
+    ``mi.TensorXf`` image per view from the texel tensor (``grid + (3,)``), the sun
+    component ``sun`` (the same shape, or ``None``) and the IOR (or ``None``). The
+    texels are read by the form's bilinear lookup; the sun as :attr:`sun_lookup` says."""
     name = ""
     #: iterations between new sample sets (1: every iteration draws fresh samples)
     resample_every = 1
+    #: how ``images`` reads the sun component: ``"bilinear"`` (added to the texels)
+    #: or ``"nearest"`` (the texel that contains the direction: a box over the texel)
+    sun_lookup = "bilinear"
 
     def resample(self, views, seeds) -> None:
         pass
 
-    def images(self, texels, eta, views, seeds) -> list:
+    def images(self, texels, eta, views, seeds, sun=None) -> list:
         raise NotImplementedError
 
 
@@ -48,8 +53,10 @@ class RenderTransport(Transport):
         self.scene, self.params, self.key, self.eta_key = scene, params, key, eta_key
         self.form, self.integrator, self.spp = form, integrator, spp
 
-    def images(self, texels, eta, views, seeds):
+    def images(self, texels, eta, views, seeds, sun=None):
         import mitsuba as mi
+        if sun is not None:     # (the scene's emitter reads one map: bilinear)
+            texels = mi.TensorXf(texels.array + sun.array, texels.shape)
         self.params[self.key] = self.form.to_data(texels)
         if eta is not None:
             self.params[self.eta_key] = type(self.params[self.eta_key])(eta)
@@ -61,6 +68,7 @@ class RenderTransport(Transport):
 
 class CachedTransport(Transport):
     name = "cached"
+    sun_lookup = "nearest"
 
     def __init__(self, scene, form, integrator, spp, resample_every):
         self.scene, self.form, self.integrator = scene, form, integrator
@@ -74,15 +82,15 @@ class CachedTransport(Transport):
             self.caches[k] = ChainCache(self.scene, sensors[k], self.integrator, self.form,
                                         self.spp, s0)
 
-    def images(self, texels, eta, views, seeds):
-        return [self.caches[k].render_texels(texels) for k in views]
+    def images(self, texels, eta, views, seeds, sun=None):
+        return [self.caches[k].render_texels(texels, sun) for k in views]
 
 
 class ChainCache:
     """The escaped delta chains of one view, walked once by ``integrator.escape_chains``:
     per leaf its film position, world direction ``d``, throughput ``beta`` (ray weight
-    included) and the four bilinear taps of ``d`` in ``form``. Memory per leaf: about
-    16 floats."""
+    included), the four bilinear taps of ``d`` in ``form`` and the texel that contains
+    ``d`` (:func:`nearest_tap`). Memory per leaf: about 17 floats."""
 
     def __init__(self, scene, sensor, integrator, form, spp, seed):
         import drjit as dr
@@ -111,7 +119,8 @@ class ChainCache:
             self.d = d
             # the fit's environment has an identity to_world: world = local directions
             self.taps = form.lookup_taps(d)
-            dr.eval(self.pos, self.leaf_pos, self.beta, self.d, self.taps)
+            self.nearest = nearest_tap(self.taps)
+            dr.eval(self.pos, self.leaf_pos, self.beta, self.d, self.taps, self.nearest)
         self.leaves = dr.width(index)
 
     def render(self, emitter):
@@ -122,11 +131,19 @@ class ChainCache:
         si.wi = -self.d
         return self._splat(emitter.eval(si) * self.beta)
 
-    def render_texels(self, texels):
-        """The view's image with the map's ``texels`` (``mi.TensorXf``, grid + (3,))
-        through the precomputed taps; differentiable with respect to ``texels``."""
+    def render_texels(self, texels, sun=None):
+        """The view's image with the map's ``texels`` (``mi.TensorXf``, grid + (3,), or
+        ``None``) through the precomputed bilinear taps plus the sun component ``sun``
+        (the same, or ``None``) read at the texel that contains each direction;
+        differentiable with respect to both."""
+        import drjit as dr
         import mitsuba as mi
-        return self._splat(gather_taps(mi.Color3f, texels.array, self.taps) * self.beta)
+        value = dr.zeros(mi.Color3f, dr.width(self.d))
+        if texels is not None:
+            value = gather_taps(mi.Color3f, texels.array, self.taps)
+        if sun is not None:
+            value = value + dr.gather(mi.Color3f, sun.array, self.nearest)
+        return self._splat(value * self.beta)
 
     def _splat(self, value):
         import mitsuba as mi
@@ -141,6 +158,23 @@ class ChainCache:
               aovs=[], wavelengths=self.leaf_wavelengths)
         self.film.put_block(block)
         return self.film.develop()
+
+
+def nearest_tap(taps):
+    """The texel that contains each direction, from its bilinear ``taps`` (the form's
+    :meth:`lookup_taps`): the tap of the largest weight (both of its axes' weights
+    are over 1/2 exactly where the direction lies in that texel). ``mi.UInt32``.
+    Why the fit reads its sun component so (:meth:`FitProblem.set_sun`): the box
+    truth's sun texel holds a sun smaller than the texel, whose light the references
+    show only in the directions of that texel; a bilinear lookup spreads it over the
+    ring of neighbouring texels, which the log map then darkens to make up for it."""
+    import drjit as dr
+    idx, w = taps[0]
+    for i2, w2 in taps[1:]:
+        better = w2 > w
+        idx = dr.select(better, i2, idx)
+        w = dr.select(better, w2, w)
+    return idx
 
 
 def choose(requested: str, integrator, *, fit_ior: bool, other_emitters: bool):
