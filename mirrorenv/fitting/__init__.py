@@ -20,7 +20,9 @@ each scaled by a fitted ``exp(s_t)``. Adam's steps on ``z`` are about the learni
 rate each, so from a constant start a texel climbs at most ~e^6 over 300 decaying
 steps, a sun needs 10^4: the component gives it its implied value from the start.
 With the cached transport the energy term fits the sun alone (on every texel, the
-sun's few pixels that rule it lift the sky around the sun). At the end the sun
+sun's few pixels that rule it lift the sky around the sun), and the sun is read at the
+texel that contains each direction, a box like the truth's, not through bilinear taps
+(whose spread over the sun's ring the log map darkened: :func:`.transport.nearest_tap`). At the end the sun
 (without one, the map) is scaled to the I-divergence's minimizer over that one factor
 (:meth:`FitProblem.energy_scale`): the log loss's minimizer is a median, which the
 skewed noise of the sun's pixels puts below the mean. The

@@ -19,8 +19,9 @@ from .optimize import FitState, report_validation
 # mitsuba and drjit are imported inside the functions that use them: they resolve
 # to the variant set at call time.
 
-#: Checkpoint format version (bumped when the contents change).
-CHECKPOINT_VERSION = 5
+#: Checkpoint format version (bumped when the contents change; 6: the sun scales were
+#: fitted with the sun read at its texel, transport.nearest_tap).
+CHECKPOINT_VERSION = 6
 #: Options that define the problem: a checkpoint resumes only the same problem.
 IDENTITY = ("form", "resolution", "fit_ior", "fit_exposure", "white_balance",
             "coarse_to_fine", "loss", "tonemap", "init_iterations", "average")

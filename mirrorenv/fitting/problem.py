@@ -325,7 +325,12 @@ class FitProblem:
         over pixels that the references hold at the sky's level, so that EM empties
         its ring too: beyond the log map's reach it stays. ``S`` holds their implied values (0
         elsewhere); the fit scales each by ``exp(s_t)`` (``s`` starts at 0) beside the
-        log map, which keeps its constant start, levels and prior."""
+        log map, which keeps its constant start, levels and prior. The cached transport
+        reads ``S`` at the texel containing each direction (``Transport.sun_lookup``,
+        :func:`.transport.nearest_tap`): the truth's sun texel is a box over a sun
+        smaller than it, and bilinear taps spread its light over the ring, which the
+        log map then darkened (sunrise, cube 32, seeds 1 and 2: half of the clipped
+        squared error; clipped PSNR 34.2 / 34.2 -> 37.6 / 36.9 dB)."""
         import mitsuba as mi
         implied = np.asarray(implied, np.float32).reshape(self.form.grid + (3,))
         self.implied = np.ascontiguousarray(implied)
