@@ -898,3 +898,27 @@ def test24_sun_component_is_read_at_its_texel(variant_llvm_ad_rgb):
     # a one-texel sun read at its texel: every leaf's value is 50 or 0, never between
     vals = np.array(dr.gather(mi.Color3f, S.array, c.nearest)).T[:, 0]
     assert set(np.unique(vals)) <= {0.0, 50.0} and np.array_equal(vals > 0, hit)
+
+
+def test25_point_suns_are_read_at_their_texel(variant_llvm_ad_rgb):
+    """FitProblem.set_sun / lookup_parts: a part of the sun component at least
+    SUN_POINT x its ring (light within its texels: a sun's disk) is read at its texel,
+    a part of bright sky (3x its ring) bilinearly with the map; the two reads together
+    hold the whole component (nothing lost or counted twice)."""
+    from mirrorenv import fitting
+    from mirrorenv.fitting.problem import SUN_CONTRAST, SUN_POINT
+    prob = fitting.FitProblem(_scene([[0, 0, 4]]), [np.ones((RES, RES, 3), np.float32)],
+                              fitting.FitConfig(form="cube", resolution=8))
+    imp = np.ones((6, 8, 8, 3), np.float32)          # median 1
+    imp[4, 4, 4] = 2 * SUN_POINT * SUN_CONTRAST      # a sun in its halo ...
+    imp[4, 3:6, 3:6][[0, 0, 0, 1, 1, 2, 2, 2], [0, 1, 2, 0, 2, 0, 1, 2]] = SUN_CONTRAST
+    imp[2, 2:6, 2:6] = 3 * SUN_CONTRAST              # ... bright sky in sky 3x dimmer
+    imp[2, 1, 1:7] = imp[2, 6, 1:7] = imp[2, 1:7, 1] = imp[2, 1:7, 6] = SUN_CONTRAST
+    prob.set_sun(imp)
+    point = {tuple(int(v) for v in i) for i in np.argwhere(prob.sun_point)}
+    assert point == {(4, 4, 4)}, point
+    assert prob.sun_mask[2, 2:6, 2:6].all() and prob.sun_count == 17
+    E = np.ones_like(imp)
+    bil, pt = prob.lookup_parts(E, prob.sun)
+    assert np.allclose(bil + pt, E + prob.sun) and pt[2].max() == 0 and bil[4, 4, 4].max() == 1
+    assert prob.sun_lookup() == "nearest for 1 of 17 texels, bilinear the rest"

@@ -108,7 +108,7 @@ def _result(problem, state, foot_views, seconds) -> FitResult:
                      white_balance=wb, validation=list(state.validation),
                      energy=energy, relit=relit, implied=problem.implied.copy(),
                      sun_texels=problem.sun_count,
-                     sun_lookup=problem.transport.sun_lookup if problem.sun_count else "",
+                     sun_lookup=problem.sun_lookup(),
                      loss=cfg.loss + ("" if cfg.tonemap == "none" else f" of {cfg.tonemap} tone map"))
 
 

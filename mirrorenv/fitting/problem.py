@@ -39,6 +39,12 @@ SUN_RING = 0.1
 #: ... unless its peak is over this times the median: beyond the log map's reach
 #: (~e^6 = 400 times its start, the references' mean, a few times the median).
 SUN_REACH = 1000.0
+#: A part of the sun component whose peak is at least this times its ring's median is
+#: read at its texel (:meth:`FitProblem.lookup_parts`): its bilinear spread, a quarter
+#: to a half of the peak in the ring's directions next to it, would be several times
+#: the ring's own light, which the log map then darkens. Truth cubes (32): the sun of
+#: ``sunrise`` 187x its ring, ``sunset``'s 25x; ``courtyard``'s bright sky 1-6x.
+SUN_POINT = 10.0
 #: Smallest step of the IOR line search on log(IOR - 1) (about 2e-5 in the IOR at 1.5).
 ETA_STEP_MIN = 4e-5
 #: Sample sets (``mask_spp`` each) of :meth:`FitProblem.energy_scale`'s renders,
@@ -304,6 +310,37 @@ class FitProblem:
                             self.form.grid + (3,))
         return mi.TensorXf(E, self.form.grid + (3,)), S
 
+    def lookup_parts(self, E, S):
+        """``(map, sun)`` as the transport reads them from :meth:`texel_parts`' two
+        (``mi.TensorXf``, or numpy ``grid + (3,)``; either ``None``): the sun's texels
+        in :attr:`sun_point` (suns smaller than a texel, :meth:`set_sun`) in ``sun``,
+        read at their texel (``Transport.sun_lookup``), the others added to the map,
+        read bilinearly (``None`` where a part is empty)."""
+        import mitsuba as mi
+        if S is None or self.sun_point_count == self.sun_count:
+            return E, S
+        if isinstance(S, np.ndarray):
+            m = self.sun_point[..., None]
+            bil = np.where(m, 0.0, S).astype(np.float32)
+            E = bil if E is None else E + bil
+            return E, (np.where(m, S, 0.0).astype(np.float32) if self.sun_point_count else None)
+        m = self._point_weights
+        bil = S.array * (1.0 - m)
+        E = mi.TensorXf(bil if E is None else E.array + bil, S.shape)
+        return E, (mi.TensorXf(S.array * m, S.shape) if self.sun_point_count else None)
+
+    def sun_lookup(self) -> str:
+        """How the fit read its sun component: ``"nearest"``, ``"bilinear"``, or
+        ``"nearest for N of M texels"`` (:meth:`lookup_parts`); ``""`` without one."""
+        if not self.sun_count:
+            return ""
+        how = self.transport.sun_lookup
+        if how == "bilinear" or self.sun_point_count == 0:
+            return "bilinear"
+        if self.sun_point_count == self.sun_count:
+            return how
+        return f"{how} for {self.sun_point_count} of {self.sun_count} texels, bilinear the rest"
+
     def set_sun(self, implied) -> None:
         """The sun component from the map the references imply (:meth:`implied_map`,
         ``grid + (3,)``): its texels brighter than :data:`SUN_CONTRAST` times the median
@@ -341,6 +378,7 @@ class FitProblem:
         med = float(np.median(lum[seen])) if seen.any() else 0.0
         sun = seen & (lum > SUN_CONTRAST * med) if self.config.init_iterations > 0 \
             else np.zeros(lum.shape, bool)
+        point = np.zeros(lum.shape, bool)
         if sun.any():
             # (a part whose ring EM emptied, within the log map's reach, is detail
             # finer than a texel, not a sun)
@@ -350,7 +388,18 @@ class FitProblem:
             drop = [k for k, r in ring_medians(lum, lab, pairs).items()
                     if r < SUN_RING * med and flat[lab == k].max() < SUN_REACH * med]
             sun &= ~np.isin(lab, drop).reshape(sun.shape)
+            rings = ring_medians(lum, lab, pairs)
+            far = [k for k in np.unique(lab[lab >= 0])
+                   if flat[lab == k].max() >= SUN_POINT * rings.get(int(k), 0.0)]
+            point = sun & np.isin(lab, far).reshape(sun.shape)
         self.sun_mask = sun
+        # A part at least SUN_POINT times its ring is light concentrated within its
+        # texels (a sun's disk, 0.53 degrees, against a texel's 2.8 at cube 32): read at
+        # its texel by a transport that can (Transport.sun_lookup); the others (bright
+        # sky, as bright as its surroundings) bilinearly, as the map.
+        self.sun_point = point
+        self.sun_point_count = int(point.sum())
+        self._point_weights = mi.Float(np.repeat(point.astype(np.float32).ravel(), 3))
         self.sun_count = int(sun.sum())
         S = np.where(sun[..., None], implied, 0.0).astype(np.float32)
         self.sun = S
@@ -504,7 +553,8 @@ class FitProblem:
         with ordered():
             # (rendering included: the film splat adds samples into pixels atomically)
             # (the sun component as the transport reads it: Transport.sun_lookup)
-            imgs = self.transport.images(E, eta, self.views, seeds, sun=S)
+            bil, pt = self.lookup_parts(E, S)
+            imgs = self.transport.images(bil, eta, self.views, seeds, sun=pt)
             if S is None or cfg.energy_weight == 0 or self.transport_name != "cached":
                 image, energy = self.data_terms(imgs, p)
             else:
@@ -515,7 +565,8 @@ class FitProblem:
                 # mi.render's backward pass renders the scene as it is then, so two
                 # renders of the rendered transport would share the second one's texels.
                 image, _ = self.data_terms(imgs, p, energy=False)
-                i_sun = self.transport.images(None, eta, self.views, seeds, sun=S)
+                bil, pt = self.lookup_parts(None, S)
+                i_sun = self.transport.images(bil, eta, self.views, seeds, sun=pt)
                 _, energy = self.data_terms([mi.TensorXf(dr.detach(a.array - b.array) + b.array,
                                                          a.shape) for a, b in zip(imgs, i_sun)],
                                             p, image=False)
@@ -734,7 +785,7 @@ class FitProblem:
         The images: :meth:`view_images` averaged over :data:`ENERGY_SCALE_SEEDS` sample
         sets (seeds of their own, not those of the result's check). ``(3,)``; the maps
         ``grid + (3,)``."""
-        maps = [texels] if sun is None else [texels, (None, sun)]
+        maps = [texels] if sun is None else [texels, self.lookup_parts(None, sun)]
         sums = [0.0] * len(maps)
         for j in range(ENERGY_SCALE_SEEDS):
             # (both maps through the same chains: one walk per sample set)
@@ -802,6 +853,7 @@ class FitProblem:
         with dr.suspend_grad():
             E, S = self.texel_parts(state.params["latent"], state.level, state.params.get("sun"))
             eta = 1.0 + dr.exp(state.params["eta"]) if "eta" in state.params else None
+            E, S = self.lookup_parts(E, S)
             imgs = self._val_transport.images(E, eta, self.val_views, self._val_seeds, sun=S)
             est = np.stack([np.array(i)[..., :3] for i in imgs])
         tru = np.stack(self.val_refs)
