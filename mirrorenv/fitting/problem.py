@@ -40,11 +40,13 @@ SUN_RING = 0.1
 #: (~e^6 = 400 times its start, the references' mean, a few times the median).
 SUN_REACH = 1000.0
 #: A part of the sun component whose peak is at least this times its ring's median is
-#: read at its texel (:meth:`FitProblem.lookup_parts`): its bilinear spread, a quarter
-#: to a half of the peak in the ring's directions next to it, would be several times
-#: the ring's own light, which the log map then darkens. Truth cubes (32): the sun of
-#: ``sunrise`` 187x its ring, ``sunset``'s 25x; ``courtyard``'s bright sky 1-6x.
-SUN_POINT = 10.0
+#: read at its texel (:meth:`FitProblem.lookup_parts`): a bilinear tent puts 1/8 of a
+#: texel's value into the mean of each adjacent texel (1-D: the integral of
+#: ``1 - |x|`` over ``[1/2, 1]``), from here on more than the ring's own light, which
+#: the log map would darken to make up for it. Implied maps (cube 32): ``sunrise``'s
+#: sun hundreds of times its ring, ``sunset``'s (held-out problem) 8.1x;
+#: ``courtyard``'s bright sky (teapot) at most 4.6x.
+SUN_POINT = 8.0
 #: Smallest step of the IOR line search on log(IOR - 1) (about 2e-5 in the IOR at 1.5).
 ETA_STEP_MIN = 4e-5
 #: Sample sets (``mask_spp`` each) of :meth:`FitProblem.energy_scale`'s renders,
