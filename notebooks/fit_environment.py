@@ -389,12 +389,12 @@ assert abs(fill[1] - fill[0]) > abs(bg[1] - bg[0]), (fill, bg)
 print(f"sunrise: the sun component keeps {e_new['top']:.2f} of the sun's energy (before: "
       f"{e_old['top']:.2f}); the relit probe is {rel_new['mean_ratio']:.2f} of the truth's "
       f"brightness (before: {rel_old['mean_ratio']:.2f})")
-# The light is there: far more of the sun than the old design keeps (measured 0.93 of
+# The light is there: far more of the sun than the old design keeps (measured 1.13 of
 # it against 0.002). At this notebook's size (cube 12 from four 48-pixel views, 80
 # iterations at 4 spp, whose loss does not fall) the map's total energy is too high
-# (measured 1.27 of the truth's, the relit probe 1.43: in the texels beyond the brightest
+# (measured 1.28 of the truth's, the relit probe 1.45: in the texels beyond the brightest
 # 0.1%); at cube 32 from 128-pixel views over 300 iterations (bench/bench_fit.py) the
-# energy, the sun's and the relit probe's mean were 1.00, 1.01 and 1.01. An open
+# energy, the sun's and the relit probe's mean were 1.00, 1.00 and 1.02. An open
 # limitation of issue 23.
 assert e_new["top"] > 3 * e_old["top"]
 assert abs(e_new["top"] - 1) < 0.25, e_new
