@@ -857,3 +857,68 @@ def test23_sun_component_leaves_out_emptied_rings(variant_llvm_ad_rgb):
     got = {tuple(int(v) for v in i) for i in np.argwhere(prob.sun_mask)}
     assert got == {(4, 3, 3), (4, 4, 3), (2, 4, 4), (3, 4, 4), (1, 0, 0), (1, 0, 1)}, got
     assert prob.sun_count == 6 and prob.sun[0, 4, 4].max() == 0
+
+
+def test24_sun_component_is_read_at_its_texel(variant_llvm_ad_rgb):
+    """The cached transport reads the sun component at the texel that contains each
+    direction (a box over the texel, as the truth's texels are box averages): on 4000
+    random directions `nearest_tap` of the cube's bilinear taps is the mapping's own
+    containing texel (`cube_texel_index`) exactly; and a view rendered with the map
+    and a sun is the sum of the two rendered alone (the renders are linear; float
+    rounding only), the sun adding light only where its texel is seen."""
+    import drjit as dr
+    import mitsuba as mi
+    import mirrorenv
+    from mirrorenv import fitting
+    from mirrorenv.forms import mapping
+    from mirrorenv.fitting.transport import nearest_tap
+    n = 4
+    cube = fitting.forms.get("cube", n)
+    d = np.random.default_rng(5).normal(size=(4000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    dv = mi.Vector3f(*(d[:, i].astype(np.float32) for i in range(3)))
+    face, uv = mapping.cube_face_uv(mapping.local_to_cube(dv))
+    want = np.array(mapping.cube_texel_index(face, uv, n)[0])
+    assert np.array_equal(np.array(nearest_tap(cube.lookup_taps(dv))), want)
+
+    scene = _scene([[0, 0, 4]])
+    truth = _truth("cube", n)
+    sc = fitting.build_fit_scene(mirrorenv.load_scene(scene), cube.emitter_dict(truth))
+    c = fitting.ChainCache(sc, sc.sensors()[0], mi.load_dict({"type": "mirror"}), cube, 4, 3)
+    sun = np.zeros_like(truth)
+    t = int(np.bincount(np.array(c.nearest)).argmax())       # a texel the view sees
+    sun.reshape(-1, 3)[t] = 50.0
+    E, S = mi.TensorXf(truth), mi.TensorXf(sun)
+    both = np.array(c.render_texels(E, S))
+    apart = np.array(c.render_texels(E)) + np.array(c.render_texels(None, S))
+    assert np.allclose(both, apart, rtol=1e-5, atol=1e-5)
+    leaf = np.array(c.render_texels(None, S))
+    hit = np.array(c.nearest) == t
+    assert hit.any() and leaf.max() > 0
+    # a one-texel sun read at its texel: every leaf's value is 50 or 0, never between
+    vals = np.array(dr.gather(mi.Color3f, S.array, c.nearest)).T[:, 0]
+    assert set(np.unique(vals)) <= {0.0, 50.0} and np.array_equal(vals > 0, hit)
+
+
+def test25_point_suns_are_read_at_their_texel(variant_llvm_ad_rgb):
+    """FitProblem.set_sun / lookup_parts: a part of the sun component at least
+    SUN_POINT x its ring (light within its texels: a sun's disk) is read at its texel,
+    a part of bright sky (3x its ring) bilinearly with the map; the two reads together
+    hold the whole component (nothing lost or counted twice)."""
+    from mirrorenv import fitting
+    from mirrorenv.fitting.problem import SUN_CONTRAST, SUN_POINT
+    prob = fitting.FitProblem(_scene([[0, 0, 4]]), [np.ones((RES, RES, 3), np.float32)],
+                              fitting.FitConfig(form="cube", resolution=8))
+    imp = np.ones((6, 8, 8, 3), np.float32)          # median 1
+    imp[4, 4, 4] = 2 * SUN_POINT * SUN_CONTRAST      # a sun in its halo ...
+    imp[4, 3:6, 3:6][[0, 0, 0, 1, 1, 2, 2, 2], [0, 1, 2, 0, 2, 0, 1, 2]] = SUN_CONTRAST
+    imp[2, 2:6, 2:6] = 3 * SUN_CONTRAST              # ... bright sky in sky 3x dimmer
+    imp[2, 1, 1:7] = imp[2, 6, 1:7] = imp[2, 1:7, 1] = imp[2, 1:7, 6] = SUN_CONTRAST
+    prob.set_sun(imp)
+    point = {tuple(int(v) for v in i) for i in np.argwhere(prob.sun_point)}
+    assert point == {(4, 4, 4)}, point
+    assert prob.sun_mask[2, 2:6, 2:6].all() and prob.sun_count == 17
+    E = np.ones_like(imp)
+    bil, pt = prob.lookup_parts(E, prob.sun)
+    assert np.allclose(bil + pt, E + prob.sun) and pt[2].max() == 0 and bil[4, 4, 4].max() == 1
+    assert prob.sun_lookup() == "nearest for 1 of 17 texels, bilinear the rest"
