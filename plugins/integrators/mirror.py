@@ -346,7 +346,7 @@ from mirrorenv.runtime.errors import MirrorenvError
 
 DEFAULT_MAX_DEPTH = 16
 DEFAULT_SPLIT_DEPTH = 2
-#: Upper bound of ``split_depth``: up to 2^12 = 4096 chains per camera ray.
+#: Upper bound of ``split_depth``: up to 2^12 = 4096 main paths per camera ray.
 MAX_SPLIT_DEPTH = 12
 #: Below the tree's levels a branch with at least this throughput (channel mean) splits
 #: its forks on, following the lighter child as a chain with the coin (see the
@@ -555,7 +555,7 @@ class MirrorIntegrator(mi.ad.common.ADIntegrator):
         max_depth = _read_max_depth(props, DEFAULT_MAX_DEPTH)
         split_depth = props_int(props, "split_depth", DEFAULT_SPLIT_DEPTH, minimum=0,
                                 maximum=MAX_SPLIT_DEPTH,
-                                note=f"at most 2^split_depth chains per camera ray")
+                                note=f"at most 2^split_depth main paths per camera ray")
         hide = props_bool(props, "hide_emitters", False)
         filter_ = footprint.read_filter(props)
         super().__init__(props)
