@@ -387,12 +387,12 @@ class FitProblem:
             pairs = self.form.neighbours()
             lab = blob_labels(sun, pairs)
             flat = lum.ravel()
-            drop = [k for k, r in ring_medians(lum, lab, pairs).items()
-                    if r < SUN_RING * med and flat[lab == k].max() < SUN_REACH * med]
-            sun &= ~np.isin(lab, drop).reshape(sun.shape)
             rings = ring_medians(lum, lab, pairs)
-            far = [k for k in np.unique(lab[lab >= 0])
-                   if flat[lab == k].max() >= SUN_POINT * rings.get(int(k), 0.0)]
+            peaks = {int(k): flat[lab == k].max() for k in np.unique(lab[lab >= 0])}
+            drop = [k for k, r in rings.items()
+                    if r < SUN_RING * med and peaks[k] < SUN_REACH * med]
+            sun &= ~np.isin(lab, drop).reshape(sun.shape)
+            far = [k for k, peak in peaks.items() if peak >= SUN_POINT * rings.get(k, 0.0)]
             point = sun & np.isin(lab, far).reshape(sun.shape)
         self.sun_mask = sun
         # A part at least SUN_POINT times its ring is light concentrated within its
