@@ -95,6 +95,23 @@ def delta_context():
     return mi.BSDFContext(mi.TransportMode.Radiance, +mi.BSDFFlags.Delta)
 
 
+def one_lobe_samples(bsdf, ctxs, si, us, active, one_call=True):
+    """``[bsdf.sample(ctx, si, u1, u2, active) for ctx, (u1, u2) in zip(ctxs, us)]``:
+    one sample per one-lobe context (``us``: a ``(mi.Float, mi.Point2f)`` pair per
+    context). With ``one_call``, as *one* virtual call (``dr.dispatch``): an instance's
+    lobes are traced together, so what they share (a dielectric's Fresnel term, the
+    call's inputs and outputs) is computed and passed once (``mirror``'s tree and
+    ``envmapping``: 48-50 operations fewer). Same values as the separate calls; primal
+    renders only (Dr.Jit 1.5 refused forward-mode AD through it in ``mirror``'s
+    evaluated loop: "jit_var_schedule(): not permitted")."""
+    if not one_call:
+        return [bsdf.sample(ctx, si, u1, u2, active) for ctx, (u1, u2) in zip(ctxs, us)]
+
+    def lobes(inst, si, us, active):
+        return [inst.sample(ctx, si, u1, u2, active) for ctx, (u1, u2) in zip(ctxs, us)]
+    return dr.dispatch(bsdf, lobes, si, us, active)
+
+
 def scene_bsdf_flags(scene) -> int:
     """Union of the flags of every shape's BSDF (host side, ``int``): lets an
     integrator leave out, at trace time, code no lane can need (masked-off code in a

@@ -132,7 +132,7 @@ import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.rendering import dispersion, footprint
-from mirrorenv.rendering.lighting import direct_lighting, scene_bsdf_flags
+from mirrorenv.rendering.lighting import direct_lighting, one_lobe_samples, scene_bsdf_flags
 from mirrorenv.runtime.errors import MirrorenvError
 from mirrorenv.runtime.errors import MirrorenvError
 
@@ -159,18 +159,6 @@ def _env_radiance(env, d_world, wavelengths, active, dd=()):
     return env.eval(si, active)
 
 
-def _one_lobe_samples(bsdf, ctxs, si, sample1, active):
-    """``[bsdf.sample(ctx, si, sample1, (0.5, 0.5), active) for ctx in ctxs]`` as *one*
-    virtual call (``dr.dispatch``): the lobes of an instance are traced together, so
-    what they share (a dielectric's Fresnel term, the call's inputs and outputs) is
-    computed and passed once (``bench/bench_envmapping.py``: 50 operations fewer, 1-2%
-    less kernel time at one thread, within noise at two). Same values as the separate calls;
-    primal renders only (forward-mode AD through it failed in ``mirror``'s loop)."""
-    def both(inst, si, sample1, active):
-        return [inst.sample(ctx, si, sample1, mi.Point2f(0.5), active) for ctx in ctxs]
-    return dr.dispatch(bsdf, both, si, sample1, active)
-
-
 def _delta_lobes(bsdf, si, sample1, active, scene_flags=None, dispersive=(), one_call=False):
     """The delta lobes at ``si`` as ``[(weight, d_world, ok, eta), ...]`` (reflection first,
     then transmission/null): the Fresnel-times-reflectance weight of the reflected
@@ -182,15 +170,15 @@ def _delta_lobes(bsdf, si, sample1, active, scene_flags=None, dispersive=(), one
     At a ``dispersive`` BSDF (a list, :func:`mirrorenv.rendering.dispersion.dispersive_bsdfs`)
     the transmitted lobe is one per lane (wavelength or channel), each refracted by
     its own index: the chromatic-dispersion shader. ``one_call``: the lobes' samples in one
-    virtual call (:func:`_one_lobe_samples`; primal renders)."""
+    virtual call (:func:`mirrorenv.rendering.lighting.one_lobe_samples`; primal renders)."""
     out = []
     lobes = ((mi.TransportMode.Radiance, mi.BSDFFlags.DeltaReflection),
              (mi.TransportMode.Importance, mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null))
     lobes = [(t, lobe) for t, lobe in lobes if scene_flags is None or scene_flags & int(lobe)]
     # One lobe enabled: dielectric/conductor/plastic sample it deterministically.
     ctxs = [mi.BSDFContext(t, +lobe) for t, lobe in lobes]
-    samples = _one_lobe_samples(bsdf, ctxs, si, sample1, active) if one_call and not dispersive \
-        else [bsdf.sample(ctx, si, sample1, mi.Point2f(0.5), active) for ctx in ctxs]
+    samples = one_lobe_samples(bsdf, ctxs, si, [(sample1, mi.Point2f(0.5))] * len(ctxs), active,
+                               one_call and not dispersive)
     for (transport, lobe), (bs, weight) in zip(lobes, samples):
         ok = active & (bs.pdf > 0.0) & ((bs.sampled_type & mi.UInt32(+lobe)) != 0)
         if dispersive and transport == mi.TransportMode.Importance:

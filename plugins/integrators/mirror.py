@@ -340,7 +340,8 @@ import mitsuba as mi
 import mitsuba.ad  # noqa: F401  (makes mi.ad.common available)
 
 from mirrorenv.rendering import dispersion, footprint
-from mirrorenv.rendering.lighting import delta_context, direct_lighting, scene_bsdf_flags
+from mirrorenv.rendering.lighting import (delta_context, direct_lighting, one_lobe_samples,
+                                          scene_bsdf_flags)
 from mirrorenv.rendering.props import props_bool, props_int
 from mirrorenv.runtime.errors import MirrorenvError
 
@@ -456,18 +457,6 @@ def _resumed(s, ray0, n_lanes):
                    s.footprint)
 
 
-def _one_lobe_samples(bsdf, ctxs, si, us, active):
-    """``[bsdf.sample(ctx, si, u1, u2, active) for ctx, (u1, u2) in zip(ctxs, us)]`` as
-    *one* virtual call (``dr.dispatch``): an instance's lobes are traced together, so
-    what they share (a dielectric's Fresnel term, the call's inputs and outputs) is
-    computed and passed once. Same values as the separate calls; primal renders only
-    (Dr.Jit 1.5 refused forward-mode AD through it in the evaluated loop:
-    "jit_var_schedule(): not permitted")."""
-    def lobes(inst, si, us, active):
-        return [inst.sample(ctx, si, u1, u2, active) for ctx, (u1, u2) in zip(ctxs, us)]
-    return dr.dispatch(bsdf, lobes, si, us, active)
-
-
 def _delta_children(si, bsdf, sampler, hit, with_eta=False, lane=None, one_call=False):
     """Both delta children at ``si`` (Whitted's split): ``[(ray, weight, ok), ...]`` for
     the reflected and the transmitted lobe, weight relative to the parent (Fresnel and
@@ -480,7 +469,7 @@ def _delta_children(si, bsdf, sampler, hit, with_eta=False, lane=None, one_call=
     through :func:`mirrorenv.rendering.dispersion.encode_lane`: the reflected child then
     weighs that lane alone, and the transmitted one keeps it, or draws one lane if the
     branch carries all. ``one_call``: both samples in one virtual call
-    (:func:`_one_lobe_samples`; primal renders)."""
+    (:func:`mirrorenv.rendering.lighting.one_lobe_samples`; primal renders)."""
     ctxs, us = [], []
     for ctx in (_reflection_context(), _transmission_context()):
         u1 = sampler.next_1d(hit)
@@ -489,10 +478,7 @@ def _delta_children(si, bsdf, sampler, hit, with_eta=False, lane=None, one_call=
             u1 = dr.select(lane[1], dispersion.encode_lane(lane[0], u1, dispersion.lane_count()), u1)
         ctxs.append(ctx)
         us.append((u1, sampler.next_2d(hit)))
-    if one_call:
-        samples = _one_lobe_samples(bsdf, ctxs, si, us, hit)
-    else:
-        samples = [bsdf.sample(ctx, si, u1, u2, hit) for ctx, (u1, u2) in zip(ctxs, us)]
+    samples = one_lobe_samples(bsdf, ctxs, si, us, hit, one_call)
     out = []
     for bs, w in samples:
         ok = hit & (bs.pdf > 0.0) & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta) \
